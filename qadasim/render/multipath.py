@@ -53,7 +53,10 @@ from typing import Callable
 
 import numpy as np
 
+from .angular import applies as table_applies, build_table, lookup_table
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
+from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
+from .radiance_cache import build_cache, interpolate
 from .receiver_trace import NO_QUADRANT, trace_receiver
 from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
 
@@ -73,6 +76,7 @@ class MultipathResult:
     cir_w         (P, L, 4, T) power per delay bin [W]
     rays          rays cast [-]
     paths         paths per pose actually used [-]
+    photons       first-bounce photons per LED actually used (0: none) [-]
     ============  ==========================================================
     """
 
@@ -82,6 +86,7 @@ class MultipathResult:
     cir_w: np.ndarray
     rays: int
     paths: int
+    photons: int = 0
 
 
 def room_extent(room) -> float:
@@ -92,8 +97,8 @@ def room_extent(room) -> float:
 
 def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int = 4096, bounces: int = 3,
                     replicas: int = 8, seed: int = 0, cir_bin_s: float = 1e-9, spot_samples: int = 8,
-                    convex: bool = False, diffuse=None, cache: dict | None = None, max_lanes: int = 1 << 20,
-                    step: Callable[[], None] | None = None) -> MultipathResult:
+                    convex: bool = False, diffuse=None, cache: dict | None = None, angular: dict | None = None, photons: int | None = None,
+                    max_lanes: int = 1 << 20, step: Callable[[], None] | None = None) -> MultipathResult:
     import drjit as dr
     import mitsuba as mi
 
@@ -116,7 +121,8 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     fe1 = f32(np.array([f.e1 for f in faces]).T.ravel())
     fe2 = f32(np.array([f.e2 for f in faces]).T.ravel())
     fn = f32(np.array([f.normal for f in faces]).T.ravel())
-    fc = f32(np.array([f.origin + 0.5 * (f.e1 + f.e2) for f in faces]).T.ravel())
+    fc_np = np.array([f.origin + 0.5 * (f.e1 + f.e2) for f in faces])
+    fc = f32(fc_np.T.ravel())
     fcdf = f32(cdf)
     table = f32(intensity_table(scene.leds).ravel())
     lp = f32(scene.led_positions.T.ravel())
@@ -160,6 +166,127 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         wl = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u, v))
         return q, fi, mi.Frame3f(vec3(fn, F, fi)).to_world(wl)
 
+    def receiver_areas(c0o, nco, nc, salt):
+        """A_j(ω) of each path from S receiver rays through the entry face (summed in registers)."""
+        idx = dr.arange(mi.UInt32, P * nc)
+        p = idx // nco
+        i = c0o + idx - p * nco
+        _, fi, omega = direction(p, i, salt)
+        su, sv = shift2(mix32(p * Npo + i, salt), salt)   # per path: independent receiver lattices
+        o_f, e1_f, e2_f = vec3(fo, F, fi), vec3(fe1, F, fi), vec3(fe2, F, fi)
+
+        def body(s_i, a0, a1, a2, a3, cnt):
+            u, v = lattice_point(s_i, Mso, gso, su, sv)
+            y = mi.Point3f(o_f + u * e1_f + v * e2_f)
+            quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
+            val = wt * a_s
+            a0 += dr.select(quad == 0, val, 0.0)
+            a1 += dr.select(quad == 1, val, 0.0)
+            a2 += dr.select(quad == 2, val, 0.0)
+            a3 += dr.select(quad == 3, val, 0.0)
+            return s_i + 1, a0, a1, a2, a3, cnt + c
+
+        z = dr.zeros(mi.Float, P * nc)
+        _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, P * nc), z, mi.Float(z), mi.Float(z),
+                                                mi.Float(z), dr.zeros(mi.UInt32, P * nc)),
+                                               lambda s_i, *_: s_i < So, body, label="qadasim_mp_receiver")
+        n1 = dr.sum(mi.UInt64(cnt))
+        dr.eval(a0, a1, a2, a3, n1)
+        a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
+        return a0, a1, a2, a3, a_np, int(n1[0])
+
+    def room_paths(idx, p, q, fi, omega, active, rc, nc):
+        """Radiance along ω after 1..B bounces per LED: path weights C and delay bins TB."""
+        Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
+
+        def rot(a):
+            return mi.Vector3f(Rm[0] * a.x + Rm[1] * a.y + Rm[2] * a.z,
+                               Rm[3] * a.x + Rm[4] * a.y + Rm[5] * a.z,
+                               Rm[6] * a.x + Rm[7] * a.y + Rm[8] * a.z)
+
+        D = rot(omega)
+        eps = 1e-4                                              # [m] off the aperture (may lie on the floor)
+        O = mi.Point3f(vec3(tf, P, p) + rot(vec3(fc, F, fi)) * 1e-3 + eps * D)
+        ray = mi.Ray3f(O, D)
+        length = mi.Float(eps)
+        beta = dr.select(active, w_path, 0.0)
+        ctx = mi.BSDFContext()
+        n_rays = mi.UInt32(0)
+        C = dr.zeros(mi.Float, P * nc * L * B)
+        TB = dr.zeros(mi.UInt32, P * nc * L * B)
+        for k in range(B):
+            if diffuse is not None:
+                # uniform diffuse room: ρ/π cos θ evaluated here, no BSDF virtual calls
+                si = room.ray_intersect(ray, mi.RayFlags.Minimal, False, active)
+                sid = dr.reinterpret_array(mi.UInt32, si.shape)
+                rho = dr.gather(mi.Float, diffuse[0], sid, active)
+                two = dr.gather(mi.Bool, diffuse[1], sid, active)
+                facing = dr.dot(si.n, ray.d) < 0
+                nrm = dr.select(facing, si.n, -si.n)
+                rho = dr.select(facing | two, rho, 0.0)      # back of a one-sided surface absorbs
+            else:
+                si = room.ray_intersect(ray, active)
+                bsdf = si.bsdf(ray)
+            n_rays += mi.UInt32(active)
+            active &= si.is_valid()
+            length += dr.select(active, si.t, 0.0)
+            for l in range(L):
+                to = led_pos[l] - si.p
+                dist = dr.norm(to)
+                wl = to / dist
+                I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
+                if diffuse is not None:
+                    f = rho * dr.inv_pi * dr.maximum(dr.dot(nrm, wl), 0.0)
+                else:
+                    f = bsdf.eval(ctx, si, si.to_local(wl), active)[0]
+                c = beta * f * I / dr.square(dist)
+                if k == 0 and light_traced:                  # balance heuristic with the photons
+                    phi = angle_between(-wl, led_axis[l])
+                    p_lt = n_ph_o * emission_pdf(pdf_tab, TABLE_NODES, mi.UInt32(l), phi) \
+                        * dr.abs(dr.dot(nrm, wl)) / dr.square(dist)
+                    p_g = Npf * dr.inv_pi * dr.abs(dr.dot(omega, nf_rx)) * dr.abs(dr.dot(nrm, ray.d)) \
+                        / dr.square(length)
+                    c *= p_g / (p_g + p_lt)
+                test = active & (c > 0)
+                if not convex:
+                    test &= ~room.ray_test(si.spawn_ray_to(led_pos[l]), test)
+                    n_rays += mi.UInt32(active & (c > 0))
+                slot = (idx * L + l) * B + k
+                dr.scatter(C, c, slot, test)
+                dr.scatter(TB, mi.UInt32(dr.minimum((length + dist) * inv_c_bin, last_bin)), slot, test)
+            if rc is not None:                                   # bounces 2..B from the cache at x₁
+                for kk in range(1, B):
+                    vals, taus = interpolate(rc, (rc.rad, rc.tau), si, active, L, kk - 1)
+                    for l in range(L):
+                        slot = (idx * L + l) * B + kk
+                        c = beta * vals[l]
+                        dr.scatter(C, c, slot, active & (c > 0))
+                        tbin = length * inv_c_bin + taus[l] * dr.opaque(mi.Float, 1.0 / cir_bin_s)
+                        dr.scatter(TB, mi.UInt32(dr.minimum(tbin, last_bin)), slot, active & (c > 0))
+                break
+            if k + 1 < B:
+                s1 = q.next()
+                s2 = mi.Point2f(q.next(), q.next())
+                if diffuse is not None:
+                    wo = mi.Frame3f(nrm).to_world(mi.warp.square_to_cosine_hemisphere(s2))
+                    beta *= rho                                  # f cos / pdf = ρ
+                    active &= rho > 0
+                    ray = si.spawn_ray(wo)
+                else:
+                    bs, bw = bsdf.sample(ctx, si, s1, s2, active)
+                    beta *= bw[0]
+                    active &= (bw[0] > 0) & (bs.pdf > 0)
+                    ray = si.spawn_ray(si.to_world(bs.wo))
+        return C, TB, n_rays
+
+    use_table = angular is not None and table_applies(rs.assembly)
+    light_traced = use_table and diffuse is not None and photons is not None and photons > 0
+    if light_traced:
+        t_rx = t + np.einsum("pij,j->pi", R, fc_np[0] * 1e-3)       # receiver point, as for gathering
+        pdf_tab = f32(pdf_table(scene.leds).ravel())
+        n_ph_o = dr.opaque(mi.Float, rank1_lattice(int(photons))[0])
+        Npf = dr.opaque(mi.Float, Np)
+        nf_rx = mi.Vector3f(*[float(c) for c in faces[0].normal])
     out = np.zeros((K, P, L, 4, B))
     cir = np.zeros(P * L * 4 * T)
     rays = 0
@@ -168,126 +295,45 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + r * 0x85EBCA77 + 0xC2B2AE3D) & 0xFFFFFFFF)
         rc = None
         if cache is not None and B > 1:
-            from .radiance_cache import build_cache, interpolate
-
             rc, n_c = build_cache(scene, room, B - 1, seed=seed, replica=r, **cache)
             rays += n_c
+        tab = None
+        if use_table:
+            tab = build_table(rs, seed=seed, replica=r, **angular)
+            rays += tab.rays
+        if light_traced:                                     # bounce 1 from photons (lighttrace.py)
+            ph, n_ph = emit_photons(room, scene, diffuse, photons=photons, seed=seed, replica=r)
+            pw, hist, n_sh = connect(ph, tab, R, t_rx, L, n_gather=Np, room=None if convex else room,
+                                     cir_bin_s=cir_bin_s, bins=T)
+            out[r, ..., 0] += pw
+            cir += hist.ravel()
+            rays += n_ph + n_sh
         for c0 in range(0, Np, nc_max):
             nc = min(nc_max, Np - c0)
             nco = dr.opaque(mi.UInt32, nc)
             c0o = dr.opaque(mi.UInt32, c0)
 
-            # ---- 1. receiver: effective area of each pad for direction ω, from S entry points;
-            # each lane (one path) sums its S rays in registers (no atomics: bit-reproducible)
-            idx = dr.arange(mi.UInt32, P * nc)
-            p = idx // nco
-            i = c0o + idx - p * nco
-            _, fi, omega = direction(p, i, salt)
-            su, sv = shift2(mix32(p * Npo + i, salt), salt)   # per path: independent receiver lattices
-            o_f, e1_f, e2_f = vec3(fo, F, fi), vec3(fe1, F, fi), vec3(fe2, F, fi)
-
-            def body(s_i, a0, a1, a2, a3, cnt):
-                u, v = lattice_point(s_i, Mso, gso, su, sv)
-                y = mi.Point3f(o_f + u * e1_f + v * e2_f)
-                quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
-                val = wt * a_s
-                a0 += dr.select(quad == 0, val, 0.0)
-                a1 += dr.select(quad == 1, val, 0.0)
-                a2 += dr.select(quad == 2, val, 0.0)
-                a3 += dr.select(quad == 3, val, 0.0)
-                return s_i + 1, a0, a1, a2, a3, cnt + c
-
-            z = dr.zeros(mi.Float, P * nc)
-            _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, P * nc), z, mi.Float(z), mi.Float(z),
-                                                    mi.Float(z), dr.zeros(mi.UInt32, P * nc)),
-                                                   lambda s_i, *_: s_i < So, body, label="qadasim_mp_receiver")
-            n1 = dr.sum(mi.UInt64(cnt))
-            dr.eval(a0, a1, a2, a3, n1)
-            a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
-            rays += int(n1[0])
-            area_sum = a0 + a1 + a2 + a3
-
+            if tab is None:
+                a0, a1, a2, a3, a_np, n1 = receiver_areas(c0o, nco, nc, salt)
+                rays += n1
+                area_sum = a0 + a1 + a2 + a3
             # ---- 2. room: radiance arriving along ω after 1..B bounces, per LED (NEE)
             idx = dr.arange(mi.UInt32, P * nc)
             p = idx // nco
             i = c0o + idx - p * nco
             q, fi, omega = direction(p, i, salt)
+            if tab is not None:                                   # A_j(ω) from the angular table
+                a0, a1, a2, a3 = (a * 1e-6 for a in lookup_table(tab, omega, mi.Bool(True)))
+                area_sum = a0 + a1 + a2 + a3
             active = area_sum > 0
-            Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
-
-            def rot(a):
-                return mi.Vector3f(Rm[0] * a.x + Rm[1] * a.y + Rm[2] * a.z,
-                                   Rm[3] * a.x + Rm[4] * a.y + Rm[5] * a.z,
-                                   Rm[6] * a.x + Rm[7] * a.y + Rm[8] * a.z)
-
-            D = rot(omega)
-            eps = 1e-4                                              # [m] off the aperture (may lie on the floor)
-            O = mi.Point3f(vec3(tf, P, p) + rot(vec3(fc, F, fi)) * 1e-3 + eps * D)
-            ray = mi.Ray3f(O, D)
-            length = mi.Float(eps)
-            beta = dr.select(active, w_path, 0.0)
-            ctx = mi.BSDFContext()
-            n_rays = mi.UInt32(0)
-            C = dr.zeros(mi.Float, P * nc * L * B)
-            TB = dr.zeros(mi.UInt32, P * nc * L * B)
-            for k in range(B):
-                if diffuse is not None:
-                    # uniform diffuse room: ρ/π cos θ evaluated here, no BSDF virtual calls
-                    si = room.ray_intersect(ray, mi.RayFlags.Minimal, False, active)
-                    sid = dr.reinterpret_array(mi.UInt32, si.shape)
-                    rho = dr.gather(mi.Float, diffuse[0], sid, active)
-                    two = dr.gather(mi.Bool, diffuse[1], sid, active)
-                    facing = dr.dot(si.n, ray.d) < 0
-                    nrm = dr.select(facing, si.n, -si.n)
-                    rho = dr.select(facing | two, rho, 0.0)      # back of a one-sided surface absorbs
-                else:
-                    si = room.ray_intersect(ray, active)
-                    bsdf = si.bsdf(ray)
-                n_rays += mi.UInt32(active)
-                active &= si.is_valid()
-                length += dr.select(active, si.t, 0.0)
-                for l in range(L):
-                    to = led_pos[l] - si.p
-                    dist = dr.norm(to)
-                    wl = to / dist
-                    I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
-                    if diffuse is not None:
-                        f = rho * dr.inv_pi * dr.maximum(dr.dot(nrm, wl), 0.0)
-                    else:
-                        f = bsdf.eval(ctx, si, si.to_local(wl), active)[0]
-                    c = beta * f * I / dr.square(dist)
-                    test = active & (c > 0)
-                    if not convex:
-                        test &= ~room.ray_test(si.spawn_ray_to(led_pos[l]), test)
-                        n_rays += mi.UInt32(active & (c > 0))
-                    slot = (idx * L + l) * B + k
-                    dr.scatter(C, c, slot, test)
-                    dr.scatter(TB, mi.UInt32(dr.minimum((length + dist) * inv_c_bin, last_bin)), slot, test)
-                if rc is not None:                                   # bounces 2..B from the cache at x₁
-                    for kk in range(1, B):
-                        vals, taus = interpolate(rc, (rc.rad, rc.tau), si, active, L, kk - 1)
-                        for l in range(L):
-                            slot = (idx * L + l) * B + kk
-                            c = beta * vals[l]
-                            dr.scatter(C, c, slot, active & (c > 0))
-                            tbin = length * inv_c_bin + taus[l] * dr.opaque(mi.Float, 1.0 / cir_bin_s)
-                            dr.scatter(TB, mi.UInt32(dr.minimum(tbin, last_bin)), slot, active & (c > 0))
-                    break
-                if k + 1 < B:
-                    s1 = q.next()
-                    s2 = mi.Point2f(q.next(), q.next())
-                    if diffuse is not None:
-                        wo = mi.Frame3f(nrm).to_world(mi.warp.square_to_cosine_hemisphere(s2))
-                        beta *= rho                                  # f cos / pdf = ρ
-                        active &= rho > 0
-                        ray = si.spawn_ray(wo)
-                    else:
-                        bs, bw = bsdf.sample(ctx, si, s1, s2, active)
-                        beta *= bw[0]
-                        active &= (bw[0] > 0) & (bs.pdf > 0)
-                        ray = si.spawn_ray(si.to_world(bs.wo))
-            n2 = dr.sum(mi.UInt64(n_rays))
-            dr.eval(C, TB, n2)
+            C, TB, n_rays = room_paths(idx, p, q, fi, omega, active, rc, nc)
+            if tab is None:
+                n2 = dr.sum(mi.UInt64(n_rays))
+                dr.eval(C, TB, n2)
+            else:
+                n2 = dr.sum(mi.UInt64(n_rays))
+                dr.eval(C, TB, n2, a0, a1, a2, a3)
+                a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
             rays += int(n2[0])
             c_np = np.asarray(C, float).reshape(P, nc, L, B)
             out[r] += np.matmul(a_np.transpose(0, 2, 1), c_np.reshape(P, nc, L * B)).reshape(P, 4, L, B) \
@@ -304,4 +350,6 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     se = out.std(axis=0, ddof=1) / np.sqrt(K)
     tot = out.sum(axis=-1)
     tse = tot.std(axis=0, ddof=1) / np.sqrt(K)
-    return MultipathResult(mean, se, tse, cir.reshape(P, L, 4, T) / K, rays, Np * K)
+    n_ph = rank1_lattice(int(photons))[0] * K if light_traced else 0
+    return MultipathResult(mean, se, tse, cir.reshape(P, L, 4, T) / K, rays, Np * K, n_ph)
+

@@ -57,7 +57,7 @@ from .response import STATUS_CODE, ChannelResponse
 
 __all__ = ["render_raytrace", "DEFAULTS"]
 
-DEFAULTS = {"samples": 16384, "paths": 2048, "direct_replicas": 4, "multipath_replicas": 8,
+DEFAULTS = {"samples": 16384, "paths": 2048, "photons": 32768, "direct_replicas": 4, "multipath_replicas": 8,
             "cir_bin_s": 1e-9, "seed": 0, "source": "point"}
 
 
@@ -74,7 +74,7 @@ def _progress(total: int, enabled: bool | None, desc: str):
 def render_raytrace(scene: Scene, poses, *, bounces: int | None = None, samples: int | None = None,
                     paths: int | None = None, seed: int | None = None, cir_bin_s: float | None = None,
                     source: str | None = None, replicas: int | None = None, progress: bool | None = None,
-                    multipath: str = "auto",
+                    multipath: str = "auto", photons: int | None = None, angular: str = "auto",
                     variant: str | None = None, threads: int | None = None, **unknown) -> ChannelResponse:
     """Render the optical channel by ray tracing (see the module doc for the options)."""
     if unknown:
@@ -94,14 +94,17 @@ def render_raytrace(scene: Scene, poses, *, bounces: int | None = None, samples:
     P, L = poses.shape[0], len(scene.leds)
     samples = int(DEFAULTS["samples"] if samples is None else samples)
     paths = int(DEFAULTS["paths"] if paths is None else paths)
+    photons = int(DEFAULTS["photons"] if photons is None else photons)
+    if angular not in ("auto", "table", "rays"):
+        raise ValueError(f"angular: {angular!r}; choose 'auto', 'table' or 'rays'")
     seed = int(DEFAULTS["seed"] if seed is None else seed)
     cir_bin_s = float(DEFAULTS["cir_bin_s"] if cir_bin_s is None else cir_bin_s)
     source = DEFAULTS["source"] if source is None else source
     if bounces is None:
         bounces = 0 if scene.room is None else 3
     bounces = int(bounces)
-    if samples < 2 or paths < 1 or bounces < 0 or cir_bin_s <= 0:
-        raise ValueError("samples ≥ 2, paths ≥ 1, bounces ≥ 0 and cir_bin_s > 0 are required")
+    if samples < 2 or paths < 1 or bounces < 0 or cir_bin_s <= 0 or photons < 0:
+        raise ValueError("samples ≥ 2, paths ≥ 1, photons ≥ 0, bounces ≥ 0 and cir_bin_s > 0 are required")
     k_dir = replicas or DEFAULTS["direct_replicas"]
     k_mp = replicas or DEFAULTS["multipath_replicas"]
 
@@ -138,15 +141,23 @@ def render_raytrace(scene: Scene, poses, *, bounces: int | None = None, samples:
         if use_cache and not usable(scene, room):
             raise ValueError("multipath='cache' needs a box room with diffuse materials and no meshes")
         mp_mode = "cache" if use_cache else "path"
+        from .angular import applies
+
+        if angular == "table" and not applies(rs.assembly):
+            raise ValueError("angular='table' needs a receiver with one entry face (housing enabled)")
+        use_table = angular != "rays" and applies(rs.assembly)
+        diffuse = diffuse_table(room)
+        lt = use_table and diffuse is not None and photons > 0
         m = trace_multipath(rs, room, scene, g.R, g.t, paths=4 * paths, bounces=bounces, replicas=k_mp,
-                            seed=seed, cir_bin_s=cir_bin_s, convex=convex,
-                            diffuse=diffuse_table(room), cache={} if use_cache else None, step=step)
+                            seed=seed, cir_bin_s=cir_bin_s, convex=convex, diffuse=diffuse,
+                            cache={} if use_cache else None, angular={} if use_table else None,
+                            photons=-(-photons // k_mp) if lt else None, step=step)
         t_mp = time.perf_counter() - t0
         multipath, mp_se, mp_tse, cir = m.power_w, m.stderr_w, m.total_se_w, m.cir_w
         rays += m.rays
         paths_used = m.paths
     else:
-        t_mp, mp_mode = 0.0, None
+        t_mp, mp_mode, use_table, lt = 0.0, None, False, False
         multipath = np.zeros((P, L, 4, 0))
         mp_se = np.zeros((P, L, 4, 0))
         mp_tse = np.zeros((P, L, 4))
@@ -175,6 +186,8 @@ def render_raytrace(scene: Scene, poses, *, bounces: int | None = None, samples:
         "variant": info.variant, "threads": info.threads, "source": source, "seed": seed,
         "samples": d.samples, "direct_replicas": k_dir, "paths_per_pose": paths_used,
         "multipath_replicas": k_mp if do_mp else 0, "bounces": B, "multipath_mode": mp_mode,
+        "angular": "table" if use_table else ("rays" if do_mp else None),
+        "photons_per_led": m.photons if lt else 0,
         "direct_stderr_w": d.stderr_w, "multipath_stderr_w": mp_se, "multipath_total_stderr_w": mp_tse,
         "time_s": {"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start},
     }
