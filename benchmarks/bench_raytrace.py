@@ -79,13 +79,7 @@ def bench_direct(args) -> dict:
         r = render(sc, poses, engine="raytrace", progress=False)
         t = min(t, time.perf_counter() - t0)
         # the same number of rays through the opening of the same receiver scene, bare ray_test
-        n = r.rays_traced
-        rng = np.random.default_rng(0)
-        o = np.column_stack([rng.uniform(-1.375, 1.375, n), rng.uniform(-1.375, 1.375, n), np.full(n, 1e-4)])
-        th = rng.uniform(0, 0.6, n)
-        ph = rng.uniform(0, 2 * np.pi, n)
-        d = np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), -np.cos(th)])
-        bare = max(bare, bare_ray_test(rs.scene, o, d, repeat=1))
+        bare = max(bare, bare_ray_test(rs.scene, *_receiver_rays(r.rays_traced), repeat=1))
     engine_rate = r.rays_traced / t
     return {"case": "direct", "poses": args.poses, "leds": 4, "samples": r.meta["samples"],
             "time_s": round(t, 3), "rays": int(r.rays_traced), "engine_Mrays_s": round(engine_rate / 1e6, 2),
@@ -93,38 +87,57 @@ def bench_direct(args) -> dict:
             "target": "≤ 5 s; ratio ≥ 0.5"}
 
 
+def _receiver_rays(n: int, seed: int = 0):
+    """n rays into the opening of the aparicio2021 receiver, directions within ±35° (body, mm)."""
+    rng = np.random.default_rng(seed)
+    o = np.column_stack([rng.uniform(-1.375, 1.375, n), rng.uniform(-1.375, 1.375, n), np.full(n, 1e-4)])
+    th = rng.uniform(0, 0.6, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    d = np.column_stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), -np.cos(th)])
+    return o, d
+
+
 def bench_multipath(args) -> dict:
-    from qadasim.render.scenes import room_scene
+    from qadasim.render.receiver_mesh import build_receiver
+    from qadasim.render.scenes import receiver_scene, room_scene
 
     sc = load_scene("aparicio2021-room")
     poses = poses_grid(args.poses, seed=2, xy=0.9)
-    t, r = best_of(lambda: render(sc, poses, engine="raytrace", bounces=3, paths=args.paths, samples=1024,
-                                  progress=False), args.repeat)
+    kw = dict(engine="raytrace", bounces=3, paths=args.paths, samples=1024, progress=False)
+    if args.photons is not None:
+        kw["photons"] = args.photons
+    t, r = best_of(lambda: render(sc, poses, **kw), args.repeat)
     mp = r.multipath_w.sum(-1)
     se = r.meta["multipath_total_stderr_w"]
     rel = se / mp
     rel_sum = np.sqrt((se**2).sum(1)) / mp.sum(1)          # summed over the 4 LEDs, per quadrant
     t_mp = r.meta["time_s"]["multipath"]
-    # bare ray_test over the room with as many rays as the engine cast, cosine directions
+    # bare ray_test loops over the same two scenes, as many rays as the engine cast in each
+    nrx, nroom = r.meta["rays_by_scene"]["receiver"], r.meta["rays_by_scene"]["room"]
     room = room_scene(sc)
-    n = r.rays_traced
     rng = np.random.default_rng(0)
-    o = np.column_stack([rng.uniform(-0.9, 0.9, n), rng.uniform(-0.9, 0.9, n), np.full(n, 0.01)])
-    u1, u2 = rng.random(n), rng.random(n)
+    o = np.column_stack([rng.uniform(-0.9, 0.9, nroom), rng.uniform(-0.9, 0.9, nroom), np.full(nroom, 0.01)])
+    u1, u2 = rng.random(nroom), rng.random(nroom)
     d = np.column_stack([np.sqrt(u1) * np.cos(2 * np.pi * u2), np.sqrt(u1) * np.sin(2 * np.pi * u2), np.sqrt(1 - u1)])
-    bare = bare_ray_test(room, o, d)
+    bare_room = bare_ray_test(room, o, d)
+    rs = receiver_scene(build_receiver(sc.receiver))
+    bare_rx = bare_ray_test(rs.scene, *_receiver_rays(max(nrx, 1)))
+    t_bare = nroom / bare_room + nrx / bare_rx
     rate = r.rays_traced / t
     return {"case": "multipath", "poses": args.poses, "bounces": 3, "paths_per_pose": r.meta["paths_per_pose"],
+            "photons_per_led": r.meta["photons_per_led"], "angular": r.meta["angular"],
             "time_s": round(t, 2), "multipath_time_s": round(t_mp, 2), "rays": int(r.rays_traced),
-            "engine_Mrays_s": round(rate / 1e6, 2), "bare_ray_test_room_Mrays_s": round(bare / 1e6, 2),
-            "ratio": round(rate / bare, 3),
+            "rays_receiver": int(nrx), "rays_room": int(nroom),
+            "engine_Mrays_s": round(rate / 1e6, 2), "bare_ray_test_room_Mrays_s": round(bare_room / 1e6, 2),
+            "bare_ray_test_receiver_Mrays_s": round(bare_rx / 1e6, 2),
+            "ratio": round(t_bare / t, 3),
             "rel_stderr_per_led_quadrant": {"median": round(float(np.median(rel)), 4),
                                             "p90": round(float(np.percentile(rel, 90)), 4),
                                             "max": round(float(rel.max()), 4)},
             "rel_stderr_led_summed_per_quadrant": {"median": round(float(np.median(rel_sum)), 4),
                                                    "max": round(float(rel_sum.max()), 4)},
             "multipath_over_direct": round(float(mp.sum() / r.direct_w.sum()), 3),
-            "target": "≤ 30 s at ≤ 1 % stderr per quadrant"}
+            "target": "≤ 30 s at ≤ 1 % stderr per LED and quadrant; ratio = bare-loop time for the same rays / engine time"}
 
 
 def bench_accuracy(args) -> dict:
@@ -151,6 +164,7 @@ def main(argv=None):
     p.add_argument("--poses", type=int, default=1000)
     p.add_argument("--acc-poses", type=int, default=120)
     p.add_argument("--paths", type=int, default=2048, help="multipath paths per pose and quadrant")
+    p.add_argument("--photons", type=int, help="first-bounce photons per LED (default: the engine's)")
     p.add_argument("--repeat", type=int, default=2)
     args = p.parse_args(argv)
     from qadasim.render.backend import configure

@@ -98,7 +98,7 @@ def _dump(obj, out=None):
 def _render_opts(args) -> dict:
     opts = {}
     if args.engine == "raytrace":
-        for k in ("bounces", "samples", "paths", "seed", "cir_bin_s", "source", "multipath"):
+        for k in ("bounces", "samples", "paths", "photons", "seed", "cir_bin_s", "source", "multipath", "angular"):
             v = getattr(args, k, None)
             if v is not None:
                 opts[k] = v
@@ -108,14 +108,15 @@ def _render_opts(args) -> dict:
 
 def _check_engine_args(args):
     if args.engine != "raytrace":
-        given = [k for k in ("bounces", "samples", "paths", "cir_bin_s", "source", "multipath")
+        given = [k for k in ("bounces", "samples", "paths", "photons", "cir_bin_s", "source", "multipath", "angular")
                  if getattr(args, k, None) is not None]
         if given:
             raise CLIError(f"--{given[0].replace('_', '-')}: only meaningful with --engine raytrace")
-    for k in ("bounces", "samples", "paths"):
+    for k in ("bounces", "samples", "paths", "photons"):
         v = getattr(args, k, None)
-        if v is not None and v < (0 if k == "bounces" else 1):
-            raise CLIError(f"--{k}: must be {'≥ 0' if k == 'bounces' else '≥ 1'}, got {v}")
+        lo = 0 if k in ("bounces", "photons") else 1
+        if v is not None and v < lo:
+            raise CLIError(f"--{k}: must be ≥ {lo}, got {v}")
 
 
 # --------------------------------------------------------------------------- commands
@@ -148,6 +149,11 @@ def cmd_render(args):
            "poses": resp.to_json(cir=args.cir)}
     if resp.cir_bin_s is not None:
         out["cir_bin_s"] = resp.cir_bin_s
+    if resp.engine == "raytrace":
+        keys = ("variant", "threads", "source", "seed", "samples", "direct_replicas", "bounces", "paths_per_pose",
+                "photons_per_led", "multipath_replicas", "multipath_mode", "angular")
+        out["raytrace"] = {k: resp.meta.get(k) for k in keys} | {
+            "time_s": {k: round(v, 3) for k, v in resp.meta["time_s"].items()}}
     if args.json or args.out:
         _dump(out, args.out)
         return
@@ -424,6 +430,11 @@ def _add_engine_args(p):
                    help="raytrace: LED as a point source (physics, default) or parallel rays (the analytic model)")
     p.add_argument("--multipath", choices=["auto", "cache", "path"],
                    help="raytrace: radiance cache for bounces ≥ 2 (auto in box rooms) or full path tracing")
+    p.add_argument("--photons", type=int,
+                   help="raytrace: first-bounce photons per LED, combined with gathering by MIS (default 16384; 0 = off)")
+    p.add_argument("--angular", choices=["auto", "table", "rays"],
+                   help="raytrace: receiver angular-response table for multipath (auto: where the housing "
+                        "leaves one entry face) or receiver rays per path")
     p.add_argument("--seed", type=int, help="seed: ray-tracer Monte Carlo and signal noise (default 0)")
     p.add_argument("--cir-bin-s", dest="cir_bin_s", type=float, help="raytrace: CIR delay-bin width [s]")
 

@@ -11,14 +11,21 @@ The room sees the receiver as a point (the aperture is ~10⁻³ of the room), so
 direction serves both factors:
 
 1. ω: cosine-weighted, from a randomly shifted rank-1 lattice over the paths of a pose (QMC);
-2. A_j(ω): S receiver rays through lattice points of the entry face along −ω
-   (:mod:`qadasim.render.receiver_trace`), summed in registers — every path feeds all four pads,
+2. A_j(ω): looked up in the receiver's angular-response table (:mod:`qadasim.render.angular`,
+   traced once per replica, ``angular``), or from S receiver rays through lattice points of the
+   entry face along −ω (:mod:`qadasim.render.receiver_trace`) — every path feeds all four pads,
    and paths that reach no pad cast no room rays;
 3. L_lk(ω): a room path from the aperture along ω (pose transform body → world). At its first
    wall point x₁: f_r · I_l(φ) · V / d² for every LED (next-event estimation; V a ``ray_test``,
    skipped in a bare convex box). Bounces k ≥ 2 either continue the path by BSDF sampling with
    NEE at every vertex (``cache=None``: exact path tracing, any material), or are read at x₁
    from a :mod:`~qadasim.render.radiance_cache` shared by all poses (diffuse box rooms).
+
+With ``photons``, the first bounce is also estimated from the other end: photons from each LED,
+connected to every pose (:mod:`qadasim.render.lighttrace`). The two estimates are combined by the
+balance heuristic (weights n_s p_s / Σ n_t p_t with both densities in area measure at the wall
+point), which removes gathering's heavy tail near walls (a bright patch under an LED seen at
+grazing angle) and light tracing's near the receiver.
 
 The estimate for pose p is Σ_paths (π/N) A_j(ω) C_lk(ω). Delay bins: the path length (aperture →
 vertices → LED)/c; cached bounces use the node's radiance-weighted mean delay. K replicas
@@ -43,6 +50,10 @@ cache           None (path tracing: bounces 2..B by BSDF sampling + NEE), or the
                 keyword options of :func:`~qadasim.render.radiance_cache.build_cache`
                 (bounces 2..B looked up at the first wall point; one cache per
                 replica, shared by all poses)
+angular         None (S receiver rays per path) or the keyword options of
+                :func:`~qadasim.render.angular.build_table` (one table per replica)
+photons         first-bounce photons per LED and replica [-] (needs ``angular`` and
+                ``diffuse``), or None
 returns         :class:`MultipathResult`
 ==============  ==========================================================
 """
@@ -77,6 +88,8 @@ class MultipathResult:
     rays          rays cast [-]
     paths         paths per pose actually used [-]
     photons       first-bounce photons per LED actually used (0: none) [-]
+    rays_receiver of ``rays``, those cast in the receiver scene (angular table,
+                  receiver rays per path) [-]
     ============  ==========================================================
     """
 
@@ -87,6 +100,7 @@ class MultipathResult:
     rays: int
     paths: int
     photons: int = 0
+    rays_receiver: int = 0
 
 
 def room_extent(room) -> float:
@@ -212,8 +226,10 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         beta = dr.select(active, w_path, 0.0)
         ctx = mi.BSDFContext()
         n_rays = mi.UInt32(0)
-        C = dr.zeros(mi.Float, P * nc * L * B)
-        TB = dr.zeros(mi.UInt32, P * nc * L * B)
+        # per lane, path weight and delay bin of each (LED, bounce) as plain kernel outputs:
+        # scattering them into one big array cost ~50 ns per write on the CPU backend
+        C = [[dr.zeros(mi.Float, P * nc) for _ in range(B)] for _ in range(L)]
+        TB = [[dr.zeros(mi.UInt32, P * nc) for _ in range(B)] for _ in range(L)]
         for k in range(B):
             if diffuse is not None:
                 # uniform diffuse room: ρ/π cos θ evaluated here, no BSDF virtual calls
@@ -251,18 +267,17 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
                 if not convex:
                     test &= ~room.ray_test(si.spawn_ray_to(led_pos[l]), test)
                     n_rays += mi.UInt32(active & (c > 0))
-                slot = (idx * L + l) * B + k
-                dr.scatter(C, c, slot, test)
-                dr.scatter(TB, mi.UInt32(dr.minimum((length + dist) * inv_c_bin, last_bin)), slot, test)
+                C[l][k] = dr.select(test, c, 0.0)
+                TB[l][k] = dr.select(test, mi.UInt32(dr.minimum((length + dist) * inv_c_bin, last_bin)), 0)
             if rc is not None:                                   # bounces 2..B from the cache at x₁
                 for kk in range(1, B):
                     vals, taus = interpolate(rc, (rc.rad, rc.tau), si, active, L, kk - 1)
                     for l in range(L):
-                        slot = (idx * L + l) * B + kk
                         c = beta * vals[l]
-                        dr.scatter(C, c, slot, active & (c > 0))
+                        ok = active & (c > 0)
                         tbin = length * inv_c_bin + taus[l] * dr.opaque(mi.Float, 1.0 / cir_bin_s)
-                        dr.scatter(TB, mi.UInt32(dr.minimum(tbin, last_bin)), slot, active & (c > 0))
+                        C[l][kk] = dr.select(ok, c, 0.0)
+                        TB[l][kk] = dr.select(ok, mi.UInt32(dr.minimum(tbin, last_bin)), 0)
                 break
             if k + 1 < B:
                 s1 = q.next()
@@ -289,7 +304,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         nf_rx = mi.Vector3f(*[float(c) for c in faces[0].normal])
     out = np.zeros((K, P, L, 4, B))
     cir = np.zeros(P * L * 4 * T)
-    rays = 0
+    rays = rays_rx = 0
     nc_max = max(1, min(Np, max_lanes // P))
     for r in range(K):
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + r * 0x85EBCA77 + 0xC2B2AE3D) & 0xFFFFFFFF)
@@ -301,6 +316,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         if use_table:
             tab = build_table(rs, seed=seed, replica=r, **angular)
             rays += tab.rays
+            rays_rx += tab.rays
         if light_traced:                                     # bounce 1 from photons (lighttrace.py)
             ph, n_ph = emit_photons(room, scene, diffuse, photons=photons, seed=seed, replica=r)
             pw, hist, n_sh = connect(ph, tab, R, t_rx, L, n_gather=Np, room=None if convex else room,
@@ -316,6 +332,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             if tab is None:
                 a0, a1, a2, a3, a_np, n1 = receiver_areas(c0o, nco, nc, salt)
                 rays += n1
+                rays_rx += n1
                 area_sum = a0 + a1 + a2 + a3
             # ---- 2. room: radiance arriving along ω after 1..B bounces, per LED (NEE)
             idx = dr.arange(mi.UInt32, P * nc)
@@ -327,19 +344,16 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
                 area_sum = a0 + a1 + a2 + a3
             active = area_sum > 0
             C, TB, n_rays = room_paths(idx, p, q, fi, omega, active, rc, nc)
-            if tab is None:
-                n2 = dr.sum(mi.UInt64(n_rays))
-                dr.eval(C, TB, n2)
-            else:
-                n2 = dr.sum(mi.UInt64(n_rays))
-                dr.eval(C, TB, n2, a0, a1, a2, a3)
+            n2 = dr.sum(mi.UInt64(n_rays))
+            dr.eval(C, TB, n2, *(() if tab is None else (a0, a1, a2, a3)))
+            if tab is not None:
                 a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
             rays += int(n2[0])
-            c_np = np.asarray(C, float).reshape(P, nc, L, B)
+            c_np = np.stack([np.asarray(C[l][k], float) for l in range(L) for k in range(B)], -1).reshape(P, nc, L, B)
             out[r] += np.matmul(a_np.transpose(0, 2, 1), c_np.reshape(P, nc, L * B)).reshape(P, 4, L, B) \
                 .transpose(0, 2, 1, 3)
             # delay bins: every (path, LED, bounce) weight goes to its bin for all four pads
-            tb = np.asarray(TB, np.int64).reshape(P, nc, L, B)
+            tb = np.stack([np.asarray(TB[l][k], np.int64) for l in range(L) for k in range(B)], -1).reshape(P, nc, L, B)
             key = ((np.arange(P)[:, None, None, None] * L + np.arange(L)[None, None, :, None]) * 4) * T + tb
             for j in range(4):
                 w = (a_np[..., j][..., None, None] * c_np).ravel()
@@ -351,5 +365,5 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     tot = out.sum(axis=-1)
     tse = tot.std(axis=0, ddof=1) / np.sqrt(K)
     n_ph = rank1_lattice(int(photons))[0] * K if light_traced else 0
-    return MultipathResult(mean, se, tse, cir.reshape(P, L, 4, T) / K, rays, Np * K, n_ph)
+    return MultipathResult(mean, se, tse, cir.reshape(P, L, 4, T) / K, rays, Np * K, n_ph, rays_rx)
 

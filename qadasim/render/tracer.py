@@ -13,6 +13,10 @@ Pipeline (one module per algorithm):
   rays from the LED through lattice points of the aperture opening onto the pads;
 * :mod:`~qadasim.render.multipath` — 1..B bounces, next-event estimation to every LED, per LED,
   per bounce and per delay bin;
+* :mod:`~qadasim.render.angular` — the receiver's traced angular response A_j(ω), shared by all
+  poses and paths;
+* :mod:`~qadasim.render.lighttrace` — first-bounce photons from every LED, connected to every
+  pose, combined with gathering by the balance heuristic;
 * :mod:`~qadasim.render.receiver_trace` — plate, housing, window (Snell + Fresnel), pads.
 
 Options of :func:`render_raytrace`:
@@ -34,6 +38,13 @@ multipath       ``"path"``: path tracing with NEE at every vertex; ``"cache"``: 
                 by NEE, bounces ≥ 2 from a radiance cache shared by all poses (diffuse
                 box rooms; 5–20× less variance per ray); ``"auto"`` (default): the
                 cache where it applies and the call has ≥ 16 poses
+photons         first-bounce photons per LED over all replicas [-] (default 16384;
+                0 = gathering only); used where the angular table is and the room
+                is uniformly diffuse
+angular         ``"table"``: the receiver's angular response traced once per call
+                and replica and looked up per path; ``"rays"``: 8 receiver rays per
+                path; ``"auto"`` (default): the table when the assembly has one
+                entry face (housing enabled)
 progress        tqdm bar on stderr; None = only when stderr is a terminal
 variant         Mitsuba variant (``llvm_ad_mono``, ``cuda_ad_mono``, ``auto``)
 threads         Dr.Jit worker threads [-]
@@ -57,7 +68,7 @@ from .response import STATUS_CODE, ChannelResponse
 
 __all__ = ["render_raytrace", "DEFAULTS"]
 
-DEFAULTS = {"samples": 16384, "paths": 2048, "photons": 32768, "direct_replicas": 4, "multipath_replicas": 8,
+DEFAULTS = {"samples": 16384, "paths": 2048, "photons": 16384, "direct_replicas": 4, "multipath_replicas": 8,
             "cir_bin_s": 1e-9, "seed": 0, "source": "point"}
 
 
@@ -188,6 +199,8 @@ def render_raytrace(scene: Scene, poses, *, bounces: int | None = None, samples:
         "multipath_replicas": k_mp if do_mp else 0, "bounces": B, "multipath_mode": mp_mode,
         "angular": "table" if use_table else ("rays" if do_mp else None),
         "photons_per_led": m.photons if lt else 0,
+        "rays_by_scene": {"receiver": int(d.rays + (m.rays_receiver if do_mp else 0)),
+                          "room": int(n_vis + (m.rays - m.rays_receiver if do_mp else 0))},
         "direct_stderr_w": d.stderr_w, "multipath_stderr_w": mp_se, "multipath_total_stderr_w": mp_tse,
         "time_s": {"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start},
     }

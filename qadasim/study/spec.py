@@ -103,11 +103,12 @@ class Engine(_Strict):
     bounces: int = Field(0, ge=0)
     samples: int | None = Field(None, ge=1)
     paths: int | None = Field(None, ge=1)
+    photons: int | None = Field(None, ge=0)
 
     @model_validator(mode="after")
     def _check(self) -> "Engine":
-        if self.name == "analytic" and (self.bounces or self.samples or self.paths):
-            raise ValueError("bounces/samples/paths: only for name = 'raytrace'")
+        if self.name == "analytic" and (self.bounces or self.samples or self.paths or self.photons is not None):
+            raise ValueError("bounces/samples/paths/photons: only for name = 'raytrace'")
         return self
 
     def options(self) -> dict:
@@ -118,6 +119,8 @@ class Engine(_Strict):
             o["samples"] = self.samples
         if self.paths:
             o["paths"] = self.paths
+        if self.photons is not None:
+            o["photons"] = self.photons
         return o
 
 
