@@ -78,12 +78,18 @@ def bench_direct(args) -> dict:
         t0 = time.perf_counter()
         r = render(sc, poses, engine="raytrace", progress=False)
         t = min(t, time.perf_counter() - t0)
-        # the same number of rays through the opening of the same receiver scene, bare ray_test
-        bare = max(bare, bare_ray_test(rs.scene, *_receiver_rays(r.rays_traced), repeat=1))
+        # the same number of rays through the opening of the scene the engine queries (plate,
+        # housing, window; the pads are regions of the diode plane), bare ray_test up to that plane
+        o, d = _receiver_rays(r.rays_traced)
+        maxt = (rs.assembly.diode_z - o[:, 2]) / d[:, 2]
+        bare = max(bare, bare_ray_test(rs.occluders, o, d, maxt=maxt, repeat=1))
+    o, d = _receiver_rays(r.rays_traced)
+    bare_mesh = bare_ray_test(rs.scene, o, d, repeat=1)              # with the pad meshes, for scale
     engine_rate = r.rays_traced / t
     return {"case": "direct", "poses": args.poses, "leds": 4, "samples": r.meta["samples"],
             "time_s": round(t, 3), "rays": int(r.rays_traced), "engine_Mrays_s": round(engine_rate / 1e6, 2),
             "bare_ray_test_Mrays_s": round(bare / 1e6, 2), "ratio": round(engine_rate / bare, 3),
+            "bare_ray_test_with_pad_meshes_Mrays_s": round(bare_mesh / 1e6, 2),
             "target": "≤ 5 s; ratio ≥ 0.5"}
 
 
@@ -121,7 +127,8 @@ def bench_multipath(args) -> dict:
     d = np.column_stack([np.sqrt(u1) * np.cos(2 * np.pi * u2), np.sqrt(u1) * np.sin(2 * np.pi * u2), np.sqrt(1 - u1)])
     bare_room = bare_ray_test(room, o, d)
     rs = receiver_scene(build_receiver(sc.receiver))
-    bare_rx = bare_ray_test(rs.scene, *_receiver_rays(max(nrx, 1)))
+    o, d = _receiver_rays(max(nrx, 1))
+    bare_rx = bare_ray_test(rs.occluders, o, d, maxt=(rs.assembly.diode_z - o[:, 2]) / d[:, 2])
     t_bare = nroom / bare_room + nrx / bare_rx
     rate = r.rays_traced / t
     return {"case": "multipath", "poses": args.poses, "bounces": 3, "paths_per_pose": r.meta["paths_per_pose"],

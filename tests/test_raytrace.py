@@ -10,6 +10,7 @@ import pytest
 
 from qadasim import load_scene, render
 from qadasim.render.analytic import render_analytic
+from qadasim.render.tracer import DEFAULTS
 
 from raytrace_fixtures import (backend, first_bounce_wall_sum, lambertian_irradiance, random_poses,  # noqa: F401
                                scene_dict, variant)
@@ -109,8 +110,8 @@ def free_space_runs(backend):
     sc = load_scene("aparicio2021")
     poses = random_poses(120, seed=11)
     ref = render_analytic(sc, poses).power_w
-    runs = {S: render(sc, poses, engine="raytrace", samples=S, source="parallel", seed=3)
-            for S in (4096, 16384, 65536)}
+    runs = {S: render(sc, poses, engine="raytrace", samples=S, source="parallel", seed=3) for S in (4096, 16384)}
+    runs[DEFAULTS["samples"]] = render(sc, poses, engine="raytrace", source="parallel", seed=3)   # default quality
     return sc, poses, ref, runs
 
 
@@ -124,10 +125,10 @@ def test_direct_matches_analytic_to_0p2_percent(free_space_runs):
     sc, poses, ref, runs = free_space_runs
     big = _big(ref)
     assert big.sum() > 1000
-    rel = np.abs(runs[65536].power_w - ref)[big] / ref[big]
+    rel = np.abs(runs[DEFAULTS["samples"]].power_w - ref)[big] / ref[big]     # default quality
     assert rel.max() <= 2e-3, rel.max()
-    rel_default = np.abs(runs[16384].power_w - ref)[big] / ref[big]
-    assert np.percentile(rel_default, 99) <= 3e-3 and np.sqrt(np.mean(rel_default**2)) <= 1.2e-3
+    rel_16k = np.abs(runs[16384].power_w - ref)[big] / ref[big]
+    assert np.percentile(rel_16k, 99) <= 3e-3 and np.sqrt(np.mean(rel_16k**2)) <= 1.2e-3
 
 
 def test_direct_error_shrinks_as_the_stated_stderr_predicts(free_space_runs):
@@ -234,6 +235,53 @@ def test_window_shortens_the_focal_length_and_transmits_fresnel(backend):
     ref = render_analytic(sc, poses).power_w[:, 0]
     big = _big(ref)
     assert np.max(np.abs(rw.direct_w[:, 0] - ref)[big] / ref[big]) < 2e-3
+
+
+def test_pads_in_the_diode_plane_match_the_pad_meshes(backend):
+    """The default pad finder (exact outline in the diode plane) against Mitsuba hitting the
+    pad meshes, and both against quadrants worked out by hand, with a turned and shifted diode,
+    a thick plate and a window."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from qadasim.render.direct import los, trace_direct
+    from qadasim.render.receiver_mesh import build_receiver
+    from qadasim.render.receiver_trace import NO_QUADRANT, trace_receiver
+    from qadasim.render.scenes import receiver_scene
+
+    rot, off = 20.0, (0.12, -0.07)
+    sc = variant("aparicio2021", aperture={"thickness_mm": 0.3, "offset_mm": list(off)},
+                 diode={"rotation_deg": rot}, window={"thickness_mm": 0.5, "refractive_index": 1.5})
+    rs = receiver_scene(build_receiver(sc.receiver))
+    # vertical rays through the opening land at their own (x, y): quadrant by hand
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-1.2, 1.2, (4000, 2))
+    o = mi.Point3f(mi.Float(xy[:, 0]), mi.Float(xy[:, 1]), mi.Float(np.full(len(xy), 1.0)))
+    d = mi.Vector3f(0.0, 0.0, -1.0)
+    c, s_ = math.cos(math.radians(rot)), math.sin(math.radians(rot))
+    b = xy + np.array(off)
+    x, y = c * b[:, 0] + s_ * b[:, 1], -s_ * b[:, 0] + c * b[:, 1]    # diode frame
+    R, gap = sc.receiver.diode.diameter_mm / 2, sc.receiver.diode.gap_um * 1e-3
+    on = (x**2 + y**2 <= R**2) & (np.abs(x) >= gap / 2) & (np.abs(y) >= gap / 2)
+    want = np.where(on, np.select([(x > 0) & (y > 0), (x < 0) & (y > 0), (x < 0) & (y < 0)], [0, 1, 2], 3),
+                    NO_QUADRANT)
+    edge = np.abs(np.hypot(x, y) - R) < 2e-4                          # mesh arcs: sagitta ~1e-4 mm
+    for pads in ("plane", "mesh"):
+        q, w, *_ = trace_receiver(rs, o, d, mi.Bool(True), pads=pads)
+        dr.eval(q, w)
+        got = np.asarray(q)
+        assert np.array_equal(got[~edge], want[~edge]), pads
+        T = (1 - ((1.5 - 1) / 2.5) ** 2) ** 2                           # normal incidence, two faces
+        assert np.allclose(np.asarray(w)[got < NO_QUADRANT], T, rtol=1e-5)
+    # power per quadrant over many poses: same lattice, so only the outline differs
+    poses = random_poses(30, seed=8)
+    g = los(sc, poses)
+    lit = (g.v[..., 2] > 1e-12) & (g.I > 0)
+    a = trace_direct(rs, sc, g, lit, samples=16384, pads="plane").power_w
+    m = trace_direct(rs, sc, g, lit, samples=16384, pads="mesh").power_w
+    big = _big(m)
+    assert big.sum() > 200
+    assert np.max(np.abs(a - m)[big] / m[big]) < 5e-4
 
 
 def test_housing_blocks_light_under_the_plate(backend):

@@ -18,7 +18,11 @@ so a fixed seed reproduces bit for bit, and no per-sample memory traffic).
 
 Accuracy: the count of lattice points in a quadrant's part of the spot is off by ~one point
 (Roth's bound for boxes), so the relative error of a quadrant holding a fraction f of the spot
-is ≈ 0.7 √K / (N f); the default N = 16384, K = 4 gives ≈ 0.17 % at f = 5 %.
+is ≈ 0.7 √K / (N f) typically, a few times that at worst; the default N = 65536, K = 4 gives
+≈ 0.04 % at f = 5 % (measured max over 1578 quadrants: 0.12 %, benchmarks/README_raytrace.md).
+
+The pads are found as regions of the diode plane (``pads="plane"``, exact outline) rather than
+as meshes: the ray queries then see only the plate, housing and window, ~2.5× faster.
 
 ==============  ==========================================================
 rs              :class:`~qadasim.render.scenes.ReceiverScene`
@@ -28,6 +32,8 @@ replicas        K independent shifts [-] (≥ 2)
 lanes_target    lanes per launch [-] (work split; changes results only by rounding)
 seed            integer seed
 source          ``"point"`` | ``"parallel"``
+pads            ``"plane"`` (exact pad outline in the diode plane) | ``"mesh"``
+                (pad meshes); see :mod:`qadasim.render.receiver_trace`
 returns         :class:`DirectResult`
 ==============  ==========================================================
 """
@@ -126,9 +132,9 @@ class DirectResult:
     samples: int
 
 
-def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 16384, replicas: int = 8,
+def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, replicas: int = 4,
                  seed: int = 0, source: str = "point", lanes_target: int = 1 << 18,
-                 step: Callable[[], None] | None = None) -> DirectResult:
+                 pads: str = "plane", step: Callable[[], None] | None = None) -> DirectResult:
     """Trace direct light for the (pose, LED) pairs where ``lit`` (P, L) is True."""
     import drjit as dr
     import mitsuba as mi
@@ -218,7 +224,7 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 16384, re
                 cos_t = dr.maximum(-dr.dot(d, n_f), 0.0)
                 I = lookup(table, TABLE_NODES, led_g, angle_between(d, axis_f))
                 w = w0 * I * cos_t / dr.square(rr * 1e-3)
-            quad, wt, _, _, _, c = trace_receiver(rs, y - 1e-4 * d, d, mi.Bool(True))   # just outside
+            quad, wt, _, _, _, c = trace_receiver(rs, y - 1e-4 * d, d, mi.Bool(True), pads=pads)   # just outside
             val = w * wt
             a0 += dr.select(quad == 0, val, 0.0)
             a1 += dr.select(quad == 1, val, 0.0)

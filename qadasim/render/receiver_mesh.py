@@ -79,6 +79,8 @@ class ReceiverAssembly:
     window_n        window refractive index [-], or None
     fresnel         apply Fresnel transmittance at the window faces
     pad_area_mm2    (4,) area of each pad mesh [mm²]
+    diode           (radius [mm], gap [mm], rotation [rad], offset (2,) [mm]): the exact
+                    pad outline, body = Rot(rotation)·diode − offset
     ==============  ===============================================================
     """
 
@@ -89,6 +91,7 @@ class ReceiverAssembly:
     window_n: float | None = None
     fresnel: bool = True
     pad_area_mm2: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    diode: tuple = (0.0, 0.0, 0.0, (0.0, 0.0))
 
     def world_meshes(self, R: np.ndarray, t: np.ndarray) -> dict[str, trimesh.Trimesh]:
         """The parts placed at a pose, in metres: p_world = t + R · (p_body · 1e-3)."""
@@ -384,7 +387,7 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
 
     return ReceiverAssembly(parts=parts, roles=roles, entry=entry, diode_z=-h, window_n=window_n,
                             fresnel=bool(rcv.window.fresnel) if rcv.window is not None else True,
-                            pad_area_mm2=areas)
+                            pad_area_mm2=areas, diode=(R, g, dio.rotation, tuple(float(x) for x in off)))
 
 
 def export(assembly: ReceiverAssembly, out_dir: str | Path, fmt: str = "ply") -> list[Path]:

@@ -13,17 +13,31 @@ leaves (escaped):
   not meshed because it coincides with the diode), so its Fresnel transmittance is applied at
   the pad; only rays arriving from above count (the pads face +z).
 
+Two ways to find the pad (``pads``):
+
+* ``"plane"`` (default): rays are traced against the occluders only (plate, housing, window) up
+  to the diode plane, where they land on the exact pad outline (disc of radius R minus the gap
+  strips |x|, |y| < g/2, in the diode frame). The diode is a plane and its pads are regions of
+  it, as a camera's pixels are regions of its film: classifying the landing point is exact, and
+  the queries skip the 2000-triangle pad meshes (bare queries 24 → 90 Mrays/s; direct light
+  2.4–2.8× faster end to end);
+* ``"mesh"``: rays hit the pad meshes (256-segment arcs, area-exact to 2·10⁻⁸). The two agree
+  to the mesh's arc sagitta (``test_pads_in_the_diode_plane_match_the_pad_meshes``).
+
 ==============  ==========================================================
 rs              :class:`~qadasim.render.scenes.ReceiverScene`
 o, d            ray origins [mm] and unit directions (body frame)
 active          lanes to trace
 max_events      bound on interactions per ray [-] (window: 2–4 needed)
+pads            ``"plane"`` (exact outline in the diode plane) or ``"mesh"``
 returns         quadrant (UInt32: 0..3, 4 = none), weight [-] (Fresnel
                 throughput, 0 if none), end point [mm], end direction,
                 escaped (Bool), rays cast (UInt32)
 ==============  ==========================================================
 """
 from __future__ import annotations
+
+import math
 
 from .receiver_mesh import ROLE_PAD, ROLE_WINDOW
 
@@ -47,11 +61,18 @@ def _fresnel(cos_i, n1, n2):
     return rs, rp, cos_t, tir
 
 
-def trace_receiver(rs, o, d, active, max_events: int = 8):
+def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
     import drjit as dr
     import mitsuba as mi
 
+    if pads not in ("plane", "mesh"):
+        raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
     asm = rs.assembly
+    plane = pads == "plane" and rs.occluders is not None
+    scene, roles = (rs.occluders, rs.occ_roles) if plane else (rs.scene, rs.roles)
+    R_d, g_d, rot_d, off_d = asm.diode
+    z_d = float(asm.diode_z)
+    c_rot, s_rot = math.cos(rot_d), math.sin(rot_d)
     n_glass = float(asm.window_n) if asm.window_n is not None else 1.0
     fresnel = bool(asm.fresnel) and asm.window_n is not None
     has_window = asm.window_n is not None
@@ -72,12 +93,29 @@ def trace_receiver(rs, o, d, active, max_events: int = 8):
 
     def body(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
         ray = mi.Ray3f(o, d)
-        pi = rs.scene.ray_intersect_preliminary(ray, coherent=False, active=active)
+        if plane:                                   # stop at the diode plane; land on the exact pads
+            t_d = dr.select(d.z < 0, (z_d - o.z) / d.z, dr.inf)
+            ray.maxt = dr.select(d.z < 0, dr.maximum(t_d, 0.0), dr.largest(mi.Float))
+        pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
         count[active] += 1
         valid = active & pi.is_valid()
-        role = dr.gather(mi.UInt32, rs.roles, dr.reinterpret_array(mi.UInt32, pi.shape), valid)
-        escaped |= active & ~valid
-        p = ray(pi.t)
+        role = dr.gather(mi.UInt32, roles, dr.reinterpret_array(mi.UInt32, pi.shape), valid)
+        if plane:
+            land = active & ~valid & (d.z < 0)
+            p = ray(dr.select(land, t_d, pi.t))
+            # body → diode frame: xy = Rot(−rotation)·(p + offset)
+            bx, by = p.x + off_d[0], p.y + off_d[1]
+            x = c_rot * bx + s_rot * by
+            y = -s_rot * bx + c_rot * by
+            on = land & (x * x + y * y <= R_d * R_d) & (dr.abs(x) >= 0.5 * g_d) & (dr.abs(y) >= 0.5 * g_d)
+            q_of = dr.select(x > 0, dr.select(y > 0, mi.UInt32(0), mi.UInt32(3)),
+                             dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
+            role = dr.select(on, q_of + ROLE_PAD, role)
+            valid |= on
+            escaped |= active & ~valid & ~land
+        else:
+            escaped |= active & ~valid
+            p = ray(pi.t)
 
         # ---- pad: record, with the window's bottom interface if the ray is in the glass
         pad = valid & (role >= ROLE_PAD) & (role < ROLE_PAD + 4) & (d.z < 0)

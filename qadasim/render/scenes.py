@@ -196,12 +196,18 @@ class ReceiverScene:
     roles       ``mi.UInt32`` table: shape id → role (ROLE_* of receiver_mesh;
                 :data:`ROLE_MISS` for id 0, i.e. no hit)
     assembly    the :class:`~qadasim.render.receiver_mesh.ReceiverAssembly`
+    occluders   ``mi.Scene`` of the parts without the pads (plate, housing, window):
+                the tracer's default lands rays on the exact pad outline in the
+                diode plane instead of on the pad meshes (faster queries)
+    occ_roles   role table of ``occluders``
     ==========  ==============================================================
     """
 
     scene: Any
     roles: Any
     assembly: ReceiverAssembly
+    occluders: Any = None
+    occ_roles: Any = None
 
 
 def receiver_scene(assembly: ReceiverAssembly) -> ReceiverScene:
@@ -209,15 +215,22 @@ def receiver_scene(assembly: ReceiverAssembly) -> ReceiverScene:
     import drjit as dr
     import mitsuba as mi
 
-    shapes = {name: to_mi_mesh(name, m) for name, m in assembly.parts.items()}
-    sc = mi.load_dict({"type": "scene", **shapes}, optimize=False)
-    ids = {s.id(): int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in sc.shapes()}
-    table = np.full(max(ids.values()) + 1, ROLE_MISS, np.uint32)
-    for name, sid in ids.items():
-        table[sid] = assembly.roles[name]
+    def load(parts):
+        shapes = {name: to_mi_mesh(name, m) for name, m in parts.items()}
+        sc = mi.load_dict({"type": "scene", **shapes}, optimize=False)
+        ids = {s.id(): int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in sc.shapes()}
+        table = np.full(max(ids.values(), default=0) + 1, ROLE_MISS, np.uint32)
+        for name, sid in ids.items():
+            table[sid] = assembly.roles[name]
+        return sc, table
+
+    sc, table = load(assembly.parts)
     if sorted(int(r) for r in table if ROLE_PAD <= r < ROLE_PAD + 4) != [2, 3, 4, 5]:
         raise RuntimeError("receiver_scene: the four pads did not load as separate shapes")
-    return ReceiverScene(scene=sc, roles=mi.UInt32(table), assembly=assembly)
+    occ, occ_table = load({k: m for k, m in assembly.parts.items()
+                           if not ROLE_PAD <= assembly.roles[k] < ROLE_PAD + 4})
+    return ReceiverScene(scene=sc, roles=mi.UInt32(table), assembly=assembly, occluders=occ,
+                         occ_roles=mi.UInt32(occ_table))
 
 
 # --------------------------------------------------------------------------- world (pictures, reference)
