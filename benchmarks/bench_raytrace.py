@@ -93,8 +93,13 @@ def bench_direct(args) -> dict:
             "target": "≤ 5 s; ratio ≥ 0.5"}
 
 
+BARE_MAX = 1 << 23   # rays per bare loop: the rate is per ray, and 2.6·10⁸ rays of host arrays do not fit
+
+
 def _receiver_rays(n: int, seed: int = 0):
-    """n rays into the opening of the aparicio2021 receiver, directions within ±35° (body, mm)."""
+    """n rays (≤ BARE_MAX) into the opening of the aparicio2021 receiver, directions within ±35°
+    (body, mm)."""
+    n = min(n, BARE_MAX)
     rng = np.random.default_rng(seed)
     o = np.column_stack([rng.uniform(-1.375, 1.375, n), rng.uniform(-1.375, 1.375, n), np.full(n, 1e-4)])
     th = rng.uniform(0, 0.6, n)
@@ -118,12 +123,13 @@ def bench_multipath(args) -> dict:
     rel = se / mp
     rel_sum = np.sqrt((se**2).sum(1)) / mp.sum(1)          # summed over the 4 LEDs, per quadrant
     t_mp = r.meta["time_s"]["multipath"]
-    # bare ray_test loops over the same two scenes, as many rays as the engine cast in each
+    # bare ray_test loops over the same two scenes; the time for as many rays as the engine cast in each
     nrx, nroom = r.meta["rays_by_scene"]["receiver"], r.meta["rays_by_scene"]["room"]
     room = room_scene(sc)
     rng = np.random.default_rng(0)
-    o = np.column_stack([rng.uniform(-0.9, 0.9, nroom), rng.uniform(-0.9, 0.9, nroom), np.full(nroom, 0.01)])
-    u1, u2 = rng.random(nroom), rng.random(nroom)
+    nroom_b = min(nroom, BARE_MAX)
+    o = np.column_stack([rng.uniform(-0.9, 0.9, nroom_b), rng.uniform(-0.9, 0.9, nroom_b), np.full(nroom_b, 0.01)])
+    u1, u2 = rng.random(nroom_b), rng.random(nroom_b)
     d = np.column_stack([np.sqrt(u1) * np.cos(2 * np.pi * u2), np.sqrt(u1) * np.sin(2 * np.pi * u2), np.sqrt(1 - u1)])
     bare_room = bare_ray_test(room, o, d)
     rs = receiver_scene(build_receiver(sc.receiver))

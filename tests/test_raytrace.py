@@ -295,7 +295,8 @@ def test_housing_blocks_light_under_the_plate(backend):
     ref = render_analytic(closed, poses).power_w
     assert np.all(ro.direct_w >= rc.direct_w - 4 * np.hypot(ro.stderr_w, rc.stderr_w))
     assert rc.direct_w[0, 0].sum() == 0 < 1e-9 < ro.direct_w[0, 0].sum()   # leak at 69° incidence
-    assert np.array_equal(ro.direct_w[2], rc.direct_w[2])              # none when nearly flat
+    # none when nearly flat (equal to rounding: the side entry faces change the work split)
+    assert np.allclose(ro.direct_w[2], rc.direct_w[2], rtol=1e-6, atol=0)
     big = _big(ref)
     assert np.max(np.abs(rc.direct_w - ref)[big] / ref[big]) < 3e-3
 

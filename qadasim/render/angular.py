@@ -38,7 +38,7 @@ import numpy as np
 
 from .receiver_mesh import ROLE_PAD
 from .receiver_trace import trace_receiver
-from .sampling import lattice_point, mix32, rank1_lattice, shift2
+from .sampling import lattice_next, lattice_uv, mix32, rank1_lattice, shift2
 
 __all__ = ["AngularTable", "build_table", "lookup_table", "table_range", "applies"]
 
@@ -130,8 +130,10 @@ def build_table(rs, *, step_rad: float = 5e-3, rays_per_node: int = 16, seed: in
     a_r = dr.opaque(mi.Float, f.area_mm2 / M)
     Mo, go = dr.opaque(mi.UInt32, M), dr.opaque(mi.UInt32, g)
 
-    def body(i, a0, a1, a2, a3, cnt):
-        u, v = lattice_point(i, Mo, go, su, sv)
+    inv_M = dr.opaque(mi.Float, 1.0 / M)
+
+    def body(i, j, a0, a1, a2, a3, cnt):
+        u, v = lattice_uv(i, j, inv_M, su, sv)
         y = mi.Point3f(o_f + u * e1_f + v * e2_f)
         quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
         val = wt * a_r
@@ -139,11 +141,11 @@ def build_table(rs, *, step_rad: float = 5e-3, rays_per_node: int = 16, seed: in
         a1 += dr.select(quad == 1, val, 0.0)
         a2 += dr.select(quad == 2, val, 0.0)
         a3 += dr.select(quad == 3, val, 0.0)
-        return i + 1, a0, a1, a2, a3, cnt + c
+        return i + 1, lattice_next(j, go, Mo), a0, a1, a2, a3, cnt + c
 
     z = dr.zeros(mi.Float, nx * ny)
-    _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, nx * ny), z, mi.Float(z), mi.Float(z),
-                                            mi.Float(z), dr.zeros(mi.UInt32, nx * ny)),
+    _, _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, nx * ny), dr.zeros(mi.UInt32, nx * ny), z,
+                                               mi.Float(z), mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, nx * ny)),
                                            lambda i, *_: i < Mo, body, label="qadasim_angular_table")
     n_rays = dr.sum(mi.UInt64(cnt))
     values = dr.concat([a0, a1, a2, a3])

@@ -29,7 +29,9 @@ rs              :class:`~qadasim.render.scenes.ReceiverScene`
 geom            :class:`LOS` (per pose and LED, host side)
 samples         lattice points per (pose, LED, face) over all replicas [-]
 replicas        K independent shifts [-] (≥ 2)
-lanes_target    lanes per launch [-] (work split; changes results only by rounding)
+lanes_target    lanes per launch [-] (work split; changes results only by rounding);
+                default 2¹⁵ on the CPU (fewer, longer lanes keep the loop state in
+                cache), 2²⁰ on a GPU
 seed            integer seed
 source          ``"point"`` | ``"parallel"``
 pads            ``"plane"`` (exact pad outline in the diode plane) | ``"mesh"``
@@ -48,7 +50,7 @@ from ..geometry import rotation_matrix
 from ..emission import led_intensities
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .receiver_trace import NO_QUADRANT, trace_receiver
-from .sampling import lattice_point, rank1_lattice, shifts
+from .sampling import lattice_next, lattice_start, lattice_uv, rank1_lattice, shifts
 
 __all__ = ["LOS", "los", "occlusion", "DirectResult", "trace_direct"]
 
@@ -133,7 +135,7 @@ class DirectResult:
 
 
 def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, replicas: int = 4,
-                 seed: int = 0, source: str = "point", lanes_target: int = 1 << 18,
+                 seed: int = 0, source: str = "point", lanes_target: int | None = None,
                  pads: str = "plane", step: Callable[[], None] | None = None) -> DirectResult:
     """Trace direct light for the (pose, LED) pairs where ``lit`` (P, L) is True."""
     import drjit as dr
@@ -196,8 +198,12 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, re
 
     # each lane sums the lattice points i = s, s + S, s + 2S, … of its group in registers: no
     # atomics (a fixed seed reproduces bit for bit) and no per-sample memory traffic
+    if lanes_target is None:
+        lanes_target = 1 << 20 if mi.variant().startswith("cuda") else 1 << 15
     Sl = int(min(M, max(1, -(-lanes_target // G))))
     So = dr.opaque(mi.UInt32, Sl)
+    dj = dr.opaque(mi.UInt32, (Sl * gen) % M)                 # lattice index step of the second coordinate
+    inv_M = dr.opaque(mi.Float, 1.0 / M)
     for r in range(K):
         sh = shifts(seed, r, P * L * 8)[g_id]
         g_su, g_sv = f32(sh[:, 0]), f32(sh[:, 1])
@@ -212,8 +218,8 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, re
             n_f, axis_f = vec("n", grp), vec("axis", grp)
             led_g = dr.gather(mi.UInt32, g_led, grp)
 
-        def body(i, a0, a1, a2, a3, cnt):
-            u, v = lattice_point(i, Mo, Go, su, sv)
+        def body(i, j, a0, a1, a2, a3, cnt):
+            u, v = lattice_uv(i, j, inv_M, su, sv)
             y = mi.Point3f(o_f + u * e1_f + v * e2_f)
             if source == "parallel":
                 d, w = dir_g, w0
@@ -230,12 +236,12 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, re
             a1 += dr.select(quad == 1, val, 0.0)
             a2 += dr.select(quad == 2, val, 0.0)
             a3 += dr.select(quad == 3, val, 0.0)
-            return i + So, a0, a1, a2, a3, cnt + c
+            return i + So, lattice_next(j, dj, Mo), a0, a1, a2, a3, cnt + c
 
         z = dr.zeros(mi.Float, G * Sl)
-        _, a0, a1, a2, a3, cnt = dr.while_loop((mi.UInt32(i0), z, mi.Float(z), mi.Float(z), mi.Float(z),
-                                                dr.zeros(mi.UInt32, G * Sl)),
-                                               lambda i, *_: i < Mo, body, label="qadasim_direct")
+        _, _, a0, a1, a2, a3, cnt = dr.while_loop((mi.UInt32(i0), lattice_start(i0, Mo, Go), z, mi.Float(z),
+                                                   mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, G * Sl)),
+                                                  lambda i, *_: i < Mo, body, label="qadasim_direct")
         n_rays = dr.sum(mi.UInt64(cnt))
         dr.eval(a0, a1, a2, a3, n_rays)
         per_lane = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=1)

@@ -69,7 +69,7 @@ from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
 from .radiance_cache import build_cache, interpolate
 from .receiver_trace import NO_QUADRANT, trace_receiver
-from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
+from .sampling import Kronecker, lattice_next, lattice_point, lattice_uv, mix32, rank1_lattice, shift2
 
 __all__ = ["MultipathResult", "trace_multipath", "SPEED_OF_LIGHT"]
 
@@ -189,8 +189,10 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         su, sv = shift2(mix32(p * Npo + i, salt), salt)   # per path: independent receiver lattices
         o_f, e1_f, e2_f = vec3(fo, F, fi), vec3(fe1, F, fi), vec3(fe2, F, fi)
 
-        def body(s_i, a0, a1, a2, a3, cnt):
-            u, v = lattice_point(s_i, Mso, gso, su, sv)
+        inv_Ms = dr.opaque(mi.Float, 1.0 / Ms)
+
+        def body(s_i, j, a0, a1, a2, a3, cnt):
+            u, v = lattice_uv(s_i, j, inv_Ms, su, sv)
             y = mi.Point3f(o_f + u * e1_f + v * e2_f)
             quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
             val = wt * a_s
@@ -198,11 +200,11 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             a1 += dr.select(quad == 1, val, 0.0)
             a2 += dr.select(quad == 2, val, 0.0)
             a3 += dr.select(quad == 3, val, 0.0)
-            return s_i + 1, a0, a1, a2, a3, cnt + c
+            return s_i + 1, lattice_next(j, gso, Mso), a0, a1, a2, a3, cnt + c
 
         z = dr.zeros(mi.Float, P * nc)
-        _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, P * nc), z, mi.Float(z), mi.Float(z),
-                                                mi.Float(z), dr.zeros(mi.UInt32, P * nc)),
+        _, _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, P * nc), dr.zeros(mi.UInt32, P * nc), z,
+                                                   mi.Float(z), mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, P * nc)),
                                                lambda s_i, *_: s_i < So, body, label="qadasim_mp_receiver")
         n1 = dr.sum(mi.UInt64(cnt))
         dr.eval(a0, a1, a2, a3, n1)

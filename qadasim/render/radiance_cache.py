@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
-from .sampling import lattice_point, mix32, rank1_lattice, shift2
+from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shift2
 
 __all__ = ["RadianceCache", "build_cache", "usable"]
 
@@ -162,8 +162,12 @@ def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_
         prev = None if lev == 0 else (mi.Float(np.ascontiguousarray(rad_all[lev - 1].ravel(), np.float32)),
                                       mi.Float(np.ascontiguousarray(tau_all[lev - 1].ravel(), np.float32)))
 
-        def body(i, cnt, *acc):
-            u, v = lattice_point(i, dr.opaque(mi.UInt32, Mr), dr.opaque(mi.UInt32, gr), su, sv)
+        Mro = dr.opaque(mi.UInt32, Mr)
+        dj = dr.opaque(mi.UInt32, (S * gr) % Mr)
+        inv_M = dr.opaque(mi.Float, 1.0 / Mr)
+
+        def body(i, j, cnt, *acc):
+            u, v = lattice_uv(i, j, inv_M, su, sv)
             w = frame.to_world(mi.warp.square_to_cosine_hemisphere(mi.Point2f(u, v)))
             ray = mi.Ray3f(x + 1e-4 * nx, w)
             si = room.ray_intersect(ray, mi.RayFlags.Minimal, False)
@@ -186,11 +190,12 @@ def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_
                 for l in range(L):
                     acc[2 * l] += vals[l]
                     acc[2 * l + 1] += dr.select(ok, vals[l] * (taus[l] + si.t * inv_c), 0.0)
-            return (i + S, cnt + mi.UInt32(1), *acc)
+            return (i + S, lattice_next(j, dj, Mro), cnt + mi.UInt32(1), *acc)
 
         z = dr.zeros(mi.Float, N * S)
-        state = (mi.UInt32(sub), dr.zeros(mi.UInt32, N * S), *[mi.Float(z) for _ in range(2 * L)])
-        res = dr.while_loop(state, lambda i, *_: i < Mr, body, label="qadasim_cache")
+        state = (mi.UInt32(sub), lattice_start(sub, Mro, dr.opaque(mi.UInt32, gr)), dr.zeros(mi.UInt32, N * S),
+                 *[mi.Float(z) for _ in range(2 * L)])
+        res = dr.while_loop(state, lambda i, *_: i < Mr, body, label="qadasim_cache")[1:]   # drop i
         cnt = dr.sum(mi.UInt64(res[1]))
         dr.eval(*res[2:], cnt)
         rays += int(cnt[0])

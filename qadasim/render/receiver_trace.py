@@ -77,6 +77,31 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
     fresnel = bool(asm.fresnel) and asm.window_n is not None
     has_window = asm.window_n is not None
 
+    def pad_of(p):
+        """Pad under the point p of the diode plane: (on a pad, quadrant index)."""
+        bx, by = p.x + off_d[0], p.y + off_d[1]             # body → diode frame: Rot(−rotation)·(p + offset)
+        x = c_rot * bx + s_rot * by
+        y = -s_rot * bx + c_rot * by
+        on = (x * x + y * y <= R_d * R_d) & (dr.abs(x) >= 0.5 * g_d) & (dr.abs(y) >= 0.5 * g_d)
+        q = dr.select(x > 0, dr.select(y > 0, mi.UInt32(0), mi.UInt32(3)),
+                      dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
+        return on, q
+
+    if plane and not has_window:
+        # straight lines only: any occluder before the diode plane blocks the ray, so one
+        # any-hit query decides it (no closest hit, no loop)
+        o, d, active = mi.Point3f(o), mi.Vector3f(d), mi.Bool(active)
+        down = d.z < 0
+        t_d = dr.select(down, dr.maximum((z_d - o.z) / d.z, 0.0), dr.largest(mi.Float))
+        ray = mi.Ray3f(o, d)
+        ray.maxt = t_d
+        free = active & ~scene.ray_test(ray, active)
+        p = dr.select(free & down, ray(t_d), o)
+        on, q = pad_of(p)
+        hit = free & down & on
+        return (dr.select(hit, q, NO_QUADRANT), dr.select(hit, 1.0, 0.0), p, d, free & ~down,
+                dr.select(active, mi.UInt32(1), mi.UInt32(0)))
+
     ws = dr.full(mi.Float, 1.0, dr.width(active))
     wp = dr.full(mi.Float, 1.0, dr.width(active))
     in_glass = dr.full(mi.Bool, False, dr.width(active))
@@ -103,13 +128,8 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
         if plane:
             land = active & ~valid & (d.z < 0)
             p = ray(dr.select(land, t_d, pi.t))
-            # body → diode frame: xy = Rot(−rotation)·(p + offset)
-            bx, by = p.x + off_d[0], p.y + off_d[1]
-            x = c_rot * bx + s_rot * by
-            y = -s_rot * bx + c_rot * by
-            on = land & (x * x + y * y <= R_d * R_d) & (dr.abs(x) >= 0.5 * g_d) & (dr.abs(y) >= 0.5 * g_d)
-            q_of = dr.select(x > 0, dr.select(y > 0, mi.UInt32(0), mi.UInt32(3)),
-                             dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
+            on, q_of = pad_of(p)
+            on &= land
             role = dr.select(on, q_of + ROLE_PAD, role)
             valid |= on
             escaped |= active & ~valid & ~land

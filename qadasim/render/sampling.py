@@ -22,7 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["fibonacci_lattice", "rank1_lattice", "lattice_point", "shifts", "shift2", "mix32",
+__all__ = ["fibonacci_lattice", "rank1_lattice", "lattice_point", "lattice_start", "lattice_next", "lattice_uv", "shifts", "shift2", "mix32",
            "kronecker_alphas", "Kronecker"]
 
 
@@ -95,6 +95,40 @@ def lattice_point(i, M, g, su, sv):
     iu = mi.UInt64(i)
     u = mi.Float(mi.Float64(i) / mi.Float64(M)) + su
     v = mi.Float(mi.Float64((iu * mi.UInt64(g)) % mi.UInt64(M)) / mi.Float64(M)) + sv
+    u = dr.select(u >= 1.0, u - 1.0, u)
+    v = dr.select(v >= 1.0, v - 1.0, v)
+    return u, v
+
+
+def lattice_start(i, M, g):
+    """j = i·g mod M (UInt32), the second coordinate's index of lattice point i (64-bit product).
+
+    Lanes that walk the lattice with a fixed stride S then carry j in 32 bits: j ← j + (S·g mod M),
+    minus M on overflow, instead of a 64-bit product and modulo per point (which LLVM does not
+    vectorise: it was a third of the direct-light kernel's time).
+    """
+    import mitsuba as mi
+
+    return mi.UInt32((mi.UInt64(i) * mi.UInt64(g)) % mi.UInt64(M))
+
+
+def lattice_next(j, step, M):
+    """(j + step) mod M for j, step < M (UInt32)."""
+    import drjit as dr
+
+    j = j + step
+    return dr.select(j >= M, j - M, j)
+
+
+def lattice_uv(i, j, inv_M: float, su, sv):
+    """Point (frac(i/M + su), frac(j/M + sv)) of a shifted rank-1 lattice from its two indices
+    (i < M ≤ 2²⁴ is exact in float32; a rounded i/M only moves the point by < 2⁻²⁴, and a
+    uniformly shifted point set of any shape estimates without bias)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    u = dr.fma(mi.Float(i), inv_M, su)
+    v = dr.fma(mi.Float(j), inv_M, sv)
     u = dr.select(u >= 1.0, u - 1.0, u)
     v = dr.select(v >= 1.0, v - 1.0, v)
     return u, v
