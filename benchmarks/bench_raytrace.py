@@ -2,7 +2,7 @@
 and accuracy against the analytic model. Numbers and commands: benchmarks/README_raytrace.md.
 
     python benchmarks/bench_raytrace.py                 # everything (≈ 2–3 min on 2 cores)
-    python benchmarks/bench_raytrace.py --only direct   # or: multipath, accuracy
+    python benchmarks/bench_raytrace.py --only direct   # or: multipath, accuracy, reference
     python benchmarks/bench_raytrace.py --paths 4096    # multipath paths per pose and quadrant
 
 Each timing is the best of ``--repeat`` warm runs (the first run compiles or loads kernels).
@@ -22,6 +22,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from qadasim import load_scene, render  # noqa: E402
 from qadasim.render.analytic import render_analytic  # noqa: E402
+from qadasim.render.tracer import DEFAULTS  # noqa: E402
 
 
 def poses_grid(n: int, seed: int = 0, z: float = 0.0, tilt: float = 0.15, xy: float = 1.0) -> np.ndarray:
@@ -161,7 +162,7 @@ def bench_accuracy(args) -> dict:
     big = ref >= 0.05 * np.where(tot > 0, tot, np.inf)
     out = {"case": "accuracy", "poses": args.acc_poses, "quadrants_ge_5pct": int(big.sum())}
     for source in ("parallel", "point"):
-        for S in (4096, 16384, 65536):
+        for S in sorted({4096, 16384, 65536, DEFAULTS["samples"]}):
             r = render(sc, poses, engine="raytrace", samples=S, source=source, seed=3, progress=False)
             rel = np.abs(r.direct_w - ref)[big] / ref[big]
             z = ((r.direct_w - ref)[big] / np.where(r.stderr_w[big] > 1e-5 * ref[big], r.stderr_w[big], np.inf))
@@ -171,9 +172,55 @@ def bench_accuracy(args) -> dict:
     return out
 
 
+def bench_reference(args) -> dict:
+    """Multipath per bounce and pad vs Mitsuba's own ``path`` integrator with irradiance meters on
+    the pads (the setup of ``test_multipath_matches_mitsuba_path_integrator``, more samples)."""
+    import mitsuba as mi
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from qadasim.config import parse_scene
+    from qadasim.geometry import rotation_matrix
+    from qadasim.render.receiver_mesh import build_receiver
+    from qadasim.render.scenes import world_scene
+    from raytrace_fixtures import scene_dict
+
+    d = scene_dict("aparicio2021-room")
+    for led in d["leds"]:
+        led["position_m"][2] = 3.39                     # the disc emitters must clear the ceiling
+    sc = parse_scene(d)
+    pose = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.7])
+    asm = build_receiver(sc.receiver)
+    ws = world_scene(sc, rotation_matrix(*pose[3:]), pose[:3], asm, led_radius_m=2e-3, pad_meters=True)
+    spp, reps = 1 << 20, 4
+    ref = np.zeros((3, 4, reps))
+    t0 = time.perf_counter()
+    for k, depth in enumerate((2, 3, 4)):
+        integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100, "hide_emitters": True})
+        for j, sensor in enumerate(ws.sensors()):
+            for rep in range(reps):
+                img = mi.render(ws, sensor=sensor, integrator=integ, spp=spp, seed=rep)
+                ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
+    t_ref = time.perf_counter() - t0
+    per_bounce = np.diff(np.concatenate([np.zeros((1, 4, reps)), ref]), axis=0)
+    ref_mean, ref_se = per_bounce.mean(-1), per_bounce.std(-1, ddof=1) / np.sqrt(reps)
+    out = {"case": "reference", "pose": pose.tolist(), "mitsuba_spp_per_pad_and_depth": spp * reps,
+           "mitsuba_time_s": round(t_ref, 1)}
+    for mode in ("cache", "path"):
+        t0 = time.perf_counter()
+        r = render(sc, pose, engine="raytrace", bounces=3, paths=16384, seed=5, multipath=mode, progress=False)
+        got = r.multipath_w[0].sum(0).T
+        se = np.sqrt((r.meta["multipath_stderr_w"][0] ** 2).sum(0)).T
+        out[mode] = {"time_s": round(time.perf_counter() - t0, 2),
+                     "rel_diff_bounce_pad": np.round((got - ref_mean) / ref_mean, 4).tolist(),
+                     "z_bounce_pad": np.round((got - ref_mean) / np.hypot(se, ref_se), 2).tolist(),
+                     "rel_se_engine": np.round(se / ref_mean, 4).tolist(),
+                     "rel_se_reference": np.round(ref_se / ref_mean, 4).tolist()}
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--only", choices=["direct", "multipath", "accuracy"])
+    p.add_argument("--only", choices=["direct", "multipath", "accuracy", "reference"])
     p.add_argument("--poses", type=int, default=1000)
     p.add_argument("--acc-poses", type=int, default=120)
     p.add_argument("--paths", type=int, default=2048, help="multipath paths per pose and quadrant")
@@ -185,7 +232,8 @@ def main(argv=None):
     info = configure()
     print(json.dumps({"backend": info.variant, "threads": info.threads, "llvm": info.llvm_version,
                       "load_1min": os.getloadavg()[0]}))
-    for case, fn in (("direct", bench_direct), ("multipath", bench_multipath), ("accuracy", bench_accuracy)):
+    for case, fn in (("direct", bench_direct), ("multipath", bench_multipath), ("accuracy", bench_accuracy),
+                     ("reference", bench_reference)):
         if args.only in (None, case):
             print(json.dumps(fn(args), ensure_ascii=False), flush=True)
 

@@ -424,7 +424,7 @@ def _add_pose_args(p):
 def _add_engine_args(p):
     p.add_argument("--engine", choices=["analytic", "raytrace"], default="analytic")
     p.add_argument("--bounces", type=int, help="raytrace: diffuse bounces (0 = direct only)")
-    p.add_argument("--samples", type=int, help="raytrace: direct-light samples per pose and LED (default 65536)")
+    p.add_argument("--samples", type=int, help="raytrace: direct-light samples per pose and LED (default 98304)")
     p.add_argument("--paths", type=int, help="raytrace: multipath paths per pose and quadrant (default 2048)")
     p.add_argument("--source", choices=["point", "parallel"],
                    help="raytrace: LED as a point source (physics, default) or parallel rays (the analytic model)")

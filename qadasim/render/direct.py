@@ -18,11 +18,13 @@ so a fixed seed reproduces bit for bit, and no per-sample memory traffic).
 
 Accuracy: the count of lattice points in a quadrant's part of the spot is off by ~one point
 (Roth's bound for boxes), so the relative error of a quadrant holding a fraction f of the spot
-is ≈ 0.7 √K / (N f) typically, a few times that at worst; the default N = 65536, K = 4 gives
-≈ 0.04 % at f = 5 % (measured max over 1578 quadrants: 0.12 %, benchmarks/README_raytrace.md).
+is ≈ 0.7 √K / (N f) typically, a few times that at worst; the default N = 98304, K = 4 gives
+≈ 0.03 % at f = 5 % (measured max over 1578 quadrants of 120 poses: 0.07–0.11 % in ten runs,
+benchmarks/README_raytrace.md).
 
 The pads are found as regions of the diode plane (``pads="plane"``, exact outline) rather than
-as meshes: the ray queries then see only the plate, housing and window, ~2.5× faster.
+as meshes, and without a window one any-hit query per ray decides whether the plate or the
+housing blocks it: 1000 poses × 4 LEDs × 98304 samples take ≈ 1.7 s on 2 cores.
 
 ==============  ==========================================================
 rs              :class:`~qadasim.render.scenes.ReceiverScene`
@@ -134,7 +136,7 @@ class DirectResult:
     samples: int
 
 
-def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 65536, replicas: int = 4,
+def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, replicas: int = 4,
                  seed: int = 0, source: str = "point", lanes_target: int | None = None,
                  pads: str = "plane", step: Callable[[], None] | None = None) -> DirectResult:
     """Trace direct light for the (pose, LED) pairs where ``lit`` (P, L) is True."""

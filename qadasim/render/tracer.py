@@ -25,7 +25,7 @@ Options of :func:`render_raytrace`:
 bounces         reflections for multipath, 0 = direct only [-]; default 0 without a
                 room, 3 with one
 samples         direct-light lattice points per (pose, LED) over all replicas [-]
-                (default 65536: ≤ 0.2 % per quadrant vs the exact overlap)
+                (default 98304: ≤ 0.2 % per quadrant vs the exact overlap)
 paths           multipath paths per pose and quadrant [-] (default 2048; 4·paths
                 paths per pose are traced)
 replicas        independent randomisations for the standard errors [-] (default 4
@@ -68,7 +68,7 @@ from .response import STATUS_CODE, ChannelResponse
 
 __all__ = ["render_raytrace", "DEFAULTS"]
 
-DEFAULTS = {"samples": 65536, "paths": 2048, "photons": 16384, "direct_replicas": 4, "multipath_replicas": 8,
+DEFAULTS = {"samples": 98304, "paths": 2048, "photons": 16384, "direct_replicas": 4, "multipath_replicas": 8,
             "cir_bin_s": 1e-9, "seed": 0, "source": "point"}
 
 
