@@ -208,8 +208,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
                                                lambda s_i, *_: s_i < So, body, label="qadasim_mp_receiver")
         n1 = dr.sum(mi.UInt64(cnt))
         dr.eval(a0, a1, a2, a3, n1)
-        a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
-        return a0, a1, a2, a3, a_np, int(n1[0])
+        return a0, a1, a2, a3, int(n1[0])
 
     def room_paths(idx, p, q, fi, omega, active, rc, nc):
         """Radiance along ω after 1..B bounces per LED: path weights C and delay bins TB."""
@@ -229,7 +228,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         ctx = mi.BSDFContext()
         n_rays = mi.UInt32(0)
         # per lane, path weight and delay bin of each (LED, bounce) as plain kernel outputs:
-        # scattering them into one big array cost ~50 ns per write on the CPU backend
+        # float atomics into one big array in this kernel cost ~50 ns per write on the CPU
         C = [[dr.zeros(mi.Float, P * nc) for _ in range(B)] for _ in range(L)]
         TB = [[dr.zeros(mi.UInt32, P * nc) for _ in range(B)] for _ in range(L)]
         for k in range(B):
@@ -332,7 +331,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             c0o = dr.opaque(mi.UInt32, c0)
 
             if tab is None:
-                a0, a1, a2, a3, a_np, n1 = receiver_areas(c0o, nco, nc, salt)
+                a0, a1, a2, a3, n1 = receiver_areas(c0o, nco, nc, salt)
                 rays += n1
                 rays_rx += n1
                 area_sum = a0 + a1 + a2 + a3
@@ -347,19 +346,36 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             active = area_sum > 0
             C, TB, n_rays = room_paths(idx, p, q, fi, omega, active, rc, nc)
             n2 = dr.sum(mi.UInt64(n_rays))
-            dr.eval(C, TB, n2, *(() if tab is None else (a0, a1, a2, a3)))
-            if tab is not None:
-                a_np = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=-1).reshape(P, nc, 4)
+            dr.eval(C, TB, n2, a0, a1, a2, a3)
             rays += int(n2[0])
-            c_np = np.stack([np.asarray(C[l][k], float) for l in range(L) for k in range(B)], -1).reshape(P, nc, L, B)
-            out[r] += np.matmul(a_np.transpose(0, 2, 1), c_np.reshape(P, nc, L * B)).reshape(P, 4, L, B) \
-                .transpose(0, 2, 1, 3)
-            # delay bins: every (path, LED, bounce) weight goes to its bin for all four pads
-            tb = np.stack([np.asarray(TB[l][k], np.int64) for l in range(L) for k in range(B)], -1).reshape(P, nc, L, B)
-            key = ((np.arange(P)[:, None, None, None] * L + np.arange(L)[None, None, :, None]) * 4) * T + tb
-            for j in range(4):
-                w = (a_np[..., j][..., None, None] * c_np).ravel()
-                cir += np.bincount((key + j * T).ravel(), weights=w, minlength=cir.size)
+            # power per (pose, LED, pad, bounce): sums over each pose's nc paths (one block of
+            # lanes per pose, fixed order), on the device
+            # (float64: a product of two float32 is exact there, so powers and CIR sum the same
+            # numbers to ~1e-15)
+            A = [mi.Float64(a) for a in (a0, a1, a2, a3)]
+            C64 = [[mi.Float64(c) for c in Cl] for Cl in C]
+            sums = [dr.block_sum(A[j] * C64[l][k], nc) for l in range(L) for j in range(4) for k in range(B)]
+            dr.eval(sums)
+            s_np = np.stack([np.asarray(x, float) for x in sums], -1).reshape(P, L, 4, B)
+            out[r] += s_np
+            # delay bins: every (path, LED, pad, bounce) weight into its bin, as 64-bit fixed point
+            # per (pose, LED) so that the sums are exact whatever the order (reproducible) and
+            # each thread scatters into its own copy (no atomics)
+            tot = s_np.sum(axis=(2, 3))                                # ≥ any bin of (p, l)
+            unit = np.where(tot > 0, tot * 1.01 / 2.0**60, 1.0)
+            inv = mi.Float64(np.ascontiguousarray((1.0 / unit).T.ravel()))   # (L, P)
+            acc = dr.zeros(mi.UInt64, P * L * 4 * T)
+            mode = dr.ReduceMode.Auto if mi.variant().startswith("cuda") else dr.ReduceMode.Expand
+            for l in range(L):
+                inv_l = dr.gather(mi.Float64, inv, p + l * P)
+                base = (p * L + l) * (4 * T)
+                for k in range(B):
+                    for j in range(4):
+                        qv = mi.UInt64(dr.round(A[j] * C64[l][k] * inv_l))
+                        dr.scatter_reduce(dr.ReduceOp.Add, acc, qv, base + j * T + TB[l][k],
+                                          mode=mode)
+            dr.eval(acc)
+            cir += (np.asarray(acc).astype(float).reshape(P, L, 4 * T) * unit[..., None]).ravel()
         if step:
             step()
     mean = out.mean(axis=0)
