@@ -175,34 +175,13 @@ def bench_accuracy(args) -> dict:
 def bench_reference(args) -> dict:
     """Multipath per bounce and pad vs Mitsuba's own ``path`` integrator with irradiance meters on
     the pads (the setup of ``test_multipath_matches_mitsuba_path_integrator``, more samples)."""
-    import mitsuba as mi
-
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-    from qadasim.config import parse_scene
-    from qadasim.geometry import rotation_matrix
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import world_scene
-    from raytrace_fixtures import scene_dict
+    from raytrace_fixtures import mitsuba_multipath_reference
 
-    d = scene_dict("aparicio2021-room")
-    for led in d["leds"]:
-        led["position_m"][2] = 3.39                     # the disc emitters must clear the ceiling
-    sc = parse_scene(d)
-    pose = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.7])
-    asm = build_receiver(sc.receiver)
-    ws = world_scene(sc, rotation_matrix(*pose[3:]), pose[:3], asm, led_radius_m=2e-3, pad_meters=True)
     spp, reps = 1 << 20, 4
-    ref = np.zeros((3, 4, reps))
     t0 = time.perf_counter()
-    for k, depth in enumerate((2, 3, 4)):
-        integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100, "hide_emitters": True})
-        for j, sensor in enumerate(ws.sensors()):
-            for rep in range(reps):
-                img = mi.render(ws, sensor=sensor, integrator=integ, spp=spp, seed=rep)
-                ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
+    sc, pose, ref_mean, ref_se = mitsuba_multipath_reference(spp, reps)
     t_ref = time.perf_counter() - t0
-    per_bounce = np.diff(np.concatenate([np.zeros((1, 4, reps)), ref]), axis=0)
-    ref_mean, ref_se = per_bounce.mean(-1), per_bounce.std(-1, ddof=1) / np.sqrt(reps)
     out = {"case": "reference", "pose": pose.tolist(), "mitsuba_spp_per_pad_and_depth": spp * reps,
            "mitsuba_time_s": round(t_ref, 1)}
     for mode in ("cache", "path"):

@@ -86,3 +86,38 @@ def first_bounce_wall_sum(scene, pose, cells_per_m: int = 50) -> np.ndarray:
             e_plane = mat.reflectance / np.pi * E * dA * cos_out * np.clip(v[:, 2], 0, None) / r**2
             out[l] += quadrant_powers(scene.receiver, v, e_plane).sum(0)
     return out
+
+
+#: pose of the Mitsuba multipath reference: (0.3, −0.2, 0.5) m, (2.9°, −5.7°, 40°)
+REFERENCE_POSE = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.7])
+
+
+def mitsuba_multipath_reference(spp: int, reps: int):
+    """Multipath per bounce and pad from Mitsuba's own ``path`` integrator with irradiance meters
+    on the pad meshes (LEDs as 2 mm Lambertian disc emitters, directly visible light hidden);
+    bounce k = depth (k + 1) − depth k with common random numbers, at :data:`REFERENCE_POSE`.
+
+    Returns (scene, pose, mean (3, 4) [W], stderr (3, 4) [W]) over ``reps`` seeds.
+    """
+    import mitsuba as mi
+
+    from qadasim.geometry import rotation_matrix
+    from qadasim.render.receiver_mesh import build_receiver
+    from qadasim.render.scenes import world_scene
+
+    d = scene_dict("aparicio2021-room")
+    for led in d["leds"]:
+        led["position_m"][2] = 3.39                     # the disc emitters must clear the ceiling
+    sc = parse_scene(d)
+    pose = REFERENCE_POSE
+    asm = build_receiver(sc.receiver)
+    ws = world_scene(sc, rotation_matrix(*pose[3:]), pose[:3], asm, led_radius_m=2e-3, pad_meters=True)
+    ref = np.zeros((3, 4, reps))                        # (depth, pad, replica): cumulative
+    for k, depth in enumerate((2, 3, 4)):
+        integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100, "hide_emitters": True})
+        for j, sensor in enumerate(ws.sensors()):
+            for rep in range(reps):
+                img = mi.render(ws, sensor=sensor, integrator=integ, spp=spp, seed=rep)
+                ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
+    per_bounce = np.diff(np.concatenate([np.zeros((1, 4, reps)), ref]), axis=0)   # (bounce, pad, rep)
+    return sc, pose, per_bounce.mean(-1), per_bounce.std(-1, ddof=1) / np.sqrt(reps)

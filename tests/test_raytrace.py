@@ -12,8 +12,8 @@ from qadasim import load_scene, render
 from qadasim.render.analytic import render_analytic
 from qadasim.render.tracer import DEFAULTS
 
-from raytrace_fixtures import (backend, first_bounce_wall_sum, lambertian_irradiance, random_poses,  # noqa: F401
-                               scene_dict, variant)
+from raytrace_fixtures import (backend, first_bounce_wall_sum, lambertian_irradiance,  # noqa: F401
+                               mitsuba_multipath_reference, random_poses, scene_dict, variant)
 
 pytestmark = pytest.mark.raytrace
 
@@ -390,31 +390,7 @@ def test_multipath_matches_mitsuba_path_integrator(backend):
     """Independent reference for bounces 1, 2, 3: Mitsuba's ``path`` integrator with irradiance
     meters on the pads (LEDs as small Lambertian disc emitters, directly visible light hidden);
     bounce k = depth (k + 1) − depth k with common random numbers."""
-    import mitsuba as mi
-
-    from qadasim.config import parse_scene
-    from qadasim.geometry import rotation_matrix
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import world_scene
-
-    d = scene_dict("aparicio2021-room")
-    for led in d["leds"]:
-        led["position_m"][2] = 3.39                     # the disc emitters must clear the ceiling
-    sc = parse_scene(d)
-    pose = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.7])
-    asm = build_receiver(sc.receiver)
-    ws = world_scene(sc, rotation_matrix(*pose[3:]), pose[:3], asm, led_radius_m=2e-3, pad_meters=True)
-    spp, reps = 1 << 19, 3
-    ref = np.zeros((3, 4, reps))                        # (depth, pad, replica): cumulative
-    for k, depth in enumerate((2, 3, 4)):
-        integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100, "hide_emitters": True})
-        for j, sensor in enumerate(ws.sensors()):
-            for rep in range(reps):
-                img = mi.render(ws, sensor=sensor, integrator=integ, spp=spp, seed=rep)
-                ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
-    per_bounce = np.diff(np.concatenate([np.zeros((1, 4, reps)), ref]), axis=0)   # (bounce, pad, rep)
-    ref_mean = per_bounce.mean(-1)
-    ref_se = per_bounce.std(-1, ddof=1) / np.sqrt(reps)
+    sc, pose, ref_mean, ref_se = mitsuba_multipath_reference(spp=1 << 19, reps=3)
     for mode in ("path", "cache"):
         r = render(sc, pose, engine="raytrace", bounces=3, paths=16384, seed=5, multipath=mode)
         assert r.meta["multipath_mode"] == mode

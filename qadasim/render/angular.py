@@ -40,7 +40,40 @@ from .receiver_mesh import ROLE_PAD
 from .receiver_trace import trace_receiver
 from .sampling import lattice_next, lattice_uv, mix32, rank1_lattice, shift2
 
-__all__ = ["AngularTable", "build_table", "lookup_table", "table_range", "applies"]
+__all__ = ["AngularTable", "build_table", "lookup_table", "table_range", "applies", "face_areas"]
+
+
+def face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M: int, g: int, a_ray, label: str):
+    """Effective area of each pad for light arriving along −ω, from the M points of a shifted
+    rank-1 lattice (M, g) on the entry face (o_f + u e1_f + v e2_f) per lane, summed in registers.
+
+    ``a_ray`` is each ray's share of the face [any area unit]; returns (a0, a1, a2, a3, rays).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    n = dr.width(omega)
+    Mo, go = dr.opaque(mi.UInt32, M), dr.opaque(mi.UInt32, g)
+    inv_M = dr.opaque(mi.Float, 1.0 / M)
+
+    def body(i, j, a0, a1, a2, a3, cnt):
+        u, v = lattice_uv(i, j, inv_M, su, sv)
+        y = mi.Point3f(o_f + u * e1_f + v * e2_f)
+        quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
+        val = wt * a_ray
+        a0 += dr.select(quad == 0, val, 0.0)
+        a1 += dr.select(quad == 1, val, 0.0)
+        a2 += dr.select(quad == 2, val, 0.0)
+        a3 += dr.select(quad == 3, val, 0.0)
+        return i + 1, lattice_next(j, go, Mo), a0, a1, a2, a3, cnt + c
+
+    z = dr.zeros(mi.Float, n)
+    _, _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n), z, mi.Float(z),
+                                               mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, n)),
+                                              lambda i, *_: i < Mo, body, label=label)
+    n_rays = dr.sum(mi.UInt64(cnt))
+    dr.eval(a0, a1, a2, a3, n_rays)
+    return a0, a1, a2, a3, int(n_rays[0])
 
 
 @dataclass
@@ -127,30 +160,11 @@ def build_table(rs, *, step_rad: float = 5e-3, rays_per_node: int = 16, seed: in
     omega = dr.normalize(mi.Vector3f(tx, ty, 1.0))
     su, sv = shift2(mix32(idx, salt), salt)
     o_f, e1_f, e2_f = (mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in v]) for v in (f.origin, f.e1, f.e2))
-    a_r = dr.opaque(mi.Float, f.area_mm2 / M)
-    Mo, go = dr.opaque(mi.UInt32, M), dr.opaque(mi.UInt32, g)
-
-    inv_M = dr.opaque(mi.Float, 1.0 / M)
-
-    def body(i, j, a0, a1, a2, a3, cnt):
-        u, v = lattice_uv(i, j, inv_M, su, sv)
-        y = mi.Point3f(o_f + u * e1_f + v * e2_f)
-        quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
-        val = wt * a_r
-        a0 += dr.select(quad == 0, val, 0.0)
-        a1 += dr.select(quad == 1, val, 0.0)
-        a2 += dr.select(quad == 2, val, 0.0)
-        a3 += dr.select(quad == 3, val, 0.0)
-        return i + 1, lattice_next(j, go, Mo), a0, a1, a2, a3, cnt + c
-
-    z = dr.zeros(mi.Float, nx * ny)
-    _, _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, nx * ny), dr.zeros(mi.UInt32, nx * ny), z,
-                                               mi.Float(z), mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, nx * ny)),
-                                           lambda i, *_: i < Mo, body, label="qadasim_angular_table")
-    n_rays = dr.sum(mi.UInt64(cnt))
+    a0, a1, a2, a3, n_rays = face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M, g,
+                                         dr.opaque(mi.Float, f.area_mm2 / M), "qadasim_angular_table")
     values = dr.concat([a0, a1, a2, a3])
-    dr.eval(values, n_rays)
-    return AngularTable(values, (x0, y0), (dx, dy), (nx, ny), int(n_rays[0]))
+    dr.eval(values)
+    return AngularTable(values, (x0, y0), (dx, dy), (nx, ny), n_rays)
 
 
 def lookup_table(tab: AngularTable, omega, active):

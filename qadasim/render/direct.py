@@ -51,7 +51,7 @@ import numpy as np
 from ..geometry import rotation_matrix
 from ..emission import led_intensities
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
-from .receiver_trace import NO_QUADRANT, trace_receiver
+from .receiver_trace import trace_receiver
 from .sampling import lattice_next, lattice_start, lattice_uv, rank1_lattice, shifts
 
 __all__ = ["LOS", "los", "occlusion", "DirectResult", "trace_direct"]
@@ -149,7 +149,6 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
     M, gen = rank1_lattice(int(np.ceil(samples / K)))
     P, L = lit.shape
     faces = rs.assembly.entry
-    F = len(faces)
     out = np.zeros((P, L, K, 4))
     rays = 0
 
@@ -187,7 +186,6 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
                                                  ("dir", dirs), ("axis", g.axis_body[pp, ll]))}
     g_w0 = f32(w0)
     g_led = u32(ll)
-    g_c = u32(c_of_group)
     g_id = (pp * L + ll) * 8 + fi                          # stable per (pose, LED, face): ≤ 8 faces
     Mo = dr.opaque(mi.UInt32, M)
     Go = dr.opaque(mi.UInt32, gen)

@@ -64,12 +64,11 @@ from typing import Callable
 
 import numpy as np
 
-from .angular import applies as table_applies, build_table, lookup_table
+from .angular import applies as table_applies, build_table, face_areas, lookup_table
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
 from .radiance_cache import build_cache, interpolate
-from .receiver_trace import NO_QUADRANT, trace_receiver
-from .sampling import Kronecker, lattice_next, lattice_point, lattice_uv, mix32, rank1_lattice, shift2
+from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
 
 __all__ = ["MultipathResult", "trace_multipath", "SPEED_OF_LIGHT"]
 
@@ -152,8 +151,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     inv_c_bin = dr.opaque(mi.Float, 1.0 / (SPEED_OF_LIGHT * cir_bin_s))
     last_bin = dr.opaque(mi.Float, T - 1)
     Npo = dr.opaque(mi.UInt32, Np)
-    So, Mso, gso = (dr.opaque(mi.UInt32, x) for x in (S, Ms, gs))
-    a_s = dr.opaque(mi.Float, A_tot * 1e-6 / S)              # [m²] per receiver ray
+    a_s = dr.opaque(mi.Float, A_tot * 1e-6 / Ms)             # [m²] per receiver ray
     w_path = dr.opaque(mi.Float, np.pi / Np)                  # cosine-weighted pdf → π / N
     dims = 3 + 3 * max(B - 1, 0)
 
@@ -189,26 +187,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         su, sv = shift2(mix32(p * Npo + i, salt), salt)   # per path: independent receiver lattices
         o_f, e1_f, e2_f = vec3(fo, F, fi), vec3(fe1, F, fi), vec3(fe2, F, fi)
 
-        inv_Ms = dr.opaque(mi.Float, 1.0 / Ms)
-
-        def body(s_i, j, a0, a1, a2, a3, cnt):
-            u, v = lattice_uv(s_i, j, inv_Ms, su, sv)
-            y = mi.Point3f(o_f + u * e1_f + v * e2_f)
-            quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
-            val = wt * a_s
-            a0 += dr.select(quad == 0, val, 0.0)
-            a1 += dr.select(quad == 1, val, 0.0)
-            a2 += dr.select(quad == 2, val, 0.0)
-            a3 += dr.select(quad == 3, val, 0.0)
-            return s_i + 1, lattice_next(j, gso, Mso), a0, a1, a2, a3, cnt + c
-
-        z = dr.zeros(mi.Float, P * nc)
-        _, _, a0, a1, a2, a3, cnt = dr.while_loop((dr.zeros(mi.UInt32, P * nc), dr.zeros(mi.UInt32, P * nc), z,
-                                                   mi.Float(z), mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, P * nc)),
-                                               lambda s_i, *_: s_i < So, body, label="qadasim_mp_receiver")
-        n1 = dr.sum(mi.UInt64(cnt))
-        dr.eval(a0, a1, a2, a3, n1)
-        return a0, a1, a2, a3, int(n1[0])
+        return face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, Ms, gs, a_s, "qadasim_mp_receiver")
 
     def room_paths(idx, p, q, fi, omega, active, rc, nc):
         """Radiance along ω after 1..B bounces per LED: path weights C and delay bins TB."""
