@@ -169,6 +169,17 @@ def bench_accuracy(args) -> dict:
             out[f"{source}_{S}"] = {"max_rel": round(float(rel.max()), 5), "p99_rel": round(float(np.percentile(rel, 99)), 5),
                                     "rms_rel": round(float(np.sqrt(np.mean(rel**2))), 5),
                                     "rms_z": round(float(np.sqrt(np.mean(z[np.isfinite(z)] ** 2))), 2)}
+    # the max over other pose sets and seeds (parallel source, default quality and 65536)
+    for S in sorted({65536, DEFAULTS["samples"]}):
+        mx = []
+        for k in range(args.acc_seeds):
+            ps = poses_grid(args.acc_poses, seed=11 + k)
+            rf = render_analytic(sc, ps).power_w
+            tt = rf.sum(-1, keepdims=True)
+            bg = rf >= 0.05 * np.where(tt > 0, tt, np.inf)
+            r = render(sc, ps, engine="raytrace", samples=S, source="parallel", seed=k, progress=False)
+            mx.append(round(float(np.max(np.abs(r.direct_w - rf)[bg] / rf[bg])), 5))
+        out[f"parallel_{S}_max_rel_per_seed"] = mx
     return out
 
 
@@ -202,6 +213,7 @@ def main(argv=None):
     p.add_argument("--only", choices=["direct", "multipath", "accuracy", "reference"])
     p.add_argument("--poses", type=int, default=1000)
     p.add_argument("--acc-poses", type=int, default=120)
+    p.add_argument("--acc-seeds", type=int, default=10, help="accuracy: pose sets / seeds for the max")
     p.add_argument("--paths", type=int, default=2048, help="multipath paths per pose and quadrant")
     p.add_argument("--photons", type=int, help="first-bounce photons per LED (default: the engine's)")
     p.add_argument("--repeat", type=int, default=2)
