@@ -74,17 +74,17 @@ def bench_direct(args) -> dict:
     rs = receiver_scene(build_receiver(sc.receiver))
     # engine and bare loop alternate, best of each, so a busy neighbour on the shared cores
     # slows both alike
-    t, bare, r = np.inf, 0.0, None
+    t, bare, r, o = np.inf, 0.0, None, None
     for _ in range(args.repeat + 1):
         t0 = time.perf_counter()
         r = render(sc, poses, engine="raytrace", progress=False)
         t = min(t, time.perf_counter() - t0)
         # the same number of rays through the opening of the scene the engine queries (plate,
         # housing, window; the pads are regions of the diode plane), bare ray_test up to that plane
-        o, d = _receiver_rays(r.rays_traced)
-        maxt = (rs.assembly.diode_z - o[:, 2]) / d[:, 2]
+        if o is None:
+            o, d = _receiver_rays(r.rays_traced)
+            maxt = (rs.assembly.diode_z - o[:, 2]) / d[:, 2]
         bare = max(bare, bare_ray_test(rs.occluders, o, d, maxt=maxt, repeat=1))
-    o, d = _receiver_rays(r.rays_traced)
     bare_mesh = bare_ray_test(rs.scene, o, d, repeat=1)              # with the pad meshes, for scale
     engine_rate = r.rays_traced / t
     return {"case": "direct", "poses": args.poses, "leds": 4, "samples": r.meta["samples"],

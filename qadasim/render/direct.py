@@ -50,6 +50,7 @@ import numpy as np
 
 from ..geometry import rotation_matrix
 from ..emission import led_intensities
+from .backend import is_cuda
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .receiver_trace import trace_receiver
 from .sampling import lattice_next, lattice_start, lattice_uv, rank1_lattice, shifts
@@ -199,7 +200,7 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
     # each lane sums the lattice points i = s, s + S, s + 2S, … of its group in registers: no
     # atomics (a fixed seed reproduces bit for bit) and no per-sample memory traffic
     if lanes_target is None:
-        lanes_target = 1 << 20 if mi.variant().startswith("cuda") else 1 << 15
+        lanes_target = 1 << 20 if is_cuda() else 1 << 15
     Sl = int(min(M, max(1, -(-lanes_target // G))))
     So = dr.opaque(mi.UInt32, Sl)
     dj = dr.opaque(mi.UInt32, (Sl * gen) % M)                 # lattice index step of the second coordinate

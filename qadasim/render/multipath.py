@@ -65,6 +65,7 @@ from typing import Callable
 import numpy as np
 
 from .angular import applies as table_applies, build_table, face_areas, lookup_table
+from .backend import is_cuda
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
 from .radiance_cache import build_cache, interpolate
@@ -285,6 +286,8 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     out = np.zeros((K, P, L, 4, B))
     cir = np.zeros(P * L * 4 * T)
     rays = rays_rx = 0
+    # CIR scatters: per-thread copies on the CPU (no atomics); integer atomics on a GPU
+    mode = dr.ReduceMode.Auto if is_cuda() else dr.ReduceMode.Expand
     nc_max = max(1, min(Np, max_lanes // P))
     for r in range(K):
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + r * 0x85EBCA77 + 0xC2B2AE3D) & 0xFFFFFFFF)
@@ -344,7 +347,6 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             unit = np.where(tot > 0, tot * 1.01 / 2.0**60, 1.0)
             inv = mi.Float64(np.ascontiguousarray((1.0 / unit).T.ravel()))   # (L, P)
             acc = dr.zeros(mi.UInt64, P * L * 4 * T)
-            mode = dr.ReduceMode.Auto if mi.variant().startswith("cuda") else dr.ReduceMode.Expand
             for l in range(L):
                 inv_l = dr.gather(mi.Float64, inv, p + l * P)
                 base = (p * L + l) * (4 * T)

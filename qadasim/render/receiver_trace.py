@@ -19,8 +19,8 @@ Two ways to find the pad (``pads``):
   to the diode plane, where they land on the exact pad outline (disc of radius R minus the gap
   strips |x|, |y| < g/2, in the diode frame). The diode is a plane and its pads are regions of
   it, as a camera's pixels are regions of its film: classifying the landing point is exact, and
-  the queries skip the 2000-triangle pad meshes (bare queries 24 → 90 Mrays/s; direct light
-  2.4–2.8× faster end to end);
+  the queries skip the 2000-triangle pad meshes (bare ``ray_test`` 39 → 359 Mrays/s,
+  ``bench_raytrace.py --only direct``; direct light 2.4–2.8× faster end to end);
 * ``"mesh"``: rays hit the pad meshes (256-segment arcs, area-exact to 2·10⁻⁸). The two agree
   to the mesh's arc sagitta (``test_pads_in_the_diode_plane_match_the_pad_meshes``).
 
@@ -68,7 +68,7 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
     if pads not in ("plane", "mesh"):
         raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
     asm = rs.assembly
-    plane = pads == "plane" and rs.occluders is not None
+    plane = pads == "plane"
     scene, roles = (rs.occluders, rs.occ_roles) if plane else (rs.scene, rs.roles)
     R_d, g_d, rot_d, off_d = asm.diode
     z_d = float(asm.diode_z)

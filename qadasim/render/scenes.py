@@ -206,8 +206,8 @@ class ReceiverScene:
     scene: Any
     roles: Any
     assembly: ReceiverAssembly
-    occluders: Any = None
-    occ_roles: Any = None
+    occluders: Any
+    occ_roles: Any
 
 
 def receiver_scene(assembly: ReceiverAssembly) -> ReceiverScene:
