@@ -21,8 +21,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from qadasim import load_scene, render  # noqa: E402
-from qadasim.render.analytic import render_analytic  # noqa: E402
-from qadasim.render.tracer import DEFAULTS  # noqa: E402
+from qadasim.engines.analytic import render_analytic  # noqa: E402
+from qadasim.config import RaytraceOptions  # noqa: E402
 
 
 def poses_grid(n: int, seed: int = 0, z: float = 0.0, tilt: float = 0.15, xy: float = 1.0) -> np.ndarray:
@@ -66,8 +66,8 @@ def bare_ray_test(scene_mi, origins, dirs, maxt=None, repeat: int = 3) -> float:
 
 
 def bench_direct(args) -> dict:
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import receiver_scene
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver
+    from qadasim.engines.raytrace.scenes import receiver_scene
 
     sc = load_scene("aparicio2021")
     poses = poses_grid(args.poses, seed=1)
@@ -110,8 +110,8 @@ def _receiver_rays(n: int, seed: int = 0):
 
 
 def bench_multipath(args) -> dict:
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import receiver_scene, room_scene
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver
+    from qadasim.engines.raytrace.scenes import receiver_scene, room_scene
 
     sc = load_scene("aparicio2021-room")
     poses = poses_grid(args.poses, seed=2, xy=0.9)
@@ -162,7 +162,7 @@ def bench_accuracy(args) -> dict:
     big = ref >= 0.05 * np.where(tot > 0, tot, np.inf)
     out = {"case": "accuracy", "poses": args.acc_poses, "quadrants_ge_5pct": int(big.sum())}
     for source in ("parallel", "point"):
-        for S in sorted({4096, 16384, 65536, DEFAULTS["samples"]}):
+        for S in sorted({4096, 16384, 65536, RaytraceOptions().samples}):
             r = render(sc, poses, engine="raytrace", samples=S, source=source, seed=3, progress=False)
             rel = np.abs(r.direct_w - ref)[big] / ref[big]
             z = ((r.direct_w - ref)[big] / np.where(r.stderr_w[big] > 1e-5 * ref[big], r.stderr_w[big], np.inf))
@@ -170,7 +170,7 @@ def bench_accuracy(args) -> dict:
                                     "rms_rel": round(float(np.sqrt(np.mean(rel**2))), 5),
                                     "rms_z": round(float(np.sqrt(np.mean(z[np.isfinite(z)] ** 2))), 2)}
     # the max over other pose sets and seeds (parallel source, default quality and 65536)
-    for S in sorted({65536, DEFAULTS["samples"]}):
+    for S in sorted({65536, RaytraceOptions().samples}):
         mx = []
         for k in range(args.acc_seeds):
             ps = poses_grid(args.acc_poses, seed=11 + k)
@@ -218,7 +218,7 @@ def main(argv=None):
     p.add_argument("--photons", type=int, help="first-bounce photons per LED (default: the engine's)")
     p.add_argument("--repeat", type=int, default=2)
     args = p.parse_args(argv)
-    from qadasim.render.backend import configure
+    from qadasim.engines.raytrace.backend import configure
 
     info = configure()
     print(json.dumps({"backend": info.variant, "threads": info.threads, "llvm": info.llvm_version,

@@ -27,7 +27,6 @@ import time
 import numpy as np
 
 import qadasim as q
-from qadasim.signal.settings import with_signal
 from qadasim.signal import measure
 
 TABLE1 = [(0, 0), (0, 0.5), (0, 1), (0.5, 0), (0.5, 0.5), (0.5, 1), (1, 0), (1, 0.5), (1, 1)]
@@ -74,9 +73,9 @@ def main():
     rows = []
     cases = [("default (ADC, MAI removal), threads=all", sc, {}),
              ("default, 1 thread", sc, {"workers": 1}),
-             ("no ADC", with_signal(sc, adc={"enabled": False}), {}),
+             ("no ADC", sc.replace({"signal.adc.enabled": False}), {}),
              ("physical noise", sc, {"noise": "physical"}),
-             ("plain matched filter (no MAI removal)", with_signal(sc, mai_cancellation=False), {}),
+             ("plain matched filter (no MAI removal)", sc.replace({"signal.mai_cancellation": False}), {}),
              ("default again (load check)", sc, {})]
     for name, scene, kw in cases:
         t = best(lambda scene=scene, kw=kw: measure(r, scene, realizations=R, seed=1, **kw), a.repeat)
@@ -103,12 +102,12 @@ def accuracy(sc):
     ok = r.status == 0
     print(f"grid: {len(grid)} poses (x, y in [-1, 1] step 0.1 m, gamma 0/120/240 deg), "
           f"{ok.sum()} LED measurements rendered ok")
-    for name, scene, kw in [("decorrelator, no ADC, noise none", with_signal(sc, adc={"enabled": False}), {"noise": "none"}),
-                            ("decorrelator, no ADC, SNR 300 dB", with_signal(sc, adc={"enabled": False}), {"snr_db": 300}),
-                            ("decorrelator, 24-bit ADC, noise none", with_signal(sc, adc={"bits": 24}), {"noise": "none"}),
+    for name, scene, kw in [("decorrelator, no ADC, noise none", sc.replace({"signal.adc.enabled": False}), {"noise": "none"}),
+                            ("decorrelator, no ADC, SNR 300 dB", sc.replace({"signal.adc.enabled": False}), {"snr_db": 300}),
+                            ("decorrelator, 24-bit ADC, noise none", sc.replace({"signal.adc.bits": 24}), {"noise": "none"}),
                             ("decorrelator, 12-bit ADC (default), noise none", sc, {"noise": "none"}),
                             ("plain matched filter, no ADC, noise none",
-                             with_signal(sc, adc={"enabled": False}, mai_cancellation=False), {"noise": "none"})]:
+                             sc.replace({"signal.adc.enabled": False, "signal.mai_cancellation": False}), {"noise": "none"})]:
         m = measure(r, scene, **kw)
         e = max(np.nanmax(np.abs(m.px[:, 0] - px0)[ok]), np.nanmax(np.abs(m.py[:, 0] - py0)[ok]))
         print(f"  max |p - rendered| {e:9.2e}  detected {m.detected[:, 0][ok].mean():6.1%}  "

@@ -10,18 +10,20 @@ axis, normalised so that ∫ I dΩ over the sphere equals the optical power P_t.
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from .config import LED, LambertianPattern, TablePattern, resolve_path
+from .config import LED, LambertianPattern, TablePattern
 
 __all__ = ["intensity", "load_table", "led_intensities"]
 
 
 @lru_cache(maxsize=32)
 def load_table(file: str) -> tuple[np.ndarray, np.ndarray, float]:
-    """Read a tabulated pattern: (angles [rad], relative f [-], ∫ f dΩ [sr])."""
-    path = resolve_path(file)
+    """Read a tabulated pattern (an absolute path, as the scene stores it): (angles [rad],
+    relative f [-], ∫ f dΩ [sr])."""
+    path = Path(file)
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as e:

@@ -10,13 +10,16 @@ from typing import Any
 
 import numpy as np
 
+from .channel import STATUS, ChannelResponse
 from .config import QADA, Scene, load_scene
+from .engines import render
 from .estimate.imagepoints import eq3, exact_inverse
 from .estimate.pnp import solve_pnp
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
-from .render import ChannelResponse, render
+from .signal import measure
+from .signal.chain import REASONS
 
-__all__ = ["image_points", "locate", "estimate", "Estimate", "summarize"]
+__all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "summarize", "INVERSES"]
 
 INVERSES = ("eq3", "exact")
 
@@ -82,6 +85,29 @@ def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, a
                 reprojection_rms=res.reprojection_rms.reshape(P, R))
 
 
+def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: str = "ippe",
+          truth: np.ndarray | None = None, led_positions: np.ndarray | None = None) -> Estimate:
+    """PnP on image points with the scene's LEDs and calibration (h_ap).
+
+    ==============  ==================================================================
+    image_points    (P, L, 2) or (P, R, L, 2) image points, eq. (4) convention [m]
+    valid           (P, L) or (P, R, L) bool: the points to use
+    algorithm       a PnP algorithm (:data:`qadasim.estimate.pnp.ALGORITHMS`)
+    truth           (P, 6) true poses for the errors [m, rad] (default: none, errors NaN)
+    led_positions   (P, R, L, 3) LED positions the solver believes [m] (default: the scene's)
+    returns         :class:`Estimate` with R = 1 for (P, L, 2) input
+    ==============  ==================================================================
+    """
+    xr = np.asarray(image_points, float)
+    valid = np.asarray(valid, bool)
+    if xr.ndim == 3:
+        xr, valid = xr[:, None], valid[:, None]
+    P = xr.shape[0]
+    truth = np.full((P, 6), np.nan) if truth is None else as_poses(truth)
+    out = _solve(scene, truth, xr, valid, algorithm, None, led_positions)
+    return Estimate(truth=truth, detected=valid, image_points=xr, algorithm=algorithm, **out)
+
+
 def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.ndarray:
     """Per (…, L) code array → per-(…) string 'L1 behind, L3 undetected' ('' when all fine)."""
     ids = scene.led_ids
@@ -100,8 +126,6 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
     px, py = resp.ratios()
     xr, valid = image_points(scene, px, py, inverse)
     valid &= resp.ok
-    from .render.response import STATUS
-
     why = _led_reasons(scene, resp.status, STATUS)[:, None]
     out = _solve(scene, truth, xr[:, None], valid[:, None], algorithm, why)
     return Estimate(truth=truth, detected=resp.ok[:, None], image_points=xr[:, None], algorithm=algorithm,
@@ -128,9 +152,6 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     returns        :class:`Estimate`, or a dict algorithm → Estimate for a list
     ============== ==================================================================
     """
-    from .signal import measure
-    from .signal.chain import REASONS
-
     scene = load_scene(scene)
     truth = as_poses(poses)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)

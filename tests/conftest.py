@@ -1,5 +1,5 @@
 """Shared test setup. Mitsuba's variant is process-wide: it is chosen once, by the ray-tracing
-tests' fixtures through :mod:`qadasim.render.backend`, never at import time."""
+tests' fixtures through :mod:`qadasim.engines.raytrace.backend`, never at import time."""
 import os
 import tempfile
 

@@ -15,7 +15,7 @@ from qadasim.config import REPO_ROOT, parse_scene
 @pytest.fixture(scope="session")
 def backend():
     """Configure Mitsuba once per test session (the variant is process-wide)."""
-    from qadasim.render.backend import configure
+    from qadasim.engines.raytrace.backend import configure
 
     return configure()
 
@@ -57,7 +57,7 @@ def first_bounce_wall_sum(scene, pose, cells_per_m: int = 50) -> np.ndarray:
     quadrant is the analytic QADA overlap for a distant source in that direction.
     """
     from qadasim.geometry import rotation_matrix
-    from qadasim.render.scenes import box_faces
+    from qadasim.engines.raytrace.scenes import box_faces
     from qadasim.sensor.qada import quadrant_powers
 
     room = scene.room
@@ -102,8 +102,8 @@ def mitsuba_multipath_reference(spp: int, reps: int):
     import mitsuba as mi
 
     from qadasim.geometry import rotation_matrix
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import world_scene
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver
+    from qadasim.engines.raytrace.scenes import world_scene
 
     d = scene_dict("aparicio2021-room")
     for led in d["leds"]:

@@ -2,15 +2,18 @@
 out here, monotonic trends that follow from them, and a small end-to-end design grid."""
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
 import numpy as np
 import pytest
 
+from pydantic import ValidationError
+
 from qadasim.analysis import design as D
-from qadasim.config import load_scene
+from qadasim.cli import main
+from qadasim.config import REPO_ROOT, RaytraceOptions, load_scene
+from qadasim.report.design import write_apertures, write_design
 
 SCENE = load_scene("aparicio2021")
 G_, R_ = 42e-6, 3.9e-3           # the scene's dead gap and diode radius [m]
@@ -38,12 +41,6 @@ def test_parse_vary_errors(spec, why):
         D.parse_vary(spec)
 
 
-def _args(*argv):
-    ap = argparse.ArgumentParser()
-    D.add_cli(ap.add_subparsers(dest="cmd"))
-    return ap.parse_args(["design", "aparicio2021", "--out", "unused", *argv])
-
-
 @pytest.mark.parametrize("argv, name", [
     (["--vary", "aperture.side=2..4mm", "--vary", "aperture.height=1..2mm", "--vary", "diode.gap=0..50um"], "--vary"),
     (["--vary", "aperture.side=2..4mm", "--vary", "aperture.side=1..2mm"], "--vary"),
@@ -51,13 +48,21 @@ def _args(*argv):
     (["--vary", "aperture.side=2..4mm", "--steps", "1"], "--steps"),
     (["--vary", "aperture.side=2..4mm", "--realizations", "-1"], "--realizations"),
     (["--vary", "aperture.side=2..4mm", "--snr-db", "10"], "--snr-db"),
-    (["--vary", "aperture.side=2..4mm", "--algorithm", "nope"], "--algorithm"),
+    (["--vary", "aperture.side=2..4mm", "--linearity", "2"], "--linearity"),
+    (["--vary", "aperture.side=2..4mm", "--samples", "1"], "--samples"),
     ([], "--vary"), (["--mesh", "no/such/plate.ply"], "--mesh")])
-def test_cli_rejects_bad_arguments(argv, name):
-    from qadasim.cli import CLIError
+def test_cli_rejects_bad_arguments(tmp_path, capsys, argv, name):
+    assert main(["design", "aparicio2021", "--out", str(tmp_path / "o"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert name in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()                  # rejected before any work
 
-    with pytest.raises(CLIError, match=name):
-        D.options_from_args(_args(*argv))
+
+def test_options_model_checks_like_the_cli():
+    with pytest.raises(ValidationError, match="snr_db"):
+        D.DesignOptions(vary=[D.parse_vary("aperture.side=2..4mm")], snr_db=10.0)
+    with pytest.raises(ValidationError, match="steps"):
+        D.DesignOptions(steps=1)
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -121,7 +126,7 @@ def test_run_design_small_grid(tmp_path):
                            steps=2, quick=True, realizations=2)
     res = D.run_design(SCENE, opts)
     assert res.grids["crlb_median_mm"].shape == (2, 2)
-    paths = D.write_design(res, tmp_path)
+    paths = write_design(res, tmp_path)
     s = json.loads((tmp_path / "design.json").read_text())
     assert {p.name for p in paths} == {"design.json", "design.md", "design_charts.png"}
     assert len(s["designs"]) == 4 and s["noise_model"].startswith("physical")
@@ -137,15 +142,14 @@ def test_run_design_small_grid(tmp_path):
 
 def test_mesh_apertures_through_the_ray_tracer(tmp_path):
     try:
-        from qadasim.render.backend import configure
+        from qadasim.engines.raytrace.backend import configure
 
         configure()
     except Exception as e:  # noqa: BLE001 — no usable Mitsuba/LLVM here
         pytest.skip(f"ray tracer unavailable: {e}")
-    from qadasim.analysis.apertures import compare_apertures, write_apertures
-
-    opts = D.DesignOptions(quick=True, gammas_deg=(0.0,), realizations=0)
-    res = compare_apertures(SCENE, ["assets/apertures/round_d2p75_thin.ply"], opts, samples=4096, n_sweep=21)
+    opts = D.DesignOptions(quick=True, gammas_deg=(0.0,), realizations=0, engine=RaytraceOptions(samples=4096))
+    cmp = D.compare_apertures(SCENE, [str(REPO_ROOT / "assets/apertures/round_d2p75_thin.ply")], opts, n_sweep=21)
+    res = cmp.summary
     assert res["available"], res.get("reason")
     sq, rd = res["apertures"]["square (scene)"], res["apertures"]["round_d2p75_thin"]
     l = d = 2.75e-3
@@ -155,5 +159,5 @@ def test_mesh_apertures_through_the_ray_tracer(tmp_path):
     # small-shift slopes: square 2h/(l − g); disc spot ≈ 8h/(π d) — steeper for d = l
     assert sq["sensitivity_per_rad"] == pytest.approx(2 * 2.55e-3 / (l - G_), rel=0.02)
     assert rd["sensitivity_per_rad"] > sq["sensitivity_per_rad"]
-    names = {p.name for p in write_apertures(res, tmp_path, SCENE.name)}
+    names = {p.name for p in write_apertures(cmp, tmp_path, SCENE.name)}
     assert names == {"apertures.json", "apertures.md", "apertures.png"}

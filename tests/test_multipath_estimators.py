@@ -17,8 +17,8 @@ pytestmark = pytest.mark.raytrace
 
 
 def _receiver(name: str):
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.scenes import receiver_scene
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver
+    from qadasim.engines.raytrace.scenes import receiver_scene
 
     sc = load_scene(name)
     return sc, receiver_scene(build_receiver(sc.receiver))
@@ -28,7 +28,7 @@ def test_angular_table_equals_the_analytic_overlap(backend):
     """Thin plate: A_j(ω) is the hole shifted by −h tan θ overlapping pad j (closed form)."""
     import mitsuba as mi
 
-    from qadasim.render.angular import build_table, lookup_table
+    from qadasim.engines.raytrace.angular import build_table, lookup_table
 
     sc, rs = _receiver("aparicio2021")
     tab = build_table(rs, rays_per_node=1024, step_rad=0.04)
@@ -61,8 +61,8 @@ def test_table_range_bounds_the_field_of_view(backend):
     import drjit as dr
     import mitsuba as mi
 
-    from qadasim.render.angular import table_range
-    from qadasim.render.receiver_trace import trace_receiver
+    from qadasim.engines.raytrace.angular import table_range
+    from qadasim.engines.raytrace.receiver_trace import trace_receiver
 
     _, rs = _receiver("aparicio2021")
     (x0, x1), (y0, y1) = table_range(rs.assembly)
@@ -84,7 +84,7 @@ def test_table_range_bounds_the_field_of_view(backend):
 
 def test_photon_weights_integrate_to_the_led_power():
     """E[w] = ∫ I dΩ = P_t for the sampler of any pattern (Lambertian m = 1 and 20, tabulated)."""
-    from qadasim.render.lighttrace import _sample_emission
+    from qadasim.engines.raytrace.lighttrace import sample_emission
 
     M = 1 << 16
     u = (np.arange(M) + 0.5) / M
@@ -95,7 +95,7 @@ def test_photon_weights_integrate_to_the_led_power():
             LED(id="c", position_m=[0, 0, 3], power_w=1.0, code=2,
                 pattern={"type": "table", "file": "assets/patterns/narrow_20deg.csv"})]
     for led in leds:
-        d, w, pdf = _sample_emission(led, u, v)
+        d, w, pdf = sample_emission(led, u, v)
         assert abs(w.mean() / led.power_w - 1) < 2e-4, led.id
         np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1, atol=1e-12)
         # the photons follow the pattern: fraction inside 30° equals the exact integral
@@ -114,9 +114,9 @@ def test_photon_weights_integrate_to_the_led_power():
 def estimators(backend):
     """Six poses (some 0.1–0.3 m from a wall): a converged gathering reference (per-path receiver
     rays, 2¹⁸ paths), table gathering, and photons + gathering (MIS) at the default budget."""
-    from qadasim.render.direct import los
-    from qadasim.render.multipath import trace_multipath
-    from qadasim.render.scenes import diffuse_table, room_scene
+    from qadasim.engines.raytrace.direct import los
+    from qadasim.engines.raytrace.multipath import trace_multipath
+    from qadasim.engines.raytrace.scenes import diffuse_table, room_scene
 
     sc, rs = _receiver("aparicio2021-room")
     room = room_scene(sc)
@@ -169,11 +169,11 @@ def test_light_tracing_cuts_the_first_bounce_error(estimators):
 
 def test_light_tracing_alone_matches_gathering(backend):
     """Photons without MIS weights (pure light tracing) against gathering, first bounce, LED-summed."""
-    from qadasim.render.angular import build_table
-    from qadasim.render.direct import los
-    from qadasim.render.lighttrace import connect, emit_photons
-    from qadasim.render.multipath import trace_multipath
-    from qadasim.render.scenes import diffuse_table, room_scene
+    from qadasim.engines.raytrace.angular import build_table
+    from qadasim.engines.raytrace.direct import los
+    from qadasim.engines.raytrace.lighttrace import connect, emit_photons
+    from qadasim.engines.raytrace.multipath import trace_multipath
+    from qadasim.engines.raytrace.scenes import diffuse_table, room_scene
 
     sc, rs = _receiver("aparicio2021-room")
     room = room_scene(sc)

@@ -104,18 +104,18 @@ def test_unknown_algorithm():
 def test_ippe_port_matches_opencv():
     """The batched IPPE against OpenCV's SOLVEPNP_IPPE on noisy data: the same two solutions."""
     from qadasim.estimate.ippe import ippe
-    from qadasim.estimate.pnp import _cv_ippe, _plane_frame, _rms
+    from qadasim.estimate.pnp import opencv_ippe, plane_frame, normalized_rms
 
     P = _poses(500, seed=21)
     u = project(LEDS, P, 1.0) + np.random.default_rng(22).normal(0, 4e-4, (500, 4, 2))
     X = np.broadcast_to(LEDS, (500, 4, 3))
-    c, E, _ = _plane_frame(X)
+    c, E, _ = plane_frame(X)
     Xf = np.einsum("nij,nkj->nki", E, X - c[:, None])
     Xf[..., 2] = 0
-    ours, cv = ippe(Xf, u), _cv_ippe(Xf, u)
+    ours, cv = ippe(Xf, u), opencv_ippe(Xf, u)
     for (R, t) in (ours, cv):
         assert np.all(np.isfinite(t))
-    pick = lambda R, t: np.argmin(np.stack([_rms(R[:, k], t[:, k], Xf, u) for k in range(2)], 1), 1)
+    pick = lambda R, t: np.argmin(np.stack([normalized_rms(R[:, k], t[:, k], Xf, u) for k in range(2)], 1), 1)
     i = np.arange(500)
     b0, b1 = pick(*ours), pick(*cv)
     # OpenCV itself is off by up to ~1e-7 at rare poses (see qadasim.estimate.ippe)

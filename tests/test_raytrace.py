@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from qadasim import load_scene, render
-from qadasim.render.analytic import render_analytic
-from qadasim.render.tracer import DEFAULTS
+from qadasim.engines.analytic import render_analytic
+from qadasim.config import RaytraceOptions
 
 from raytrace_fixtures import (backend, first_bounce_wall_sum, lambertian_irradiance,  # noqa: F401
                                mitsuba_multipath_reference, random_poses, scene_dict, variant)
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.raytrace
 
 # --------------------------------------------------------------------------- backend
 def test_doctor_reports_a_working_backend(backend):
-    from qadasim.render.backend import MIN_LLVM, doctor
+    from qadasim.engines.raytrace.backend import MIN_LLVM, doctor
 
     info = doctor()
     assert info["ok"], info
@@ -32,7 +32,7 @@ def test_doctor_reports_a_working_backend(backend):
 
 
 def test_missing_llvm_names_the_fix(monkeypatch):
-    from qadasim.render import backend as be
+    from qadasim.engines.raytrace import backend as be
 
     monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
     monkeypatch.setattr(be, "_candidates", lambda: [])
@@ -47,7 +47,7 @@ def test_missing_llvm_names_the_fix(monkeypatch):
 def test_receiver_meshes_have_the_exact_areas(tmp_path):
     from scipy.integrate import quad
 
-    from qadasim.render.receiver_mesh import build_receiver, export
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver, export
 
     sc = load_scene("aparicio2021")
     asm = build_receiver(sc.receiver)
@@ -69,8 +69,8 @@ def test_plate_hole_passes_the_hole_fraction(backend):
     """Vertical rays over the plate: the passing fraction is hole area / plate area (thick, rotated)."""
     import mitsuba as mi
 
-    from qadasim.render.receiver_mesh import plate_mesh, square_hole
-    from qadasim.render.scenes import to_mi_mesh
+    from qadasim.engines.raytrace.receiver_mesh import plate_mesh, square_hole
+    from qadasim.engines.raytrace.scenes import to_mi_mesh
 
     for rot, T in ((0.0, 0.0), (0.4, 0.5)):
         m = plate_mesh(square_hole(2.75, rot), 12.0, T, rot)
@@ -89,7 +89,7 @@ def test_plate_hole_passes_the_hole_fraction(backend):
 def test_box_room_faces_point_inward(backend):
     import mitsuba as mi
 
-    from qadasim.render.scenes import room_scene
+    from qadasim.engines.raytrace.scenes import room_scene
 
     sc = load_scene("aparicio2021-room")
     room = room_scene(sc)
@@ -111,7 +111,7 @@ def free_space_runs(backend):
     poses = random_poses(120, seed=11)
     ref = render_analytic(sc, poses).power_w
     runs = {S: render(sc, poses, engine="raytrace", samples=S, source="parallel", seed=3) for S in (4096, 16384)}
-    runs[DEFAULTS["samples"]] = render(sc, poses, engine="raytrace", source="parallel", seed=3)   # default quality
+    runs[RaytraceOptions().samples] = render(sc, poses, engine="raytrace", source="parallel", seed=3)   # default quality
     return sc, poses, ref, runs
 
 
@@ -125,7 +125,7 @@ def test_direct_matches_analytic_to_0p2_percent(free_space_runs):
     sc, poses, ref, runs = free_space_runs
     big = _big(ref)
     assert big.sum() > 1000
-    rel = np.abs(runs[DEFAULTS["samples"]].power_w - ref)[big] / ref[big]     # default quality
+    rel = np.abs(runs[RaytraceOptions().samples].power_w - ref)[big] / ref[big]     # default quality
     assert rel.max() <= 2e-3, rel.max()
     rel_16k = np.abs(runs[16384].power_w - ref)[big] / ref[big]
     assert np.percentile(rel_16k, 99) <= 3e-3 and np.sqrt(np.mean(rel_16k**2)) <= 1.2e-3
@@ -190,7 +190,7 @@ def test_thick_plate_vignetting_closed_form(backend):
     poses = random_poses(40, seed=5, tilt=0.1, xy=0.6)
     r = render(sc, poses, engine="raytrace", samples=16384, source="parallel")
     r0 = render(thin, poses, engine="raytrace", samples=16384, source="parallel")
-    from qadasim.render.direct import los
+    from qadasim.engines.raytrace.direct import los
 
     g = los(sc, poses)
     tx, ty = g.v[..., 0] / g.v[..., 2], g.v[..., 1] / g.v[..., 2]
@@ -223,7 +223,7 @@ def test_window_shortens_the_focal_length_and_transmits_fresnel(backend):
     assert np.allclose(pxw[:, 0] / pxb[:, 0], h_eff / h, rtol=1e-2)
     assert np.allclose(pyw[:, 0] / pyb[:, 0], h_eff / h, rtol=1e-2)
     # total power: E l² times the slab's Fresnel transmittance (s/p, both faces)
-    from qadasim.render.direct import los
+    from qadasim.engines.raytrace.direct import los
 
     g = los(sc, poses)
     ci = g.v[:, 0, 2]
@@ -244,10 +244,10 @@ def test_pads_in_the_diode_plane_match_the_pad_meshes(backend):
     import drjit as dr
     import mitsuba as mi
 
-    from qadasim.render.direct import los, trace_direct
-    from qadasim.render.receiver_mesh import build_receiver
-    from qadasim.render.receiver_trace import NO_QUADRANT, trace_receiver
-    from qadasim.render.scenes import receiver_scene
+    from qadasim.engines.raytrace.direct import los, trace_direct
+    from qadasim.engines.raytrace.receiver_mesh import build_receiver
+    from qadasim.engines.raytrace.receiver_trace import NO_QUADRANT, trace_receiver
+    from qadasim.engines.raytrace.scenes import receiver_scene
 
     rot, off = 20.0, (0.12, -0.07)
     sc = variant("aparicio2021", aperture={"thickness_mm": 0.3, "offset_mm": list(off)},
@@ -403,20 +403,25 @@ def test_multipath_matches_mitsuba_path_integrator(backend):
 
 
 def test_preview_writes_pngs(backend, tmp_path):
-    from qadasim.plots import render as prender
+    from qadasim.engines.raytrace.irradiance_map import irradiance_map
+    from qadasim.engines.raytrace.preview import room_image
+    from qadasim.plots.render import diode_figure, room_figure
+    from qadasim.report.preview import write_preview
 
     sc = load_scene("aparicio2021-room")
     pose = np.array([0.2, 0.1, 0.0, 0.1, 0.0, 0.3])
-    room = prender.room_picture(sc, pose, tmp_path / "room.png", width=96, height=72, spp=4)
-    diode = prender.diode_picture(sc, pose, tmp_path / "diode.png", resolution=64, samples=1 << 14)
-    for f in (room, diode):
+    img = room_image(sc, pose, width=96, height=72, spp=4)
+    assert img.image.shape == (72, 96) and np.all(np.isfinite(img.image)) and img.image.max() > 0
+    room_figure(img, sc.name).savefig(tmp_path / "room.png")
+    diode_figure(irradiance_map(sc, pose, resolution=64, samples=1 << 14), pose).savefig(tmp_path / "diode.png")
+    for f in (tmp_path / "room.png", tmp_path / "diode.png"):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    files = prender.preview(load_scene("aparicio2021"), np.zeros(6), tmp_path / "p")
+    files = write_preview(load_scene("aparicio2021"), np.zeros(6), tmp_path / "p")
     assert len(files) == 2 and all(f.exists() for f in files)
 
 
 def test_irradiance_map_powers_match_the_engine(backend):
-    from qadasim.render.irradiance_map import irradiance_map
+    from qadasim.engines.raytrace.irradiance_map import irradiance_map
 
     sc = load_scene("aparicio2021")
     pose = np.array([0.2, 0.1, 0.0, 0.1, 0.0, 0.3])

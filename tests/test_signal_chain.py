@@ -4,9 +4,8 @@ import pytest
 
 import qadasim as q
 from qadasim.config import Photodiode
-from qadasim.render.response import ChannelResponse
+from qadasim.channel import ChannelResponse
 from qadasim.signal import REASONS, measure, trace
-from qadasim.signal.settings import with_signal
 from qadasim.signal.waveforms import led_intensity, modulation_waveforms
 
 
@@ -48,7 +47,7 @@ def test_quadrant_signs(scene):
     power = np.zeros((1, 4, 4))
     for k in range(4):
         power[0, k, k] = 3e-8
-    sc = with_signal(scene, adc={"enabled": False})
+    sc = scene.replace({"signal.adc.enabled": False})
     m = measure(synthetic(power), sc, noise="none")
     assert np.allclose(m.px[0, 0], [1, -1, -1, 1], atol=1e-12)
     assert np.allclose(m.py[0, 0], [1, 1, -1, -1], atol=1e-12)
@@ -66,7 +65,7 @@ def test_quadrant_signs(scene):
 def test_noise_free_ratios_equal_rendered(scene, grid_response, variant):
     """All 4 LEDs at once on 882 poses: the chain returns the rendered ratios (decorrelator)."""
     r = grid_response if not variant else grid_response.subset(slice(0, None, 7))
-    sc = with_signal(scene, adc={"enabled": False}, **variant)
+    sc = scene.replace({"signal.adc.enabled": False} | {f"signal.{k}": v for k, v in variant.items()})
     m = measure(r, sc, noise="none")
     px0, py0 = r.ratios()
     ok = r.status == 0
@@ -80,9 +79,9 @@ def test_very_high_snr_and_fine_adc(scene, grid_response):
     r = grid_response.subset(slice(0, None, 5))
     px0, py0 = r.ratios()
     ok = (r.status == 0)[:, None]
-    for sc, kw in ((with_signal(scene, adc={"enabled": False}), {"snr_db": 300}),
-                   (with_signal(scene, adc={"bits": 24}), {"noise": "none"}),
-                   (with_signal(scene, adc={"bits": 24}), {"snr_db": 300})):
+    for sc, kw in ((scene.replace({"signal.adc.enabled": False}), {"snr_db": 300}),
+                   (scene.replace({"signal.adc.bits": 24}), {"noise": "none"}),
+                   (scene.replace({"signal.adc.bits": 24}), {"snr_db": 300})):
         m = measure(r, sc, realizations=2, **kw)
         assert np.max(np.abs(np.where(ok, m.px - px0[:, None], 0))) < 1e-6
         assert np.max(np.abs(np.where(ok, m.py - py0[:, None], 0))) < 1e-6
@@ -91,7 +90,7 @@ def test_very_high_snr_and_fine_adc(scene, grid_response):
 def test_plain_matched_filter_has_mai_bias(scene, grid_response):
     """Measured, not assumed: without the decorrelator Kasami-255 MAI biases p by ≫ 1e-6."""
     r = grid_response.subset(slice(0, None, 11))
-    sc = with_signal(scene, adc={"enabled": False}, mai_cancellation=False)
+    sc = scene.replace({"signal.adc.enabled": False, "signal.mai_cancellation": False})
     m = measure(r, sc, noise="none")
     px0, _ = r.ratios()
     err = np.abs(m.px[:, 0] - px0)
@@ -100,7 +99,7 @@ def test_plain_matched_filter_has_mai_bias(scene, grid_response):
 
 def test_paper_max_rule_loses_sign(scene):
     r = q.render(scene, q.Pose(0.5, 0.5, 0))
-    sc = with_signal(scene, adc={"enabled": False})
+    sc = scene.replace({"signal.adc.enabled": False})
     m = measure(r, sc, noise="none", ratio_rule="paper-max")
     px0, _ = r.ratios()
     neg = px0[0] < 0
@@ -133,7 +132,7 @@ def test_not_rendered_led_reported(scene):
 
 def test_adc_clipping_is_reported(scene):
     r = q.render(scene, q.Pose(0.0, 0.0, 0))
-    sc = with_signal(scene, adc={"full_scale_v": 0.1})
+    sc = scene.replace({"signal.adc.full_scale_v": 0.1})
     m = measure(r, sc, realizations=8)
     assert m.clipped.all()
     assert np.all(m.reason_code == 3) and np.all(np.isnan(m.px))
@@ -167,7 +166,7 @@ def test_trace_is_the_same_realization(scene):
 
 def test_photodiode_receiver_detects_without_ratios(scene):
     sc = scene.model_copy(update={"receiver": Photodiode()})
-    sc = with_signal(sc, adc={"enabled": False})
+    sc = sc.replace({"signal.adc.enabled": False})
     r = q.render(sc, q.Pose(0.5, 0.5, 0))
     m = measure(r, sc, realizations=4)
     assert m.detected.all() and np.all(np.isnan(m.px))

@@ -16,7 +16,7 @@ from qadasim.signal.codes import (
     m_sequence,
     primitive_polynomial,
 )
-from qadasim.signal.settings import CodeSettings
+from qadasim.config import CodeSettings
 
 
 def circ_corr(a, b):

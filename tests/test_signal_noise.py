@@ -7,7 +7,6 @@ import qadasim as q
 from qadasim.signal import measure, predict_ratio_std, trace
 from qadasim.signal.codes import bipolar, kasami_set
 from qadasim.signal.noise import K_B, Q_E
-from qadasim.signal.settings import with_signal
 
 
 
@@ -49,7 +48,7 @@ def closed_form_std(scene, resp, snr_db):
 
 def test_snr_measured_on_generated_signals(scene, resp):
     """SNR = in-band AC power of noise-free V_sum / noise power in V_sum: measured from the records."""
-    sc = with_signal(scene, adc={"enabled": False})
+    sc = scene.replace({"signal.adc.enabled": False})
     for p in range(len(POSES)):
         ps, pn, plr, pbt, cov = [], [], [], [], []
         for j in range(0, 64, 2):
@@ -89,9 +88,7 @@ def test_physical_noise_psd(scene):
     """Shot + thermal noise only: V_sum noise power = Σ_j R_f² (2 q I_j + 4kT/R_f) B, and
     Cov(V_sum, V_lr) = Σ_j H_sum,j H_lr,j S_j B (non-zero when the quadrant currents differ)."""
     # a large R_f makes shot noise (∝ each quadrant's own current) dominate the thermal noise
-    sc = with_signal(scene, adc={"enabled": False}, dark_current_a=2e-9, gain_v_per_a=1e8,
-                     noise={"amp_current_noise_a_rthz": 0.0, "amp_voltage_noise_v_rthz": 0.0,
-                            "ambient_w_m2": 1e-3})
+    sc = scene.replace({"signal.adc.enabled": False, "signal.dark_current_a": 2e-9, "signal.gain_v_per_a": 1e8, "signal.noise.amp_current_noise_a_rthz": 0.0, "signal.noise.amp_voltage_noise_v_rthz": 0.0, "signal.noise.ambient_w_m2": 1e-3})
     r = q.render(sc, q.Pose(0.8, 0.4, 0))
     s = sc.signal
     Rf = s.gain_v_per_a
@@ -115,7 +112,7 @@ def test_physical_noise_psd(scene):
 
 
 def test_physical_ratio_std_matches_prediction(scene, resp):
-    sc = with_signal(scene, adc={"enabled": False}, noise={"ambient_w_m2": 20.0})
+    sc = scene.replace({"signal.adc.enabled": False, "signal.noise.ambient_w_m2": 20.0})
     m = measure(resp, sc, realizations=1500, seed=9, noise="physical")
     px, py = predict_ratio_std(resp, sc, noise="physical")
     assert np.all(np.abs(np.nanstd(m.px, 1) / px - 1) < 0.10)
@@ -126,8 +123,7 @@ def test_voltage_noise_gain_with_capacitance(scene):
     """e_n alone with C_d: output PSD e_n² (1 + (2π f R_f C)²), integrated over the band."""
     from qadasim.signal.noise import quadrant_noise_psd
 
-    sc = with_signal(scene, noise={"amp_voltage_noise_v_rthz": 1e-8, "diode_capacitance_pf": 20.0,
-                                   "amp_current_noise_a_rthz": 0.0, "temperature_k": 1e-9})
+    sc = scene.replace({"signal.noise.amp_voltage_noise_v_rthz": 1e-8, "signal.noise.diode_capacitance_pf": 20.0, "signal.noise.amp_current_noise_a_rthz": 0.0, "signal.noise.temperature_k": 1e-9})
     f = np.array([0.0, 1e3, 25e3])
     S = quadrant_noise_psd(sc.signal, np.zeros((1, 4)), f)[0, 0]
     w = 2 * np.pi * f * 1e6 * 20e-12
@@ -144,10 +140,10 @@ def test_channel_mode_choice(scene):
     cir = np.zeros((P, L, Q, T))
     cir[..., 3] = r.power_w
     r.cir_w, r.cir_bin_s = cir, bin_s
-    sc = with_signal(scene, adc={"enabled": False})
+    sc = scene.replace({"signal.adc.enabled": False})
     m = measure(r, sc, noise="none")
     assert m.channel_mode == "dc" and m.delay_spread_s < 1e-15
-    m = measure(r, with_signal(sc, channel="cir"), noise="none")
+    m = measure(r, sc.replace({"signal.channel": "cir"}), noise="none")
     assert m.channel_mode == "cir"
     assert np.nanmax(np.abs(m.px[:, 0] - px0)) < 1e-6 and np.nanmax(np.abs(m.py[:, 0] - py0)) < 1e-6
     # a long reflected tail, 2 µs behind, in every quadrant alike: spread ≫ 1e-3 chip → CIR

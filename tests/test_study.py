@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from qadasim.study import StudyError, load_study, run_study
-from qadasim.study.report import write_report
+from qadasim.report.study import write_report
 
 TINY = """
 name = "tiny"

@@ -3,7 +3,6 @@ under test), one-factor-at-a-time pose shifts with derived signs, report writing
 reporting of the ray-traced parts and the CLI's argument checks."""
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -11,8 +10,13 @@ import numpy as np
 import pytest
 
 from qadasim.analysis import validate as V
-from qadasim.config import load_scene
+from qadasim.analysis.common import grid_poses, ratio_stderr, sweep_poses
+from qadasim.cli import main
+from qadasim.config import RaytraceOptions, load_scene
+from qadasim.errors import BackendError
 from qadasim.geometry import camera_directions
+from qadasim.report.validate import write_validation
+from qadasim.sensor import laws as sensor_laws
 from qadasim.sensor.qada import ratios_from_direction
 
 SCENE = load_scene("aparicio2021")
@@ -21,16 +25,16 @@ L_, H_, G_, R_ = 2.75e-3, 2.55e-3, 42e-6, 3.9e-3
 D_ = 3.4                                            # LED plane above the receiver [m]
 
 
-def rcv(**upd):
-    return V.scene_variant(SCENE, upd, room=None).receiver
+def rcv(upd):
+    return SCENE.replace(upd | {"room": None}).receiver
 
 
 def thin():
-    return rcv(**V.law_receiver())
+    return rcv(V.law_receiver())
 
 
 def gap_free():
-    return rcv(diode={"gap_um": 0.0})
+    return rcv({"receiver.diode.gap_um": 0.0})
 
 
 # --------------------------------------------------------------------------- exact laws
@@ -53,9 +57,9 @@ def test_eq3_magnification_from_the_gap():
 
 
 def test_saturation_at_half_side():
-    assert V.straddle_limit(thin()) == pytest.approx((L_ - G_) / (2 * H_), rel=1e-12)
+    assert sensor_laws.straddle_limit(thin()) == pytest.approx((L_ - G_) / (2 * H_), rel=1e-12)
     # gap-free: |x_r| = h·tanθ = l/2
-    assert V.straddle_limit(gap_free()) * H_ == pytest.approx(L_ / 2, rel=1e-12)
+    assert sensor_laws.straddle_limit(gap_free()) * H_ == pytest.approx(L_ / 2, rel=1e-12)
     # p saturates at exactly ±1 beyond it
     t = 1.01 * (L_ - G_) / (2 * H_)
     p = ratios_from_direction(thin(), np.array([[t, 0.0], [-t, 0.0]]))
@@ -64,25 +68,25 @@ def test_saturation_at_half_side():
 
 def test_fov_first_light_and_disc_edge_closed_forms():
     # the area primitive's arcsin near the disc edge limits these to ~1e-6 relative (≈ 20 nm)
-    assert V.last_light(gap_free()) == pytest.approx((L_ / 2 + R_) / H_, rel=1e-5)
-    assert V.last_light(thin()) == pytest.approx((math.sqrt(R_**2 - G_**2 / 4) + L_ / 2) / H_, rel=1e-5)
-    assert V.disc_edge_onset(thin()) == pytest.approx((math.sqrt(R_**2 - L_**2 / 4) - L_ / 2) / H_, rel=1e-5)
+    assert sensor_laws.last_light(gap_free()) == pytest.approx((L_ / 2 + R_) / H_, rel=1e-5)
+    assert sensor_laws.last_light(thin()) == pytest.approx((math.sqrt(R_**2 - G_**2 / 4) + L_ / 2) / H_, rel=1e-5)
+    assert sensor_laws.disc_edge_onset(thin()) == pytest.approx((math.sqrt(R_**2 - L_**2 / 4) - L_ / 2) / H_, rel=1e-5)
 
 
 def test_thick_plate_law_and_straddle_limit():
     T = 0.3e-3
-    r = rcv(aperture={"thickness_mm": 0.3}, window=None)
+    r = rcv({"receiver.aperture.thickness_mm": 0.3, "receiver.window": None})
     t = np.linspace(-0.5, 0.5, 11) * (L_ - G_) / (2 * H_ + T)
     p = ratios_from_direction(r, np.c_[t, np.zeros_like(t)])[:, 0]
     assert p == pytest.approx(-2 * H_ * t / (L_ - G_ - T * np.abs(t)), abs=1e-13)
-    assert V.straddle_limit(r) == pytest.approx((L_ - G_) / (2 * H_ + T), rel=1e-12)
+    assert sensor_laws.straddle_limit(r) == pytest.approx((L_ - G_) / (2 * H_ + T), rel=1e-12)
 
 
 def test_point_source_law_tends_to_parallel_law():
     t = np.array([0.1, 0.3])
-    far = V.point_source_law(thin(), t, 1e9)
+    far = sensor_laws.point_source_law(thin(), t, 1e9)
     assert far == pytest.approx(-2 * H_ * t / (L_ - G_), rel=1e-9)
-    near = V.point_source_law(thin(), t, D_)
+    near = sensor_laws.point_source_law(thin(), t, D_)
     k = 1 + H_ * np.sqrt(1 + t * t) / D_
     assert near == pytest.approx(-2 * H_ * t / (k * L_ - G_), rel=1e-12)
 
@@ -90,7 +94,7 @@ def test_point_source_law_tends_to_parallel_law():
 def test_ratio_stderr_closed_form():
     power = np.full((1, 1, 4), 0.25)
     se = np.full((1, 1, 4), 1e-3)
-    sx, sy = V.ratio_stderr(power, se)
+    sx, sy = ratio_stderr(power, se)
     # p = 0, ΣQ = 1: ∂p/∂Q_j = ±1, so σ_p = √4 · σ_Q
     assert sx[0, 0] == pytest.approx(2e-3) and sy[0, 0] == pytest.approx(2e-3)
 
@@ -98,7 +102,7 @@ def test_ratio_stderr_closed_form():
 def test_sweep_poses_put_the_led_at_the_requested_direction():
     t = np.array([0.0, 0.2, 0.7])
     for az in (0.0, 45.0, 130.0):
-        v, _ = camera_directions(np.array([[0.0, 0.0, 3.4]]), V.sweep_poses(t, az))
+        v, _ = camera_directions(np.array([[0.0, 0.0, 3.4]]), sweep_poses(t, az))
         uv = v[:, 0, :2] / v[:, 0, 2:3]
         a = math.radians(az)
         assert uv == pytest.approx(np.c_[t * math.cos(a), t * math.sin(a)], abs=1e-12)
@@ -107,29 +111,29 @@ def test_sweep_poses_put_the_led_at_the_requested_direction():
 # --------------------------------------------------------------------------- one factor at a time
 @pytest.fixture(scope="module")
 def effects():
-    opts = V.ValidateOptions(quick=True, gammas_deg=(0.0, 120.0)).resolved()
-    poses, _, _ = V.grid_poses(SCENE, opts.gammas_deg, quick=True)
+    opts = V.ValidateOptions(quick=True, gammas_deg=(0.0, 120.0))
+    poses, _, _ = grid_poses(SCENE, opts.gammas_deg, quick=True)
     return V.pose_effects(SCENE, poses, opts)
 
 
 def test_ideal_variant_gives_zero_pose_shift(effects):
-    lin = effects["_linear"]
+    lin = effects.linear
     for name in ("ideal", "LED pattern", "disc edge"):   # the scene's disc never clips a straddling spot
-        sh = effects["_shifts"][name][lin]
+        sh = effects.shifts[name][lin]
         assert np.all(np.isfinite(sh)), name
         # 1e-7: at symmetric poses (e.g. (−1, 0, 0) m, γ = 120°) the pose is ill-conditioned and
         # exact points give it only to ~3e-8 m
         assert np.max(np.abs(sh[:, :3])) < 1e-7 and np.max(np.abs(sh[:, 3:])) < 1e-7, name
-    assert effects["reference_calibration"]["focal_scale"] == pytest.approx(1.0, abs=1e-12)
+    assert effects.summary["reference_calibration"]["focal_scale"] == pytest.approx(1.0, abs=1e-12)
 
 
 def test_gap_makes_the_receiver_seem_higher(effects):
     # eq. 3 magnifies the image by k = l/(l − g): at the centre pose the LEDs look closer, D → D/k
-    dz = effects["variants"]["gap"]["centre"]["z_mm"] * 1e-3
+    dz = effects.summary["variants"]["gap"]["centre"]["z_mm"] * 1e-3
     assert dz > 0
     assert dz == pytest.approx(D_ * G_ / L_, rel=1e-6)
     # an eq.-3 calibration of the gapped receiver absorbs it completely (λ = (l − g)/l)
-    v = effects["variants"]["gap"]
+    v = effects.summary["variants"]["gap"]
     assert v["calibration"]["focal_scale"] == pytest.approx((L_ - G_) / L_, rel=1e-9)
     assert v["shift_calibrated"]["position_mm"]["max_abs"] < 1e-4     # 0.1 µm (see above)
 
@@ -137,14 +141,14 @@ def test_gap_makes_the_receiver_seem_higher(effects):
 def test_thickness_and_window_centre_shifts(effects):
     tx = 0.6 / D_                                       # |x_cam / z_cam| of every LED at the centre
     T = 0.3e-3
-    dz_t = effects["variants"]["thickness"]["centre"]["z_mm"] * 1e-3
+    dz_t = effects.summary["variants"]["thickness"]["centre"]["z_mm"] * 1e-3
     assert dz_t == pytest.approx(D_ * T * tx / L_, rel=1e-6)      # magnified: k = l/(l − T·t_x)
     # window t_w = 0.5 mm, n = 1.5: lateral shift (h − t_w) tanθ + t_w sinθ / √(n² − sin²θ)
     tw, n = 0.5e-3, 1.5
     tan_th = math.hypot(0.6, 0.6) / D_
     sin_th = tan_th / math.sqrt(1 + tan_th**2)
     k = ((H_ - tw) * tan_th + tw * sin_th / math.sqrt(n * n - sin_th**2)) / (H_ * tan_th)
-    dz_w = effects["variants"]["window"]["centre"]["z_mm"] * 1e-3
+    dz_w = effects.summary["variants"]["window"]["centre"]["z_mm"] * 1e-3
     assert dz_w < 0
     assert dz_w == pytest.approx(D_ * (1 - 1 / k), rel=1e-6)
 
@@ -152,7 +156,7 @@ def test_thickness_and_window_centre_shifts(effects):
 # --------------------------------------------------------------------------- driver, report, CLI
 def test_run_validation_analytic_writes_report(tmp_path):
     res = V.run_validation(SCENE, V.ValidateOptions(quick=True, raytrace=False, gammas_deg=(0.0,)))
-    paths = V.write_report(res, tmp_path)
+    paths = write_validation(res, tmp_path)
     names = {p.name for p in paths}
     assert {"summary.json", "summary.md", "incidence.png", "effects.png", "image_error_maps.png"} <= names
     s = json.loads((tmp_path / "summary.json").read_text())
@@ -164,48 +168,48 @@ def test_run_validation_analytic_writes_report(tmp_path):
 
 
 def test_raytrace_failure_is_reported_not_raised(monkeypatch, tmp_path):
-    def boom(*a, **k):
-        raise RuntimeError("tracer unfinished")
+    from qadasim.analysis.validate import raytraced
 
-    monkeypatch.setattr(V, "_raytrace", boom)
+    def boom(*a, **k):
+        raise BackendError("tracer unfinished")
+
+    monkeypatch.setattr(raytraced, "render", boom)
     room = load_scene("aparicio2021-room")
     res = V.run_validation(room, V.ValidateOptions(quick=True, gammas_deg=(0.0,)))
     rt = res.summary["raytrace"]
     for part in ("sweeps", "grid", "multipath"):
         assert rt[part]["available"] is False and "tracer unfinished" in rt[part]["reason"]
     assert "b" in res.summary["methods"] and "d" not in res.summary["methods"]
-    V.write_report(res, tmp_path)
+    write_validation(res, tmp_path)
     assert "unavailable" in (tmp_path / "summary.md").read_text()
 
 
-def _parser():
-    ap = argparse.ArgumentParser()
-    V.add_cli(ap.add_subparsers(dest="cmd"))
-    return ap
-
-
 @pytest.mark.parametrize("argv, name", [
-    (["--engine-samples", "0"], "--engine-samples"), (["--bounces", "-1"], "--bounces"),
-    (["--paths", "0"], "--paths"), (["--algorithm", "nope"], "--algorithm")])
-def test_cli_rejects_bad_arguments(tmp_path, argv, name):
-    from qadasim.cli import CLIError
-
-    args = _parser().parse_args(["validate", "aparicio2021", "--out", str(tmp_path / "o"), *argv])
-    with pytest.raises(CLIError, match=name):
-        args.func(args)
+    (["--samples", "0"], "--samples"), (["--bounces", "-1"], "--bounces"),
+    (["--paths", "0"], "--paths"), (["--gamma-deg", "nan"], "--gamma-deg")])
+def test_cli_rejects_bad_arguments(tmp_path, capsys, argv, name):
+    assert main(["validate", "aparicio2021", "--out", str(tmp_path / "o"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert name in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()                  # rejected before any work
+
+
+def test_cli_rejects_unknown_algorithm(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["validate", "aparicio2021", "--out", str(tmp_path / "o"), "--algorithm", "nope"])
+    assert e.value.code == 2
 
 
 # --------------------------------------------------------------------------- ray tracer (when it runs)
 def test_raytraced_sweep_matches_the_laws():
     try:
-        from qadasim.render.backend import configure
+        from qadasim.engines.raytrace.backend import configure
 
         configure()
     except Exception as e:  # noqa: BLE001 — no usable Mitsuba/LLVM here
         pytest.skip(f"ray tracer unavailable: {e}")
-    opts = V.ValidateOptions(samples=4096, paths=64).resolved()
-    out = V.raytrace_sweeps(SCENE, opts, 0.5 * (L_ - G_) / H_, 6)
+    opts = V.ValidateOptions(engine=RaytraceOptions(samples=4096, paths=64))
+    out = V.raytrace_sweeps(SCENE, opts, 0.5 * (L_ - G_) / H_, 6).summary
     for name in ("law", "law, parallel rays"):
         sl = out["variants"][name]["slope"]
         assert abs(sl["z"]) < 4, (name, sl)

@@ -31,7 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["fit_eq3", "CalibrationFit"]
+from ..config import MM, Scene
+from ..geometry import project
+
+__all__ = ["fit_eq3", "calibrate_scene", "CalibrationFit"]
 
 
 @dataclass
@@ -112,3 +115,13 @@ def fit_eq3(image_points, px, py, side: float, p_max: float = 0.95, huber_k: flo
                           focal_scale_stderr=float(err[0]), skew_rad_stderr=float(err[1]),
                           center_stderr_m=(float(err[2]), float(err[3])),
                           residual_rms_m=float(res_img), n_used=n, n_total=len(px))
+
+
+def calibrate_scene(scene: Scene, poses: np.ndarray, px: np.ndarray, py: np.ndarray) -> tuple[Scene, CalibrationFit]:
+    """Fit eq. (3) to ratios ``px``, ``py`` (P, L) measured at known ``poses`` (P, 6) [m, rad].
+
+    Returns the scene with the fitted λ, δ and (x_c, y_c) (l and h_ap kept) and the fit."""
+    xr = project(scene.led_positions, poses, scene.calibration.height)
+    fit = fit_eq3(xr.reshape(-1, 2), np.ravel(px), np.ravel(py), scene.calibration.side)
+    return scene.replace({"calibration.focal_scale": fit.focal_scale, "calibration.skew_rad": fit.skew_rad,
+                          "calibration.center_mm": [c / MM for c in fit.center_m]}), fit

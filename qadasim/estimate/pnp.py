@@ -28,7 +28,8 @@ import numpy as np
 
 from ..geometry import euler_from_matrix
 
-__all__ = ["solve_pnp", "PnPResult", "refine_lm", "ALGORITHMS", "MIN_POINTS"]
+__all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "ALGORITHMS",
+           "MIN_POINTS"]
 
 ALGORITHMS = ("ippe", "epnp", "rpnp", "sqpnp", "lm")
 MIN_POINTS = {"ippe": 4, "epnp": 4, "rpnp": 4, "sqpnp": 3, "lm": 4}
@@ -61,7 +62,7 @@ class PnPResult:
 
 
 # --------------------------------------------------------------------------- frames
-def _plane_frame(obj: np.ndarray):
+def plane_frame(obj: np.ndarray):
     """Per problem: centroid c (N, 3), rotation E (N, 3, 3) world→frame rows, and whether the set
     is (nearly) planar (N,): out-of-plane spread ≤ ``_FLAT_TOL`` of the in-plane spread.
 
@@ -97,7 +98,8 @@ def _project(R: np.ndarray, t: np.ndarray, X: np.ndarray) -> np.ndarray:
         return Xc[..., :2] / Xc[..., 2:3]
 
 
-def _rms(R, t, X, u) -> np.ndarray:
+def normalized_rms(R, t, X, u) -> np.ndarray:
+    """(N,) RMS reprojection residual in normalized image coordinates of poses X_c = R X + t [-]."""
     r = _project(R, t, X) - u
     return np.sqrt(np.mean(np.sum(r * r, axis=-1), axis=-1))
 
@@ -107,7 +109,11 @@ def _rodrigues(rvec) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
 
 
-def _cv_ippe(X: np.ndarray, u: np.ndarray):
+def opencv_ippe(X: np.ndarray, u: np.ndarray):
+    """OpenCV's ``SOLVEPNP_IPPE`` per problem: both solutions (N, 2, 3, 3), (N, 2, 3) (NaN if none).
+
+    ``X`` (N, n, 3) on z = 0 of the plane frame, ``u`` (N, n, 2) normalized image points; the
+    independent reference of :mod:`.ippe`."""
     X, u = np.ascontiguousarray(X), np.ascontiguousarray(u)  # OpenCV misreads strided views
     N = X.shape[0]
     R = np.full((N, 2, 3, 3), np.nan)
@@ -219,7 +225,7 @@ def _solve_group(alg: str, X: np.ndarray, u: np.ndarray, planar: np.ndarray):
         R = np.full((N, 3, 3), np.nan)
         t = np.full((N, 3), np.nan)
         if planar.any():
-            e = np.stack([_rms(Rs[:, k], ts[:, k], Xflat[planar], u[planar]) for k in range(2)], axis=1)
+            e = np.stack([normalized_rms(Rs[:, k], ts[:, k], Xflat[planar], u[planar]) for k in range(2)], axis=1)
             e = np.where(np.isfinite(e), e, np.inf)
             best = np.argmin(e, axis=1)
             ii = np.arange(len(best))
@@ -282,7 +288,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     reason = np.full(N, "", dtype=object)
     need = MIN_POINTS[algorithm]
     if algorithm == "ippe" and np.asarray(points).ndim == 2 and len(points) >= 4:
-        _, _, planar = _plane_frame(np.asarray(points, float)[None])
+        _, _, planar = plane_frame(np.asarray(points, float)[None])
         if not planar[0]:
             raise ValueError("algorithm 'ippe' needs coplanar LEDs (within 2 % of their spread); "
                              "use epnp, rpnp, sqpnp or lm")
@@ -294,7 +300,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
             continue
         X = P[sel][:, pattern]
         uu = u[sel][:, pattern]
-        c, E, planar = _plane_frame(X)
+        c, E, planar = plane_frame(X)
         Xf = np.einsum("nij,nkj->nki", E, X - c[:, None])
         R, t, aR, at, why = _solve_group(algorithm, Xf, uu, planar)
         fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
@@ -311,7 +317,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
             g = np.flatnonzero(good)
             Rb, tb = _to_body(R[g], t[g], c[g], E[g])
             poses[sel[g]] = _pose6(Rb, tb)
-            rms[sel[g]] = h_ap * _rms(R[g], t[g], Xf[g], uu[g])
+            rms[sel[g]] = h_ap * normalized_rms(R[g], t[g], Xf[g], uu[g])
             fa = np.all(np.isfinite(at[g]), axis=1)
             if fa.any():
                 Ra, ta = _to_body(aR[g][fa], at[g][fa], c[g][fa], E[g][fa])

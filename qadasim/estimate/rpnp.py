@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .epnp import _as_batch, _finish, _guard_finite, _nan_pose, _point_shape, _rotation_from_cov
+from .batch import as_batch, finish, guard_finite, nan_pose, point_shape, rotation_from_cov
 
 __all__ = ["rpnp"]
 
@@ -182,7 +182,7 @@ def _rpnp_core(obj, img):
     comp = np.zeros((N, 7, 7))
     comp[:, 0, :] = -monic
     comp[:, np.arange(1, 7), np.arange(6)] = 1.0
-    comp, bad = _guard_finite(comp)
+    comp, bad = guard_finite(comp)
     roots = np.linalg.eigvals(comp)                                # (N, 7) complex
     maxreal = np.abs(roots.real).max(axis=1, keepdims=True)
     is_real = np.abs(roots.imag) <= _REAL_TOL * maxreal
@@ -219,7 +219,7 @@ def _rpnp_core(obj, img):
     rows_v = np.stack([Av[..., 1] - v * Av[..., 2], Bv[..., 1] - v * Bv[..., 2], zero, one,
                        -v * one, Cv[..., 1] - v * Cv[..., 2]], axis=-1)
     D = np.concatenate([rows_u, rows_v], axis=2)                   # (N, C, 2n, 6)
-    DtD, bad_d = _guard_finite(np.swapaxes(D, -1, -2) @ D)
+    DtD, bad_d = guard_finite(np.swapaxes(D, -1, -2) @ D)
     _, W = np.linalg.eigh(DtD)
     with np.errstate(divide="ignore", invalid="ignore"):
         sol = W[..., :, 0] / W[..., 5:6, 0]                             # [c, s, Tx, Ty, Tz, 1]
@@ -233,7 +233,7 @@ def _rpnp_core(obj, img):
     Xd, Yd = Xw - mx[:, :, None], Y - my[:, :, None]
     sig2 = (Xd ** 2).sum(axis=(-1, -2)) / n                        # (N, 1)
     Sxy = np.einsum("ncki,nckj->ncij", Yd, np.broadcast_to(Xd, Yd.shape)) / n
-    R, trace_max = _rotation_from_cov(Sxy)                         # = tr(D·S) of calcampose
+    R, trace_max = rotation_from_cov(Sxy)                         # = tr(D·S) of calcampose
     with np.errstate(divide="ignore", invalid="ignore"):
         scl = trace_max / sig2                                    # Umeyama scale
     t = my - scl[..., None] * np.einsum("ncij,ncj->nci", R, np.broadcast_to(mx, my.shape))
@@ -282,17 +282,17 @@ def rpnp(obj: np.ndarray, img: np.ndarray, *,
     the rotation axis is used only up to n = 64).  All problems of a batch, and all local
     minima of each, are solved together with stacked numpy linear algebra.
     """
-    obj, img, batched = _as_batch(obj, img)
+    obj, img, batched = as_batch(obj, img)
     N, n, _ = obj.shape
-    R_out, t_out, ok = _nan_pose(N)
+    R_out, t_out, ok = nan_pose(N)
     if n < RPNP_MIN_POINTS or N == 0:
-        return _finish(R_out, t_out, ok, batched)
+        return finish(R_out, t_out, ok, batched)
 
     finite = np.isfinite(obj).all(axis=(1, 2)) & np.isfinite(img).all(axis=(1, 2))
     idx = np.flatnonzero(finite)
     if idx.size:
-        *_, good = _point_shape(obj[idx], collinear_tol)
+        *_, good = point_shape(obj[idx], collinear_tol)
         idx = idx[good]
     if idx.size:
         R_out[idx], t_out[idx], ok[idx] = _rpnp_core(obj[idx], img[idx])
-    return _finish(R_out, t_out, ok, batched)
+    return finish(R_out, t_out, ok, batched)

@@ -1,101 +1,45 @@
-"""Pictures of a scene for a designer: the room with LEDs and receiver, and the spots on the diode.
+"""Figures of a scene for a designer: the room picture and the spots on the diode (figures only).
 
-Figures only; the data come from :mod:`qadasim.render.irradiance_map` (ray-traced diode-plane
-irradiance) and from Mitsuba's ``path`` integrator on :func:`qadasim.render.scenes.world_scene`.
+The data come from :mod:`qadasim.engines.raytrace.preview` (a Mitsuba render of the room) and
+:mod:`qadasim.engines.raytrace.irradiance_map` (ray-traced diode-plane irradiance):
 
-:func:`preview` writes
-
-* ``<name>_room.png`` — a Mitsuba camera view of the room (or of free space over a floor grid):
-  LEDs as glowing markers, the receiver drawn ``receiver_scale`` times larger so it is visible;
-* ``<name>_diode.png`` — irradiance on the diode plane per LED (sum, log scale) with the disc,
+* :func:`room_figure` — the room picture, tone-mapped, with the pose in the title;
+* :func:`diode_figure` — irradiance on the diode plane per LED (sum, log scale) with the disc,
   the quadrant boundaries and dead gap, the quadrant labels and each LED's pad powers.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
 
-from ..geometry import Pose, as_poses, rotation_matrix
+from ..geometry import as_poses
 
-__all__ = ["preview", "room_picture", "diode_picture"]
-
-
-def _camera(scene, width: int, height: int) -> dict:
-    import mitsuba as mi
-
-    if scene.room is not None:
-        sx, sy, H = scene.room.size_m
-        cx, cy = scene.room.center_m
-        origin = [cx + 1.6 * sx, cy - 1.9 * sy, 0.85 * H]   # outside: a cut-away view
-        target = [cx, cy, 0.5 * H]
-        fov = 58.0
-    else:
-        z = float(scene.led_positions[:, 2].max())
-        origin, target, fov = [3.2, -3.2, 1.1 * z], [0.0, 0.0, 0.45 * z], 62.0
-    return {"type": "perspective", "fov": fov,
-            "to_world": mi.ScalarTransform4f().look_at(origin=origin, target=target, up=[0, 0, 1]),
-            "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "luminance",
-                     "rfilter": {"type": "gaussian"}},
-            "sampler": {"type": "independent", "sample_count": 64}}
+__all__ = ["room_figure", "diode_figure"]
 
 
-def room_picture(scene, pose, out: Path, width: int = 480, height: int = 360, spp: int = 48,
-                 receiver_scale: float = 25.0) -> Path:
-    """Render the room with Mitsuba's ``path`` integrator and save a PNG (tone-mapped)."""
-    from ..render.backend import configure
-
-    configure()
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import mitsuba as mi
-
-    from ..render.receiver_mesh import build_receiver
-    from ..render.scenes import world_scene
-
-    p = as_poses(pose)[0]
-    R, t = rotation_matrix(*p[3:]), p[:3]
-    extra = {}
-    if scene.room is None:  # a floor grid for orientation in free space
-        extra["floor"] = {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([3, 3, 1]),
-                          "bsdf": {"type": "diffuse", "reflectance": {
-                              "type": "checkerboard", "color0": 0.25, "color1": 0.45,
-                              "to_uv": mi.ScalarTransform4f().scale([6, 6, 1])}}}
-    sc = world_scene(scene, R, t, build_receiver(scene.receiver), led_radius_m=0.0,
-                     receiver_scale=receiver_scale, camera=_camera(scene, width, height),
-                     led_markers_m=0.05, ambient=0.15 if scene.room is not None else 0.01, extra=extra,
-                     omit=("wall_xmax", "wall_ymin"))
-    img = np.asarray(mi.render(sc, spp=spp, integrator=mi.load_dict({"type": "path", "max_depth": 4})), float)
-    img = img[..., 0] if img.ndim == 3 else img
-    scale = np.percentile(img, 98.0) or 1.0
-    rgb = np.clip(img / scale, 0, 1) ** (1 / 2.2)
-    fig, ax = plt.subplots(figsize=(width / 100, height / 100 + 0.4), dpi=100)
+def room_figure(img, scene_name: str) -> Figure:
+    """The tone-mapped room picture of a :class:`~qadasim.engines.raytrace.preview.RoomImage`."""
+    h, w = img.image.shape
+    scale = np.percentile(img.image, 98.0) or 1.0
+    rgb = np.clip(img.image / scale, 0, 1) ** (1 / 2.2)
+    fig = Figure(figsize=(w / 100, h / 100 + 0.4), dpi=100)
+    ax = fig.subplots()
     ax.imshow(rgb, cmap="gray", vmin=0, vmax=1)
     ax.set_axis_off()
-    ax.set_title(f"{scene.name}: pose ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, "
-                 f"receiver ×{receiver_scale:g}; LEDs glow" + ("; near walls cut away" if scene.room else ""),
+    p = img.pose
+    ax.set_title(f"{scene_name}: pose ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, "
+                 f"receiver ×{img.receiver_scale:g}; LEDs glow" + ("; near walls cut away" if img.cut_away else ""),
                  fontsize=7)
     fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return fig
 
 
-def diode_picture(scene, pose, out: Path, resolution: int = 256, samples: int = 1 << 18) -> Path:
-    """Ray-traced irradiance on the diode plane with the pads drawn; saves a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-
-    from ..render.irradiance_map import irradiance_map
-
-    m = irradiance_map(scene, pose, resolution=resolution, samples=samples)
+def diode_figure(m, pose) -> Figure:
+    """Diode-plane irradiance of an :class:`~qadasim.engines.raytrace.irradiance_map.IrradianceMap`."""
     tot = m.image_w_m2.sum(0)
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
+    fig = Figure(figsize=(6.4, 5.6), dpi=100)
+    ax = fig.subplots()
     vmax = float(tot.max()) if tot.max() > 0 else 1.0
     im = ax.imshow(np.where(tot > 0, tot, np.nan), origin="lower", extent=m.extent_mm, cmap="inferno",
                    norm=LogNorm(vmin=vmax * 1e-3, vmax=vmax))
@@ -124,23 +68,4 @@ def diode_picture(scene, pose, out: Path, resolution: int = 256, samples: int = 
     ax.set_ylabel("y [mm]")
     ax.set_aspect("equal")
     fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
-
-
-def preview(scene, pose, out_dir) -> list[Path]:
-    """Write the room render and the diode-plane irradiance map for ``pose``; returns the PNG paths.
-
-    ``pose``: a :class:`~qadasim.geometry.Pose` or a (6,) array [m, rad].
-    """
-    from ..config import load_scene
-
-    scene = load_scene(scene)
-    if isinstance(pose, Pose):
-        pose = pose.as_array()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    name = scene.name
-    return [room_picture(scene, pose, out / f"{name}_room.png"),
-            diode_picture(scene, pose, out / f"{name}_diode.png")]
+    return fig

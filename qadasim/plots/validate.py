@@ -226,7 +226,7 @@ def multipath_figure(d: dict, s: dict):
     ax.set_title("z bias from multipath (± s.e.)")
     ax.grid(alpha=0.3)
     g = d["grid"]
-    dz = orders[-1]["_dz"] * 1e3
+    dz = mp["dz"][-1] * 1e3
     if dz.size == len(g["xs"]) * len(g["ys"]):
         _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {b[-1]} bounces", "[mm]", cmap="coolwarm")
     else:

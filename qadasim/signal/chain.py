@@ -19,7 +19,7 @@ SeedSequence([seed, pose_id, b]): the numbers do not depend on the batch of pose
 realizations asked for, or the thread count.
 
 ==============  ==================================================================
-response        :class:`~qadasim.render.response.ChannelResponse` (P poses, L LEDs, 4 or 1 quadrants)
+response        :class:`~qadasim.channel.ChannelResponse` (P poses, L LEDs, 4 or 1 quadrants)
 scene           :class:`~qadasim.config.Scene` (LED codes, receiver, ``scene.signal`` settings)
 realizations    R noise realizations per pose (reuse the one rendered channel)
 seed            non-negative noise seed
@@ -38,36 +38,17 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 import scipy.fft as sfft
 
-from ..config import Scene
-from ..render.response import ChannelResponse
-from . import channel as chan
-from .codes import bipolar, code_set
-from .correlate import (
-    band_limited,
-    correlate_spectrum,
-    correlation_table,
-    decorrelate,
-    lag_windows,
-    peak_psr,
-    read_at_lags,
-)
-from .frontend import CHANNELS, adc_step_v, combination_matrix, passband, quantize
-from .noise import (
-    BLOCK,
-    bin_scale,
-    draw_spectrum,
-    quadrant_noise_psd,
-    rng_for,
-    snr_noise_psd,
-)
-from .settings import SignalSettings
-from .waveforms import modulation_waveforms
+from ..channel import ChannelResponse
+from ..config import Scene, SignalSettings
+from .correlate import decorrelate, peak_psr, read_at_lags
+from .frontend import CHANNELS, adc_step_v, combination_matrix, quantize
+from .noise import BLOCK, draw_spectrum, rng_for
+from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_record, prepare, resolve_settings
 
 __all__ = [
     "REASONS",
@@ -88,198 +69,6 @@ REASON_CODE = {v: k for k, v in REASONS.items()}
 _POSE_CHUNK = 16     # poses whose noise-free records are held at once (memory ~ 0.2 MB per pose)
 
 
-# ============================================================================ settings
-def resolve_settings(scene: Scene, snr_db: float | None = None, noise: str | None = None,
-                     ratio_rule: str | None = None) -> SignalSettings:
-    """The scene's signal settings with the call's overrides applied (validated)."""
-    s = scene.signal
-    upd_noise: dict[str, Any] = {}
-    if snr_db is not None:
-        upd_noise.update(snr_db=float(snr_db), mode="snr")
-    if noise is not None:
-        upd_noise["mode"] = noise
-    d = s.model_dump()
-    d["noise"].update(upd_noise)
-    if ratio_rule is not None:
-        d["ratio_rule"] = ratio_rule
-    return SignalSettings.model_validate(d)
-
-
-# ============================================================================ plan
-@dataclass(frozen=True, eq=False)
-class Plan:
-    """Everything fixed by the settings and the LEDs' codes (cached across calls).
-
-    =============  =====================================================
-    n_period       N_p samples per code period [samples]
-    n_record       N = periods · N_p samples acquired [samples]
-    b              (L, N_p) modulation waveforms [-]
-    wave_spec      (L, K) rfft of b [-]
-    ref_spec       (L, K) rfft of the band-limited references [-]; ref_conj32 its conjugate
-    windows        (L, N_p+1, N_p) view of the references at every lag (float32)
-    band           (lo, hi) pass-band bins of the N_p DFT
-    band_record    (lo, hi) pass-band bins of the N DFT
-    noise_band*    bins that receive noise (pass band, or all but DC without band-pass)
-    rho            (L, L, N_p) code cross-correlation table (rho_windows: at every lag)
-    =============  =====================================================
-    """
-
-    s: SignalSettings
-    codes: tuple[int, ...]
-    n_period: int
-    n_record: int
-    b: np.ndarray
-    wave_spec: np.ndarray
-    ref_spec: np.ndarray
-    ref_t32: np.ndarray
-    windows: np.ndarray
-    band: tuple[int, int]
-    band_record: tuple[int, int]
-    noise_band: tuple[int, int]
-    noise_band_record: tuple[int, int]
-    rho: np.ndarray
-    rho_windows: np.ndarray
-    ref_conj32: np.ndarray
-
-    @property
-    def fs(self) -> float:
-        return self.s.sample_rate_hz
-
-    @property
-    def n_leds(self) -> int:
-        return len(self.codes)
-
-    def freqs(self, n: int, lo: int, hi: int) -> np.ndarray:
-        """Frequencies of rfft bins lo … hi of an n-sample record [Hz]."""
-        return np.arange(lo, hi + 1) * self.fs / n
-
-
-@lru_cache(maxsize=16)
-def make_plan(s: SignalSettings, codes: tuple[int, ...]) -> Plan:
-    """Build (or fetch) the :class:`Plan` for settings ``s`` and LED code indices ``codes``."""
-    cs = code_set(s.code.family, s.code.length)
-    if max(codes) >= len(cs):
-        raise ValueError(f"leds[].code: index {max(codes)} but the {s.code.family} set of length "
-                         f"{s.code.length} has {len(cs)} codes (0 … {len(cs) - 1})")
-    chips = bipolar(cs[list(codes)])
-    b = modulation_waveforms(chips, s.samples_per_chip, s.modulation, s.cycles_per_chip)
-    n_p = b.shape[1]
-    n = n_p * s.periods
-    band, band_rec = passband(s, n_p), passband(s, n)
-    full, full_rec = (1, (n_p - 1) // 2), (1, (n - 1) // 2)
-    wave_spec = sfft.rfft(b, axis=-1)
-    ref_spec = band_limited(wave_spec, *band)
-    ref_t = sfft.irfft(ref_spec, n=n_p, axis=-1)
-    ref32 = ref_t.astype(np.float32)
-    rho = correlation_table(wave_spec, ref_spec, n_p)
-    plan = Plan(s=s, codes=tuple(codes), n_period=n_p, n_record=n, b=b, wave_spec=wave_spec,
-                ref_spec=ref_spec, ref_t32=ref32,
-                windows=lag_windows(ref32), band=band, band_record=band_rec,
-                noise_band=band if s.bandpass else full, noise_band_record=band_rec if s.bandpass else full_rec,
-                rho=rho, rho_windows=lag_windows(rho.astype(np.float32)),
-                ref_conj32=np.conj(ref_spec).astype(np.complex64))
-    for a in (plan.b, plan.wave_spec, plan.ref_spec, plan.ref_conj32, plan.ref_t32, plan.rho):
-        a.setflags(write=False)
-    return plan
-
-
-# ============================================================================ noise-free records
-@dataclass
-class _Clean:
-    """Noise-free quantities of a chunk of poses (all per one code period)."""
-
-    spec: np.ndarray          # (P, C, K) complex128, band-passed if enabled
-    time: np.ndarray          # (P, C, N_p) float64 [V]
-    time_lsb: np.ndarray | None  # (P, C, N_p) float32 in ADC steps (ADC enabled)
-    corr: np.ndarray          # (P, C, L, N_p) float64 correlations
-    corr_sum32: np.ndarray    # (P, L, N_p) float32
-    lag0: np.ndarray          # (P, L) noise-free peak lags [samples]
-    amp0: np.ndarray          # (P, L) noise-free decorrelated sum-channel amplitudes [V]
-    ref_at_lag0: np.ndarray   # (P, L, N_p) float32: ref_k[(n − τ0_k) mod N_p]
-    mai_table: np.ndarray     # (P, L_j, L_k·N_p) float32: ρ_kj(τ − τ0_j), zero for j = k
-    signal_power: np.ndarray  # (P,) in-band AC power of V_sum [V²]
-    noise_scale: np.ndarray | None  # (P, C or Q, K_in) std of Re/Im per noise bin [V or ADC steps]
-    noise_power: np.ndarray   # (P,) expected noise power in V_sum of the record [V²]
-    dc_current: np.ndarray    # (P, Q) mean quadrant photocurrent [A]
-
-
-def _clean(plan: Plan, response: ChannelResponse, scene: Scene, idx: np.ndarray, mode: str) -> _Clean:
-    s = plan.s
-    Q = response.n_quadrants
-    H = combination_matrix(Q)
-    P, L = len(idx), plan.n_leds
-    n_p, k_len = plan.n_period, plan.wave_spec.shape[-1]
-    cur = response.current_a[idx]
-    amb = chan.ambient_current_a(scene, s, Q)
-    if mode == "cir":
-        r_l = chan.responsivity(scene)
-        # the transfer function is only needed where the signal survives the band-pass
-        lo, hi = plan.band if s.bandpass else (0, k_len - 1)
-        A = chan.cir_amplitudes(response.cir_w[idx], response.cir_bin_s, r_l, H, s,
-                                np.arange(lo, hi + 1) * plan.fs / n_p)
-        X = np.zeros((P, H.shape[0], k_len), complex)
-        X[..., lo:hi + 1] = np.einsum("pclk,lk->pck", A, plan.wave_spec[:, lo:hi + 1])
-        cur = r_l * response.cir_w[idx].sum(-1)            # DC currents of the delay profile
-    else:
-        A = chan.dc_amplitudes(cur, H, s)
-        X = np.einsum("pcl,lk->pck", A, plan.wave_spec)
-    # DC of the record: mean LED currents, ambient, dark (the κ·mean(b) part is already in X[..., 0])
-    X[..., 0] += n_p * s.gain_v_per_a * np.einsum("cj,pj->pc", H, cur.sum(1) + amb + s.dark_current_a)
-    if s.bandpass:
-        X = band_limited(X, *plan.band)
-    time = sfft.irfft(X, n=n_p, axis=-1)
-    corr = correlate_spectrum(X, plan.ref_spec, n_p)
-    # noise-free lags and amplitudes, and the tables that make the MAI-cancelled PSR a matrix product
-    lag0 = np.argmax(corr[:, 0], axis=-1)
-    kk = np.arange(L)
-    y0 = np.stack([corr[:, c][np.arange(P)[:, None], kk[None, :], lag0] for c in range(H.shape[0])], 1)
-    amp0 = decorrelate(y0, lag0, plan.rho, np.ones_like(lag0, bool))[:, 0]
-    T = plan.rho_windows[kk[None, :, None], kk[None, None, :], (n_p - lag0)[:, None, :]]   # (P, k, j, N_p)
-    T = np.swapaxes(T, 1, 2) * (1.0 - np.eye(L))[None, :, :, None]                          # (P, j, k, N_p)
-    ref_lag0 = plan.windows[kk[None, :], n_p - lag0]
-    lo, hi = plan.noise_band
-    p_sig = 2.0 / n_p ** 2 * (np.abs(X[:, 0, lo:hi + 1]) ** 2).sum(-1)
-    dc = chan.quadrant_dc_current_a(cur, plan.b.mean(-1), s, amb)
-    scale, p_noise = _noise_scale(plan, mode_noise=s.noise.mode, p_sig=p_sig, dc=dc, H=H)
-    time_lsb = None
-    if s.adc.enabled:
-        lsb = adc_step_v(s)
-        time_lsb = (time / lsb).astype(_adc_dtype(s))
-        if scale is not None:
-            scale = scale / lsb
-    return _Clean(X, time, time_lsb, corr, corr[:, 0].astype(np.float32), lag0, amp0, np.ascontiguousarray(ref_lag0),
-                  T.reshape(P, L, L * n_p).astype(np.float32), p_sig, scale, p_noise, dc)
-
-
-def _adc_dtype(s: SignalSettings):
-    return np.float32 if s.adc.bits <= 20 else np.float64   # float32 holds integers to 2^24 only
-
-
-def _noise_scale(plan: Plan, mode_noise: str, p_sig: np.ndarray, dc: np.ndarray, H: np.ndarray):
-    """Per-pose std of Re/Im of each noise bin of the generated record, and the V_sum noise power."""
-    s = plan.s
-    if mode_noise == "none":
-        return None, np.zeros_like(p_sig)
-    # with the ADC the whole record is generated (quantization acts per sample); without it the
-    # period average is generated directly: band-limited noise of PSD S/periods on N_p samples
-    n, (lo, hi), avg = _noise_record(plan)
-    df = plan.fs / n
-    if mode_noise == "snr":
-        psd = snr_noise_psd(p_sig, s.noise.snr_db, (hi - lo + 1) * df)      # (P,)
-        scale = bin_scale(psd / avg, n, df)[:, None, None] * np.ones((1, H.shape[0], hi - lo + 1))
-        return scale, psd * (hi - lo + 1) * df
-    psd = quadrant_noise_psd(s, dc, plan.freqs(n, lo, hi))                  # (P, Q, K_in)
-    p_noise = (np.einsum("j,pjk->p", H[0] ** 2, psd)) * df
-    return bin_scale(psd / avg, n, df), p_noise
-
-
-def _noise_record(plan: Plan) -> tuple[int, tuple[int, int], float]:
-    """Length, noise bins and averaging factor of the generated noise record."""
-    if plan.s.adc.enabled:
-        return plan.n_record, plan.noise_band_record, 1.0
-    return plan.n_period, plan.noise_band, float(plan.s.periods)
-
-
 # ============================================================================ one block of realizations
 def _to_time(spec_in: np.ndarray, lo: int, n: int) -> np.ndarray:
     """Real records (…, n) from pass-band bins lo … lo+K−1 (…, K) (zeros elsewhere), float32."""
@@ -295,7 +84,7 @@ def _noise_corr(spec: np.ndarray, ref_conj: np.ndarray, n: int) -> np.ndarray:
     return sfft.irfft(spec[:, None, :] * ref_conj, n=n, axis=-1)
 
 
-def _read(cl: _Clean, i: int, plan: Plan, nc, nlrbt, lrbt_scale: float, lag: np.ndarray, C: int) -> np.ndarray:
+def _read(cl: Clean, i: int, plan: Plan, nc, nlrbt, lrbt_scale: float, lag: np.ndarray, C: int) -> np.ndarray:
     """Correlator outputs y (R, C, L) of every channel at the sum channel's lags, float64.
 
     The noise-free part is read from the float64 correlations; the lr/bt differences are
@@ -330,7 +119,7 @@ def _mai(plan: Plan, amp: np.ndarray, lag: np.ndarray) -> np.ndarray:
     return out
 
 
-def _block(plan: Plan, cl: _Clean, i: int, n_real: int, rng: np.random.Generator | None, H: np.ndarray,
+def _block(plan: Plan, cl: Clean, i: int, n_real: int, rng: np.random.Generator | None, H: np.ndarray,
            keep: bool = False) -> dict[str, np.ndarray]:
     """Realizations of pose ``i`` of the chunk: noise, ADC, matched filters, ratios.
 
@@ -344,7 +133,7 @@ def _block(plan: Plan, cl: _Clean, i: int, n_real: int, rng: np.random.Generator
     rows = n_real if rng is not None else 1
     # ---------------------------------------------------------------- noise spectrum (pass band only)
     zs = None
-    n, (lo, hi), _ = _noise_record(plan)
+    n, (lo, hi), _ = noise_record(plan)
     if rng is not None:
         zs = draw_spectrum(rng, (n_real, cl.noise_scale.shape[1], hi - lo + 1), cl.noise_scale[i])
         if zs.shape[1] != C:                                   # physical: quadrants → channels
@@ -354,7 +143,7 @@ def _block(plan: Plan, cl: _Clean, i: int, n_real: int, rng: np.random.Generator
     lrbt_scale = 1.0
     if s.adc.enabled:
         lsb = lrbt_scale = adc_step_v(s)                       # the record is kept in ADC steps
-        dt = _adc_dtype(s)
+        dt = adc_dtype(s)
         v = _to_time(zs, lo, n).astype(dt, copy=False) if zs is not None else np.zeros((1, C, n), dt)
         if zs is not None:
             p_n = np.einsum("rn,rn->r", v[:, 0], v[:, 0]) / n * lsb ** 2
@@ -528,21 +317,12 @@ def _workers(workers: int | None) -> int:
         return os.cpu_count() or 1
 
 
-def _prepare(response: ChannelResponse, scene: Scene, snr_db, noise, ratio_rule):
-    s = resolve_settings(scene, snr_db, noise, ratio_rule)
-    if len(scene.leds) != len(response.led_ids):
-        raise ValueError(f"response has {len(response.led_ids)} LEDs, the scene {len(scene.leds)}")
-    plan = make_plan(s, tuple(int(l.code) for l in scene.leds))
-    mode, spread = chan.choose_mode(response, s)
-    return s, plan, mode, spread
-
-
 # ============================================================================ public API
 def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed: int = 0,
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
             ratio_rule: str | None = None, workers: int | None = None) -> Measurement:
     """Run the signal chain on every pose of ``response`` (parameters: module docstring)."""
-    s, plan, mode, spread = _prepare(response, scene, snr_db, noise, ratio_rule)
+    s, plan, mode, spread = prepare(response, scene, snr_db, noise, ratio_rule)
     P, L, R = response.n_poses, plan.n_leds, int(realizations)
     if R < 1:
         raise ValueError(f"realizations: must be ≥ 1, got {realizations}")
@@ -580,7 +360,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
     try:
         for c0 in range(0, P, _POSE_CHUNK):
             idx = np.arange(c0, min(P, c0 + _POSE_CHUNK))
-            cl = _clean(plan, response, scene, idx, mode)   # overlaps the previous chunk's jobs
+            cl = clean_records(plan, response, scene, idx, mode)   # overlaps the previous chunk's jobs
             p_sig[idx], p_noise[idx] = cl.signal_power, cl.noise_power
             jobs = [(cl, i, int(p), b) for i, p in enumerate(idx) for b in range(n_blocks if noisy else 1)]
             if pool is None:
@@ -651,10 +431,10 @@ def trace(response: ChannelResponse, scene: Scene, pose: int = 0, realization: i
           ratio_rule: str | None = None) -> Trace:
     """Realization ``realization`` of pose ``pose`` with its time signals: the same numbers as
     :func:`measure` gives for that pose id, seed and realization."""
-    s, plan, mode, _ = _prepare(response, scene, snr_db, noise, ratio_rule)
+    s, plan, mode, _ = prepare(response, scene, snr_db, noise, ratio_rule)
     H = combination_matrix(response.n_quadrants)
     pid = pose if pose_id is None else int(pose_id)
-    cl = _clean(plan, response, scene, np.array([pose]), mode)
+    cl = clean_records(plan, response, scene, np.array([pose]), mode)
     b, j = divmod(int(realization), BLOCK)
     noisy = s.noise.mode != "none"
     res = _block(plan, cl, 0, j + 1, rng_for(seed, pid, b) if noisy else None, H, keep=True)

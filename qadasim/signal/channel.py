@@ -37,9 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import QADA, Scene
-from ..render.response import ChannelResponse
-from .settings import SignalSettings
+from ..channel import ChannelResponse
+from ..config import QADA, Scene, SignalSettings
 
 __all__ = [
     "ambient_current_a",

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from .settings import SignalSettings
+from ..config import SignalSettings
 
 __all__ = [
     "CHANNELS",

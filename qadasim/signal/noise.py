@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .settings import SignalSettings
+from ..config import SignalSettings
 
 __all__ = [
     "K_B",

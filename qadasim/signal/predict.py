@@ -36,9 +36,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..channel import ChannelResponse
 from ..config import Scene
-from ..render.response import ChannelResponse
-from .chain import _clean, _prepare
+from .records import clean_records, prepare
 from .frontend import adc_step_v, combination_matrix
 from .noise import quadrant_noise_psd, snr_noise_psd
 
@@ -48,14 +48,14 @@ __all__ = ["predict_ratio_std"]
 def predict_ratio_std(response: ChannelResponse, scene: Scene, snr_db: float | None = None,
                       noise: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """σ(p_x), σ(p_y) per pose and LED from linear noise propagation (module docstring)."""
-    s, plan, mode, _ = _prepare(response, scene, snr_db, noise, "peak-lag")
+    s, plan, mode, _ = prepare(response, scene, snr_db, noise, "peak-lag")
     Q = response.n_quadrants
     H = combination_matrix(Q)
     if H.shape[0] != 3:
         raise ValueError("predict_ratio_std: needs a four-quadrant receiver")
     P, L, n_p = response.n_poses, plan.n_leds, plan.n_period
     idx = np.arange(P)
-    cl = _clean(plan, response, scene, idx, mode)
+    cl = clean_records(plan, response, scene, idx, mode)
     lo, hi = plan.noise_band
     df = plan.fs / n_p
     m = np.arange(lo, hi + 1)

@@ -10,21 +10,18 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..config import REPO_ROOT, Grid, Scene, SceneError, _format_error, load_scene
-from ..estimate.pnp import ALGORITHMS
+from ..config import Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
+from ..config.options import RUN_OPTIONS, EngineOptions
+from ..errors import SceneError, StudyError
+from ..estimate.pnp import ALGORITHMS, plane_frame
 
-__all__ = ["Study", "load_study", "StudyError"]
-
-
-class StudyError(SceneError):
-    """A study file is invalid (names the key and the reason)."""
+__all__ = ["Study", "load_study", "parse_study", "StudyError", "Engine"]
 
 
 class _Strict(BaseModel):
@@ -98,30 +95,26 @@ class Noise(_Strict):
         return list(self.snr_db) if self.mode == "snr" else [None]
 
 
-class Engine(_Strict):
+class Engine(BaseModel):
+    """``[engine]``: ``name`` and that engine's options (:mod:`qadasim.config.options`, one default
+    each). The ray tracer's seed comes from the study's ``seed`` and the chunk index."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
     name: Literal["analytic", "raytrace"] = "analytic"
-    bounces: int = Field(0, ge=0)
-    samples: int | None = Field(None, ge=1)
-    paths: int | None = Field(None, ge=1)
-    photons: int | None = Field(None, ge=0)
 
     @model_validator(mode="after")
     def _check(self) -> "Engine":
-        if self.name == "analytic" and (self.bounces or self.samples or self.paths or self.photons is not None):
-            raise ValueError("bounces/samples/paths/photons: only for name = 'raytrace'")
+        extra = dict(self.model_extra or {})
+        fixed = [k for k in extra if k in ("seed", *RUN_OPTIONS)]
+        if fixed:
+            raise ValueError(f"{fixed[0]}: not set in a study (the study's seed drives the engine; "
+                             "run options come from the command line)")
+        engine_options(self.name, extra)
         return self
 
-    def options(self) -> dict:
-        if self.name == "analytic":
-            return {}
-        o = {"bounces": self.bounces}
-        if self.samples:
-            o["samples"] = self.samples
-        if self.paths:
-            o["paths"] = self.paths
-        if self.photons is not None:
-            o["photons"] = self.photons
-        return o
+    def options(self) -> EngineOptions:
+        """The validated engine options of this study."""
+        return engine_options(self.name, dict(self.model_extra or {}))
 
 
 class LEDPerturbation(_Strict):
@@ -148,7 +141,7 @@ class Study(_Strict):
     poses: PoseSet
     realizations: int = Field(50, ge=1)
     noise: Noise = Noise()
-    algorithms: list[Literal["ippe", "epnp", "rpnp", "sqpnp", "lm"]] = ["ippe"]
+    algorithms: list[Literal[ALGORITHMS]] = ["ippe"]
     inverse: Literal["eq3", "exact"] = "eq3"
     engine: Engine = Engine()
     perturbations: list[LEDPerturbation] = []
@@ -188,7 +181,7 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
     try:
         st = Study.model_validate(data)
     except ValidationError as e:
-        raise StudyError(_format_error(e, source).replace("invalid scene", "invalid study")) from None
+        raise StudyError(format_error(e, source, "study")) from None
     try:
         scene = st.resolve_scene(base)
     except SceneError as e:
@@ -199,9 +192,7 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
             raise StudyError(f"{source}: invalid study\n  perturbations[{i}].led: {p.led!r} is not an LED of "
                              f"scene {scene.name!r} ({ids})")
     if "ippe" in st.algorithms:
-        from ..estimate.pnp import _plane_frame
-
-        if not _plane_frame(scene.led_positions[None])[2][0]:
+        if not plane_frame(scene.led_positions[None])[2][0]:
             raise StudyError(f"{source}: invalid study\n  algorithms: 'ippe' needs coplanar LEDs")
     return st, scene
 
@@ -213,16 +204,11 @@ def load_study(path: str | Path) -> tuple[Study, Scene, str, Path]:
     """
     p = Path(path)
     if not p.suffix and not p.exists():
-        p = REPO_ROOT / "scenes" / "studies" / f"{p}.toml"
+        p = bundled("studies") / f"{p}.toml"
     if not p.is_file():
         raise StudyError(f"{path}: study file not found")
-    text = p.read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise StudyError(f"{p}: not valid TOML: {e}") from None
+    data = read_toml(p, StudyError)
+    text = p.read_text(encoding="utf-8")
     st, scene = parse_study(data, str(p), p.resolve().parent)
     return st, scene, text, p
 
-
-_ = ALGORITHMS  # the Literal above lists the same names

@@ -24,12 +24,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from .. import __version__
-from ..config import Scene, parse_scene, scene_to_si
+from ..config import Scene, engine_options, parse_scene, scene_to_si
+from ..engines import render
+from ..errors import StudyError
 from ..geometry import POSE_COLUMNS
+from ..pipeline import estimate
+from ..version import __version__
 from . import store
-from .spec import Study, StudyError, load_study
+from .spec import Study, load_study
 
 __all__ = ["run_study", "run_chunk", "chunk_rows"]
 
@@ -53,17 +57,14 @@ def _believed_leds(study: Study, scene: Scene, pose_ids: np.ndarray, R: int) -> 
 
 def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     """Compute one chunk: its table columns (see :mod:`qadasim.study.store`)."""
-    from ..pipeline import estimate
-    from ..render import render
-
     allp = study.all_poses()
     i0, i1 = idx * study.chunk_poses, min((idx + 1) * study.chunk_poses, len(allp))
     truth = allp[i0:i1]
     pose_ids = np.arange(i0, i1)
     opts = study.engine.options()
     if study.engine.name == "raytrace":
-        opts.update(seed=_seed(study.seed, 1, idx), progress=False)
-    resp = render(scene, truth, engine=study.engine.name, **opts)
+        opts = engine_options("raytrace", opts, seed=_seed(study.seed, 1, idx), progress=False)
+    resp = render(scene, truth, engine=study.engine.name, options=opts)
     R = study.realizations
     believed = _believed_leds(study, scene, pose_ids, R)
     cols: dict[str, list] = {}
@@ -148,8 +149,6 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     todo = [i for i in range(n_chunks) if i not in done]
     if progress is None:
         progress = sys.stderr.isatty()
-    from tqdm.auto import tqdm
-
     bar = tqdm(total=n_chunks, initial=len(done), unit="chunk", desc=study.name, disable=not progress)
     sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
     bdir = str(Path(base_dir).resolve()) if base_dir else str(Path.cwd())

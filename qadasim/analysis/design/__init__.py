@@ -1,0 +1,58 @@
+"""Aperture design charts: optics and positioning accuracy over a grid of receiver parameters.
+
+``qadasim design SCENE --vary aperture.side=2..4mm --vary aperture.height=1.5..3.5mm --steps 5
+--out DIR`` evaluates every design of the (one- or two-dimensional) grid and draws contour maps;
+``--mesh FILE`` (repeatable) adds a ray-traced comparison of mesh apertures (round holes, chamfers)
+with the scene's square hole (:mod:`.apertures`).
+
+Per design (the scene with the varied receiver keys replaced; eq. 3 uses the design's own l and
+h_ap, and λ, δ, (x_c, y_c) fitted by :func:`qadasim.estimate.calibrate.fit_eq3` to the design's
+noise-free ratios over the grid, as a calibration would find them):
+
+=====================  ===========================================================================
+metric                 definition (analytic model; the tangent t = tan θ runs along the x axis,
+                       the worst azimuth of an axis-aligned square hole)
+=====================  ===========================================================================
+fov_straddle_deg       largest θ with light on all four quadrants (|p| < 1) [deg];
+                       thin plate: atan((l − g)/(2h)), thick: atan((l − g)/(2h + T))
+fov_any_deg            largest θ with any light on the diode [deg];
+                       thin plate: atan((√(r² − g²/4) + l/2)/h)
+linear_range_deg       largest θ up to which p stays within ``linearity`` (relative) of its
+                       normal-incidence tangent p'(0)·t, and straddles [deg]
+sensitivity_per_rad    |dp_x/dθ| at normal incidence [1/rad]; thin plate 2h/(l − g)
+                       (window: 2(h − t_w(1 − 1/n))/(l − g))
+area_mm2               lit diode area at normal incidence [mm²] (power = E·area; (l − g)² for a
+                       thin plate fully inside the disc)
+coverage               fraction of grid poses (× γ) with every LED straddling [-]
+crlb_*_mm              Cramér–Rao bound of the 3-D position, sqrt(tr Σ_xyz), over the covered
+                       poses: median, mean, p90, max [mm]
+sim_rmse_mm            simulated RMS 3-D position error, :func:`qadasim.pipeline.estimate` (signal
+                       chain, ``realizations`` per pose) at a few poses [mm]; with its noise-free
+                       bias ``sim_bias_mm`` and the CRLB at the same poses ``sim_crlb_mm``
+=====================  ===========================================================================
+
+Noise model of the CRLB (stated in the output): the ratio noise σ(p_x), σ(p_y) of each LED comes
+from the signal chain's linear prediction :func:`qadasim.signal.predict_ratio_std` for the scene's
+signal settings in the chosen noise mode — ``physical`` (default: shot noise of each quadrant's
+own current, feedback-resistor and amplifier noise, so each design's collected power matters) or
+``snr`` (the paper's fixed SNR per pose, the same for every design). The image-point noise is
+then σ_x = (l/2)·λ·σ_p with σ_p = √((σ_px² + σ_py²)/2) (:func:`~qadasim.estimate.crlb.image_sigma_from_ratio`,
+the design's fitted λ), isotropic and independent between LEDs.
+
+Derivable trends (tested): sensitivity ∝ h and ∝ 1/(l − g); FoVs shrink with h and grow with l;
+the lit area (l − g)² grows with l and does not depend on h. With σ_p fixed, the normalized image
+noise σ_x/h_ap = (l − g)σ_p/(2h) makes the bound ∝ 1/h; in physical mode σ_p does not depend on h
+at normal incidence (same power), so at the centre pose the bound falls with h as well.
+
+Modules: :mod:`.options` (:class:`DesignOptions`, :class:`Vary`), :mod:`.metrics` (one design),
+:mod:`.run` (the grid, :func:`run_design`), :mod:`.apertures` (mesh apertures through the ray
+tracer). Files and charts are written by :mod:`qadasim.report.design`.
+"""
+from .apertures import ApertureComparison, compare_apertures
+from .metrics import TABLE1_POINTS, design_scene, evaluate_design, mc_poses, optics_metrics
+from .options import UNITS, VARY_KEYS, DesignOptions, Vary, parse_vary
+from .run import METRICS, DesignResult, run_design
+
+__all__ = ["ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
+           "Vary", "compare_apertures", "design_scene", "evaluate_design", "mc_poses", "optics_metrics",
+           "parse_vary", "run_design"]

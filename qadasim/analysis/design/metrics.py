@@ -1,0 +1,165 @@
+"""Metrics of one aperture design: optics (FoVs, linear range, sensitivity, lit area) and
+positioning (coverage, CRLB, simulated error), and the design scene itself."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ...config import DEG, MM, QADA, Scene
+from ...engines import render
+from ...estimate.calibrate import calibrate_scene
+from ...estimate.crlb import image_sigma_from_ratio, pose_std_bound
+from ...pipeline import estimate, locate
+from ...sensor.laws import last_light, straddle_limit
+from ...sensor.qada import quadrant_areas, ratios_from_direction
+from ...signal import predict_ratio_std
+from .options import UNITS, VARY_KEYS, DesignOptions
+
+__all__ = ["TABLE1_POINTS", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
+
+#: the seed paper's Table 1 test points (first quadrant) [m]
+TABLE1_POINTS = [(0, 0), (0, 0.5), (0, 1), (0.5, 0), (0.5, 0.5), (0.5, 1), (1, 0), (1, 0.5), (1, 1)]
+
+
+def _flat(prefix: str, d: dict) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _flat(f"{prefix}.{k}", v)
+        else:
+            out[f"{prefix}.{k}"] = v
+    return out
+
+
+def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | None = None) -> Scene:
+    """The scene with the varied receiver keys set (SI ``values``); eq. 3's l and h_ap follow the
+    aperture; a window created by ``window.thickness`` has n = 1.5; ``signal_updates`` are nested
+    ``[signal]`` keys (``{"noise": {"ambient_w_m2": 1.0}}``). Raises SceneError."""
+    rc = scene.receiver
+    upd: dict[str, Any] = {}
+    for key, v in values.items():
+        table, name, unit = VARY_KEYS[key]
+        if table == "window" and rc.window is None:
+            upd["receiver.window"] = {"refractive_index": 1.5, "fresnel": True, name: float(v) / UNITS[unit]}
+        else:
+            upd[f"receiver.{table}.{name}"] = float(v) / UNITS[unit]
+    side = upd.get("receiver.aperture.side_mm", rc.aperture.side_mm)
+    height = upd.get("receiver.aperture.height_mm", rc.aperture.height_mm)
+    upd |= {"calibration.side_mm": side, "calibration.height_mm": height, "calibration.focal_scale": 1.0,
+            "calibration.skew_rad": 0.0, "calibration.center_mm": [0.0, 0.0]}
+    # the plate and the housing (ray tracer only) are not design variables: grow them when a
+    # design would violate their constraints (plate > hole diagonal, diode < housing < plate)
+    plate = max(rc.aperture.plate_side_mm, 1.5 * side)
+    if rc.housing.enabled:
+        inner = rc.housing.inner_side_mm
+        diam = upd.get("receiver.diode.diameter_mm", rc.diode.diameter_mm)
+        if inner <= diam:
+            inner = diam + 1.0
+        if inner >= plate:
+            plate = inner + 1.0
+        upd["receiver.housing.inner_side_mm"] = inner
+    upd["receiver.aperture.plate_side_mm"] = plate
+    if signal_updates:
+        upd |= _flat("signal", signal_updates)
+    return scene.replace(upd)
+
+
+def _ratios_t(rcv: QADA, t, azimuth: float = 0.0) -> np.ndarray:
+    """(n, 2) ratios for tangents ``t`` along ``azimuth`` [rad] (NaN where no light)."""
+    t = np.atleast_1d(np.asarray(t, float))
+    uv = np.stack([t * math.cos(azimuth), t * math.sin(azimuth)], -1)
+    return ratios_from_direction(rcv, uv)
+
+
+def optics_metrics(rcv: QADA, linearity: float = 0.01, n: int = 4000) -> dict[str, float]:
+    """FoVs, linear range, sensitivity and lit area of one receiver (module docstring).
+
+    The linear range is the smaller of the ranges along the x axis and along the diagonal (where
+    the disc edge clips the spot first): the largest θ up to which |p − p'(0)·u| ≤ linearity ·
+    |p'(0)·u| (u the 2-D tangent) with all quadrants lit."""
+    eps = 1e-6
+    pp = ratios_from_direction(rcv, np.array([[eps, 0.0], [-eps, 0.0]]))
+    slope = (pp[0, 0] - pp[1, 0]) / (2 * eps)             # dp/dt at t = 0 (= dp/dθ there)
+    t_any = last_light(rcv)
+    t_lin = []
+    for az in (0.0, math.pi / 4):
+        t_str = straddle_limit(rcv, az)
+        t = np.linspace(t_str / n, t_str, n)
+        p = _ratios_t(rcv, t, az)
+        lin = slope * np.stack([t * math.cos(az), t * math.sin(az)], -1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dev = np.linalg.norm(p - lin, axis=-1) / np.linalg.norm(lin, axis=-1)
+        bad = np.flatnonzero(~(dev <= linearity))
+        t_lin.append(t_str if bad.size == 0 else (t[bad[0] - 1] if bad[0] > 0 else 0.0))
+    area0 = float(quadrant_areas(rcv, np.array([[0.0, 0.0, 1.0]])).sum())
+    return {"sensitivity_per_rad": float(abs(slope)),
+            "fov_straddle_deg": math.degrees(math.atan(straddle_limit(rcv))),
+            "fov_any_deg": math.degrees(math.atan(t_any)),
+            "linear_range_deg": math.degrees(math.atan(min(t_lin))),
+            "linear_range_axis_deg": math.degrees(math.atan(t_lin[0])),
+            "linear_range_diagonal_deg": math.degrees(math.atan(t_lin[1])),
+            "area_mm2": area0 / MM**2}
+
+
+def mc_poses(scene: Scene, gamma_deg: float, quick: bool) -> np.ndarray:
+    g = scene.grid
+    pts = [(0, 0), (0.5, 0.5), (1, 1)] if quick else TABLE1_POINTS
+    pts = [p for p in pts if g.x_m[0] <= p[0] <= g.x_m[1] and g.y_m[0] <= p[1] <= g.y_m[1]] or [(0.5 * sum(g.x_m),
+                                                                                              0.5 * sum(g.y_m))]
+    return np.array([[x, y, g.z_m, 0.0, 0.0, gamma_deg * DEG] for x, y in pts], float)
+
+
+def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions) -> dict[str, Any]:
+    """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``."""
+    rcv = sd.receiver
+    out: dict[str, Any] = optics_metrics(rcv, opts.linearity)
+    resp = render(sd, poses)
+    px, py = resp.ratios()
+    strad = resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12)
+    cov = np.all(strad, axis=1)
+    out["coverage"] = float(cov.mean())
+    try:
+        sd, f = calibrate_scene(sd, poses, px, py)
+    except ValueError as e:
+        out["error"] = f"calibration: {e}"
+        return out
+    fit = f.as_dict()
+    out["calibration"] = {"focal_scale": fit["focal_scale"], "skew_rad": fit["skew_rad"],
+                          "center_mm": fit["center_mm"], "residual_rms_um": fit["residual_rms_um"]}
+    cal = sd.calibration
+    kw = {"noise": opts.noise}
+    if opts.noise == "snr" and opts.snr_db is not None:
+        kw["snr_db"] = opts.snr_db
+
+    def sigma_x(response):
+        sx, sy = predict_ratio_std(response, sd, **kw)
+        return image_sigma_from_ratio(np.sqrt(0.5 * (sx**2 + sy**2)), cal.side, cal.focal_scale)
+
+    if cov.any():
+        sig = sigma_x(resp.subset(cov))
+        b = pose_std_bound(sd.led_positions, poses[cov], cal.height, sig)["position"]
+        out.update({"crlb_median_mm": float(np.median(b)) / MM, "crlb_mean_mm": float(np.mean(b)) / MM,
+                    "crlb_p90_mm": float(np.percentile(b, 90)) / MM, "crlb_max_mm": float(np.max(b)) / MM,
+                    "image_sigma_median_um": float(np.median(sig)) * 1e6})
+    # at the Monte Carlo poses: the bound, the noise-free bias and the simulated error
+    rm = render(sd, mc_poses)
+    pmx, pmy = rm.ratios()
+    mc_ok = np.all(rm.ok & (np.abs(pmx) < 1 - 1e-12) & (np.abs(pmy) < 1 - 1e-12), axis=1)
+    out["mc_poses_covered"] = int(mc_ok.sum())
+    if mc_ok.any():
+        b = pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height, sigma_x(rm.subset(mc_ok)))["position"]
+        out["sim_crlb_mm"] = float(np.sqrt(np.mean(b**2))) / MM
+        out["crlb_centre_mm"] = float(b[0]) / MM if mc_ok[0] else None
+        loc = locate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, inverse=opts.inverse,
+                     response=rm.subset(mc_ok))
+        out["sim_bias_mm"] = float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM
+        if opts.realizations > 0:
+            est = estimate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, realizations=opts.realizations,
+                           seed=opts.seed, inverse=opts.inverse, response=rm.subset(mc_ok), **kw)
+            e = est.errors["position"][est.ok]
+            out["sim_ok_rate"] = float(est.ok.mean())
+            out["sim_rmse_mm"] = float(np.sqrt(np.mean(e**2))) / MM if e.size else None
+            out["sim_rmse_over_crlb"] = (out["sim_rmse_mm"] / out["sim_crlb_mm"]) if e.size else None
+    return out

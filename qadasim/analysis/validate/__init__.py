@@ -1,0 +1,39 @@
+"""Validation of the QADA / pinhole approximation (eqs. 3–6) against first principles and physics.
+
+``qadasim validate SCENE --out DIR`` computes, one module per concern:
+
+==============  ====================================================================================
+module          what it computes
+==============  ====================================================================================
+laws            the exact laws of the analytic sensor model (linear gap law, saturation, disc edge,
+                last light, thick plate, window), measured numerically against the closed forms of
+                :mod:`qadasim.sensor.laws`
+variants        the scene variants: ideal receiver (eq. 3 exact), law receiver, one factor at a time
+effects         the pose shift each physical effect causes on its own, before and after an eq.-3
+                calibration of that very receiver
+raytraced       ray-traced incidence sweeps, direct light vs the analytic model on the grid, the
+                point-source effect, multipath by bounce order and the LED pattern's effect on it
+grid            image points and poses of methods (a)–(e) over the grid, against the truth
+run             the driver: :func:`run_validation` → :class:`ValidationResult`
+==============  ====================================================================================
+
+Every part uses the public pipeline (:func:`qadasim.pipeline.solve`,
+:func:`qadasim.estimate.calibrate.calibrate_scene`); figures and files are written by
+:mod:`qadasim.report.validate`.
+"""
+from .effects import EffectsResult, pose_effects, reference_calibration
+from .grid import GridComparison, grid_comparison
+from .laws import incidence_sweep, measure_laws, thick_plate_law
+from .options import QUICK_RAYTRACE, ValidateOptions
+from .raytraced import (MultipathOrders, RaytracedGrid, SweepsResult, multipath_orders, point_scale, pose_sigma,
+                        raytrace_grid, raytrace_pattern, raytrace_sweeps)
+from .run import ValidationResult, run_validation
+from .variants import effect_variants, free_space, ideal_receiver, law_receiver, narrow_leds
+
+__all__ = [
+    "EffectsResult", "GridComparison", "MultipathOrders", "QUICK_RAYTRACE", "RaytracedGrid", "SweepsResult",
+    "ValidateOptions", "ValidationResult", "effect_variants", "free_space", "grid_comparison", "ideal_receiver",
+    "incidence_sweep", "law_receiver", "measure_laws", "multipath_orders", "narrow_leds", "point_scale",
+    "pose_effects", "pose_sigma", "raytrace_grid", "raytrace_pattern", "raytrace_sweeps", "reference_calibration",
+    "run_validation", "thick_plate_law",
+]

@@ -1,0 +1,64 @@
+"""Options of :func:`~qadasim.analysis.validate.run_validation` (validated where they are built)."""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from ...config import RaytraceOptions, engine_options
+from ...estimate.pnp import ALGORITHMS
+
+__all__ = ["ValidateOptions", "QUICK_RAYTRACE"]
+
+#: what ``quick`` changes in the ray tracer's options, where the caller left them unset
+QUICK_RAYTRACE = {"samples": 4096, "paths": 512}
+
+
+class ValidateOptions(BaseModel):
+    """What :func:`run_validation` computes and how.
+
+    ==================  ==========================================================================
+    quick               grid subsampled to 0.5 m, coarser ray-traced sweeps, and the ray tracer at
+                        :data:`QUICK_RAYTRACE` where its options are not given
+    gammas_deg          receiver yaw angles of the pose grid [deg] (paper: 0, 120, 240); ray-traced
+                        grid parts use the first one
+    algorithm           PnP algorithm (default ``lm``: maximum likelihood, exact on exact points)
+    raytrace            run the ray-traced parts (d), (e)
+    engine              the ray tracer's options (:class:`~qadasim.config.RaytraceOptions`, the same
+                        defaults as everywhere; ``bounces`` is the number of multipath orders)
+    thickness_mm        plate thickness of the thickness variant when the scene's is 0 [mm]
+    window_mm,          window of the window variant when the scene has none [mm], [-]
+    window_index
+    small_diode_mm      diode diameter of the disc-edge stress variant [mm]
+    pattern_half_deg    half-power half angle of the narrow LED-pattern variant [deg]
+    sweep_points        points of the analytic incidence sweeps [-]
+    ==================  ==========================================================================
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    quick: bool = False
+    gammas_deg: tuple[float, ...] = Field((0.0, 120.0, 240.0), min_length=1)
+    algorithm: Literal[ALGORITHMS] = "lm"
+    raytrace: bool = True
+    engine: RaytraceOptions = RaytraceOptions()
+    thickness_mm: float = Field(0.3, gt=0, allow_inf_nan=False)
+    window_mm: float = Field(0.5, gt=0, allow_inf_nan=False)
+    window_index: float = Field(1.5, ge=1, allow_inf_nan=False)
+    small_diode_mm: float = Field(6.0, gt=0, allow_inf_nan=False)
+    pattern_half_deg: float = Field(30.0, gt=0, lt=90)
+    sweep_points: int = Field(1601, ge=11)
+
+    @field_validator("gammas_deg")
+    @classmethod
+    def _finite(cls, v):
+        if not all(math.isfinite(g) for g in v):
+            raise ValueError("must be finite numbers")
+        return v
+
+    def raytrace_options(self, **kw) -> RaytraceOptions:
+        """The ray tracer's options for one call: the quick preset where unset, then ``kw``."""
+        given = self.engine.given()
+        quick = {k: v for k, v in QUICK_RAYTRACE.items() if k not in given} if self.quick else {}
+        return engine_options("raytrace", self.engine, **(quick | {"progress": False} | kw))

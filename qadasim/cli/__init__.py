@@ -1,0 +1,55 @@
+"""The ``qadasim`` command line.
+
+Positions are in m and angles in degrees on the command line; JSON output is SI except where a key
+says ``_deg``. Every subcommand validates its inputs before doing any work. An expected failure
+(:class:`~qadasim.errors.InputError`, :class:`~qadasim.errors.BackendError`) ends with one line
+``qadasim <cmd>: error: …`` and exit code 2; only a bug shows a traceback.
+
+============  ======================================================================
+module        commands
+============  ======================================================================
+scene         scene, render, solve, locate, estimate, calibrate
+study         study, report
+analysis      validate, design
+tools         doctor, preview
+common        shared readers, flags (generated from the options models), checks
+============  ======================================================================
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import BackendError, InputError
+from ..version import __version__
+from . import analysis, scene, study, tools
+from .common import EXIT_USAGE, CLIError
+
+__all__ = ["main", "build_parser", "CLIError"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="qadasim", description="Physics-based simulator of infrared indoor "
+                                 "positioning with a QADA receiver.")
+    ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for group in (scene, study, analysis, tools):
+        group.add_commands(sub)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        args.func(args)
+    except (InputError, BackendError) as e:
+        print(f"qadasim {args.cmd}: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Analysis commands: ``validate`` (the QADA/pinhole approximation against physics) and ``design``
+(aperture design charts). Their options are validated by the analyses' own models."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from ..analysis.design import VARY_KEYS, DesignOptions, compare_apertures, parse_vary, run_design
+from ..analysis.validate import ValidateOptions, run_validation
+from ..config import QADA, load_scene
+from ..estimate.pnp import ALGORITHMS
+from ..pipeline import INVERSES
+from ..report.design import write_apertures, write_design
+from ..report.validate import write_validation
+from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args
+
+__all__ = ["add_commands"]
+
+_FLAGS = {"gammas_deg": "--gamma-deg", "vary": "--vary"}
+
+
+def _options(model, **kw):
+    """Build an options model; its first validation error becomes a CLIError naming the flag."""
+    try:
+        return model(**kw)
+    except ValidationError as e:
+        err = e.errors()[0]
+        msg = err["msg"].removeprefix("Value error, ")
+        field = str(err["loc"][0]) if err["loc"] else ""
+        head, _, rest = msg.partition(": ")
+        if not field and head in model.model_fields:     # a model-level check names its field first
+            field, msg = head, rest
+        flag = _FLAGS.get(field, "--" + field.replace("_", "-")) if field else "options"
+        raise CLIError(f"{flag}: {msg}") from None
+
+
+def _stderr_log(cmd: str):
+    return lambda m: print(f"{cmd}: {m}", file=sys.stderr)
+
+
+def cmd_validate(args) -> None:
+    engine = engine_from_args(args, "raytrace")
+    gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
+    opts = _options(ValidateOptions, quick=args.quick, gammas_deg=gammas, algorithm=args.algorithm,
+                    raytrace=not args.no_raytrace, engine=engine)
+    check_out_dir(args.out)
+    scene = load_scene(args.scene)
+    if not isinstance(scene.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: validate needs a QADA receiver")
+    res = run_validation(scene, opts, log=_stderr_log("validate"))
+    for p in write_validation(res, Path(args.out)):
+        print(p)
+
+
+def cmd_design(args) -> None:
+    if not args.vary and not args.mesh:
+        raise CLIError("--vary: give one or two --vary KEY=LO..HIunit (and/or --mesh FILE)")
+    for m in args.mesh:
+        if not Path(m).is_file():
+            raise CLIError(f"--mesh: file {m!r} not found")
+    if len(args.vary) > 2:
+        raise CLIError(f"--vary: at most two keys (a 2-D chart), got {len(args.vary)}")
+    vary = []
+    for spec in args.vary:
+        try:
+            vary.append(parse_vary(spec))
+        except ValueError as e:
+            raise CLIError(f"--vary {e}") from None
+    engine = engine_from_args(args, "raytrace")
+    gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
+    opts = _options(DesignOptions, vary=vary, steps=args.steps, gammas_deg=gammas, quick=args.quick,
+                    noise=args.noise, snr_db=args.snr_db, ambient_w_m2=args.ambient_w_m2,
+                    realizations=args.realizations, algorithm=args.algorithm, linearity=args.linearity,
+                    seed=args.seed or 0, ideal_adc=args.ideal_adc, inverse=args.inverse, engine=engine)
+    check_out_dir(args.out)
+    scene = load_scene(args.scene)
+    if not isinstance(scene.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: design needs a QADA receiver")
+    say = _stderr_log("design")
+    out = Path(args.out)
+    if opts.vary:
+        for p in write_design(run_design(scene, opts, log=say), out):
+            print(p)
+    if args.mesh:
+        res = compare_apertures(scene, args.mesh, opts.effective(), n_sweep=21 if opts.quick else 41, log=say)
+        for p in write_apertures(res, out, scene.name):
+            print(p)
+
+
+def add_commands(sub) -> None:
+    """Register ``validate`` and ``design``."""
+    p = add_subcommand(sub, "validate", "validate the QADA/pinhole approximation (laws, (a)–(e), effects)",
+                       ["qadasim validate aparicio2021 --out runs/validate --quick",
+                        "qadasim validate aparicio2021-room --out runs/validate-room --bounces 5"])
+    p.add_argument("scene", help="scene TOML or bundled name (a QADA receiver)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (summary.json, summary.md, PNGs)")
+    p.add_argument("--quick", action="store_true",
+                   help="0.5 m grid, coarser sweeps, ray tracer at 4096 samples / 512 paths unless given")
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
+                   help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
+    p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
+    add_engine_args(p, engine_choice=False)
+    p.set_defaults(func=cmd_validate)
+
+    p = add_subcommand(sub, "design", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)",
+                       ["qadasim design aparicio2021 --vary aperture.side=2..4mm --vary aperture.height=1.5..3.5mm "
+                        "--out runs/design",
+                        "qadasim design aparicio2021 --mesh assets/apertures/round_d2p75_thin.ply --out runs/apertures"])
+    p.add_argument("scene", help="scene TOML or bundled name (a QADA receiver)")
+    p.add_argument("--vary", action="append", metavar="KEY=LO..HIunit", default=[],
+                   help=f"varied receiver key, once or twice; keys: {', '.join(VARY_KEYS)}")
+    p.add_argument("--mesh", action="append", metavar="FILE", default=[],
+                   help="aperture plate mesh (PLY/OBJ, body frame, mm) to compare with the scene's square "
+                        "hole through the ray tracer; repeatable (e.g. assets/apertures/round_d2p75_thin.ply)")
+    p.add_argument("--steps", type=int, default=5, help="grid points per varied key, 2 … 41 (default 5)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (design.json, design.md, charts)")
+    p.add_argument("--quick", action="store_true", help="0.5 m pose grid, first γ only, 3 MC poses")
+    p.add_argument("--noise", choices=["physical", "snr"], default="physical",
+                   help="noise model of the CRLB and the Monte Carlo (default physical)")
+    p.add_argument("--snr-db", dest="snr_db", type=float, help="with --noise snr: the SNR [dB]")
+    p.add_argument("--ambient-w-m2", dest="ambient_w_m2", type=float, help="ambient irradiance [W/m²] (physical)")
+    p.add_argument("--realizations", type=int, default=20, help="MC realizations per pose (0: skip; default 20)")
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
+                   help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
+    p.add_argument("--linearity", type=float, default=0.01, help="relative tolerance of the linear range (0.01)")
+    p.add_argument("--inverse", choices=INVERSES, default="eq3",
+                   help="ratios → image points for the simulated error (default eq3)")
+    p.add_argument("--ideal-adc", dest="ideal_adc", action="store_true",
+                   help="no ADC quantization/clipping (the CRLB ignores quantization)")
+    add_engine_args(p, engine_choice=False)
+    p.set_defaults(func=cmd_design)

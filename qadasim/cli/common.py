@@ -1,0 +1,203 @@
+"""What every command shares: the error type, CSV readers, pose arguments, engine flags generated
+from the options model, JSON output and output-path checks (before any work starts)."""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import RaytraceOptions, engine_options
+from ..config.options import EngineOptions
+from ..errors import InputError, OptionsError
+
+__all__ = ["CLIError", "EXIT_USAGE", "read_poses_csv", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
+           "check_out_file", "check_out_dir", "add_pose_args", "add_engine_args", "engine_flags",
+           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
+
+EXIT_USAGE = 2
+
+
+class CLIError(InputError):
+    """A bad argument or input file (the message names it and the reason)."""
+
+
+# --------------------------------------------------------------------------- CSV inputs
+def read_poses_csv(path: str) -> np.ndarray:
+    """(N, 6) poses [m, rad] from a CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg."""
+    p = Path(path)
+    if not p.is_file():
+        raise CLIError(f"--poses: file {path!r} not found")
+    need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg"]
+    with p.open(newline="") as f:
+        rd = csv.DictReader(f)
+        missing = [c for c in need if c not in (rd.fieldnames or [])]
+        if missing:
+            raise CLIError(f"--poses {path}: missing column(s) {missing}; need {','.join(need)}")
+        rows = []
+        for i, row in enumerate(rd, start=2):
+            try:
+                rows.append([float(row[c]) for c in need])
+            except (TypeError, ValueError):
+                raise CLIError(f"--poses {path}: line {i}: non-numeric value in {need}") from None
+    if not rows:
+        raise CLIError(f"--poses {path}: no poses")
+    a = np.array(rows)
+    a[:, 3:] = np.deg2rad(a[:, 3:])
+    return a
+
+
+def poses_from_args(args) -> np.ndarray:
+    """(N, 6) poses [m, rad] from ``--pose`` (repeatable) and/or ``--poses FILE.csv``."""
+    parts = []
+    if getattr(args, "pose", None):
+        for p in args.pose:
+            v = np.array(p, float)
+            if not np.all(np.isfinite(v)):
+                raise CLIError("--pose: values must be finite numbers")
+            parts.append(np.r_[v[:3], np.deg2rad(v[3:])][None])
+    if getattr(args, "poses", None):
+        parts.append(read_poses_csv(args.poses))
+    if not parts:
+        raise CLIError("give --pose X Y Z ALPHA BETA GAMMA (m, deg) and/or --poses FILE.csv")
+    return np.concatenate(parts)
+
+
+# --------------------------------------------------------------------------- outputs
+def pose_dict(p) -> dict:
+    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "alpha_deg": float(np.degrees(p[3])),
+            "beta_deg": float(np.degrees(p[4])), "gamma_deg": float(np.degrees(p[5]))}
+
+
+def err_dict(errs: dict, i, j=0) -> dict:
+    d = {}
+    for k in ("x", "y", "z", "position"):
+        d[f"{k}_m"] = num(errs[k][i, j])
+    for k in ("alpha", "beta", "gamma", "rotation"):
+        d[f"{k}_deg"] = num(np.degrees(errs[k][i, j]))
+    return d
+
+
+def num(v) -> float | None:
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+def dump(obj, out=None) -> None:
+    """Print ``obj`` as JSON, or write it to the file ``out``."""
+    text = json.dumps(obj, indent=2, allow_nan=False)
+    if out:
+        Path(out).write_text(text + "\n")
+    else:
+        print(text)
+
+
+def check_out_file(path: str | None, flag: str = "--out") -> None:
+    """A file can be written at ``path`` (its folder exists, it is not a folder)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise CLIError(f"{flag}: {path!r} is a directory; give a file name")
+    if not p.parent.is_dir():
+        raise CLIError(f"{flag}: folder {str(p.parent)!r} does not exist")
+
+
+def check_out_dir(path: str, flag: str = "--out") -> None:
+    """``path`` is a folder or can be made one."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise CLIError(f"{flag}: {path!r} exists and is not a directory")
+
+
+# --------------------------------------------------------------------------- arguments
+def add_pose_args(p) -> None:
+    p.add_argument("--pose", nargs=6, type=float, action="append", metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
+                   help="receiver pose: position [m] and angles [deg]; repeatable")
+    p.add_argument("--poses", metavar="FILE.csv", help="CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg")
+
+
+#: the ray tracer's options that have a command-line flag (``progress`` follows the terminal)
+ENGINE_FLAG_FIELDS = tuple(k for k in RaytraceOptions.model_fields if k != "progress")
+
+
+def _flag_type(annotation) -> tuple[type, tuple | None]:
+    """argparse type and choices of a field annotation (int, float, Literal, optional)."""
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        annotation = next(a for a in args if a is not type(None))
+        args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is typing.Literal:
+        return str, args
+    if typing.get_origin(annotation) is typing.Annotated:
+        return args[0], None
+    return annotation, None
+
+
+def engine_flags() -> dict[str, dict[str, Any]]:
+    """Flag name → argparse keywords for every ray-tracer option, generated from the model."""
+    out = {}
+    for name in ENGINE_FLAG_FIELDS:
+        f = RaytraceOptions.model_fields[name]
+        typ, choices = _flag_type(f.annotation)
+        default = "auto" if f.default is None else f.default
+        kw: dict[str, Any] = {"dest": name, "type": typ, "default": None,
+                              "help": f"raytrace: {f.description} (default {default})"}
+        if choices:
+            kw["choices"] = choices
+        else:
+            kw["metavar"] = "N" if typ is int else "X"
+        out["--" + name.replace("_", "-")] = kw
+    return out
+
+
+def add_engine_args(p, engine_choice: bool = True) -> None:
+    """``--engine`` (optional) and one flag per ray-tracer option."""
+    if engine_choice:
+        p.add_argument("--engine", choices=["analytic", "raytrace"], default="analytic",
+                       help="analytic: exact closed-form LOS model; raytrace: Mitsuba 3 with the receiver's "
+                            "geometry and the room (default analytic)")
+    for flag, kw in engine_flags().items():
+        p.add_argument(flag, **kw)
+
+
+def _given(args) -> dict[str, Any]:
+    return {k: getattr(args, k) for k in ENGINE_FLAG_FIELDS if getattr(args, k, None) is not None}
+
+
+def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
+    """The validated engine options from the parsed flags (``fixed`` wins); flags of the ray tracer
+    with another engine are an error naming the flag."""
+    engine = engine or getattr(args, "engine", "raytrace")
+    given = _given(args)
+    if engine != "raytrace":
+        given.pop("seed", None)   # --seed also seeds the signal noise
+        if given:
+            raise CLIError(f"--{next(iter(given)).replace('_', '-')}: only meaningful with --engine raytrace")
+        return engine_options(engine)
+    try:
+        return engine_options("raytrace", given | fixed)
+    except OptionsError as e:
+        name, _, rest = str(e).partition(": ")
+        raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None
+
+
+def progress_default(args) -> bool:
+    """Progress bars on a terminal, unless JSON goes to stdout."""
+    return not getattr(args, "json", False) and sys.stderr.isatty()
+
+
+def add_subcommand(sub, name: str, help: str, examples: list[str] | None = None) -> argparse.ArgumentParser:
+    """A subcommand parser with its examples in the epilog."""
+    epilog = None
+    if examples:
+        epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+    return sub.add_parser(name, help=help, description=help, epilog=epilog,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -1,0 +1,56 @@
+"""Study commands: ``study`` (run or resume a campaign) and ``report`` (its figures and pages)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..report.study import write_report
+from ..study import load_study, run_study
+from .common import CLIError, add_subcommand, check_out_dir
+
+__all__ = ["add_commands"]
+
+
+def cmd_study(args):
+    st, scene, text, path = load_study(args.study)      # validates study and scene before any work
+    if args.workers < 1:
+        raise CLIError(f"--workers: must be ≥ 1, got {args.workers}")
+    check_out_dir(args.out)
+    try:
+        res = run_study(st, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                        study_text=text, base_dir=path.resolve().parent)
+    except KeyboardInterrupt:
+        print(f"qadasim study: interrupted; finished chunks are kept in {args.out}; "
+              "continue with --resume", file=sys.stderr)
+        raise SystemExit(130)
+    print(res)
+    if args.report:
+        for f in write_report(Path(args.out)):
+            print(f)
+
+
+def cmd_report(args):
+    if not (Path(args.dir) / "results.parquet").is_file():
+        raise CLIError(f"DIR {args.dir}: no results.parquet (run `qadasim study` first)")
+    for f in write_report(Path(args.dir), gamma_map=args.gamma_deg):
+        print(f)
+
+
+def add_commands(sub) -> None:
+    """Register ``study`` and ``report``."""
+    p = add_subcommand(sub, "study", "run a study file (grids × orientations × noise × algorithms)",
+                       ["qadasim study quick --out results/quick --report",
+                        "qadasim study paper-fig3-6 --out runs/f36 --workers 2 --resume"])
+    p.add_argument("study", help="study TOML, or a bundled name (scenes/studies: quick, paper-fig3-6, …)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (chunks, results.parquet)")
+    p.add_argument("--workers", type=int, default=1, help="1: in process; N: Dask LocalCluster of N processes")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted study in DIR")
+    p.add_argument("--report", action="store_true", help="write the report when done")
+    p.set_defaults(func=cmd_study)
+
+    p = add_subcommand(sub, "report", "figures, tables and an HTML page for a finished study",
+                       ["qadasim report results/quick"])
+    p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
+    p.add_argument("--gamma-deg", type=float, help="orientation for the heatmaps [deg] (default 120 if present)")
+    p.set_defaults(func=cmd_report)

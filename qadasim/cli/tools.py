@@ -1,0 +1,50 @@
+"""Tool commands: ``doctor`` (the ray tracer's backend) and ``preview`` (pictures of a pose)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import load_scene
+from ..report.preview import write_preview
+from .common import CLIError, add_pose_args, add_subcommand, check_out_dir, dump, poses_from_args
+
+__all__ = ["add_commands"]
+
+
+def cmd_doctor(args):
+    try:
+        from ..engines.raytrace import doctor   # imports Mitsuba: only here
+    except ImportError as e:
+        info = {"ok": False, "error": f"cannot import Mitsuba/Dr.Jit: {e}", "fix": "pip install mitsuba"}
+    else:
+        info = doctor()
+    if args.json:
+        dump(info)
+    else:
+        for k, v in info.items():
+            print(f"{k:>16}: {v}")
+    if not info.get("ok", False):
+        raise SystemExit(1)
+
+
+def cmd_preview(args):
+    check_out_dir(args.out)
+    sc = load_scene(args.scene)
+    poses = poses_from_args(args) if (args.pose or args.poses) else np.zeros((1, 6))
+    if len(poses) > 1:
+        raise CLIError(f"--pose/--poses: preview draws one pose per call, got {len(poses)}")
+    for f in write_preview(sc, poses[0], args.out):
+        print(f)
+
+
+def add_commands(sub) -> None:
+    """Register ``doctor`` and ``preview``."""
+    p = add_subcommand(sub, "doctor", "check Mitsuba/Dr.Jit/LLVM and run a tiny self-test", ["qadasim doctor --json"])
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_doctor)
+
+    p = add_subcommand(sub, "preview", "room render and diode irradiance map for a pose (PNG)",
+                       ["qadasim preview aparicio2021-room --pose 0.5 0.5 0.01 0 0 30 --out runs/preview"])
+    p.add_argument("scene", help="scene TOML or bundled name")
+    add_pose_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder for the PNGs")
+    p.set_defaults(func=cmd_preview)

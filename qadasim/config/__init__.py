@@ -1,0 +1,39 @@
+"""Configuration: the scene model, signal settings, engine options, units and loading.
+
+The bottom layer of qadasim: it imports nothing from the package but :mod:`qadasim.errors`.
+"""
+from ..errors import OptionsError, SceneError
+from .load import bundled, load_scene, parse_scene, read_toml, scene_to_si
+from .options import ENGINES, AnalyticOptions, EngineOptions, RaytraceOptions, engine_options
+from .paths import REPO_ROOT, resolve_file
+from .scene import (
+    LED,
+    QADA,
+    Aperture,
+    Calibration,
+    Diode,
+    Grid,
+    Housing,
+    LambertianPattern,
+    Material,
+    MeshObject,
+    Photodiode,
+    Room,
+    RoomMaterials,
+    Scene,
+    TablePattern,
+    Window,
+    arange_inclusive,
+)
+from .signal import ADCSettings, CodeSettings, NoiseSettings, SignalSettings
+from .units import DEG, MM, NM, UM
+from .validation import format_error
+
+__all__ = [
+    "ADCSettings", "AnalyticOptions", "Aperture", "Calibration", "CodeSettings", "DEG", "Diode", "ENGINES",
+    "EngineOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
+    "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
+    "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
+    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "parse_scene", "read_toml",
+    "resolve_file", "scene_to_si",
+]

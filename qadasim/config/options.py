@@ -1,0 +1,126 @@
+"""Engine options: one typed, validated model per engine, with ONE default per option.
+
+The command line (``--samples`` …), the Python API (``render(..., samples=…)``), study files
+(``[engine]``), ``validate`` and ``design`` all build their engine options through
+:func:`engine_options`, so the defaults below are the only ones and unknown options are errors.
+
+Ray tracer (:class:`RaytraceOptions`):
+
+==============  ==================================================================================
+option          meaning [unit] (default)
+==============  ==================================================================================
+bounces         reflection orders of multipath [-] (None: 0 in free space, 3 in a room)
+samples         direct-light lattice points per (pose, LED), over all replicas [-] (98304)
+paths           multipath paths per pose and quadrant [-] (2048; 4·paths are traced per pose)
+photons         first-bounce photons per LED over all replicas [-] (16384; 0 = gathering only)
+replicas        independent randomisations for the standard errors [-] (None: 4 direct, 8 multipath)
+seed            Monte Carlo seed; the same seed gives identical results [-] (0)
+cir_bin_s       delay-bin width of the channel impulse response [s] (1e-9)
+source          ``"point"``: rays diverge from each LED (physics); ``"parallel"``: the analytic
+                model's far-field assumption ("point")
+multipath       ``"path"``: path tracing with NEE at every vertex; ``"cache"``: bounces ≥ 2 from a
+                radiance cache (diffuse box rooms); ``"auto"``: the cache where it applies and the
+                call has ≥ 16 poses ("auto")
+angular         ``"table"``: the receiver's angular response traced once and looked up; ``"rays"``:
+                receiver rays per path; ``"auto"``: the table when the housing leaves one entry
+                face ("auto")
+progress        progress bar on stderr; None: when stderr is a terminal (None)
+variant         Mitsuba variant: ``"llvm_ad_mono"``, ``"cuda_ad_mono"``, ``"auto"`` (None: env
+                ``QADASIM_VARIANT``, else auto)
+threads         Dr.Jit worker threads [-] (None: env ``QADASIM_THREADS``, else the usable CPUs)
+==============  ==================================================================================
+
+The analytic engine (:class:`AnalyticOptions`) has no options.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..errors import OptionsError
+
+__all__ = ["ENGINES", "EngineOptions", "AnalyticOptions", "RaytraceOptions", "engine_options",
+           "RUN_OPTIONS"]
+
+ENGINES = ("analytic", "raytrace")
+
+Count = Annotated[int, Field(strict=True)]
+
+#: options that steer a run, not its physics (kept out of study files and fingerprints)
+RUN_OPTIONS = ("progress", "variant", "threads")
+
+
+class EngineOptions(BaseModel):
+    """Base of the engine option models: strict, frozen, unknown keys rejected."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    def given(self) -> dict[str, Any]:
+        """The options set explicitly (not left at their defaults)."""
+        return {k: getattr(self, k) for k in self.model_fields_set}
+
+
+class AnalyticOptions(EngineOptions):
+    """The analytic engine: exact closed-form line-of-sight model; no options."""
+
+
+class RaytraceOptions(EngineOptions):
+    """Options of the Mitsuba ray tracer (table in the module docstring)."""
+
+    bounces: Count | None = Field(None, ge=0, description="reflection orders of multipath [-]; "
+                                  "default 0 in free space, 3 in a room")
+    samples: Count = Field(98304, ge=2, description="direct-light samples per pose and LED [-]")
+    paths: Count = Field(2048, ge=1, description="multipath paths per pose and quadrant [-]")
+    photons: Count = Field(16384, ge=0, description="first-bounce photons per LED, combined with "
+                           "gathering by MIS [-] (0: off)")
+    replicas: Count | None = Field(None, ge=2, description="independent replicas for the standard "
+                                   "errors [-] (default 4 direct, 8 multipath)")
+    seed: Count = Field(0, ge=0, description="Monte Carlo seed [-]")
+    cir_bin_s: float = Field(1e-9, gt=0, allow_inf_nan=False, description="CIR delay-bin width [s]")
+    source: Literal["point", "parallel"] = Field("point", description="LED as a point source "
+                                                  "(physics) or parallel rays (the analytic model)")
+    multipath: Literal["auto", "cache", "path"] = Field("auto", description="radiance cache for "
+                                                         "bounces ≥ 2 (box rooms) or full path tracing")
+    angular: Literal["auto", "table", "rays"] = Field("auto", description="receiver angular-response "
+                                                       "table for multipath, or receiver rays per path")
+    progress: bool | None = Field(None, description="progress bar on stderr (default: on a terminal)")
+    variant: Literal["auto", "llvm_ad_mono", "cuda_ad_mono"] | None = Field(
+        None, description="Mitsuba variant (default: env QADASIM_VARIANT, else auto)")
+    threads: Count | None = Field(None, ge=1, description="Dr.Jit worker threads [-]")
+
+    def resolved_bounces(self, has_room: bool) -> int:
+        """The number of reflection orders this call traces [-]."""
+        if self.bounces is not None:
+            return self.bounces
+        return 3 if has_room else 0
+
+
+_MODELS: dict[str, type[EngineOptions]] = {"analytic": AnalyticOptions, "raytrace": RaytraceOptions}
+
+
+def engine_options(engine: str, options: EngineOptions | dict | None = None, **kw) -> EngineOptions:
+    """Validated options of ``engine`` from a model, a dict and/or keywords (keywords win).
+
+    Raises :class:`~qadasim.errors.OptionsError` naming the option: unknown engine, an option the
+    engine does not have, or a value out of range."""
+    if engine not in _MODELS:
+        raise OptionsError(f"engine: unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    model = _MODELS[engine]
+    if isinstance(options, EngineOptions):
+        if not isinstance(options, model):
+            raise OptionsError(f"options: {type(options).__name__} given for engine {engine!r}")
+        data = options.given()
+    else:
+        data = dict(options or {})
+    data.update(kw)
+    unknown = sorted(set(data) - set(model.model_fields))
+    if unknown:
+        has = ", ".join(model.model_fields) or "none"
+        raise OptionsError(f"{unknown[0]}: not an option of the {engine} engine (its options: {has})")
+    try:
+        return model(**data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        name = ".".join(str(p) for p in err["loc"]) or "options"
+        raise OptionsError(f"{name}: {err['msg'].removeprefix('Value error, ')} (got {err.get('input')!r})") from None

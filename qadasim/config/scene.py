@@ -1,0 +1,399 @@
+"""The validated scene model: LEDs, receiver, room, calibration, signal settings and pose grid.
+
+A scene is a TOML file (see ``scenes/aparicio2021.toml``). Every key that has a unit names it
+(``side_mm``, ``half_angle_deg``); the models keep those keys verbatim, so an error message names
+exactly the key the user wrote, and expose SI values through properties. Unknown keys are errors
+(typos must not be silently ignored). Files named in a scene (pattern tables, meshes, room XML)
+are resolved when the scene is validated (:mod:`.paths`) and stored as absolute paths.
+
+:meth:`Scene.replace` makes a validated variant with the TOML's own keys:
+``scene.replace("receiver.aperture.side_mm", 3.5)``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+from functools import cached_property
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+
+from ..errors import SceneError
+from .paths import resolve_file
+from .signal import SignalSettings
+from .units import DEG, MM, UM
+from .validation import format_error
+
+__all__ = [
+    "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
+    "Housing", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
+]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, ignored_types=(cached_property,))
+
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+
+
+# --------------------------------------------------------------------------- LEDs
+class LambertianPattern(_Strict):
+    """Generalized Lambertian: I(φ) = P_t (m+1)/(2π) cos^m φ, m = −ln2 / ln cos Φ½."""
+
+    type: Literal["lambertian"] = "lambertian"
+    half_angle_deg: float = Field(60.0, gt=0, lt=90)
+
+    @property
+    def order(self) -> float:
+        return -math.log(2.0) / math.log(math.cos(self.half_angle_deg * DEG))
+
+
+class TablePattern(_Strict):
+    """Tabulated relative intensity I(φ)/I(0) from a CSV (columns ``angle_deg,relative``)."""
+
+    type: Literal["table"] = "table"
+    file: str
+
+    @field_validator("file")
+    @classmethod
+    def _resolve(cls, v: str, info: ValidationInfo) -> str:
+        return resolve_file(v, info.context, "pattern file")
+
+
+Pattern = Annotated[Union[LambertianPattern, TablePattern], Field(discriminator="type")]
+
+
+class LED(_Strict):
+    id: str
+    position_m: Vec3
+    pointing: Vec3 = (0.0, 0.0, -1.0)
+    power_w: float = Field(0.5, gt=0, description="optical power [W]")
+    pattern: Pattern = LambertianPattern()
+    wavelength_nm: float = Field(940.0, gt=0)
+    code: int = Field(ge=0, description="index into the scene's code set")
+
+    @field_validator("pointing")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if n == 0:
+            raise ValueError("pointing must be a non-zero vector")
+        return tuple(c / n for c in v)
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.asarray(self.position_m, float)
+
+
+# --------------------------------------------------------------------------- receivers
+class Diode(_Strict):
+    diameter_mm: float = Field(7.8, gt=0)
+    gap_um: float = Field(42.0, ge=0)
+    responsivity_a_per_w: float = Field(0.6, gt=0)
+    rotation_deg: float = Field(0.0, description="quadrant axes vs body axes (misalignment)")
+
+    @property
+    def rotation(self) -> float:
+        return self.rotation_deg * DEG
+
+    @property
+    def radius(self) -> float:
+        return 0.5 * self.diameter_mm * MM
+
+    @property
+    def gap(self) -> float:
+        return self.gap_um * UM
+
+
+class Aperture(_Strict):
+    shape: Literal["square", "mesh"] = "square"
+    side_mm: float = Field(2.75, gt=0)
+    height_mm: float = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
+    thickness_mm: float = Field(0.0, ge=0)
+    rotation_deg: float = 0.0
+    offset_mm: Vec2 = (0.0, 0.0)
+    plate_side_mm: float = Field(12.0, gt=0, description="outer size of the plate (ray tracer)")
+    mesh: str | None = Field(None, description="PLY/OBJ of the plate in body frame [mm] (shape='mesh')")
+
+    @field_validator("mesh")
+    @classmethod
+    def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
+        return None if v is None else resolve_file(v, info.context, "aperture mesh")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Aperture":
+        if self.thickness_mm >= 2 * self.height_mm:
+            raise ValueError("thickness_mm: the plate would reach the diode (needs thickness < 2·height)")
+        if self.shape == "mesh" and not self.mesh:
+            raise ValueError("mesh: required when shape = 'mesh'")
+        if self.plate_side_mm <= self.side_mm * math.sqrt(2):
+            raise ValueError("plate_side_mm: must exceed the hole's diagonal")
+        return self
+
+    @property
+    def side(self) -> float:
+        return self.side_mm * MM
+
+    @property
+    def height(self) -> float:
+        return self.height_mm * MM
+
+    @property
+    def thickness(self) -> float:
+        return self.thickness_mm * MM
+
+    @property
+    def rotation(self) -> float:
+        return self.rotation_deg * DEG
+
+    @property
+    def offset(self) -> np.ndarray:
+        return np.asarray(self.offset_mm, float) * MM
+
+
+class Window(_Strict):
+    """Glass slab between aperture and diode, resting on the diode side."""
+
+    thickness_mm: float = Field(gt=0)
+    refractive_index: float = Field(1.5, ge=1.0)
+    fresnel: bool = True
+
+    @property
+    def thickness(self) -> float:
+        return self.thickness_mm * MM
+
+
+class Housing(_Strict):
+    enabled: bool = True
+    inner_side_mm: float = Field(11.0, gt=0)
+    wall_mm: float = Field(0.5, gt=0)
+
+
+class QADA(_Strict):
+    type: Literal["qada"] = "qada"
+    diode: Diode = Diode()
+    aperture: Aperture = Aperture()
+    window: Window | None = None
+    housing: Housing = Housing()
+
+    @model_validator(mode="after")
+    def _check(self) -> "QADA":
+        a = self.aperture
+        if self.window is not None and self.window.thickness_mm >= a.height_mm - a.thickness_mm / 2:
+            raise ValueError("window.thickness_mm: the window must fit below the plate")
+        if self.housing.enabled and self.housing.inner_side_mm >= a.plate_side_mm:
+            raise ValueError("housing.inner_side_mm: must be smaller than aperture.plate_side_mm")
+        if self.housing.enabled and self.housing.inner_side_mm <= self.diode.diameter_mm:
+            raise ValueError("housing.inner_side_mm: must exceed diode.diameter_mm")
+        return self
+
+    @property
+    def quadrants(self) -> int:
+        return 4
+
+
+class Photodiode(_Strict):
+    """Bare single photodiode: the classic VLC receiver."""
+
+    type: Literal["photodiode"] = "photodiode"
+    area_mm2: float = Field(50.0, gt=0)
+    fov_deg: float = Field(90.0, gt=0, le=90)
+    responsivity_a_per_w: float = Field(0.6, gt=0)
+
+    @property
+    def quadrants(self) -> int:
+        return 1
+
+
+Receiver = Annotated[Union[QADA, Photodiode], Field(discriminator="type")]
+
+
+# --------------------------------------------------------------------------- room
+class Material(_Strict):
+    bsdf: Literal["diffuse", "roughplastic", "roughconductor", "conductor", "black"] = "diffuse"
+    reflectance: float = Field(0.8, ge=0, le=1)
+    roughness: float = Field(0.1, gt=0, le=1)
+
+
+class RoomMaterials(_Strict):
+    walls: Material = Material(reflectance=0.8)
+    ceiling: Material = Material(reflectance=0.8)
+    floor: Material = Material(reflectance=0.3)
+
+
+class MeshObject(_Strict):
+    file: str
+    material: Material = Material()
+    scale: float = Field(1.0, gt=0)
+    translate_m: Vec3 = (0.0, 0.0, 0.0)
+
+    @field_validator("file")
+    @classmethod
+    def _resolve(cls, v: str, info: ValidationInfo) -> str:
+        return resolve_file(v, info.context, "mesh file")
+
+
+class Room(_Strict):
+    kind: Literal["box", "xml"] = "box"
+    size_m: Vec3 = (2.0, 2.0, 3.4)
+    center_m: Vec2 = (0.0, 0.0)
+    materials: RoomMaterials = RoomMaterials()
+    xml: str | None = None
+    meshes: list[MeshObject] = []
+
+    @field_validator("xml")
+    @classmethod
+    def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
+        return None if v is None else resolve_file(v, info.context, "room XML")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Room":
+        if any(s <= 0 for s in self.size_m):
+            raise ValueError("size_m: every dimension must be > 0")
+        if self.kind == "xml" and not self.xml:
+            raise ValueError("xml: required when kind = 'xml'")
+        return self
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        p = np.asarray(p, float)
+        lo = np.array([self.center_m[0] - self.size_m[0] / 2, self.center_m[1] - self.size_m[1] / 2, 0.0])
+        hi = np.array([self.center_m[0] + self.size_m[0] / 2, self.center_m[1] + self.size_m[1] / 2,
+                       self.size_m[2]])
+        return np.all((p >= lo - margin) & (p <= hi + margin), axis=-1)
+
+
+# --------------------------------------------------------------------------- calibration, grid
+class Calibration(_Strict):
+    """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap."""
+
+    side_mm: float = Field(2.75, gt=0, description="l")
+    focal_scale: float = Field(1.0, gt=0, description="λ = h'_ap / h_ap")
+    skew_rad: float = Field(0.0, description="δ")
+    center_mm: Vec2 = (0.0, 0.0)
+    height_mm: float = Field(2.55, gt=0, description="h_ap used as focal length by PnP")
+
+    @property
+    def side(self) -> float:
+        return self.side_mm * MM
+
+    @property
+    def center(self) -> np.ndarray:
+        return np.asarray(self.center_mm, float) * MM
+
+    @property
+    def height(self) -> float:
+        return self.height_mm * MM
+
+
+class Grid(_Strict):
+    """The scene's default pose grid on the floor (used by validate/design)."""
+
+    x_m: Vec2 = (-1.0, 1.0)
+    y_m: Vec2 = (-1.0, 1.0)
+    step_m: float = Field(0.1, gt=0)
+    z_m: float = 0.0
+
+    def points(self) -> np.ndarray:
+        xs = arange_inclusive(*self.x_m, self.step_m)
+        ys = arange_inclusive(*self.y_m, self.step_m)
+        X, Y = np.meshgrid(xs, ys, indexing="xy")
+        return np.stack([X.ravel(), Y.ravel(), np.full(X.size, self.z_m)], axis=1)
+
+
+def arange_inclusive(a: float, b: float, step: float) -> np.ndarray:
+    """a, a + step, … ≤ b (b included within rounding) [same unit as a]."""
+    n = int(math.floor((b - a) / step + 1e-9)) + 1
+    return np.round(a + step * np.arange(n), 12)
+
+
+# --------------------------------------------------------------------------- scene
+class Scene(_Strict):
+    name: str = "scene"
+    description: str = ""
+    room: Room | None = None
+    leds: list[LED]
+    receiver: Receiver = QADA()
+    calibration: Calibration = Calibration()
+    signal: SignalSettings = SignalSettings()
+    grid: Grid = Grid()
+
+    @model_validator(mode="after")
+    def _check(self) -> "Scene":
+        if len(self.leds) == 0:
+            raise ValueError("leds: at least one LED is required")
+        ids = [l.id for l in self.leds]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"leds: duplicate id(s) {dup}")
+        codes = [l.code for l in self.leds]
+        if len(set(codes)) != len(codes):
+            raise ValueError("leds: two LEDs share a code; CDMA needs one code per LED")
+        if self.room is not None and self.room.kind == "box":
+            for k, led in enumerate(self.leds):
+                if not self.room.contains(led.position, margin=1e-9):
+                    raise ValueError(f"leds[{k}].position_m: LED {led.id!r} lies outside the room box")
+        return self
+
+    @property
+    def led_positions(self) -> np.ndarray:
+        """(L, 3) LED positions [m]."""
+        return np.array([l.position_m for l in self.leds], float)
+
+    @property
+    def led_ids(self) -> list[str]:
+        return [l.id for l in self.leds]
+
+    def replace(self, key: str | dict[str, Any], value: Any = None) -> "Scene":
+        """A validated copy with keys replaced, named as in the TOML (unit suffixes included).
+
+        ``scene.replace("receiver.aperture.side_mm", 3.5)``, or several at once:
+        ``scene.replace({"receiver.diode.gap_um": 0.0, "receiver.window": None})``. A key is a
+        dotted path; ``leds[2].power_w`` indexes a list. A value of None removes an optional
+        table; a dict replaces a whole table. Raises :class:`~qadasim.errors.SceneError` naming
+        the key when it does not exist or the variant is invalid."""
+        updates = key if isinstance(key, dict) else {key: value}
+        d = self.model_dump(mode="json")
+        for k, v in updates.items():
+            _set_key(d, k, v)
+        try:
+            return type(self).model_validate(d)
+        except ValidationError as e:
+            raise SceneError(format_error(e, f"<{self.name} with {', '.join(updates)}>")) from None
+
+
+_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+def _set_key(d: dict, key: str, value: Any) -> None:
+    """Set ``d[a][b][i]… = value`` for the dotted key ``a.b[i]…`` (SceneError if it does not exist)."""
+    parts: list[str | int] = []
+    for tok in key.split("."):
+        m = _PART.match(tok)
+        if not m:
+            raise SceneError(f"{key}: not a key path (write e.g. receiver.aperture.side_mm or leds[0].power_w)")
+        parts.append(m.group(1))
+        parts += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
+    node: Any = d
+    for n, p in enumerate(parts[:-1]):
+        if isinstance(p, int):
+            if not isinstance(node, list) or p >= len(node):
+                raise SceneError(f"{key}: index [{p}] is out of range")
+        elif not isinstance(node, dict) or p not in node:
+            raise SceneError(f"{key}: no key {p!r} in this scene (check its spelling and unit suffix)")
+        elif node[p] is None:
+            raise SceneError(f"{key}: {'.'.join(map(str, parts[:n + 1]))} is not set in this scene; "
+                             f"give the whole table, e.g. replace({'.'.join(map(str, parts[:n + 1]))!r}, {{...}})")
+        node = node[p]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise SceneError(f"{key}: index [{last}] is out of range")
+    elif not isinstance(node, dict) or last not in node:
+        raise SceneError(f"{key}: no key {last!r} in this scene (check its spelling and unit suffix)")
+    node[last] = copy.deepcopy(value)
+
+

@@ -1,0 +1,131 @@
+"""Validated signal-chain settings (the ``[signal]`` table of a scene file).
+
+Keys carry their unit in the name (``chip_rate_hz``, ``gain_v_per_a``); the signal chain reads
+the SI values straight from these fields (``diode_capacitance_pf`` is the one non-SI key, in pF).
+
+=========================  ==============================================================
+code.family                ``"kasami"`` (small set, n even: 63/255/1023) or ``"gold"``
+                           (n odd or n ≡ 2 mod 4: 31/63/127/511/1023)
+code.length                code length 2^n − 1 [chips]
+modulation                 ``"bpsk"`` (chips on a sine carrier) or ``"baseband"``
+chip_rate_hz               chip rate R_c [Hz]
+cycles_per_chip            carrier cycles per chip (BPSK), f_c = cycles · R_c [Hz]
+samples_per_chip           ADC samples per chip, f_s = samples · R_c [Hz]
+periods                    code periods acquired synchronously, averaged coherently [-]
+modulation_depth           κ in P̄ (1 + κ b(t)), 0 < κ ≤ 1 keeps the intensity ≥ 0 [-]
+dark_current_a             dark current per quadrant [A]
+gain_v_per_a               transimpedance R_f of each quadrant's TIA [V/A] (= [Ω])
+bandpass                   apply the band-pass (else only the matched filter's reference is
+                           band-limited and DC reaches the ADC)
+bandpass_low_hz/high_hz    pass band [Hz]; None = automatic: BPSK main lobe
+                           [f_c − R_c, f_c + R_c], baseband (0, R_c]; DC always stopped,
+                           the upper edge kept below f_s/2
+channel                    ``"auto"`` | ``"dc"`` | ``"cir"``: use the DC gain or the impulse
+                           response; auto picks ``cir`` when the RMS delay spread of a
+                           quadrant's CIR exceeds ``cir_spread_chips`` chips
+cir_spread_chips           threshold of the automatic choice [chips]
+adc.bits / full_scale_v    ADC resolution [bit] and input span [V]; bipolar input range
+                           [−FS/2, +FS/2) (AC-coupled after the band-pass, mid-scale bias)
+adc.enabled                quantize and clip (False: ideal, infinitely fine converter)
+noise.mode                 ``"snr"`` (target SNR), ``"physical"`` or ``"none"``
+noise.snr_db               target SNR [dB] (definition: :mod:`qadasim.signal.noise`)
+noise.ambient_w_m2         ambient irradiance on the aperture plane [W/m²]
+noise.temperature_k        TIA feedback-resistor temperature [K]
+noise.amp_current_noise_a_rthz  op-amp input current noise density [A/√Hz]
+noise.amp_voltage_noise_v_rthz  op-amp input voltage noise density [V/√Hz]
+noise.diode_capacitance_pf      quadrant capacitance at the TIA input [pF] (e_n noise gain)
+ratio_rule                 ``"peak-lag"`` (signed, read at the sum channel's peak) or
+                           ``"paper-max"`` (max(r)/max(s), eqs. 1–2 literally)
+mai_cancellation           remove the multiple-access interference: detection on the PSR after
+                           the other LEDs' reconstructed contributions are subtracted, and
+                           (peak-lag) ratios from the L×L decorrelator (exact noise-free)
+detection_psr              detection threshold on the peak-to-sidelobe ratio [-]
+=========================  ==============================================================
+"""
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CodeSettings(_Strict):
+    family: Literal["kasami", "gold"] = "kasami"
+    length: Literal[31, 63, 127, 255, 511, 1023] = 255
+
+    @model_validator(mode="after")
+    def _check(self) -> CodeSettings:
+        n = (self.length + 1).bit_length() - 1
+        if self.family == "kasami" and n % 2:
+            raise ValueError(f"length: the Kasami small set needs 2^n − 1 with n even (63, 255, 1023), "
+                             f"got {self.length}")
+        if self.family == "gold" and n % 4 == 0:
+            raise ValueError(f"length: Gold preferred pairs do not exist for n ≡ 0 mod 4 "
+                             f"(length {self.length}); use 31, 63, 127, 511 or 1023")
+        return self
+
+
+class ADCSettings(_Strict):
+    bits: int = Field(12, ge=1, le=32)
+    full_scale_v: float = Field(3.3, gt=0)
+    enabled: bool = True
+
+
+class NoiseSettings(_Strict):
+    mode: Literal["snr", "physical", "none"] = "snr"
+    snr_db: float = 10.0
+    ambient_w_m2: float = Field(0.0, ge=0)
+    temperature_k: float = Field(300.0, gt=0)
+    amp_current_noise_a_rthz: float = Field(1e-14, ge=0)
+    amp_voltage_noise_v_rthz: float = Field(5e-9, ge=0)
+    diode_capacitance_pf: float = Field(0.0, ge=0)
+
+
+class SignalSettings(_Strict):
+    """Signal chain: codes, waveforms, front end, noise and matched filters (table above)."""
+
+    code: CodeSettings = CodeSettings()
+    modulation: Literal["bpsk", "baseband"] = "bpsk"
+    chip_rate_hz: float = Field(12.5e3, gt=0)
+    cycles_per_chip: int = Field(1, ge=1)
+    samples_per_chip: int = Field(8, ge=1)
+    periods: int = Field(1, ge=1)
+    modulation_depth: float = Field(1.0, gt=0, le=1)
+    dark_current_a: float = Field(1e-9, ge=0)
+    gain_v_per_a: float = Field(1e6, gt=0)
+    bandpass: bool = True
+    bandpass_low_hz: float | None = Field(None, ge=0)
+    bandpass_high_hz: float | None = Field(None, gt=0)
+    channel: Literal["auto", "dc", "cir"] = "auto"
+    cir_spread_chips: float = Field(1e-3, gt=0)
+    adc: ADCSettings = ADCSettings()
+    noise: NoiseSettings = NoiseSettings()
+    ratio_rule: Literal["peak-lag", "paper-max"] = "peak-lag"
+    mai_cancellation: bool = True
+    detection_psr: float = Field(3.0, ge=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> SignalSettings:
+        if self.modulation == "bpsk" and self.samples_per_chip < 4 * self.cycles_per_chip:
+            raise ValueError(f"samples_per_chip: BPSK needs ≥ 4 samples per carrier cycle "
+                             f"(≥ {4 * self.cycles_per_chip} for {self.cycles_per_chip} cycles per chip)")
+        lo, hi = self.bandpass_low_hz, self.bandpass_high_hz
+        if lo is not None and hi is not None and hi <= lo:
+            raise ValueError("bandpass_high_hz: must exceed bandpass_low_hz")
+        if hi is not None and hi <= 0.5 * self.chip_rate_hz * self.samples_per_chip / self.code.length:
+            raise ValueError("bandpass_high_hz: the pass band holds no frequency bin")
+        return self
+
+    @property
+    def sample_rate_hz(self) -> float:
+        """ADC sampling rate f_s = samples_per_chip · chip_rate [Hz]."""
+        return self.samples_per_chip * self.chip_rate_hz
+
+    @property
+    def carrier_hz(self) -> float:
+        """BPSK carrier f_c = cycles_per_chip · chip_rate [Hz] (0 for baseband)."""
+        return self.cycles_per_chip * self.chip_rate_hz if self.modulation == "bpsk" else 0.0

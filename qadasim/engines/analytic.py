@@ -1,0 +1,57 @@
+"""Analytic engine: exact LOS power per quadrant from the closed-form QADA model (the model under test).
+
+No reflections and no room occlusion (free space). Vectorised over poses × LEDs in one pass.
+
+==============  ==========================================================
+scene           validated :class:`~qadasim.config.Scene`
+poses           (P, 6) receiver poses [m, rad]
+returns         :class:`~qadasim.channel.ChannelResponse`
+==============  ==========================================================
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..channel import STATUS_CODE, ChannelResponse
+from ..config import QADA, AnalyticOptions, Scene
+from ..emission import led_intensities
+from ..geometry import as_poses, rotation_matrix
+from ..sensor.photodiode import photodiode_power
+from ..sensor.qada import quadrant_powers
+
+__all__ = ["render_analytic", "los_geometry"]
+
+
+def los_geometry(scene: Scene, poses: np.ndarray):
+    """Line-of-sight quantities for every (pose, LED).
+
+    Returns ``v`` (P, L, 3) unit direction receiver → LED in camera frame, ``e_plane`` (P, L)
+    irradiance on the aperture plane [W/m²] (0 when behind), and the LED intensity I (P, L) [W/sr].
+    """
+    poses = as_poses(poses)
+    I, dist, u = led_intensities(scene.leds, poses[:, :3])   # u: LED → receiver, world
+    R = rotation_matrix(poses[:, 3], poses[:, 4], poses[:, 5])
+    v = -np.einsum("pji,plj->pli", R, u)                      # Rᵀ (LED − t)/d
+    cos_psi = v[..., 2]
+    e_plane = np.where(cos_psi > 0, I * cos_psi / dist**2, 0.0)
+    return v, e_plane, I
+
+
+def render_analytic(scene: Scene, poses, options: AnalyticOptions | None = None) -> ChannelResponse:
+    """The exact LOS channel of every (pose, LED) (module docstring); ``options`` has no fields."""
+    poses = as_poses(poses)
+    rcv = scene.receiver
+    v, e_plane, I = los_geometry(scene, poses)
+    if isinstance(rcv, QADA):
+        power = quadrant_powers(rcv, v, e_plane)
+        resp = rcv.diode.responsivity_a_per_w
+    else:
+        power = photodiode_power(rcv, v, e_plane)
+        resp = rcv.responsivity_a_per_w
+    status = np.zeros(v.shape[:2], np.int8)
+    total = power.sum(-1)
+    status[total <= 0] = STATUS_CODE["outside_fov"]
+    status[I <= 0] = STATUS_CODE["not_emitted"]
+    status[v[..., 2] <= 0] = STATUS_CODE["behind"]
+    return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp * power,
+                           status=status, direct_w=power.copy(), engine="analytic")

@@ -1,0 +1,31 @@
+"""The ray-traced engine (Mitsuba 3 / Dr.Jit): receiver geometry, room occlusion and multipath.
+
+=================  ==============================================================================
+module             what it does
+=================  ==============================================================================
+backend            variant, LLVM discovery, threads, kernel cache, ``qadasim doctor``
+receiver_mesh      the receiver assembly as trimesh meshes (plate, hole, housing, window, pads)
+scenes             Mitsuba scenes: the room (world frame) and the receiver (body frame)
+sampling           rank-1 lattices, Kronecker sequences and hashing kernels
+leds               LED intensity tables on the device
+receiver_trace     rays through the plate, housing and window (Snell + Fresnel) onto the pads
+direct             line of sight: visibility and rays from the LEDs through the opening
+angular            the receiver's traced angular response, shared by all poses and paths
+lighttrace         first-bounce photons from every LED, combined with gathering by MIS
+radiance_cache     bounces ≥ 2 from a node grid on the walls of diffuse box rooms
+multipath          reflected light per LED, order and delay bin, with standard errors
+irradiance_map     the diode-plane irradiance image (preview data)
+preview            a Mitsuba picture of the room with the LEDs and the receiver (preview data)
+tracer             the engine: scene + poses → ChannelResponse
+=================  ==============================================================================
+
+Importing this package sets Dr.Jit's environment (LLVM library, kernel cache) before Mitsuba is
+imported; :func:`configure` then chooses the variant. ``import qadasim`` does not import it.
+"""
+from .backend import BackendInfo, configure, doctor, info, is_cuda, prepare_environment
+
+prepare_environment()
+
+from .tracer import render_raytrace  # noqa: E402  (after the environment is set)
+
+__all__ = ["render_raytrace", "configure", "doctor", "info", "is_cuda", "BackendInfo"]

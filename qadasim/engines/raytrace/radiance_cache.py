@@ -1,0 +1,250 @@
+"""Radiance cache for the higher bounces in a diffuse box room (shared by all poses of a call).
+
+In a room of uniform diffuse surfaces the radiance leaving a surface point after k ≥ 2
+reflections, L_k(x) (per LED), does not depend on the direction, nor on the receiver pose. So it
+is computed once per call on a grid of nodes over the six faces and looked up (bilinearly) at
+the first wall point x₁ that each receiver path hits. Bounce 1 is never cached: the tracer
+evaluates it exactly by next-event estimation at x₁. The recursion, with cosine-weighted rays
+from each node x:
+
+    L_2(x) = ρ(x) · mean_rays[ ρ(y)/π · E_l(y) ]      (E_l: exact irradiance from LED l)
+    L_k(x) = ρ(x) · mean_rays[ L_{k−1}(y) ]           (k ≥ 3, bilinear from the level below)
+
+and for the delay bins, the radiance-weighted mean delay τ_k(x) since emission (so a cached
+bounce lands in the CIR at its node-mean delay plus the distance x₁ → receiver: the CIR of the
+cached bounces is smoothed over the delay spread of one node, a few ns in a small room).
+
+Each replica builds its own cache (new random shifts), so the replica spread of the final
+estimates includes the cache's Monte Carlo error. The interpolation error is O(h²) in the node
+spacing h on the smooth interreflection field (checked against Mitsuba's path integrator).
+
+==============  ==========================================================
+scene           qadasim Scene with a box room, all materials diffuse
+room            its ``mi.Scene`` (six separate rectangles, see scenes.room_scene)
+levels          cached bounce orders 2..B: B − 1 levels [-]
+node_spacing_m  grid spacing [m] (default 0.05)
+rays_per_node   gathering rays per node and level [-]
+returns         :class:`RadianceCache`
+==============  ==========================================================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import drjit as dr
+import mitsuba as mi
+
+from .leds import TABLE_NODES, angle_between, intensity_table, lookup
+from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shift2
+from .scenes import box_faces
+
+__all__ = ["RadianceCache", "build_cache", "usable"]
+
+SPEED_OF_LIGHT = 299_792_458.0
+
+
+@dataclass
+class RadianceCache:
+    """Node grid over the box faces and the cached radiance/delay (device arrays).
+
+    ============  ==========================================================
+    face_of_id    mi.UInt32: shape id → face index (6 = not a face)
+    centre, u, v  mi.Float (6·3): face centre [m], unit axes; half sizes a, b [m]
+    na, nb        node cells per face along u, v; offset: first node index
+    rad           mi.Float ((level·L + l)·N + node) outgoing radiance [W/(m² sr)]
+    tau           mi.Float, same layout: radiance-weighted mean delay [s]
+    levels        number of cached levels (bounces 2..levels + 1)
+    nodes         N, total nodes
+    ============  ==========================================================
+    """
+
+    face_of_id: object
+    centre: object
+    uax: object
+    vax: object
+    half: object
+    cells: object
+    offset: object
+    rad: object
+    tau: object
+    levels: int
+    nodes: int
+    n_leds: int
+
+
+def usable(scene, room) -> bool:
+    """True for a box room without extra meshes whose six materials are all diffuse."""
+    if scene.room is None or scene.room.kind != "box" or scene.room.meshes:
+        return False
+    m = scene.room.materials
+    return all(x.bsdf in ("diffuse", "black") for x in (m.walls, m.ceiling, m.floor))
+
+
+def _faces(scene):
+    mats = scene.room.materials
+    out = []
+    for name, M in box_faces(scene.room.size_m, scene.room.center_m).items():
+        mat = mats.floor if name == "floor" else mats.ceiling if name == "ceiling" else mats.walls
+        rho = 0.0 if mat.bsdf == "black" else float(mat.reflectance)
+        a, b = np.linalg.norm(M[:3, 0]), np.linalg.norm(M[:3, 1])
+        out.append((name, M[:3, 3], M[:3, 0] / a, M[:3, 1] / b, M[:3, 2], a, b, rho))
+    return out
+
+
+def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_per_node: int = 128,
+                seed: int = 0, replica: int = 0, sub_lanes: int = 16) -> tuple[RadianceCache, int]:
+    """Build the cache for bounce orders 2..levels + 1; returns (cache, rays cast)."""
+
+    faces = _faces(scene)
+    L = len(scene.leds)
+    f32 = lambda a: mi.Float(np.ascontiguousarray(np.asarray(a, float).ravel(), np.float32))
+    u32 = lambda a: mi.UInt32(np.ascontiguousarray(np.asarray(a).ravel(), np.uint32))
+
+    # ---- shape id → face index (the box faces are separate shapes, matched by their normal)
+    ids = {}
+    for sh in room.shapes():
+        sid = int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))[0])
+        bb = sh.bbox()
+        c = 0.5 * (np.asarray(bb.min, float) + np.asarray(bb.max, float))
+        k = int(np.argmin([np.linalg.norm(c - f[1]) for f in faces]))
+        ids[sid] = k
+    table_face = np.full(max(ids) + 1, 6, np.uint32)
+    for sid, k in ids.items():
+        table_face[sid] = k
+
+    cells = np.array([[max(1, int(round(2 * f[5] / node_spacing_m))), max(1, int(round(2 * f[6] / node_spacing_m)))]
+                      for f in faces])
+    counts = (cells[:, 0] + 1) * (cells[:, 1] + 1)
+    offset = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    N = int(counts.sum())
+    # node positions, normals, albedo (host)
+    P_nodes, N_nodes, rho_nodes = [], [], []
+    for k, (name, c, u, v, n, a, b, rho) in enumerate(faces):
+        # nodes on a face's rim gather from 1 mm inside it: from the rim itself, rays towards the
+        # adjacent face would start on its plane and slip through
+        gu = np.clip(np.linspace(-1, 1, cells[k, 0] + 1) * a, -a + 1e-3, a - 1e-3)
+        gv = np.clip(np.linspace(-1, 1, cells[k, 1] + 1) * b, -b + 1e-3, b - 1e-3)
+        U, V = np.meshgrid(gu, gv, indexing="ij")
+        P_nodes.append(c + U.ravel()[:, None] * u + V.ravel()[:, None] * v)
+        N_nodes.append(np.broadcast_to(n, (counts[k], 3)))
+        rho_nodes.append(np.full(counts[k], rho))
+    P_nodes, N_nodes, rho_nodes = np.vstack(P_nodes), np.vstack(N_nodes), np.concatenate(rho_nodes)
+    face_rho = f32([f[7] for f in faces] + [0.0])
+    face_n = f32(np.array([f[4] for f in faces] + [[0, 0, 1]]).T)
+    cache = RadianceCache(face_of_id=u32(table_face), centre=f32(np.array([f[1] for f in faces]).T),
+                          uax=f32(np.array([f[2] for f in faces]).T), vax=f32(np.array([f[3] for f in faces]).T),
+                          half=f32(np.array([[f[5], f[6]] for f in faces]).T), cells=u32(cells.T),
+                          offset=u32(offset), rad=None, tau=None, levels=levels, nodes=N, n_leds=L)
+    table = f32(intensity_table(scene.leds))
+    lp = f32(scene.led_positions.T)
+    la = f32(np.array([l.pointing for l in scene.leds], float).T)
+    led_pos = [mi.Point3f(*[dr.gather(mi.Float, lp, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)]) for l in range(L)]
+    led_axis = [mi.Vector3f(*[dr.gather(mi.Float, la, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)]) for l in range(L)]
+    inv_c = 1.0 / SPEED_OF_LIGHT
+
+    Mr, gr = rank1_lattice(rays_per_node)
+    S = int(min(sub_lanes, Mr))
+    rad_all = np.zeros((levels, L, N))
+    tau_all = np.zeros((levels, L, N))
+    rays = 0
+    pn, nn = f32(P_nodes.T), f32(N_nodes.T)
+    for lev in range(levels):
+        salt = dr.opaque(mi.UInt32, (int(seed) * 0x2545F491 + replica * 0x9E3779B9 + lev * 0x632BE5AB + 7) & 0xFFFFFFFF)
+        idx = dr.arange(mi.UInt32, N * S)
+        node = idx // dr.opaque(mi.UInt32, S)
+        sub = idx - node * S
+        x = mi.Point3f(*[dr.gather(mi.Float, pn, node + k * N) for k in range(3)])
+        nx = mi.Vector3f(*[dr.gather(mi.Float, nn, node + k * N) for k in range(3)])
+        su, sv = shift2(mix32(node, salt), salt)
+        frame = mi.Frame3f(nx)
+        prev = None if lev == 0 else (mi.Float(np.ascontiguousarray(rad_all[lev - 1].ravel(), np.float32)),
+                                      mi.Float(np.ascontiguousarray(tau_all[lev - 1].ravel(), np.float32)))
+
+        Mro = dr.opaque(mi.UInt32, Mr)
+        dj = dr.opaque(mi.UInt32, (S * gr) % Mr)
+        inv_M = dr.opaque(mi.Float, 1.0 / Mr)
+
+        def body(i, j, cnt, *acc):
+            u, v = lattice_uv(i, j, inv_M, su, sv)
+            w = frame.to_world(mi.warp.square_to_cosine_hemisphere(mi.Point2f(u, v)))
+            ray = mi.Ray3f(x + 1e-4 * nx, w)
+            si = room.ray_intersect(ray, mi.RayFlags.Minimal, False)
+            ok = si.is_valid()
+            acc = list(acc)
+            if lev == 0:
+                f = dr.gather(mi.UInt32, cache.face_of_id, dr.reinterpret_array(mi.UInt32, si.shape), ok)
+                rho_y = dr.gather(mi.Float, face_rho, f, ok)
+                ny = mi.Vector3f(*[dr.gather(mi.Float, face_n, f + k * 7, ok) for k in range(3)])
+                for l in range(L):
+                    to = led_pos[l] - si.p
+                    d = dr.norm(to)
+                    wl = to / d
+                    I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
+                    val = dr.select(ok, rho_y * dr.inv_pi * I * dr.maximum(dr.dot(ny, wl), 0.0) / dr.square(d), 0.0)
+                    acc[2 * l] += val
+                    acc[2 * l + 1] += dr.select(ok, val * (d + si.t) * inv_c, 0.0)   # misses: t = ∞
+            else:
+                vals, taus = interpolate(cache, prev, si, ok, L, 0)
+                for l in range(L):
+                    acc[2 * l] += vals[l]
+                    acc[2 * l + 1] += dr.select(ok, vals[l] * (taus[l] + si.t * inv_c), 0.0)
+            return (i + S, lattice_next(j, dj, Mro), cnt + mi.UInt32(1), *acc)
+
+        z = dr.zeros(mi.Float, N * S)
+        state = (mi.UInt32(sub), lattice_start(sub, Mro, dr.opaque(mi.UInt32, gr)), dr.zeros(mi.UInt32, N * S),
+                 *[mi.Float(z) for _ in range(2 * L)])
+        res = dr.while_loop(state, lambda i, *_: i < Mr, body, label="qadasim_cache")[1:]   # drop i
+        cnt = dr.sum(mi.UInt64(res[1]))
+        dr.eval(*res[2:], cnt)
+        rays += int(cnt[0])
+        for l in range(L):
+            s_val = np.asarray(res[2 + 2 * l], float).reshape(N, S).sum(1)
+            s_tau = np.asarray(res[3 + 2 * l], float).reshape(N, S).sum(1)
+            rad_all[lev, l] = rho_nodes * s_val / Mr                  # cosine-weighted: ρ · mean L_in
+            tau_all[lev, l] = np.where(s_val > 0, s_tau / np.where(s_val > 0, s_val, 1), 0.0)
+    cache.rad = mi.Float(np.ascontiguousarray(rad_all.ravel(), np.float32))
+    cache.tau = mi.Float(np.ascontiguousarray(tau_all.ravel(), np.float32))
+    return cache, rays
+
+
+def interpolate(cache: RadianceCache, arrays, si, active, L: int, level: int):
+    """Bilinear (radiance, delay) per LED of one cached level at surface interactions ``si``.
+
+    ``arrays`` = (rad, tau) laid out (level·L + l)·N + node.
+    """
+
+    rad, tau = arrays
+    f = dr.gather(mi.UInt32, cache.face_of_id, dr.reinterpret_array(mi.UInt32, si.shape), active)
+    ok = active & (f < 6)
+    c = mi.Vector3f(*[dr.gather(mi.Float, cache.centre, f + k * 6, ok) for k in range(3)])
+    ua = mi.Vector3f(*[dr.gather(mi.Float, cache.uax, f + k * 6, ok) for k in range(3)])
+    va = mi.Vector3f(*[dr.gather(mi.Float, cache.vax, f + k * 6, ok) for k in range(3)])
+    a = dr.gather(mi.Float, cache.half, f, ok)
+    b = dr.gather(mi.Float, cache.half, f + 6, ok)
+    na = dr.gather(mi.UInt32, cache.cells, f, ok)
+    nb = dr.gather(mi.UInt32, cache.cells, f + 6, ok)
+    off = dr.gather(mi.UInt32, cache.offset, f, ok)
+    rel = si.p - c
+    gx = dr.clip((dr.dot(rel, ua) / a + 1.0) * 0.5, 0.0, 1.0) * mi.Float(na)
+    gy = dr.clip((dr.dot(rel, va) / b + 1.0) * 0.5, 0.0, 1.0) * mi.Float(nb)
+    ix = mi.UInt32(dr.minimum(dr.floor(gx), mi.Float(na) - 1))
+    iy = mi.UInt32(dr.minimum(dr.floor(gy), mi.Float(nb) - 1))
+    fx, fy = gx - mi.Float(ix), gy - mi.Float(iy)
+    stride = nb + 1
+    n00 = off + ix * stride + iy
+    corners = ((n00, (1 - fx) * (1 - fy)), (n00 + 1, (1 - fx) * fy), (n00 + stride, fx * (1 - fy)),
+               (n00 + stride + 1, fx * fy))
+    N = cache.nodes
+    vals, taus = [], []
+    for l in range(L):
+        base = (level * L + l) * N
+        v = mi.Float(0.0)
+        t = mi.Float(0.0)
+        for node, w in corners:
+            v += w * dr.gather(mi.Float, rad, base + node, ok)
+            t += w * dr.gather(mi.Float, tau, base + node, ok)
+        vals.append(dr.select(ok, v, 0.0))
+        taus.append(t)
+    return vals, taus

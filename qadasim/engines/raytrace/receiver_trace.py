@@ -1,0 +1,186 @@
+"""Rays through the receiver assembly: plate, housing, window refraction with Fresnel, pads.
+
+Rays are given in the body frame [mm], already inside an entry face and heading into the
+assembly. Each ray is followed until it hits a pad (recorded), an opaque part (absorbed), or
+leaves (escaped):
+
+* plate, housing: perfectly absorbing (the analytic model's assumption);
+* window faces: Snell refraction; the Fresnel power transmittances of the s and p components
+  are carried separately and averaged only at the pad (as the analytic slab model does, which
+  multiplies per polarisation over both interfaces); total internal reflection reflects;
+  multiple internal reflections are not followed (≈ R² ≈ 0.2 %, as in the analytic model);
+* pads: a ray inside the glass also crosses the window's bottom interface there (that face is
+  not meshed because it coincides with the diode), so its Fresnel transmittance is applied at
+  the pad; only rays arriving from above count (the pads face +z).
+
+Two ways to find the pad (``pads``):
+
+* ``"plane"`` (default): rays are traced against the occluders only (plate, housing, window) up
+  to the diode plane, where they land on the exact pad outline (disc of radius R minus the gap
+  strips |x|, |y| < g/2, in the diode frame). The diode is a plane and its pads are regions of
+  it, as a camera's pixels are regions of its film: classifying the landing point is exact, and
+  the queries skip the 2000-triangle pad meshes (bare ``ray_test`` 39 → 359 Mrays/s,
+  ``bench_raytrace.py --only direct``; direct light 2.4–2.8× faster end to end);
+* ``"mesh"``: rays hit the pad meshes (256-segment arcs, area-exact to 2·10⁻⁸). The two agree
+  to the mesh's arc sagitta (``test_pads_in_the_diode_plane_match_the_pad_meshes``).
+
+==============  ==========================================================
+rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene`
+o, d            ray origins [mm] and unit directions (body frame)
+active          lanes to trace
+max_events      bound on interactions per ray [-] (window: 2–4 needed)
+pads            ``"plane"`` (exact outline in the diode plane) or ``"mesh"``
+returns         quadrant (UInt32: 0..3, 4 = none), weight [-] (Fresnel
+                throughput, 0 if none), end point [mm], end direction,
+                escaped (Bool), rays cast (UInt32)
+==============  ==========================================================
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+
+from .receiver_mesh import ROLE_PAD, ROLE_WINDOW
+
+__all__ = ["trace_receiver", "NO_QUADRANT"]
+
+NO_QUADRANT = 4
+
+
+def _fresnel(cos_i, n1, n2):
+    """s and p power reflectances and cos θ_t for incidence cosine cos_i (> 0) from n1 into n2."""
+
+    eta = n1 / n2
+    sin2_t = eta * eta * (1.0 - cos_i * cos_i)
+    tir = sin2_t >= 1.0
+    cos_t = dr.sqrt(dr.maximum(1.0 - sin2_t, 0.0))
+    rs = dr.square((n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t))
+    rp = dr.square((n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t))
+    rs = dr.select(tir, 1.0, rs)
+    rp = dr.select(tir, 1.0, rp)
+    return rs, rp, cos_t, tir
+
+
+def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
+    if pads not in ("plane", "mesh"):
+        raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
+    asm = rs.assembly
+    plane = pads == "plane"
+    scene, roles = (rs.occluders, rs.occ_roles) if plane else (rs.scene, rs.roles)
+    R_d, g_d, rot_d, off_d = asm.diode
+    z_d = float(asm.diode_z)
+    c_rot, s_rot = math.cos(rot_d), math.sin(rot_d)
+    n_glass = float(asm.window_n) if asm.window_n is not None else 1.0
+    fresnel = bool(asm.fresnel) and asm.window_n is not None
+    has_window = asm.window_n is not None
+
+    def pad_of(p):
+        """Pad under the point p of the diode plane: (on a pad, quadrant index)."""
+        bx, by = p.x + off_d[0], p.y + off_d[1]             # body → diode frame: Rot(−rotation)·(p + offset)
+        x = c_rot * bx + s_rot * by
+        y = -s_rot * bx + c_rot * by
+        on = (x * x + y * y <= R_d * R_d) & (dr.abs(x) >= 0.5 * g_d) & (dr.abs(y) >= 0.5 * g_d)
+        q = dr.select(x > 0, dr.select(y > 0, mi.UInt32(0), mi.UInt32(3)),
+                      dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
+        return on, q
+
+    if plane and not has_window:
+        # straight lines only: any occluder before the diode plane blocks the ray, so one
+        # any-hit query decides it (no closest hit, no loop)
+        o, d, active = mi.Point3f(o), mi.Vector3f(d), mi.Bool(active)
+        down = d.z < 0
+        t_d = dr.select(down, dr.maximum((z_d - o.z) / d.z, 0.0), dr.largest(mi.Float))
+        ray = mi.Ray3f(o, d)
+        ray.maxt = t_d
+        free = active & ~scene.ray_test(ray, active)
+        p = dr.select(free & down, ray(t_d), o)
+        on, q = pad_of(p)
+        hit = free & down & on
+        return (dr.select(hit, q, NO_QUADRANT), dr.select(hit, 1.0, 0.0), p, d, free & ~down,
+                dr.select(active, mi.UInt32(1), mi.UInt32(0)))
+
+    ws = dr.full(mi.Float, 1.0, dr.width(active))
+    wp = dr.full(mi.Float, 1.0, dr.width(active))
+    in_glass = dr.full(mi.Bool, False, dr.width(active))
+    quad = dr.full(mi.UInt32, NO_QUADRANT, dr.width(active))
+    weight = dr.zeros(mi.Float, dr.width(active))
+    escaped = dr.full(mi.Bool, False, dr.width(active))
+    count = dr.zeros(mi.UInt32, dr.width(active))
+    o = mi.Point3f(o)
+    d = mi.Vector3f(d)
+    active = mi.Bool(active)
+
+    def cond(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
+        return active & (count < max_events)
+
+    def body(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
+        ray = mi.Ray3f(o, d)
+        if plane:                                   # stop at the diode plane; land on the exact pads
+            t_d = dr.select(d.z < 0, (z_d - o.z) / d.z, dr.inf)
+            ray.maxt = dr.select(d.z < 0, dr.maximum(t_d, 0.0), dr.largest(mi.Float))
+        pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
+        count[active] += 1
+        valid = active & pi.is_valid()
+        role = dr.gather(mi.UInt32, roles, dr.reinterpret_array(mi.UInt32, pi.shape), valid)
+        if plane:
+            land = active & ~valid & (d.z < 0)
+            p = ray(dr.select(land, t_d, pi.t))
+            on, q_of = pad_of(p)
+            on &= land
+            role = dr.select(on, q_of + ROLE_PAD, role)
+            valid |= on
+            escaped |= active & ~valid & ~land
+        else:
+            escaped |= active & ~valid
+            p = ray(pi.t)
+
+        # ---- pad: record, with the window's bottom interface if the ray is in the glass
+        pad = valid & (role >= ROLE_PAD) & (role < ROLE_PAD + 4) & (d.z < 0)
+        if has_window:
+            rs_b, rp_b, _, tir_b = _fresnel(dr.abs(d.z), n_glass, 1.0)
+            if fresnel:
+                ts = dr.select(in_glass, 1.0 - rs_b, 1.0)
+                tp = dr.select(in_glass, 1.0 - rp_b, 1.0)
+            else:
+                ts = tp = dr.select(in_glass & tir_b, 0.0, 1.0)
+        else:
+            ts = tp = mi.Float(1.0)
+        quad[pad] = role - ROLE_PAD
+        weight[pad] = 0.5 * (ws * ts + wp * tp)
+        o[pad] = p
+
+        # ---- window: refract (or reflect on TIR) and go on
+        if has_window:
+            win = valid & (role == ROLE_WINDOW)
+            si = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, win)
+            n = si.n
+            c = -dr.dot(d, n)
+            entering = c > 0
+            nf = dr.select(entering, n, -n)
+            c = dr.abs(c)
+            n1 = dr.select(entering, 1.0, n_glass)
+            n2 = dr.select(entering, n_glass, 1.0)
+            r_s, r_p, cos_t, tir = _fresnel(c, n1, n2)
+            eta = n1 / n2
+            d_t = eta * d + (eta * c - cos_t) * nf
+            d_r = d + 2.0 * c * nf
+            d_new = dr.normalize(dr.select(tir, d_r, d_t))
+            if fresnel:
+                ws[win & ~tir] = ws * (1.0 - r_s)
+                wp[win & ~tir] = wp * (1.0 - r_p)
+            in_glass[win & ~tir] = entering
+            o[win] = si.spawn_ray(d_new).o
+            d[win] = d_new
+            keep = win
+        else:
+            keep = mi.Bool(False)
+        active &= keep
+        return o, d, ws, wp, in_glass, quad, weight, escaped, count, active
+
+    o, d, ws, wp, in_glass, quad, weight, escaped, count, active = dr.while_loop(
+        (o, d, ws, wp, in_glass, quad, weight, escaped, count, active), cond, body,
+        labels=("o", "d", "ws", "wp", "in_glass", "quad", "weight", "escaped", "count", "active"),
+        label="qadasim_receiver")
+    return quad, weight, o, d, escaped, count

@@ -1,0 +1,30 @@
+"""The error types of qadasim (a leaf module: it imports nothing from the package).
+
+Every expected failure is an :class:`InputError` (bad scene, study, options, CSV or argument) or a
+:class:`BackendError` (the ray tracer cannot run here). Their messages name the key or argument
+and the reason in one line; the command line prints them as ``qadasim <cmd>: error: …`` and exits
+with code 2. Anything else that escapes is a bug.
+"""
+from __future__ import annotations
+
+__all__ = ["InputError", "SceneError", "StudyError", "OptionsError", "BackendError"]
+
+
+class InputError(ValueError):
+    """Bad user input; the message names the key or argument and the reason."""
+
+
+class SceneError(InputError):
+    """A scene file (or a variant made from it) is invalid."""
+
+
+class StudyError(InputError):
+    """A study file, or the directory of a study run, is invalid."""
+
+
+class OptionsError(InputError, TypeError):
+    """An engine or analysis option is unknown, inapplicable or out of range."""
+
+
+class BackendError(RuntimeError):
+    """Mitsuba / Dr.Jit cannot run here; the message says why and how to fix it."""
