@@ -186,8 +186,13 @@ def bench_accuracy(args) -> dict:
 def bench_reference(args) -> dict:
     """Multipath per bounce and pad vs Mitsuba's own ``path`` integrator with irradiance meters on
     the pads (the setup of ``test_multipath_matches_mitsuba_path_integrator``, more samples)."""
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-    from raytrace_fixtures import mitsuba_multipath_reference
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "tests", "engines", "conftest.py")
+    spec = importlib.util.spec_from_file_location("engine_references", path)
+    refs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(refs)
+    mitsuba_multipath_reference = refs.mitsuba_multipath_reference
 
     spp, reps = 1 << 20, 4
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """Poses, frames, pinhole projection (eqs. 4–6) and pose-error metrics.
 
-Conventions (DESIGN.md §3):
+Conventions (docs/conventions.md §2):
 
 * World: right-handed, z up, origin on the floor under the centre of the LED square.
 * Body = camera frame: origin at the aperture centre, z along the sensor normal (diode → aperture),

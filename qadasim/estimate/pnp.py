@@ -13,7 +13,7 @@ algorithm      method
 ``lm``         maximum-likelihood pose: the best of IPPE/SQPnP refined by Levenberg–Marquardt
 =============  ==================================================================================
 
-Traps handled here (DESIGN.md §4, measured on OpenCV 5): flags by name, never by number; the
+Traps handled here (docs/conventions.md §4, measured on OpenCV 5): flags by name, never by number; the
 solvers run in a frame where a coplanar LED set lies on z = 0 (OpenCV IPPE silently returns a
 mirrored pose otherwise); everything is solved in normalized coordinates (x_r / h_ap) with K = I,
 so OpenCV's absolute tolerances are meaningful; the image points are the virtual, non-inverted
@@ -27,6 +27,9 @@ import cv2
 import numpy as np
 
 from ..geometry import euler_from_matrix
+from .epnp import epnp
+from .ippe import ippe
+from .rpnp import rpnp
 
 __all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "ALGORITHMS",
            "MIN_POINTS"]
@@ -219,8 +222,6 @@ def _solve_group(alg: str, X: np.ndarray, u: np.ndarray, planar: np.ndarray):
     alt_t = np.full((N, 3), np.nan)
     reason = np.full(N, "", dtype=object)
     if alg in ("ippe", "lm"):
-        from .ippe import ippe
-
         Rs, ts = ippe(Xflat[planar], u[planar]) if planar.any() else (np.zeros((0, 2, 3, 3)), np.zeros((0, 2, 3)))
         R = np.full((N, 3, 3), np.nan)
         t = np.full((N, 3), np.nan)
@@ -246,10 +247,8 @@ def _solve_group(alg: str, X: np.ndarray, u: np.ndarray, planar: np.ndarray):
     if alg == "sqpnp":
         R, t = _cv_sqpnp(X, u)
     elif alg == "epnp":
-        from .epnp import epnp
         R, t, _ = epnp(np.where(planar[:, None, None], Xflat, X), u)
     elif alg == "rpnp":
-        from .rpnp import rpnp
         R, t, _ = rpnp(X, u)
     else:
         raise ValueError(f"algorithm: unknown {alg!r}; choose one of {ALGORITHMS}")

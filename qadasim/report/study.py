@@ -24,7 +24,7 @@ QUANTITIES = [("x", "err_x_m", 100.0, "cm"), ("y", "err_y_m", 100.0, "cm"), ("z"
               ("alpha", "err_alpha_deg", 1.0, "deg"), ("beta", "err_beta_deg", 1.0, "deg"),
               ("gamma", "err_gamma_deg", 1.0, "deg")]
 
-#: The seed paper's simulated absolute errors (§5 text; DESIGN.md §6): values read off its CDFs,
+#: The seed paper's simulated absolute errors (§5 text; docs/conventions.md §5): values read off its CDFs,
 #: "below" bounds for x, y, α, β and typical levels for z and γ.
 PAPER = {
     "ippe": {"x": ("<", 10.0), "y": ("<", 10.0), "z": ("≈", 3.0), "alpha": ("<", 1.5), "beta": ("<", 1.5), "gamma": ("≈", 0.2)},

@@ -1,7 +1,7 @@
 """Receiver front end: transimpedance amplifiers, V_sum/V_lr/V_bt combination, band-pass, ADC.
 
 * TIA: v_j = R_f · i_j per quadrant j (R_f = ``gain_v_per_a`` [V/A]).
-* Combination (signs of DESIGN.md §3, Q1 (+x,+y), Q2 (−x,+y), Q3 (−x,−y), Q4 (+x,−y)):
+* Combination (signs of docs/conventions.md §2, Q1 (+x,+y), Q2 (−x,+y), Q3 (−x,−y), Q4 (+x,−y)):
   V_sum = v1+v2+v3+v4, V_lr = (v1+v4) − (v2+v3), V_bt = (v1+v2) − (v3+v4), so that
   V_lr/V_sum = p_x and V_bt/V_sum = p_y of :meth:`ChannelResponse.ratios`. A bare photodiode
   (one "quadrant") gives V_sum only.

@@ -19,7 +19,7 @@ grazing light onto the pads, so the table spans (−π/2, π/2)². Each node is 
 rank-1 lattice of R entry points (independent shift per node and replica): the table's Monte
 Carlo error is independent between nodes and replicas, so the replica spread of the multipath
 estimates includes it. The bilinear interpolation error is O(Δθ²) on a function with kinks;
-``tests/test_raytrace.py`` checks it against per-path receiver rays (unbiased).
+``tests/engines/test_raytrace.py`` checks it against per-path receiver rays (unbiased).
 
 ==============  ==========================================================
 rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene` (one entry face)

@@ -19,12 +19,11 @@ so a fixed seed reproduces bit for bit, and no per-sample memory traffic).
 Accuracy: the count of lattice points in a quadrant's part of the spot is off by ~one point
 (Roth's bound for boxes), so the relative error of a quadrant holding a fraction f of the spot
 is ≈ 0.7 √K / (N f) typically, a few times that at worst; the default N = 98304, K = 4 gives
-≈ 0.03 % at f = 5 % (measured max over 1578 quadrants of 120 poses: 0.07–0.11 % in ten runs,
-benchmarks/README_raytrace.md).
+≈ 0.03 % at f = 5 % (measured: ``benchmarks/README_raytrace.md``).
 
 The pads are found as regions of the diode plane (``pads="plane"``, exact outline) rather than
 as meshes, and without a window one any-hit query per ray decides whether the plate or the
-housing blocks it: 1000 poses × 4 LEDs × 98304 samples take ≈ 1.7 s on 2 cores.
+housing blocks it (timings: ``benchmarks/README_raytrace.md``).
 
 ==============  ==========================================================
 rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene`

@@ -3,7 +3,7 @@
 Millimetres, not metres, because Mitsuba's self-intersection offsets scale with (1 + |p|): in
 metres a 3 mm receiver would get µm-sized offsets, in mm they are nm-sized.
 
-Body frame (DESIGN.md §3): origin at the aperture centre (plate mid-plane), z from the diode to
+Body frame (docs/conventions.md §2): origin at the aperture centre (plate mid-plane), z from the diode to
 the aperture. Parts (each a separate shape, so a hit tells which one; loaded with
 ``optimize=False`` so Mitsuba does not merge them):
 

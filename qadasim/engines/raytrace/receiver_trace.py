@@ -19,8 +19,8 @@ Two ways to find the pad (``pads``):
   to the diode plane, where they land on the exact pad outline (disc of radius R minus the gap
   strips |x|, |y| < g/2, in the diode frame). The diode is a plane and its pads are regions of
   it, as a camera's pixels are regions of its film: classifying the landing point is exact, and
-  the queries skip the 2000-triangle pad meshes (bare ``ray_test`` 39 → 359 Mrays/s,
-  ``bench_raytrace.py --only direct``; direct light 2.4–2.8× faster end to end);
+  the queries skip the 2000-triangle pad meshes (measured in ``benchmarks/bench_raytrace.py --only
+  direct``);
 * ``"mesh"``: rays hit the pad meshes (256-segment arcs, area-exact to 2·10⁻⁸). The two agree
   to the mesh's arc sagitta (``test_pads_in_the_diode_plane_match_the_pad_meshes``).
 

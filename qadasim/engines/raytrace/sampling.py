@@ -8,7 +8,7 @@ the error falls like ~1/M instead of MC's 1/√M. A Cranley–Patterson random s
 spread of the K replica means, which is honest for QMC (the i.i.d. formula would overstate it).
 
 Every integer that changes between calls (seed, replica, lattice size) enters kernels as an
-opaque Dr.Jit value, so changing it does not recompile (DESIGN.md §5).
+opaque Dr.Jit value, so changing it does not recompile (docs/conventions.md §4).
 
 ==============  ==========================================================
 M               lattice size: the smallest Fibonacci number ≥ the request

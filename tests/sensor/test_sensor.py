@@ -96,7 +96,7 @@ def test_centre_pose_symmetry():
     tot = P.sum(-1)
     np.testing.assert_allclose(tot, tot[0], rtol=1e-13)
     px, py = r.ratios()
-    # L1 at (+,+) images at (+,+): its spot falls on Q3, so p_x, p_y < 0 (DESIGN.md §3 signs)
+    # L1 at (+,+) images at (+,+): its spot falls on Q3, so p_x, p_y < 0 (docs/conventions.md §2 signs)
     signs = np.sign(np.c_[px[0], py[0]])
     np.testing.assert_array_equal(signs, [[-1, -1], [1, -1], [1, 1], [-1, 1]])
     np.testing.assert_allclose(np.abs(px[0]), abs(px[0, 0]), rtol=1e-13)

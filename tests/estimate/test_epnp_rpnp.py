@@ -182,7 +182,7 @@ def test_epnp_mixed_batch_planar_and_general():
 def test_square_one_micron_noise(name, record_property):
     """2000 poses, σ = 1 µm / h_ap: no metre-scale failures and a plausible median error.
 
-    Lower bound: the Cramér–Rao bound is 8–22 mm per horizontal axis (DESIGN.md §4), so a
+    Lower bound: the Cramér–Rao bound is 8–22 mm per horizontal axis (docs/conventions.md §5), so a
     3-D median much below ~10 mm would mean the noise did not reach the solver.  Upper bound:
     published implementations give ≈ 29 mm (EPnP) and 30–32 mm (RPnP) here.
     """

@@ -11,7 +11,6 @@ from qadasim.config import LED, TablePattern
 from qadasim.emission import load_table
 from qadasim.sensor.qada import quadrant_areas
 
-from raytrace_fixtures import backend, random_poses  # noqa: F401
 
 pytestmark = pytest.mark.raytrace
 
@@ -111,7 +110,7 @@ def test_photon_weights_integrate_to_the_led_power():
 
 
 @pytest.fixture(scope="module")
-def estimators(backend):
+def estimators(backend, random_poses):
     """Six poses (some 0.1–0.3 m from a wall): a converged gathering reference (per-path receiver
     rays, 2¹⁸ paths), table gathering, and photons + gathering (MIS) at the default budget."""
     from qadasim.engines.raytrace.direct import los
@@ -167,7 +166,7 @@ def test_light_tracing_cuts_the_first_bounce_error(estimators):
     assert b.photons == 8192 * 8
 
 
-def test_light_tracing_alone_matches_gathering(backend):
+def test_light_tracing_alone_matches_gathering(backend, random_poses):
     """Photons without MIS weights (pure light tracing) against gathering, first bounce, LED-summed."""
     from qadasim.engines.raytrace.angular import build_table
     from qadasim.engines.raytrace.direct import los

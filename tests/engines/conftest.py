@@ -1,44 +1,29 @@
-"""Shared helpers for the ray-tracing tests: backend set-up once, scene variants, poses, and an
-independent discretised-wall first-bounce reference (closed-form emission + the exact analytic
-QADA overlap, no ray tracing)."""
+"""Independent references for the ray-tracing tests, as fixtures: the closed-form Lambertian
+irradiance, a discretised-wall first-bounce sum (closed-form emission + the exact analytic QADA
+overlap, no ray tracing) and Mitsuba's own ``path`` integrator with irradiance meters on the pads.
+
+The plain functions are also used by ``benchmarks/bench_raytrace.py``."""
 from __future__ import annotations
 
-import copy
 import tomllib
 
 import numpy as np
 import pytest
 
 from qadasim.config import REPO_ROOT, parse_scene
+from qadasim.engines.raytrace.receiver_mesh import build_receiver
+from qadasim.engines.raytrace.scenes import box_faces, world_scene
+from qadasim.geometry import rotation_matrix
+from qadasim.sensor.qada import quadrant_powers
 
+import mitsuba as mi  # noqa: E402, I001  (after qadasim.engines.raytrace has set Dr.Jit's environment)
 
-@pytest.fixture(scope="session")
-def backend():
-    """Configure Mitsuba once per test session (the variant is process-wide)."""
-    from qadasim.engines.raytrace.backend import configure
-
-    return configure()
+pytestmark = pytest.mark.raytrace
 
 
 def scene_dict(name: str) -> dict:
+    """A bundled scene's TOML as a dict."""
     return tomllib.loads((REPO_ROOT / "scenes" / f"{name}.toml").read_text())
-
-
-def variant(name: str, **receiver) -> "Scene":
-    """A bundled scene with receiver sub-tables replaced, e.g. ``aperture={"thickness_mm": 0.5}``."""
-    d = copy.deepcopy(scene_dict(name))
-    for k, v in receiver.items():
-        if v is None:
-            d["receiver"].pop(k, None)
-        else:
-            d["receiver"].setdefault(k, {}).update(v)
-    return parse_scene(d)
-
-
-def random_poses(n: int, seed: int = 0, tilt: float = 0.15, z: float = 0.0, xy: float = 1.0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return np.column_stack([rng.uniform(-xy, xy, n), rng.uniform(-xy, xy, n), np.full(n, z),
-                            rng.normal(0, tilt, n), rng.normal(0, tilt, n), rng.uniform(-np.pi, np.pi, n)])
 
 
 def lambertian_irradiance(led_pos, power, m, points, normals):
@@ -56,10 +41,6 @@ def first_bounce_wall_sum(scene, pose, cells_per_m: int = 50) -> np.ndarray:
     Each wall cell (2×2 Gauss points) is a Lambertian source of radiance ρE/π; its power on each
     quadrant is the analytic QADA overlap for a distant source in that direction.
     """
-    from qadasim.geometry import rotation_matrix
-    from qadasim.engines.raytrace.scenes import box_faces
-    from qadasim.sensor.qada import quadrant_powers
-
     room = scene.room
     R, t = rotation_matrix(*pose[3:]), np.asarray(pose[:3], float)
     out = np.zeros((len(scene.leds), 4))
@@ -99,12 +80,6 @@ def mitsuba_multipath_reference(spp: int, reps: int):
 
     Returns (scene, pose, mean (3, 4) [W], stderr (3, 4) [W]) over ``reps`` seeds.
     """
-    import mitsuba as mi
-
-    from qadasim.geometry import rotation_matrix
-    from qadasim.engines.raytrace.receiver_mesh import build_receiver
-    from qadasim.engines.raytrace.scenes import world_scene
-
     d = scene_dict("aparicio2021-room")
     for led in d["leds"]:
         led["position_m"][2] = 3.39                     # the disc emitters must clear the ceiling
@@ -121,3 +96,27 @@ def mitsuba_multipath_reference(spp: int, reps: int):
                 ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
     per_bounce = np.diff(np.concatenate([np.zeros((1, 4, reps)), ref]), axis=0)   # (bounce, pad, rep)
     return sc, pose, per_bounce.mean(-1), per_bounce.std(-1, ddof=1) / np.sqrt(reps)
+
+
+@pytest.fixture(scope="session")
+def wall_sum():
+    """:func:`first_bounce_wall_sum`."""
+    return first_bounce_wall_sum
+
+
+@pytest.fixture(scope="session")
+def lambertian():
+    """:func:`lambertian_irradiance`."""
+    return lambertian_irradiance
+
+
+@pytest.fixture(scope="session")
+def mitsuba_reference():
+    """:func:`mitsuba_multipath_reference`."""
+    return mitsuba_multipath_reference
+
+
+@pytest.fixture(scope="session")
+def bundled_dict():
+    """:func:`scene_dict`."""
+    return scene_dict

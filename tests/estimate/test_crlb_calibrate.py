@@ -28,7 +28,7 @@ def test_lm_reaches_the_crlb():
 
 
 def test_crlb_scale_in_paper_geometry():
-    """DESIGN.md §4: at 1 µm image noise the horizontal bound is about 8–22 mm here."""
+    """docs/conventions.md §5: at 1 µm image noise the horizontal bound is about 8–22 mm here."""
     sc = q.load_scene("aparicio2021")
     g = sc.grid.points()
     P = np.c_[g, np.zeros((len(g), 3))]

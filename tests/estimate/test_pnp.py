@@ -30,7 +30,7 @@ def test_noise_free_round_trip(alg):
 
 @pytest.mark.parametrize("alg", ["ippe", "epnp", "rpnp", "sqpnp", "lm"])
 def test_clockwise_order_and_ceiling_height(alg):
-    """OpenCV IPPE returns a mirrored pose with ok=True for a clockwise set off z = 0 (DESIGN.md)."""
+    """OpenCV IPPE returns a mirrored pose with ok=True for a clockwise set off z = 0 (docs/conventions.md §4)."""
     P = _poses(200, seed=2)
     for order in ([0, 1, 2, 3], [0, 3, 2, 1]):
         leds = LEDS[order]

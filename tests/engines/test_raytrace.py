@@ -3,7 +3,6 @@ a discretised-wall quadrature and Mitsuba's own path integrator."""
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -12,8 +11,6 @@ from qadasim import load_scene, render
 from qadasim.engines.analytic import render_analytic
 from qadasim.config import RaytraceOptions
 
-from raytrace_fixtures import (backend, first_bounce_wall_sum, lambertian_irradiance,  # noqa: F401
-                               mitsuba_multipath_reference, random_poses, scene_dict, variant)
 
 pytestmark = pytest.mark.raytrace
 
@@ -106,7 +103,7 @@ def test_box_room_faces_point_inward(backend):
 
 # --------------------------------------------------------------------------- direct light
 @pytest.fixture(scope="module")
-def free_space_runs(backend):
+def free_space_runs(backend, random_poses):
     sc = load_scene("aparicio2021")
     poses = random_poses(120, seed=11)
     ref = render_analytic(sc, poses).power_w
@@ -146,9 +143,9 @@ def test_direct_error_shrinks_as_the_stated_stderr_predicts(free_space_runs):
     assert 0.5 * pred < rms_err[-1] / rms_err[0] < 2 * pred
 
 
-def test_total_los_power_is_e_times_l_squared(backend):
+def test_total_los_power_is_e_times_l_squared(backend, lambertian):
     """Point source (the physics), no dead gap: spot inside the disc → ΣQ = E l² (closed form)."""
-    sc = variant("aparicio2021", diode={"gap_um": 0.0})
+    sc = load_scene("aparicio2021").replace({"receiver.diode.gap_um": 0.0})
     poses = np.array([[0.1, 0.2, 0, 0.05, -0.03, 0.4], [-0.3, 0.1, 0.2, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0, 0, 0]])
     r = render(sc, poses, engine="raytrace", samples=16384)
     for p, pose in enumerate(poses):
@@ -156,9 +153,7 @@ def test_total_los_power_is_e_times_l_squared(backend):
 
         R = rotation_matrix(*pose[3:])
         for l, led in enumerate(sc.leds):
-            d = led.position - pose[:3]
-            dist = np.linalg.norm(d)
-            E = lambertian_irradiance(led.position, led.power_w, led.pattern.order, pose[:3], R[:, 2])
+            E = lambertian(led.position, led.power_w, led.pattern.order, pose[:3], R[:, 2])
             assert E > 0
             assert abs(r.direct_w[p, l].sum() / (E * 2.75e-3**2) - 1) < 1e-3
             assert r.status[p, l] == 0
@@ -168,7 +163,7 @@ def test_point_source_spot_is_larger_than_the_parallel_one(backend):
     """Rays from a point at height D spread the spot by ε = h/D about its centre: a quadrant that
     holds a sliver of width w (from the gap line to the spot edge) gains ε (l/2 / w − 1) of its
     power — an effect the analytic model's far-field (parallel-ray) assumption leaves out."""
-    sc = variant("aparicio2021", diode={"gap_um": 0.0})
+    sc = load_scene("aparicio2021").replace({"receiver.diode.gap_um": 0.0})
     h, l, D, c = 2.55e-3, 2.75e-3, 3.4, 1.0e-3
     pose = np.array([[0.6 - D * c / h, 0.6, 0, 0, 0, 0]])          # L1's spot centred at x = −c
     a = render(sc, pose, engine="raytrace", samples=65536, source="point")
@@ -183,10 +178,10 @@ def test_point_source_spot_is_larger_than_the_parallel_one(backend):
     assert gain > 5 * np.hypot(a.stderr_w[0, 0, q], b.stderr_w[0, 0, q]) / ref[0, 0, q]
 
 
-def test_thick_plate_vignetting_closed_form(backend):
+def test_thick_plate_vignetting_closed_form(backend, random_poses):
     """Square hole of side l in a plate of thickness T: the lit area is (l − T|tx|)(l − T|ty|)."""
-    sc = variant("aparicio2021", aperture={"thickness_mm": 0.5}, diode={"gap_um": 0.0})
-    thin = variant("aparicio2021", diode={"gap_um": 0.0})
+    sc = load_scene("aparicio2021").replace({"receiver.aperture.thickness_mm": 0.5, "receiver.diode.gap_um": 0.0})
+    thin = load_scene("aparicio2021").replace({"receiver.diode.gap_um": 0.0})
     poses = random_poses(40, seed=5, tilt=0.1, xy=0.6)
     r = render(sc, poses, engine="raytrace", samples=16384, source="parallel")
     r0 = render(thin, poses, engine="raytrace", samples=16384, source="parallel")
@@ -210,7 +205,7 @@ def test_thick_plate_vignetting_closed_form(backend):
 
 def test_window_shortens_the_focal_length_and_transmits_fresnel(backend):
     n, tw = 1.5, 1.0
-    sc = variant("aparicio2021", window={"thickness_mm": tw, "refractive_index": n})
+    sc = load_scene("aparicio2021").replace({"receiver.window": {"thickness_mm": tw, "refractive_index": n}})
     bare = load_scene("aparicio2021")
     # LED L1 slightly off-axis: small angles, spot inside one region, ratios linear
     poses = np.array([[0.6 - 0.05 * k, 0.6 + 0.04 * k, 0, 0, 0, 0] for k in range(1, 6)])
@@ -237,7 +232,7 @@ def test_window_shortens_the_focal_length_and_transmits_fresnel(backend):
     assert np.max(np.abs(rw.direct_w[:, 0] - ref)[big] / ref[big]) < 2e-3
 
 
-def test_pads_in_the_diode_plane_match_the_pad_meshes(backend):
+def test_pads_in_the_diode_plane_match_the_pad_meshes(backend, random_poses):
     """The default pad finder (exact outline in the diode plane) against Mitsuba hitting the
     pad meshes, and both against quadrants worked out by hand, with a turned and shifted diode,
     a thick plate and a window."""
@@ -250,8 +245,7 @@ def test_pads_in_the_diode_plane_match_the_pad_meshes(backend):
     from qadasim.engines.raytrace.scenes import receiver_scene
 
     rot, off = 20.0, (0.12, -0.07)
-    sc = variant("aparicio2021", aperture={"thickness_mm": 0.3, "offset_mm": list(off)},
-                 diode={"rotation_deg": rot}, window={"thickness_mm": 0.5, "refractive_index": 1.5})
+    sc = load_scene("aparicio2021").replace({"receiver.aperture.thickness_mm": 0.3, "receiver.aperture.offset_mm": list(off), "receiver.diode.rotation_deg": rot, "receiver.window": {"thickness_mm": 0.5, "refractive_index": 1.5}})
     rs = receiver_scene(build_receiver(sc.receiver))
     # vertical rays through the opening land at their own (x, y): quadrant by hand
     rng = np.random.default_rng(4)
@@ -287,7 +281,7 @@ def test_pads_in_the_diode_plane_match_the_pad_meshes(backend):
 def test_housing_blocks_light_under_the_plate(backend):
     """Without the housing a steeply tilted receiver also collects light entering beside the
     diode, under the plate; with it, only the opening admits light (and matches the analytic)."""
-    open_ = variant("aparicio2021", housing={"enabled": False})
+    open_ = load_scene("aparicio2021").replace({"receiver.housing.enabled": False})
     closed = load_scene("aparicio2021")
     poses = np.array([[0.6, 0.6, 1.0, 0.0, 1.2, 0.0], [0.6, 0.6, 1.0, 0.0, 0.9, 0.0], [0.6, 0.6, 1.0, 0, 0.1, 0]])
     ro = render(open_, poses, engine="raytrace", samples=16384, source="parallel")
@@ -301,14 +295,14 @@ def test_housing_blocks_light_under_the_plate(backend):
     assert np.max(np.abs(rc.direct_w - ref)[big] / ref[big]) < 3e-3
 
 
-def test_status_codes_and_room_occlusion(backend, tmp_path):
+def test_status_codes_and_room_occlusion(backend, tmp_path, bundled_dict):
     import trimesh
 
     box = trimesh.creation.box(extents=(0.4, 0.4, 0.05))
     box.apply_translation((0.6, 0.6, 2.0))                       # a shelf under LED L1
     f = tmp_path / "shelf.ply"
     box.export(f)
-    d = scene_dict("aparicio2021-room")
+    d = bundled_dict("aparicio2021-room")
     d["room"]["meshes"] = [{"file": str(f), "material": {"bsdf": "diffuse", "reflectance": 0.5}}]
     from qadasim.config import parse_scene
 
@@ -326,7 +320,7 @@ def test_status_codes_and_room_occlusion(backend, tmp_path):
     assert 3 in r.status[2][sure]
 
 
-def test_fixed_seed_reproduces_exactly(backend):
+def test_fixed_seed_reproduces_exactly(backend, random_poses):
     sc = load_scene("aparicio2021-room")
     poses = random_poses(6, seed=2, z=0.3, xy=0.8)
     a = render(sc, poses, engine="raytrace", samples=2048, paths=128, bounces=2, seed=7)
@@ -348,17 +342,17 @@ def room_run(backend):
     return sc, poses, r
 
 
-def test_first_bounce_matches_the_wall_quadrature(room_run):
+def test_first_bounce_matches_the_wall_quadrature(room_run, wall_sum):
     sc, poses, r = room_run
     for p, pose in enumerate(poses):
-        ref = first_bounce_wall_sum(sc, pose)
+        ref = wall_sum(sc, pose)
         got = r.multipath_w[p, :, :, 0]
         se = r.meta["multipath_stderr_w"][p, :, :, 0]
         assert np.max(np.abs(got - ref) / ref) < 0.02
         assert np.sqrt(np.mean(((got - ref) / se) ** 2)) < 2.5      # consistent with the stated stderr
 
 
-def test_radiance_cache_agrees_with_path_tracing(backend):
+def test_radiance_cache_agrees_with_path_tracing(backend, random_poses):
     """Bounces 2, 3 from the shared cache vs full path tracing (unbiased), same poses."""
     sc = load_scene("aparicio2021-room")
     poses = random_poses(12, seed=4, z=0.4, xy=0.8, tilt=0.1)
@@ -386,11 +380,11 @@ def test_cir_sums_to_the_power_and_starts_at_the_los_delay(room_run):
 
 
 @pytest.mark.slow
-def test_multipath_matches_mitsuba_path_integrator(backend):
+def test_multipath_matches_mitsuba_path_integrator(backend, mitsuba_reference):
     """Independent reference for bounces 1, 2, 3: Mitsuba's ``path`` integrator with irradiance
     meters on the pads (LEDs as small Lambertian disc emitters, directly visible light hidden);
     bounce k = depth (k + 1) − depth k with common random numbers."""
-    sc, pose, ref_mean, ref_se = mitsuba_multipath_reference(spp=1 << 19, reps=3)
+    sc, pose, ref_mean, ref_se = mitsuba_reference(spp=1 << 19, reps=3)
     for mode in ("path", "cache"):
         r = render(sc, pose, engine="raytrace", bounces=3, paths=16384, seed=5, multipath=mode)
         assert r.meta["multipath_mode"] == mode
@@ -432,17 +426,17 @@ def test_irradiance_map_powers_match_the_engine(backend):
     assert np.allclose(m.image_w_m2.sum((1, 2)) * px**2, r.direct_w[0].sum(-1), rtol=1e-2)   # gap light too
 
 
-def test_mesh_apertures_round_and_chamfered(backend):
+def test_mesh_apertures_round_and_chamfered(backend, lambertian):
     """Designer meshes (assets/apertures): the collected power is E × the opening's area."""
     poses = np.array([[0.6, 0.6, 0.0, 0, 0, 0], [0.3, 0.5, 0.0, 0.05, 0.0, 0.3]])
     for mesh, area in (("assets/apertures/round_d2p75_thin.ply", math.pi * 1.375e-3**2),
                        ("assets/apertures/chamfer_d2p4_d3p0_t0p3.ply", math.pi * 1.2e-3**2)):
-        sc = variant("aparicio2021", aperture={"shape": "mesh", "mesh": mesh}, diode={"gap_um": 0.0})
+        sc = load_scene("aparicio2021").replace({"receiver.aperture.shape": "mesh", "receiver.aperture.mesh": mesh, "receiver.diode.gap_um": 0.0})
         r = render(sc, poses, engine="raytrace", samples=65536)
         from qadasim.geometry import rotation_matrix
 
         for p, pose in enumerate(poses):
             R = rotation_matrix(*pose[3:])
             led = sc.leds[0]
-            E = lambertian_irradiance(led.position, led.power_w, led.pattern.order, pose[:3], R[:, 2])
+            E = lambertian(led.position, led.power_w, led.pattern.order, pose[:3], R[:, 2])
             assert abs(r.direct_w[p, 0].sum() / (E * area) - 1) < 2e-3, mesh
