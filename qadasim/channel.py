@@ -1,7 +1,7 @@
 """The hand-off type between engines and the signal chain: optical power per pose, LED and quadrant."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -9,7 +9,7 @@ import numpy as np
 from .geometry import as_poses
 from .sensor.qada import ratios
 
-__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name"]
+__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name", "delay_statistics"]
 
 #: per (pose, LED) status codes; anything but ``ok`` means the LED gives no usable measurement
 STATUS = {
@@ -26,6 +26,24 @@ def status_name(code: np.ndarray) -> np.ndarray:
     return np.vectorize(STATUS.get, otypes=[object])(code)
 
 
+def delay_statistics(cir: np.ndarray, bin_s: float) -> dict[str, np.ndarray]:
+    """Delay statistics of impulse responses ``cir`` (..., T) [W per bin] [s]: ``first`` arrival,
+    ``mean`` delay τ̄ = Σ τ h / Σ h, ``mean_excess`` delay τ̄ − first and ``rms_spread``
+    √(Σ (τ − τ̄)² h / Σ h), all at bin centres τ_k = (k + ½)·bin_s (so exact to half a bin); NaN
+    where the CIR is empty."""
+    h = np.asarray(cir, float)
+    tau = (np.arange(h.shape[-1]) + 0.5) * bin_s
+    tot = h.sum(-1)
+    empty = ~(tot > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = (h * tau).sum(-1) / tot
+        var = (h * (tau - mean[..., None]) ** 2).sum(-1) / tot
+    nz = h > 0
+    first = np.where(nz.any(-1), (np.argmax(nz, axis=-1) + 0.5) * bin_s, np.nan)
+    return {"first": first, "mean": np.where(empty, np.nan, mean), "mean_excess": np.where(empty, np.nan, mean - first),
+            "rms_spread": np.where(empty, np.nan, np.sqrt(np.maximum(var, 0.0)))}
+
+
 @dataclass
 class ChannelResponse:
     """Optical channel for P poses, L LEDs and Q quadrants.
@@ -38,12 +56,17 @@ class ChannelResponse:
     status           (P, L) int status code (:data:`STATUS`)
     direct_w         (P, L, Q) line-of-sight part of ``power_w`` [W]
     multipath_w      (P, L, Q, B) power per reflection order 1..B [W], or None
+    multipath_tail_w (P, L, Q) power of all orders after B (``bounces = "all"``) [W], or None
     stderr_w         (P, L, Q) Monte Carlo standard error of ``power_w`` [W]; zeros if exact
     cir_w            (P, L, Q, T) power per delay bin [W], or None
     cir_bin_s        delay-bin width [s]; bin k spans [k, k+1)·cir_bin_s of path delay
     engine           ``"analytic"`` or ``"raytrace"``
     rays_traced      rays launched (ray tracer) [-]
+    led_power_w      (L,) optical power of each LED [W] (for the DC gains), or None
     ===============  ===================================================================
+
+    VLC channel quantities: :meth:`dc_gain` (H(0) = P_rx / P_t by order and in total) and
+    :meth:`delay_stats` (mean excess delay and RMS delay spread from the CIR).
     """
 
     poses: np.ndarray
@@ -53,12 +76,14 @@ class ChannelResponse:
     status: np.ndarray
     direct_w: np.ndarray
     multipath_w: np.ndarray | None = None
+    multipath_tail_w: np.ndarray | None = None
     stderr_w: np.ndarray | None = None
     cir_w: np.ndarray | None = None
     cir_bin_s: float | None = None
     engine: str = "analytic"
     rays_traced: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
+    led_power_w: np.ndarray | None = None
 
     def __post_init__(self):
         self.poses = as_poses(self.poses)
@@ -89,10 +114,32 @@ class ChannelResponse:
     def subset(self, idx) -> "ChannelResponse":
         """The response for a subset of poses (index or mask on the pose axis)."""
         pick = lambda a: None if a is None else a[idx]
-        return ChannelResponse(self.poses[idx], list(self.led_ids), self.power_w[idx], self.current_a[idx],
-                               self.status[idx], self.direct_w[idx], pick(self.multipath_w),
-                               pick(self.stderr_w), pick(self.cir_w), self.cir_bin_s, self.engine,
-                               self.rays_traced, dict(self.meta))
+        return replace(self, poses=self.poses[idx], led_ids=list(self.led_ids), power_w=self.power_w[idx],
+                       current_a=self.current_a[idx], status=self.status[idx], direct_w=self.direct_w[idx],
+                       multipath_w=pick(self.multipath_w), multipath_tail_w=pick(self.multipath_tail_w),
+                       stderr_w=pick(self.stderr_w), cir_w=pick(self.cir_w), meta=dict(self.meta))
+
+    # ------------------------------------------------------------------ VLC channel quantities
+    def dc_gain(self) -> dict[str, np.ndarray]:
+        """DC gains H(0) = P_rx / P_t [-] per pose, LED and element: ``los`` (P, L, Q), ``orders``
+        (P, L, Q, B) reflection orders 1..B, ``tail`` (P, L, Q) all further orders (zeros unless
+        ``bounces = "all"``), ``reflected`` and ``total`` (P, L, Q), and ``stderr`` of the total."""
+        if self.led_power_w is None:
+            raise ValueError("dc_gain: the response does not know the LED powers (led_power_w)")
+        pt = np.asarray(self.led_power_w, float)[None, :, None]
+        orders = (self.multipath_w if self.multipath_w is not None
+                  else np.zeros(self.power_w.shape + (0,))) / pt[..., None]
+        tail = (self.multipath_tail_w if self.multipath_tail_w is not None else np.zeros_like(self.power_w)) / pt
+        los = self.direct_w / pt
+        refl = orders.sum(-1) + tail
+        return {"los": los, "orders": orders, "tail": tail, "reflected": refl, "total": los + refl,
+                "stderr": self.stderr_w / pt}
+
+    def delay_stats(self) -> dict[str, np.ndarray]:
+        """:func:`delay_statistics` of the CIR, per pose, LED and element [s]."""
+        if self.cir_w is None or self.cir_bin_s is None:
+            raise ValueError("delay_stats: no channel impulse response (render with engine='raytrace')")
+        return delay_statistics(self.cir_w, self.cir_bin_s)
 
     def to_json(self, cir: bool = False) -> list[dict[str, Any]]:
         """One JSON-ready dict per pose (keys documented in README, "render JSON")."""
@@ -118,6 +165,8 @@ class ChannelResponse:
                     led["direct_w"] = self.direct_w[p, k].tolist()
                     led["multipath_w"] = (self.multipath_w[p, k].T.tolist()
                                           if self.multipath_w is not None else [])
+                    if self.multipath_tail_w is not None:
+                        led["multipath_tail_w"] = self.multipath_tail_w[p, k].tolist()
                     led["stderr_w"] = self.stderr_w[p, k].tolist()
                     if cir and self.cir_w is not None:
                         led["cir_w"] = self.cir_w[p, k].tolist()

@@ -12,6 +12,7 @@ import numpy as np
 
 from .channel import STATUS, ChannelResponse
 from .config import QADA, Scene, load_scene
+from .errors import OptionsError
 from .engines import render
 from .estimate.imagepoints import eq3, exact_inverse
 from .estimate.pnp import solve_pnp
@@ -24,17 +25,22 @@ __all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "summarize
 INVERSES = ("eq3", "exact")
 
 
+def _needs_qada(scene: Scene, what: str) -> None:
+    if not isinstance(scene.receiver, QADA):
+        raise OptionsError(f"receiver: a bare photodiode gives no image points, so {what} is not defined for it "
+                           "(use render or channel for its power and channel gains)")
+
+
 def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "eq3") -> tuple[np.ndarray, np.ndarray]:
     """Image points (..., 2) [m] from ratios, by eq. (3) or the exact inverse of the analytic model.
 
     Returns the points and a bool mask of the ones that are determined.
     """
+    _needs_qada(scene, "image points")
     if inverse == "eq3":
         xr = eq3(px, py, scene.calibration)
         return xr, np.all(np.isfinite(xr), axis=-1)
     if inverse == "exact":
-        if not isinstance(scene.receiver, QADA):
-            raise ValueError("inverse: 'exact' needs a QADA receiver")
         return exact_inverse(px, py, scene.receiver, scene.calibration)
     raise ValueError(f"inverse: unknown {inverse!r}; choose one of {INVERSES}")
 
@@ -121,6 +127,7 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
            response: ChannelResponse | None = None, **render_options) -> Estimate:
     """Noise-free end-to-end estimate for each pose (R = 1)."""
     scene = load_scene(scene)
+    _needs_qada(scene, "a pose estimate")
     truth = as_poses(poses)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     px, py = resp.ratios()
@@ -153,6 +160,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     ============== ==================================================================
     """
     scene = load_scene(scene)
+    _needs_qada(scene, "a pose estimate")
     truth = as_poses(poses)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,

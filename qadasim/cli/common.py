@@ -128,11 +128,28 @@ def add_pose_args(p) -> None:
 ENGINE_FLAG_FIELDS = tuple(k for k in RaytraceOptions.model_fields if k != "progress")
 
 
+def _int_or(words: tuple[str, ...]):
+    """argparse type: an integer, or one of ``words``."""
+    def parse(text: str):
+        if text in words:
+            return text
+        try:
+            return int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer or {' or '.join(words)}, got {text!r}") from None
+    parse.__name__ = "int or " + "/".join(words)
+    return parse
+
+
 def _flag_type(annotation) -> tuple[type, tuple | None]:
-    """argparse type and choices of a field annotation (int, float, Literal, optional)."""
+    """argparse type and choices of a field annotation (int, float, Literal, int | Literal, optional)."""
     args = typing.get_args(annotation)
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
-        annotation = next(a for a in args if a is not type(None))
+        kinds = [a for a in args if a is not type(None)]
+        words = [w for a in kinds if typing.get_origin(a) is typing.Literal for w in typing.get_args(a)]
+        if words and len(kinds) > 1:                      # e.g. bounces: N or "all"
+            return _int_or(tuple(words)), None
+        annotation = kinds[0]
         args = typing.get_args(annotation)
     if typing.get_origin(annotation) is typing.Literal:
         return str, args
@@ -153,7 +170,7 @@ def engine_flags() -> dict[str, dict[str, Any]]:
         if choices:
             kw["choices"] = choices
         else:
-            kw["metavar"] = "N" if typ is int else "X"
+            kw["metavar"] = "N" if typ is int else "X" if typ is float else "N|" + typ.__name__.split(" or ")[-1]
         out["--" + name.replace("_", "-")] = kw
     return out
 

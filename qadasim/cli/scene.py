@@ -16,8 +16,9 @@ from ..geometry import project
 from ..pipeline import INVERSES, estimate, locate, summarize
 from ..plots.signal import plot_acquisition
 from ..signal import trace
-from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_file, dump, engine_from_args,
-                     err_dict, num, pose_dict, poses_from_args, progress_default)
+from ..report.channel import EXPORT_SUFFIXES, write_channel, write_channel_map
+from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_dir, check_out_file, dump,
+                     engine_from_args, err_dict, num, pose_dict, poses_from_args, progress_default)
 
 __all__ = ["add_commands"]
 
@@ -45,17 +46,33 @@ def cmd_scene(args):
 def cmd_render(args):
     opts = _engine(args)
     check_out_file(args.out)
+    suffix = Path(args.out).suffix.lower() if args.out else ".json"
+    if suffix not in (".json", *EXPORT_SUFFIXES):
+        raise CLIError(f"--out: unknown format {suffix!r}; use .json, {', '.join(EXPORT_SUFFIXES)}")
+    if suffix == ".csv" and args.engine != "raytrace":
+        raise CLIError("--out: the flat CIR table (.csv) needs --engine raytrace")
     sc = load_scene(args.scene)
     poses = poses_from_args(args)
     resp = render(sc, poses, engine=args.engine, options=opts)
+    if suffix != ".json":
+        print(write_channel(resp, args.out))
+        return
     out = {"scene": sc.name, "engine": resp.engine, "units": "W, A; pose in m and degrees",
-           "quadrants": ["Q1", "Q2", "Q3", "Q4"][: resp.n_quadrants], "rays_traced": int(resp.rays_traced),
+           "quadrants": ["Q1", "Q2", "Q3", "Q4"] if resp.n_quadrants == 4 else ["PD"],
+           "rays_traced": int(resp.rays_traced),
            "poses": resp.to_json(cir=args.cir)}
+    if resp.led_power_w is not None:
+        h = resp.dc_gain()
+        for rec, hp in zip(out["poses"], range(resp.n_poses)):
+            for k, led in enumerate(rec["leds"]):
+                led["dc_gain"] = {"los": h["los"][hp, k].tolist(), "orders": h["orders"][hp, k].T.tolist(),
+                                  "tail": h["tail"][hp, k].tolist(), "total": h["total"][hp, k].tolist()}
     if resp.cir_bin_s is not None:
         out["cir_bin_s"] = resp.cir_bin_s
     if resp.engine == "raytrace":
-        keys = ("variant", "threads", "source", "seed", "samples", "direct_replicas", "bounces", "paths_per_pose",
-                "photons_per_led", "multipath_replicas", "multipath_mode", "angular")
+        keys = ("variant", "threads", "receiver", "source", "seed", "samples", "direct_replicas", "bounces",
+                "orders_traced", "paths_per_pose", "photons_per_led", "multipath_replicas", "multipath_mode",
+                "angular", "truncation")
         out["raytrace"] = {k: resp.meta.get(k) for k in keys} | {
             "time_s": {k: round(v, 3) for k, v in resp.meta["time_s"].items()}}
     if args.json or args.out:
@@ -252,6 +269,26 @@ def cmd_calibrate(args):
     print(f"  residual RMS {d['residual_rms_um']:.3f} µm")
 
 
+def cmd_channel(args):
+    opts = _engine(args)
+    check_out_dir(args.out)
+    sc = load_scene(args.scene)
+    g = sc.grid
+    if args.step is not None:
+        if not (args.step > 0 and math.isfinite(args.step)):
+            raise CLIError(f"--step: must be a positive number of metres, got {args.step}")
+        g = g.model_copy(update={"step_m": args.step})
+    z = g.z_m if args.height is None else args.height
+    if not math.isfinite(z):
+        raise CLIError("--height: must be a finite number of metres")
+    pts = g.points()
+    xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
+    poses = np.column_stack([pts[:, :2], np.full(len(pts), z), np.zeros((len(pts), 3))])
+    resp = render(sc, poses, engine=args.engine, options=opts)
+    for f in write_channel_map(resp, xs, ys, args.out, sc.name):
+        print(f)
+
+
 # --------------------------------------------------------------------------- parsers
 def add_commands(sub) -> None:
     """Register the scene commands on an argparse subparsers object."""
@@ -270,8 +307,20 @@ def add_commands(sub) -> None:
     add_engine_args(p)
     p.add_argument("--cir", action="store_true", help="include the channel impulse response (raytrace)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'render JSON')")
-    p.add_argument("--out", metavar="FILE.json", help="write the JSON to this file")
+    p.add_argument("--out", metavar="FILE", help="write the result to this file: .json (the JSON below), "
+                   ".npz (arrays), .csv (flat CIR table, raytrace) or .h5 (HDF5, needs h5py)")
     p.set_defaults(func=cmd_render)
+
+    p = add_subcommand(sub, "channel", "VLC channel over the scene's floor grid: DC gains by order, delays, a map",
+                       ["qadasim channel aparicio2021-room --engine raytrace --out runs/channel",
+                        "qadasim channel my_pd_room.toml --engine raytrace --step 0.2 --bounces all --out runs/pd"])
+    p.add_argument("scene", help="scene TOML or bundled name (QADA or bare photodiode receiver)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (channel.json, channel.npz, "
+                   "dc_gain_map.png)")
+    p.add_argument("--step", type=float, metavar="M", help="grid step [m] (default: the scene's grid)")
+    p.add_argument("--height", type=float, metavar="M", help="receiver height z [m] (default: the scene's grid)")
+    add_engine_args(p)
+    p.set_defaults(func=cmd_channel)
 
     p = add_subcommand(sub, "solve", "PnP on image points from a CSV (pose_id,led,x_r,y_r)",
                        ["qadasim solve aparicio2021 --image-points points.csv --algorithm lm --out poses.csv"])

@@ -9,7 +9,12 @@ Ray tracer (:class:`RaytraceOptions`):
 ==============  ==================================================================================
 option          meaning [unit] (default)
 ==============  ==================================================================================
-bounces         reflection orders of multipath [-] (None: 0 in free space, 3 in a room)
+bounces         reflection orders of multipath: an integer N (exactly N orders) or ``"all"``
+                (converged to ``tolerance``) [-] (None: 0 in free space, "all" in a room)
+orders          with ``bounces = "all"``: orders traced one by one; every further order is
+                the tail ``multipath_tail_w`` [-] (3)
+tolerance       with ``bounces = "all"``: bound on the truncation error of the tail,
+                relative to the total reflected power [-] (1e-3)
 samples         direct-light lattice points per (pose, LED), over all replicas [-] (98304)
 paths           multipath paths per pose and quadrant [-] (2048; 4·paths are traced per pose)
 photons         first-bounce photons per LED over all replicas [-] (16384; 0 = gathering only)
@@ -68,8 +73,12 @@ class AnalyticOptions(EngineOptions):
 class RaytraceOptions(EngineOptions):
     """Options of the Mitsuba ray tracer (table in the module docstring)."""
 
-    bounces: Count | None = Field(None, ge=0, description="reflection orders of multipath [-]; "
-                                  "default 0 in free space, 3 in a room")
+    bounces: Annotated[int, Field(strict=True, ge=0, le=1000)] | Literal["all"] | None = Field(
+        None, description="reflection orders of multipath: N or 'all' [-]; default 0 in free space, all in a room")
+    orders: Count = Field(3, ge=1, le=32, description="with bounces='all': orders traced one by one, the rest "
+                          "is the tail [-]")
+    tolerance: float = Field(1e-3, gt=0, lt=1, allow_inf_nan=False, description="with bounces='all': "
+                             "truncation bound relative to the total reflected power [-]")
     samples: Count = Field(98304, ge=2, description="direct-light samples per pose and LED [-]")
     paths: Count = Field(2048, ge=1, description="multipath paths per pose and quadrant [-]")
     photons: Count = Field(16384, ge=0, description="first-bounce photons per LED, combined with "
@@ -89,11 +98,11 @@ class RaytraceOptions(EngineOptions):
         None, description="Mitsuba variant (default: env QADASIM_VARIANT, else auto)")
     threads: Count | None = Field(None, ge=1, description="Dr.Jit worker threads [-]")
 
-    def resolved_bounces(self, has_room: bool) -> int:
-        """The number of reflection orders this call traces [-]."""
+    def resolved_bounces(self, has_room: bool) -> int | str:
+        """The reflection orders this call traces: an integer, or ``"all"`` [-]."""
         if self.bounces is not None:
             return self.bounces
-        return 3 if has_room else 0
+        return "all" if has_room else 0
 
 
 _MODELS: dict[str, type[EngineOptions]] = {"analytic": AnalyticOptions, "raytrace": RaytraceOptions}

@@ -45,5 +45,7 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     try:
         from .raytrace import render_raytrace  # Mitsuba: only when the ray tracer is asked for
     except ImportError as e:
+        if (e.name or "").split(".")[0] not in ("mitsuba", "drjit"):
+            raise
         raise BackendError(f"engine raytrace: cannot import Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
     return render_raytrace(scene, poses, opts)

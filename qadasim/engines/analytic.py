@@ -54,4 +54,5 @@ def render_analytic(scene: Scene, poses, options: AnalyticOptions | None = None)
     status[I <= 0] = STATUS_CODE["not_emitted"]
     status[v[..., 2] <= 0] = STATUS_CODE["behind"]
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp * power,
-                           status=status, direct_w=power.copy(), engine="analytic")
+                           status=status, direct_w=power.copy(), engine="analytic",
+                           led_power_w=np.array([led.power_w for led in scene.leds]))

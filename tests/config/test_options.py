@@ -40,8 +40,8 @@ def test_every_entry_point_has_the_same_defaults():
     for where, o in got.items():
         for k in PHYSICS:
             assert getattr(o, k) == getattr(ref, k), (where, k)
-    # the one default that depends on the scene: 0 orders in free space, 3 in a room
-    assert ref.bounces is None and ref.resolved_bounces(False) == 0 and ref.resolved_bounces(True) == 3
+    # the one default that depends on the scene: no reflections in free space, all orders in a room
+    assert ref.bounces is None and ref.resolved_bounces(False) == 0 and ref.resolved_bounces(True) == "all"
 
 
 def test_quick_validation_is_a_stated_preset_over_the_defaults():

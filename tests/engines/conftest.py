@@ -120,3 +120,48 @@ def mitsuba_reference():
 def bundled_dict():
     """:func:`scene_dict`."""
     return scene_dict
+
+
+def mitsuba_photodiode_reference(scene, position, spp: int, reps: int, depths=(2, 3, 4, -1)):
+    """Reflected power on a bare photodiode facing up at ``position`` [m], from Mitsuba's own
+    ``path`` integrator with an ``irradiancemeter`` on a square of the detector's area (LEDs as
+    1 mm Lambertian disc emitters 1 mm below their position, directly visible light hidden).
+
+    Returns (depths, mean [W], stderr [W]) over ``reps`` seeds: the power of all orders up to
+    depth − 1 (depth −1: every order, Russian roulette from depth 5, unbiased). Orders by
+    differences of depths share the seeds (common random numbers). Lambertian m = 1 patterns only.
+    """
+    rcv = scene.receiver
+    d = {"type": "scene"}
+    for name, M in box_faces(scene.room.size_m, scene.room.center_m).items():
+        mats = scene.room.materials
+        mat = mats.floor if name == "floor" else mats.ceiling if name == "ceiling" else mats.walls
+        d[name] = {"type": "rectangle", "to_world": mi.ScalarTransform4f(M),
+                   "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(mat.reflectance)}}}
+    r = 1e-3
+    for k, led in enumerate(scene.leds):
+        pos = np.asarray(led.position_m, float) - [0, 0, 1e-3]
+        T = mi.ScalarTransform4f().look_at(origin=pos.tolist(), target=(pos + led.pointing).tolist(), up=[0, 1, 0])
+        d[f"led{k}"] = {"type": "disk", "to_world": T @ mi.ScalarTransform4f().scale(r),
+                        "emitter": {"type": "area", "radiance": {"type": "uniform",
+                                                                 "value": led.power_w / (np.pi * np.pi * r * r)}}}
+    half = 0.5 * np.sqrt(rcv.area_mm2) * 1e-3
+    d["pd"] = {"type": "rectangle",
+               "to_world": mi.ScalarTransform4f().translate(list(position)) @ mi.ScalarTransform4f().scale([half, half, 1]),
+               "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.0}},
+               "sensor": {"type": "irradiancemeter", "film": {"type": "hdrfilm", "width": 1, "height": 1,
+                                                              "pixel_format": "luminance", "rfilter": {"type": "box"}}}}
+    ws = mi.load_dict(d)
+    out = np.zeros((len(depths), reps))
+    for k, depth in enumerate(depths):
+        integ = mi.load_dict({"type": "path", "max_depth": depth, "hide_emitters": True})
+        for rep in range(reps):
+            img = mi.render(ws, integrator=integ, spp=spp, seed=rep)
+            out[k, rep] = float(np.asarray(img).ravel()[0]) * rcv.area_mm2 * 1e-6
+    return list(depths), out.mean(1), out.std(1, ddof=1) / np.sqrt(reps)
+
+
+@pytest.fixture(scope="session")
+def mitsuba_pd_reference():
+    """:func:`mitsuba_photodiode_reference`."""
+    return mitsuba_photodiode_reference

@@ -39,11 +39,12 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
-from .receiver_mesh import ROLE_PAD
+from .receiver_mesh import ROLE_PAD, EntryFace
 from .receiver_trace import trace_receiver
 from .sampling import lattice_next, lattice_uv, mix32, rank1_lattice, shift2
 
-__all__ = ["AngularTable", "build_table", "lookup_table", "table_range", "applies", "face_areas"]
+__all__ = ["AngularTable", "PhotodiodeResponse", "build_table", "lookup_table", "table_range", "applies",
+           "face_areas"]
 
 
 def face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M: int, g: int, a_ray, label: str):
@@ -107,6 +108,27 @@ class AngularTable:
                 self.lo[1] + self.step[1] * np.arange(self.n[1]))
 
 
+@dataclass
+class PhotodiodeResponse:
+    """The angular response of a bare photodiode, exactly: A(ω) = A for θ ≤ FoV, else 0 [mm²]
+    (the cos θ of the flux is in the cosine-weighted sampling, as for the QADA's table).
+
+    The receiver is a point for the room (its area ≪ the room); body frame: the detector at the
+    origin, facing +z. One element ("quadrant")."""
+
+    area_mm2: float
+    fov_rad: float
+    rays: int = 0
+    quadrants: int = 1
+
+    @property
+    def entry(self):
+        """The detector as the one entry face, centred on the origin, normal +z [mm]."""
+        side = math.sqrt(self.area_mm2)
+        return [EntryFace(np.array([-0.5 * side, -0.5 * side, 0.0]), np.array([side, 0.0, 0.0]),
+                          np.array([0.0, side, 0.0]), np.array([0.0, 0.0, 1.0]))]
+
+
 def applies(assembly) -> bool:
     """True when the assembly has a single entry face facing +z (housing on)."""
     return len(assembly.entry) == 1 and np.allclose(assembly.entry[0].normal, [0, 0, 1])
@@ -166,8 +188,12 @@ def build_table(rs, *, step_rad: float = 5e-3, rays_per_node: int = 16, seed: in
     return AngularTable(values, (x0, y0), (dx, dy), (nx, ny), n_rays)
 
 
-def lookup_table(tab: AngularTable, omega, active):
-    """(A_0, A_1, A_2, A_3) [mm²] at body-frame directions ``omega`` (bilinear; 0 outside the grid)."""
+def lookup_table(tab: AngularTable | PhotodiodeResponse, omega, active):
+    """(A_0, A_1, A_2, A_3) [mm²] at body-frame directions ``omega`` (bilinear; 0 outside the grid);
+    for a :class:`PhotodiodeResponse`, (A,) inside its field of view."""
+    if isinstance(tab, PhotodiodeResponse):
+        inside = active & (omega.z >= dr.opaque(mi.Float, math.cos(tab.fov_rad) - 1e-7))
+        return (dr.select(inside, dr.opaque(mi.Float, tab.area_mm2), 0.0),)
 
     nx, ny = tab.n
     fx = (dr.atan2(omega.x, omega.z) - dr.opaque(mi.Float, tab.lo[0])) * dr.opaque(mi.Float, 1.0 / tab.step[0])

@@ -168,11 +168,12 @@ def emit_photons(room, scene, diffuse, *, photons: int = 8192, seed: int = 0, re
 
 def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n_gather: int = 0, room=None,
             cir_bin_s: float = 1e-9, bins: int = 64, lanes_target: int = 1 << 16):
-    """Connect photons to every pose: (P, L, 4) power [W], (P, L, 4, T) delay histogram, rays.
+    """Connect photons to every pose: (P, L, Q) power [W], (P, L, Q, T) delay histogram, rays.
 
     ==========  ==========================================================
     ph          :class:`Photons` (N per LED)
-    tab         :class:`~qadasim.engines.raytrace.angular.AngularTable`
+    tab         :class:`~qadasim.engines.raytrace.angular.AngularTable` (Q = 4) or
+                :class:`~qadasim.engines.raytrace.angular.PhotodiodeResponse` (Q = 1)
     R, t_rx     (P, 3, 3) body→world rotations, (P, 3) receiver points [m]
     n_gather    gathering directions per pose that sample the same bounce
                 (cosine-weighted): balance-heuristic MIS weights; 0 = light
@@ -183,6 +184,7 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
     """
 
     P, L, N, T = R.shape[0], int(n_leds), ph.N, int(bins)
+    Q = getattr(tab, "quadrants", 4)
     S = int(max(1, min(N, -(-lanes_target // (P * L)))))  # sub-lanes per (pose, LED)
     f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
     Rf = f32(R.reshape(P, 9).T.ravel())
@@ -201,10 +203,10 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
     l = pl - p * dr.opaque(mi.UInt32, L)
     Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
     r_w = mi.Point3f(*[dr.gather(mi.Float, tf, p + k * P) for k in range(3)])
-    cir = dr.zeros(mi.Float, P * L * S * 4 * T)
-    cbase = lane * (4 * T)
+    cir = dr.zeros(mi.Float, P * L * S * Q * T)
+    cbase = lane * (Q * T)
 
-    def body(i, a0, a1, a2, a3, cnt):
+    def body(i, cnt, *acc):
         k = l * No + i
         x = mi.Point3f(dr.gather(mi.Float, ph.x, k), dr.gather(mi.Float, ph.x, k + nA),
                        dr.gather(mi.Float, ph.x, k + 2 * nA))
@@ -232,17 +234,16 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
             c *= p_lt / (p_lt + Ng_f * dr.inv_pi * ob.z * cos_x / d2)
         A = lookup_table(tab, ob, ok)
         tb = mi.UInt32(dr.minimum((dr.gather(mi.Float, ph.length, k) + dist) * inv_c_bin, last))
-        vals = [c * A[j] for j in range(4)]
-        for j in range(4):
+        vals = [c * A[j] for j in range(Q)]
+        for j in range(Q):
             dr.scatter_reduce(dr.ReduceOp.Add, cir, vals[j], cbase + j * T + tb, ok & (vals[j] > 0))
-        return i + So, a0 + vals[0], a1 + vals[1], a2 + vals[2], a3 + vals[3], cnt
+        return (i + So, cnt, *[a + v for a, v in zip(acc, vals)])
 
     z = dr.zeros(mi.Float, P * L * S)
-    _, a0, a1, a2, a3, cnt = dr.while_loop((mi.UInt32(s0), z, mi.Float(z), mi.Float(z), mi.Float(z),
-                                            dr.zeros(mi.UInt32, P * L * S)),
-                                           lambda i, *_: i < No, body, label="qadasim_lighttrace")
+    _, cnt, *acc = dr.while_loop((mi.UInt32(s0), dr.zeros(mi.UInt32, P * L * S), *[mi.Float(z) for _ in range(Q)]),
+                                 lambda i, *_: i < No, body, label="qadasim_lighttrace")
     n_rays = dr.sum(mi.UInt64(cnt))
-    dr.eval(a0, a1, a2, a3, cir, n_rays)
-    power = np.stack([np.asarray(a, float) for a in (a0, a1, a2, a3)], axis=-1).reshape(P, L, S, 4).sum(2)
-    hist = np.asarray(cir, float).reshape(P, L, S, 4, T).sum(2)
+    dr.eval(acc, cir, n_rays)
+    power = np.stack([np.asarray(a, float) for a in acc], axis=-1).reshape(P, L, S, Q).sum(2)
+    hist = np.asarray(cir, float).reshape(P, L, S, Q, T).sum(2)
     return power, hist, int(n_rays[0])

@@ -21,6 +21,19 @@ direction serves both factors:
    NEE at every vertex (``cache=None``: exact path tracing, any material), or are read at x₁
    from a :mod:`~qadasim.engines.raytrace.radiance_cache` shared by all poses (diffuse box rooms).
 
+All orders (``tail``): the orders after the first ``bounces`` go into one more term, the *tail*.
+With the cache it is the cache's rest level (every further order, converged, plus its geometric
+remainder: :mod:`~qadasim.engines.raytrace.radiance_cache`), read at x₁ like a cached bounce.
+By path tracing, the path goes on after its ``bounces`` vertices with Russian roulette (survival
+probability ρ for a diffuse surface, min(f cos/pdf, 0.95) otherwise, weight divided by it:
+unbiased), NEE at every vertex, to at most ``max_orders`` vertices; the tail's power lands in the
+CIR at its power-weighted mean delay per path. The replicas' spread includes the roulette's
+variance.
+
+The receiver is the QADA (the traced assembly ``rs``: table or receiver rays) or a bare
+photodiode (``response``: :class:`~qadasim.engines.raytrace.angular.PhotodiodeResponse`, A·cos θ
+inside its field of view; one "quadrant").
+
 With ``photons``, the first bounce is also estimated from the other end: photons from each LED,
 connected to every pose (:mod:`qadasim.engines.raytrace.lighttrace`). The two estimates are combined by the
 balance heuristic (weights n_s p_s / Σ n_t p_t with both densities in area measure at the wall
@@ -54,6 +67,10 @@ angular         None (S receiver rays per path) or the keyword options of
                 :func:`~qadasim.engines.raytrace.angular.build_table` (one table per replica)
 photons         first-bounce photons per LED and replica [-] (needs ``angular`` and
                 ``diffuse``), or None
+tail            add all orders after ``bounces`` (cache: its rest level, built with
+                ``cache["tail"] = True``; path tracing: Russian roulette)
+max_orders      path tracing with ``tail``: the longest path [vertices]
+response        a :class:`PhotodiodeResponse` instead of the QADA assembly (``rs`` unused)
 returns         :class:`MultipathResult`
 ==============  ==========================================================
 """
@@ -67,7 +84,7 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
-from .angular import applies as table_applies, build_table, face_areas, lookup_table
+from .angular import PhotodiodeResponse, applies as table_applies, build_table, face_areas, lookup_table
 from .backend import is_cuda
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
@@ -81,18 +98,21 @@ SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
 
 @dataclass
 class MultipathResult:
-    """Multipath power per pose, LED, quadrant and bounce.
+    """Multipath power per pose, LED, receiver element (quadrant) and order.
 
     ============  ==========================================================
-    power_w       (P, L, 4, B) mean over replicas [W]
-    stderr_w      (P, L, 4, B) standard error per bounce [W]
-    total_se_w    (P, L, 4) standard error of the sum over bounces [W]
-    cir_w         (P, L, 4, T) power per delay bin [W]
+    power_w       (P, L, Q, B) mean over replicas, orders 1..B [W]
+    stderr_w      (P, L, Q, B) standard error per order [W]
+    tail_w        (P, L, Q) all orders after B (``tail``), else None [W]
+    tail_se_w     (P, L, Q) its standard error, else None [W]
+    total_se_w    (P, L, Q) standard error of the sum over all orders [W]
+    cir_w         (P, L, Q, T) power per delay bin [W]
     rays          rays cast [-]
     paths         paths per pose actually used [-]
     photons       first-bounce photons per LED actually used (0: none) [-]
     rays_receiver of ``rays``, those cast in the receiver scene (angular table,
                   receiver rays per path) [-]
+    cache         the last replica's radiance cache (orders, ratio, truncation), or None
     ============  ==========================================================
     """
 
@@ -104,6 +124,9 @@ class MultipathResult:
     paths: int
     photons: int = 0
     rays_receiver: int = 0
+    tail_w: np.ndarray | None = None
+    tail_se_w: np.ndarray | None = None
+    caches: list | None = None
 
 
 def room_extent(room) -> float:
@@ -112,22 +135,32 @@ def room_extent(room) -> float:
     return float(np.linalg.norm(np.asarray(bb.max, float) - np.asarray(bb.min, float)))
 
 
+#: delay bins of the tail reach this many room diagonals beyond the last traced order
+TAIL_EXTENTS = 4
+
+
 def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int = 4096, bounces: int = 3,
                     replicas: int = 8, seed: int = 0, cir_bin_s: float = 1e-9, spot_samples: int = 8,
-                    convex: bool = False, diffuse=None, cache: dict | None = None, angular: dict | None = None, photons: int | None = None,
-                    max_lanes: int = 1 << 20, step: Callable[[], None] | None = None) -> MultipathResult:
+                    convex: bool = False, diffuse=None, cache: dict | None = None, angular: dict | None = None,
+                    photons: int | None = None, tail: bool = False, max_orders: int = 256,
+                    response: PhotodiodeResponse | None = None, max_lanes: int = 1 << 20,
+                    step: Callable[[], None] | None = None) -> MultipathResult:
 
     P, L, B = R.shape[0], len(scene.leds), int(bounces)
     K = max(int(replicas), 2)
     Np = max(int(np.ceil(paths / K)), 1)                      # room paths per pose and replica
     S = max(int(spot_samples), 1)
-    T = int(np.ceil((B + 1) * room_extent(room) / SPEED_OF_LIGHT / cir_bin_s)) + 1
-    faces = rs.assembly.entry
+    Q = response.quadrants if response is not None else 4
+    extent = room_extent(room)
+    T = int(np.ceil((B + 1 + (TAIL_EXTENTS if tail else 0)) * extent / SPEED_OF_LIGHT / cir_bin_s)) + 1
+    faces = response.entry if response is not None else rs.assembly.entry
     F = len(faces)
     areas = np.array([f.area_mm2 for f in faces])
     A_tot = float(areas.sum())
     cdf = np.cumsum(areas) / A_tot
     Ms, gs = rank1_lattice(S)
+    path_tail = tail and cache is None                        # Russian roulette after B vertices
+    cache_tail = tail and cache is not None
 
     f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
     Rf = f32(R.reshape(P, 9).T.ravel())                       # component k of pose p at k·P + p
@@ -156,6 +189,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     a_s = dr.opaque(mi.Float, A_tot * 1e-6 / Ms)             # [m²] per receiver ray
     w_path = dr.opaque(mi.Float, np.pi / Np)                  # cosine-weighted pdf → π / N
     dims = 3 + 3 * max(B - 1, 0)
+    B_out = B + (1 if tail else 0)                            # orders kept, and the tail
 
     Mw, gw = rank1_lattice(Np)
 
@@ -191,8 +225,92 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
 
         return face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, Ms, gs, a_s, "qadasim_mp_receiver")
 
-    def room_paths(idx, p, q, fi, omega, active, rc, nc):
-        """Radiance along ω after 1..B bounces per LED: path weights C and delay bins TB."""
+    def nee(si, nrm, rho, bsdf, ray, active, beta, length, k, omega):
+        """Next-event estimation to every LED at vertex ``si``: path weights and delay bins."""
+        ctx = mi.BSDFContext()
+        cs, tbs, n_rays = [], [], mi.UInt32(0)
+        for l in range(L):
+            to = led_pos[l] - si.p
+            dist = dr.norm(to)
+            wl = to / dist
+            I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
+            if diffuse is not None:
+                f = rho * dr.inv_pi * dr.maximum(dr.dot(nrm, wl), 0.0)
+            else:
+                f = bsdf.eval(ctx, si, si.to_local(wl), active)[0]
+            c = beta * f * I / dr.square(dist)
+            if k == 0 and light_traced:                  # balance heuristic with the photons
+                phi = angle_between(-wl, led_axis[l])
+                p_lt = n_ph_o * emission_pdf(pdf_tab, TABLE_NODES, mi.UInt32(l), phi) \
+                    * dr.abs(dr.dot(nrm, wl)) / dr.square(dist)
+                p_g = Npf * dr.inv_pi * dr.abs(dr.dot(omega, nf_rx)) * dr.abs(dr.dot(nrm, ray.d)) \
+                    / dr.square(length)
+                c *= p_g / (p_g + p_lt)
+            test = active & (c > 0)
+            if not convex:
+                test &= ~room.ray_test(si.spawn_ray_to(led_pos[l]), test)
+                n_rays += mi.UInt32(active & (c > 0))
+            cs.append(dr.select(test, c, 0.0))
+            tbs.append(dr.select(test, length + dist, 0.0))
+        return cs, tbs, n_rays
+
+    def surface(ray, active):
+        """Intersect the room; the lit-side normal and albedo (uniform diffuse) or the BSDF."""
+        if diffuse is not None:
+            # uniform diffuse room: ρ/π cos θ evaluated here, no BSDF virtual calls
+            si = room.ray_intersect(ray, mi.RayFlags.Minimal, False, active)
+            sid = dr.reinterpret_array(mi.UInt32, si.shape)
+            rho = dr.gather(mi.Float, diffuse[0], sid, active)
+            two = dr.gather(mi.Bool, diffuse[1], sid, active)
+            facing = dr.dot(si.n, ray.d) < 0
+            nrm = dr.select(facing, si.n, -si.n)
+            rho = dr.select(facing | two, rho, 0.0)      # back of a one-sided surface absorbs
+            return si, nrm, rho, None
+        si = room.ray_intersect(ray, active)
+        return si, si.n, None, si.bsdf(ray)
+
+    def scatter(si, nrm, rho, bsdf, s1, s2, beta, active):
+        """Next direction by BSDF sampling: new ray, weight f cos/pdf applied to beta."""
+        if diffuse is not None:
+            wo = mi.Frame3f(nrm).to_world(mi.warp.square_to_cosine_hemisphere(s2))
+            return si.spawn_ray(wo), beta * rho, active & (rho > 0), rho
+        bs, bw = bsdf.sample(mi.BSDFContext(), si, s1, s2, active)
+        return si.spawn_ray(si.to_world(bs.wo)), beta * bw[0], active & (bw[0] > 0) & (bs.pdf > 0), bw[0]
+
+    def roulette(vertex, beta, active, length, salt, seq):
+        """Orders B+1 … by path tracing with Russian roulette from the B-th ``vertex`` (si, normal,
+        ρ, BSDF): per LED, the tail weight and its power-weighted delay, summed along the path in
+        registers (one PCG32 stream per path, so the traced orders' QMC points are unchanged)."""
+        rng = mi.PCG32(size=dr.width(seq), initstate=mi.UInt64(salt), initseq=mi.UInt64(seq))
+        s1, s2 = rng.next_float32(), mi.Point2f(rng.next_float32(), rng.next_float32())
+        ray, beta, active, _ = scatter(*vertex, s1, s2, beta, active)
+
+        def body(ray, beta, active, length, depth, rng, n_rays, *acc):
+            si, nrm, rho, bsdf = surface(ray, active)
+            n_rays += mi.UInt32(active)
+            active &= si.is_valid()
+            length = length + dr.select(active, si.t, 0.0)
+            cs, tbs, n_sh = nee(si, nrm, rho, bsdf, ray, active, beta, length, 1, None)
+            n_rays += n_sh
+            acc = list(acc)
+            for l in range(L):
+                acc[2 * l] += cs[l]
+                acc[2 * l + 1] += cs[l] * tbs[l]
+            s1, s2 = rng.next_float32(), mi.Point2f(rng.next_float32(), rng.next_float32())
+            ray, beta_s, active, albedo = scatter(si, nrm, rho, bsdf, s1, s2, beta, active)
+            survive = dr.minimum(albedo, 0.95) if diffuse is None else albedo
+            alive = active & (rng.next_float32() < survive)
+            beta = dr.select(alive, beta_s / dr.maximum(survive, 1e-12), 0.0)
+            return (ray, beta, alive, length, depth + 1, rng, n_rays, *acc)
+
+        z = dr.zeros(mi.Float, dr.width(seq))
+        state = (ray, beta, active, length, mi.UInt32(0), rng, mi.UInt32(0), *[mi.Float(z) for _ in range(2 * L)])
+        out = dr.while_loop(state, lambda ray, beta, active, length, depth, *_: active & (depth < max_orders - B),
+                            body, label="qadasim_mp_roulette")
+        return out[7:], out[6]
+
+    def room_paths(idx, p, i, q, fi, omega, active, rc, nc, salt):
+        """Radiance along ω after 1..B bounces (and the tail) per LED: path weights C, delay bins TB."""
         Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
 
         def rot(a):
@@ -206,53 +324,24 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         ray = mi.Ray3f(O, D)
         length = mi.Float(eps)
         beta = dr.select(active, w_path, 0.0)
-        ctx = mi.BSDFContext()
         n_rays = mi.UInt32(0)
-        # per lane, path weight and delay bin of each (LED, bounce) as plain kernel outputs:
+        # per lane, path weight and delay bin of each (LED, order) as plain kernel outputs:
         # float atomics into one big array in this kernel cost ~50 ns per write on the CPU
-        C = [[dr.zeros(mi.Float, P * nc) for _ in range(B)] for _ in range(L)]
-        TB = [[dr.zeros(mi.UInt32, P * nc) for _ in range(B)] for _ in range(L)]
+        C = [[dr.zeros(mi.Float, P * nc) for _ in range(B_out)] for _ in range(L)]
+        TB = [[dr.zeros(mi.UInt32, P * nc) for _ in range(B_out)] for _ in range(L)]
+        to_bin = lambda d: mi.UInt32(dr.minimum(d * inv_c_bin, last_bin))
         for k in range(B):
-            if diffuse is not None:
-                # uniform diffuse room: ρ/π cos θ evaluated here, no BSDF virtual calls
-                si = room.ray_intersect(ray, mi.RayFlags.Minimal, False, active)
-                sid = dr.reinterpret_array(mi.UInt32, si.shape)
-                rho = dr.gather(mi.Float, diffuse[0], sid, active)
-                two = dr.gather(mi.Bool, diffuse[1], sid, active)
-                facing = dr.dot(si.n, ray.d) < 0
-                nrm = dr.select(facing, si.n, -si.n)
-                rho = dr.select(facing | two, rho, 0.0)      # back of a one-sided surface absorbs
-            else:
-                si = room.ray_intersect(ray, active)
-                bsdf = si.bsdf(ray)
+            si, nrm, rho, bsdf = surface(ray, active)
             n_rays += mi.UInt32(active)
             active &= si.is_valid()
             length += dr.select(active, si.t, 0.0)
+            cs, tbs, n_sh = nee(si, nrm, rho, bsdf, ray, active, beta, length, k, omega)
+            n_rays += n_sh
             for l in range(L):
-                to = led_pos[l] - si.p
-                dist = dr.norm(to)
-                wl = to / dist
-                I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
-                if diffuse is not None:
-                    f = rho * dr.inv_pi * dr.maximum(dr.dot(nrm, wl), 0.0)
-                else:
-                    f = bsdf.eval(ctx, si, si.to_local(wl), active)[0]
-                c = beta * f * I / dr.square(dist)
-                if k == 0 and light_traced:                  # balance heuristic with the photons
-                    phi = angle_between(-wl, led_axis[l])
-                    p_lt = n_ph_o * emission_pdf(pdf_tab, TABLE_NODES, mi.UInt32(l), phi) \
-                        * dr.abs(dr.dot(nrm, wl)) / dr.square(dist)
-                    p_g = Npf * dr.inv_pi * dr.abs(dr.dot(omega, nf_rx)) * dr.abs(dr.dot(nrm, ray.d)) \
-                        / dr.square(length)
-                    c *= p_g / (p_g + p_lt)
-                test = active & (c > 0)
-                if not convex:
-                    test &= ~room.ray_test(si.spawn_ray_to(led_pos[l]), test)
-                    n_rays += mi.UInt32(active & (c > 0))
-                C[l][k] = dr.select(test, c, 0.0)
-                TB[l][k] = dr.select(test, mi.UInt32(dr.minimum((length + dist) * inv_c_bin, last_bin)), 0)
-            if rc is not None:                                   # bounces 2..B from the cache at x₁
-                for kk in range(1, B):
+                C[l][k] = cs[l]
+                TB[l][k] = dr.select(cs[l] > 0, to_bin(tbs[l]), 0)
+            if rc is not None:                                   # bounces 2..B (and the rest) from the cache at x₁
+                for kk in range(1, B_out):
                     vals, taus = interpolate(rc, (rc.rad, rc.tau), si, active, L, kk - 1)
                     for l in range(L):
                         c = beta * vals[l]
@@ -264,19 +353,20 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             if k + 1 < B:
                 s1 = q.next()
                 s2 = mi.Point2f(q.next(), q.next())
-                if diffuse is not None:
-                    wo = mi.Frame3f(nrm).to_world(mi.warp.square_to_cosine_hemisphere(s2))
-                    beta *= rho                                  # f cos / pdf = ρ
-                    active &= rho > 0
-                    ray = si.spawn_ray(wo)
-                else:
-                    bs, bw = bsdf.sample(ctx, si, s1, s2, active)
-                    beta *= bw[0]
-                    active &= (bw[0] > 0) & (bs.pdf > 0)
-                    ray = si.spawn_ray(si.to_world(bs.wo))
+                ray, beta, active, _ = scatter(si, nrm, rho, bsdf, s1, s2, beta, active)
+        if path_tail:
+            acc, n_rr = roulette((si, nrm, rho, bsdf), beta, active, length, salt, p * Npo + i)
+            n_rays += n_rr
+            for l in range(L):
+                c, ct = acc[2 * l], acc[2 * l + 1]
+                C[l][B] = c
+                TB[l][B] = dr.select(c > 0, to_bin(ct / dr.maximum(c, 1e-38)), 0)
         return C, TB, n_rays
 
-    use_table = angular is not None and table_applies(rs.assembly)
+    if response is not None:
+        use_table = True
+    else:
+        use_table = angular is not None and table_applies(rs.assembly)
     light_traced = use_table and diffuse is not None and photons is not None and photons > 0
     if light_traced:
         t_rx = t + np.einsum("pij,j->pi", R, fc_np[0] * 1e-3)       # receiver point, as for gathering
@@ -284,20 +374,22 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         n_ph_o = dr.opaque(mi.Float, rank1_lattice(int(photons))[0])
         Npf = dr.opaque(mi.Float, Np)
         nf_rx = mi.Vector3f(*[float(c) for c in faces[0].normal])
-    out = np.zeros((K, P, L, 4, B))
-    cir = np.zeros(P * L * 4 * T)
+    out = np.zeros((K, P, L, Q, B_out))
+    cir = np.zeros(P * L * Q * T)
     rays = rays_rx = 0
+    caches = []
     # CIR scatters: per-thread copies on the CPU (no atomics); integer atomics on a GPU
     mode = dr.ReduceMode.Auto if is_cuda() else dr.ReduceMode.Expand
     nc_max = max(1, min(Np, max_lanes // P))
     for r in range(K):
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + r * 0x85EBCA77 + 0xC2B2AE3D) & 0xFFFFFFFF)
         rc = None
-        if cache is not None and B > 1:
-            rc, n_c = build_cache(scene, room, B - 1, seed=seed, replica=r, **cache)
+        if cache is not None and (B > 1 or cache_tail):
+            rc, n_c = build_cache(scene, room, B - 1, seed=seed, replica=r, tail=cache_tail, **cache)
             rays += n_c
-        tab = None
-        if use_table:
+            caches.append(rc)
+        tab = response
+        if tab is None and use_table:
             tab = build_table(rs, seed=seed, replica=r, **angular)
             rays += tab.rays
             rays_rx += tab.rays
@@ -314,50 +406,51 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
             c0o = dr.opaque(mi.UInt32, c0)
 
             if tab is None:
-                a0, a1, a2, a3, n1 = receiver_areas(c0o, nco, nc, salt)
+                *A32, n1 = receiver_areas(c0o, nco, nc, salt)
                 rays += n1
                 rays_rx += n1
-                area_sum = a0 + a1 + a2 + a3
             # ---- 2. room: radiance arriving along ω after 1..B bounces, per LED (NEE)
             idx = dr.arange(mi.UInt32, P * nc)
             p = idx // nco
             i = c0o + idx - p * nco
             q, fi, omega = direction(p, i, salt)
-            if tab is not None:                                   # A_j(ω) from the angular table
-                a0, a1, a2, a3 = (a * 1e-6 for a in lookup_table(tab, omega, mi.Bool(True)))
-                area_sum = a0 + a1 + a2 + a3
+            if tab is not None:                                   # A_j(ω) from the angular response
+                A32 = [a * 1e-6 for a in lookup_table(tab, omega, mi.Bool(True))]
+            area_sum = A32[0]
+            for a in A32[1:]:
+                area_sum = area_sum + a
             active = area_sum > 0
-            C, TB, n_rays = room_paths(idx, p, q, fi, omega, active, rc, nc)
+            C, TB, n_rays = room_paths(idx, p, i, q, fi, omega, active, rc, nc, salt)
             n2 = dr.sum(mi.UInt64(n_rays))
-            dr.eval(C, TB, n2, a0, a1, a2, a3)
+            dr.eval(C, TB, n2, A32)
             rays += int(n2[0])
-            # power per (pose, LED, pad, bounce): sums over each pose's nc paths (one block of
+            # power per (pose, LED, pad, order): sums over each pose's nc paths (one block of
             # lanes per pose, fixed order), on the device
             # (float64: a product of two float32 is exact there, so powers and CIR sum the same
             # numbers to ~1e-15)
-            A = [mi.Float64(a) for a in (a0, a1, a2, a3)]
+            A = [mi.Float64(a) for a in A32]
             C64 = [[mi.Float64(c) for c in Cl] for Cl in C]
-            sums = [dr.block_sum(A[j] * C64[l][k], nc) for l in range(L) for j in range(4) for k in range(B)]
+            sums = [dr.block_sum(A[j] * C64[l][k], nc) for l in range(L) for j in range(Q) for k in range(B_out)]
             dr.eval(sums)
-            s_np = np.stack([np.asarray(x, float) for x in sums], -1).reshape(P, L, 4, B)
+            s_np = np.stack([np.asarray(x, float) for x in sums], -1).reshape(P, L, Q, B_out)
             out[r] += s_np
-            # delay bins: every (path, LED, pad, bounce) weight into its bin, as 64-bit fixed point
+            # delay bins: every (path, LED, pad, order) weight into its bin, as 64-bit fixed point
             # per (pose, LED) so that the sums are exact whatever the order (reproducible) and
             # each thread scatters into its own copy (no atomics)
             tot = s_np.sum(axis=(2, 3))                                # ≥ any bin of (p, l)
             unit = np.where(tot > 0, tot * 1.01 / 2.0**60, 1.0)
             inv = mi.Float64(np.ascontiguousarray((1.0 / unit).T.ravel()))   # (L, P)
-            acc = dr.zeros(mi.UInt64, P * L * 4 * T)
+            acc = dr.zeros(mi.UInt64, P * L * Q * T)
             for l in range(L):
                 inv_l = dr.gather(mi.Float64, inv, p + l * P)
-                base = (p * L + l) * (4 * T)
-                for k in range(B):
-                    for j in range(4):
+                base = (p * L + l) * (Q * T)
+                for k in range(B_out):
+                    for j in range(Q):
                         qv = mi.UInt64(dr.round(A[j] * C64[l][k] * inv_l))
                         dr.scatter_reduce(dr.ReduceOp.Add, acc, qv, base + j * T + TB[l][k],
                                           mode=mode)
             dr.eval(acc)
-            cir += (np.asarray(acc).astype(float).reshape(P, L, 4 * T) * unit[..., None]).ravel()
+            cir += (np.asarray(acc).astype(float).reshape(P, L, Q * T) * unit[..., None]).ravel()
         if step:
             step()
     mean = out.mean(axis=0)
@@ -365,5 +458,8 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     tot = out.sum(axis=-1)
     tse = tot.std(axis=0, ddof=1) / np.sqrt(K)
     n_ph = rank1_lattice(int(photons))[0] * K if light_traced else 0
-    return MultipathResult(mean, se, tse, cir.reshape(P, L, 4, T) / K, rays, Np * K, n_ph, rays_rx)
-
+    res = MultipathResult(mean[..., :B], se[..., :B], tse, cir.reshape(P, L, Q, T) / K, rays, Np * K, n_ph, rays_rx,
+                          caches=caches or None)
+    if tail:
+        res.tail_w, res.tail_se_w = mean[..., B], se[..., B]
+    return res

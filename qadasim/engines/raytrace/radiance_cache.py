@@ -18,12 +18,28 @@ Each replica builds its own cache (new random shifts), so the replica spread of 
 estimates includes the cache's Monte Carlo error. The interpolation error is O(h²) in the node
 spacing h on the smooth interreflection field (checked against Mitsuba's path integrator).
 
+All orders (``tail=True``): after the ``levels`` cached orders kept one by one, the recursion goes
+on, order by order, and the cache gains one more level, the *rest* R(x) = Σ_{k>levels+1} L_k(x)
+(with its radiance-weighted mean delay). Once the field has spread over the room every order is
+a fixed fraction q of the previous one (the transport operator's dominant eigenvalue; ≈ 0.75 in
+the paper's room), so after order K the remainder is the geometric tail L_K·q/(1 − q). The ratio q_K
+itself converges geometrically; its limit is extrapolated (Aitken) from the last three ratios.
+The recursion stops at the first K ≥ 5 where the bound on the remainder's error (the size of that
+correction plus the last change of q, see :func:`_tail`) is below ``tolerance`` of the total
+reflected radiance L̄_1 + … + L̄_K + tail (area-weighted over the room, per LED; L_1 = ρE/π
+exactly, at the nodes): that bound is the stated truncation error. ``max_levels`` caps it (a room with ρ → 1 does
+not converge; :attr:`RadianceCache.converged` says so).
+
 ==============  ==========================================================
 scene           qadasim Scene with a box room, all materials diffuse
 room            its ``mi.Scene`` (six separate rectangles, see scenes.room_scene)
-levels          cached bounce orders 2..B: B − 1 levels [-]
+levels          cached bounce orders 2..B kept one by one: B − 1 levels [-]
+tail            also cache the rest of all higher orders (converged, see above)
+tolerance       relative truncation error of the rest [-]
+max_levels      highest order the recursion may reach [-]
 node_spacing_m  grid spacing [m] (default 0.05)
 rays_per_node   gathering rays per node and level [-]
+tail_rays_per_node  the same for the orders folded into the rest (``tail``) [-]
 returns         :class:`RadianceCache`
 ==============  ==========================================================
 """
@@ -36,6 +52,7 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
+from ...emission import led_intensities
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shift2
 from .scenes import box_faces
@@ -55,8 +72,16 @@ class RadianceCache:
     na, nb        node cells per face along u, v; offset: first node index
     rad           mi.Float ((level·L + l)·N + node) outgoing radiance [W/(m² sr)]
     tau           mi.Float, same layout: radiance-weighted mean delay [s]
-    levels        number of cached levels (bounces 2..levels + 1)
+    levels        number of cached levels kept one by one (bounces 2..levels + 1)
     nodes         N, total nodes
+    tail          level ``levels`` holds the rest of all higher orders
+    orders        highest order computed by the recursion (the rest beyond it is the
+                  geometric tail) [-]
+    ratio         (L,) order-to-order ratio q at the last order [-]
+    extrapolated  (L,) area-weighted fraction of the total reflected radiance in the
+                  geometric tail [-]
+    error         (L,) its truncation-error bound, as a fraction of the total [-]
+    converged     the bound met the tolerance within ``max_levels``
     ============  ==========================================================
     """
 
@@ -72,6 +97,12 @@ class RadianceCache:
     levels: int
     nodes: int
     n_leds: int
+    tail: bool = False
+    orders: int = 0
+    ratio: np.ndarray | None = None
+    extrapolated: np.ndarray | None = None
+    error: np.ndarray | None = None
+    converged: bool = True
 
 
 def usable(scene, room) -> bool:
@@ -93,9 +124,20 @@ def _faces(scene):
     return out
 
 
-def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_per_node: int = 128,
+def _first_bounce(scene, P_nodes: np.ndarray, N_nodes: np.ndarray, rho_nodes: np.ndarray) -> np.ndarray:
+    """(L, N) outgoing radiance after one reflection ρE/π at the nodes, exactly (box: no occlusion).
+
+    Evaluated 0.1 mm off the surface, as the gathering rays start: a node may sit on an LED."""
+    I, dist, u = led_intensities(scene.leds, P_nodes + 1e-4 * N_nodes)   # u: LED → node
+    cos_in = np.clip(-np.einsum("nlk,nk->nl", u, N_nodes), 0.0, None)
+    return (rho_nodes[:, None] / np.pi * I * cos_in / dist**2).T
+
+
+def build_cache(scene, room, levels: int, *, tail: bool = False, tolerance: float = 1e-3, max_levels: int = 100,
+                node_spacing_m: float = 0.05, rays_per_node: int = 128, tail_rays_per_node: int = 32,
                 seed: int = 0, replica: int = 0, sub_lanes: int = 16) -> tuple[RadianceCache, int]:
-    """Build the cache for bounce orders 2..levels + 1; returns (cache, rays cast)."""
+    """Build the cache for bounce orders 2..levels + 1 (and the rest, ``tail``); returns (cache,
+    rays cast)."""
 
     faces = _faces(scene)
     L = len(scene.leds)
@@ -144,13 +186,23 @@ def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_
     led_axis = [mi.Vector3f(*[dr.gather(mi.Float, la, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)]) for l in range(L)]
     inv_c = 1.0 / SPEED_OF_LIGHT
 
-    Mr, gr = rank1_lattice(rays_per_node)
-    S = int(min(sub_lanes, Mr))
-    rad_all = np.zeros((levels, L, N))
-    tau_all = np.zeros((levels, L, N))
+    rad_all, tau_all = [], []
     rays = 0
     pn, nn = f32(P_nodes.T), f32(N_nodes.T)
-    for lev in range(levels):
+    # convergence bookkeeping (all orders): area weights per node, ΣL̄ per LED
+    w_node = np.concatenate([np.full(counts[k], 4 * f[5] * f[6] / counts[k]) for k, f in enumerate(faces)])
+    mean = lambda a: a @ w_node                                   # (L, N) → (L,) area-weighted sums
+    total = mean(_first_bounce(scene, P_nodes, N_nodes, rho_nodes)) if tail else None
+    hist: list[np.ndarray] = []                                   # ΣL̄ per order from 2 on
+    cache.converged = True
+    lev = -1
+    while True:
+        lev += 1
+        if not tail and lev >= levels:
+            break
+        # the orders folded into the rest are smooth fields and a small share of the power
+        Mr, gr = rank1_lattice(rays_per_node if lev < levels else tail_rays_per_node)
+        S = int(min(sub_lanes, Mr))
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x2545F491 + replica * 0x9E3779B9 + lev * 0x632BE5AB + 7) & 0xFFFFFFFF)
         idx = dr.arange(mi.UInt32, N * S)
         node = idx // dr.opaque(mi.UInt32, S)
@@ -199,14 +251,93 @@ def build_cache(scene, room, levels: int, *, node_spacing_m: float = 0.05, rays_
         cnt = dr.sum(mi.UInt64(res[1]))
         dr.eval(*res[2:], cnt)
         rays += int(cnt[0])
+        rad_l, tau_l = np.zeros((L, N)), np.zeros((L, N))
         for l in range(L):
             s_val = np.asarray(res[2 + 2 * l], float).reshape(N, S).sum(1)
             s_tau = np.asarray(res[3 + 2 * l], float).reshape(N, S).sum(1)
-            rad_all[lev, l] = rho_nodes * s_val / Mr                  # cosine-weighted: ρ · mean L_in
-            tau_all[lev, l] = np.where(s_val > 0, s_tau / np.where(s_val > 0, s_val, 1), 0.0)
+            rad_l[l] = rho_nodes * s_val / Mr                          # cosine-weighted: ρ · mean L_in
+            tau_l[l] = np.where(s_val > 0, s_tau / np.where(s_val > 0, s_val, 1), 0.0)
+        rad_all.append(rad_l)
+        tau_all.append(tau_l)
+        if not tail:
+            continue
+        hist.append(mean(rad_l))
+        total = total + hist[-1]
+        done = _tail_done(hist, total, tolerance)
+        if done or lev + 2 >= max_levels:
+            cache.converged = done
+            break
+    rad_all, tau_all = np.array(rad_all), np.array(tau_all)
+    if tail:
+        rad_all, tau_all = _with_rest(cache, rad_all, tau_all, levels, hist, total)
     cache.rad = mi.Float(np.ascontiguousarray(rad_all.ravel(), np.float32))
     cache.tau = mi.Float(np.ascontiguousarray(tau_all.ravel(), np.float32))
     return cache, rays
+
+
+def _ratios(hist: list[np.ndarray], n: int = 3) -> list[np.ndarray]:
+    """The last ``n`` order-to-order ratios q_K, q_{K−1}, … per LED (0 where an order vanishes)."""
+    out = []
+    for i in range(1, n + 1):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out.append(np.clip(np.where(hist[-i - 1] > 0, hist[-i] / hist[-i - 1], 0.0), 0.0, 1.0))
+    return out
+
+
+def _geometric(q: np.ndarray) -> np.ndarray:
+    return np.where(q < 1.0, q / np.where(q < 1.0, 1.0 - q, 1.0), np.inf)
+
+
+def _tail(hist: list[np.ndarray], total: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Geometric remainder after the last order, per LED: (ratio q∞, tail ΣL̄, error bound ΣL̄, full).
+
+    The ratio itself converges geometrically (factor r, from its last two steps, ≤ 0.9): Aitken's
+    limit q∞ = q_K + Δq·r/(1 − r) extrapolates the remainder, and the bound is the size of that
+    correction, L̄_K·|g(q∞) − g(q_K)|, g(q) = q/(1 − q), plus L̄_K·|g(q_K) − g(q_{K−1})|."""
+    qK, qK1, qK2 = _ratios(hist)
+    d1, d2 = qK - qK1, qK1 - qK2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(np.abs(d2) > 0, np.clip(np.abs(d1 / np.where(d2 != 0, d2, 1.0)), 0.0, 0.9), 0.5)
+    q_inf = np.clip(qK + d1 * r / (1 - r), 0.0, 1.0)
+    last = hist[-1]
+    tail = last * _geometric(q_inf)
+    err = last * (np.abs(_geometric(q_inf) - _geometric(qK)) + np.abs(_geometric(qK) - _geometric(qK1)))
+    return q_inf, tail, err, total + tail
+
+
+def _tail_done(hist: list[np.ndarray], total: np.ndarray, tolerance: float) -> bool:
+    """The tail bound meets the tolerance for every LED (orders 2 … 5 at least)."""
+    if len(hist) < 4:
+        return False
+    _, _, err, full = _tail(hist, total)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(full > 0, err / full, 0.0)
+    return bool(np.all(np.isfinite(frac)) and np.all(frac <= tolerance))
+
+
+def _with_rest(cache: RadianceCache, rad: np.ndarray, tau: np.ndarray, levels: int, hist, total):
+    """Keep ``levels`` orders one by one and fold the others and the geometric tail into one level."""
+    K = rad.shape[0] + 1                                          # highest computed order
+    L = rad.shape[1]
+    if len(hist) >= 4:
+        q, tail, err, full = _tail(hist, total)
+    else:                                                          # too few orders: no extrapolation
+        q, tail, err, full = np.zeros(L), np.zeros(L), np.zeros(L), total
+    g = _geometric(q)
+    ok = np.isfinite(g) & np.isfinite(tail)                        # not converged (q → 1): no tail
+    g, tail = np.where(ok, g, 0.0), np.where(ok, tail, 0.0)
+    extra = rad[-1] * g[:, None]                                  # (L, N) beyond order K
+    rest = rad[levels:].sum(0) + extra
+    # the tail's delay: each further order adds the last order's mean step
+    step = (tau[-1] - tau[-2]) if rad.shape[0] >= 2 else np.zeros_like(tau[-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_extra = tau[-1] + step * np.where(q < 1, 1.0 / np.where(q < 1, 1.0 - q, 1.0), 0.0)[:, None]
+        t_rest = np.where(rest > 0, ((rad[levels:] * tau[levels:]).sum(0) + extra * t_extra) / np.where(rest > 0, rest, 1),
+                          0.0)
+        cache.extrapolated = np.where(full > 0, tail / full, 0.0)
+        cache.error = np.where(full > 0, np.where(np.isfinite(err), err, np.inf) / full, 0.0)
+    cache.ratio, cache.orders, cache.tail, cache.levels = q, K, True, levels
+    return np.concatenate([rad[:levels], rest[None]]), np.concatenate([tau[:levels], t_rest[None]])
 
 
 def interpolate(cache: RadianceCache, arrays, si, active, L: int, level: int):
