@@ -2,7 +2,8 @@
 and accuracy against the analytic model. Numbers and commands: benchmarks/README_raytrace.md.
 
     python benchmarks/bench_raytrace.py                 # everything (≈ 2–3 min on 2 cores)
-    python benchmarks/bench_raytrace.py --only direct   # or: multipath, accuracy, reference
+    python benchmarks/bench_raytrace.py --only direct   # or: multipath, accuracy, reference,
+                                                        #     all_orders, reference_all
     python benchmarks/bench_raytrace.py --paths 4096    # multipath paths per pose and quadrant
 
 Each timing is the best of ``--repeat`` warm runs (the first run compiles or loads kernels).
@@ -213,9 +214,88 @@ def bench_reference(args) -> dict:
     return out
 
 
+def _refs():
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "tests", "engines", "conftest.py")
+    spec = importlib.util.spec_from_file_location("engine_references", path)
+    refs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(refs)
+    return refs
+
+
+def _all_orders_child(bounces: str, n: int, paths: int) -> None:
+    """One render of n poses (a child process: its own peak memory), JSON on stdout."""
+    import resource
+
+    sc = load_scene("aparicio2021-room")
+    poses = poses_grid(n, seed=2, z=0.01, tilt=0.1, xy=0.9)
+    b = "all" if bounces == "all" else int(bounces)
+    render(sc, poses[:32], engine="raytrace", bounces=b, paths=64, samples=1024, progress=False)   # compile
+    t0 = time.perf_counter()
+    r = render(sc, poses, engine="raytrace", bounces=b, paths=paths, progress=False)
+    t = time.perf_counter() - t0
+    refl = r.power_w - r.direct_w
+    rel = r.meta["multipath_total_stderr_w"] / refl
+    print(json.dumps({"bounces": bounces, "time_s": t, "time_parts_s": r.meta["time_s"],
+                      "reflected_over_direct": float(refl.sum() / r.direct_w.sum()),
+                      "rel_stderr_reflected_median": float(np.median(rel)), "rel_stderr_reflected_max": float(rel.max()),
+                      "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+                      "truncation": r.meta["truncation"]}))
+
+
+def bench_all_orders(args) -> dict:
+    """All orders against 3 orders, 1000 poses × 4 LEDs, the defaults: time, standard error, memory
+    (each run in its own process, the same invocation)."""
+    import subprocess
+
+    out = {"case": "all_orders", "poses": args.poses, "leds": 4}
+    for b in ("3", "all"):
+        p = subprocess.run([sys.executable, __file__, "--all-orders-child", b, str(args.poses), str(args.paths)],
+                           capture_output=True, text=True, check=True)
+        out[b] = json.loads(p.stdout.strip().splitlines()[-1])
+    t3, ta = out["3"]["time_s"], out["all"]["time_s"]
+    s3, sa = out["3"]["rel_stderr_reflected_median"], out["all"]["rel_stderr_reflected_median"]
+    out["time_ratio_all_over_3"] = round(ta / t3, 3)
+    # at the same standard error: the time scales with the variance (paths)
+    out["time_ratio_at_equal_stderr"] = round(ta * (sa / s3) ** 2 / t3, 3)
+    out["target"] = "all orders ≤ 2× the time of 3 orders at the same standard error, ≤ 2 GB peak"
+    return out
+
+
+def bench_reference_all(args) -> dict:
+    """All orders per pad vs Mitsuba's path integrator (max_depth 64, pad meters) at 5 poses,
+    one of them tilted, one yawed."""
+    refs = _refs()
+    sc = load_scene("aparicio2021-room")
+    poses = np.array([[0.0, 0.0, 0.3, 0.0, 0.0, 0.0], [0.5, -0.4, 0.3, 0.0, 0.0, 0.0],
+                      [-0.6, 0.5, 0.3, 0.15, -0.1, 0.0], [0.3, 0.6, 0.3, 0.0, 0.0, 0.9],
+                      [-0.7, -0.7, 0.8, 0.1, 0.1, 2.5]])
+    spp, reps = (1 << 18, 4) if args.quick_reference else (1 << 20, 4)
+    out = {"case": "reference_all", "mitsuba_spp_per_pad": spp * reps, "poses": poses.tolist(), "rows": []}
+    for pose in poses:
+        t0 = time.perf_counter()
+        ref, ref_se = refs.mitsuba_pads_reference(sc, pose, (64,), spp, reps)
+        t_ref = time.perf_counter() - t0
+        row = {"pose": pose.tolist(), "mitsuba_time_s": round(t_ref, 1)}
+        for mode in ("cache", "path"):
+            r = render(sc, np.repeat(pose[None], 16 if mode == "cache" else 1, axis=0), engine="raytrace",
+                       bounces="all", paths=16384, seed=5, multipath=mode, progress=False)
+            got = (r.power_w - r.direct_w)[0].sum(0)                     # all LEDs, per pad
+            se = np.sqrt((r.meta["multipath_total_stderr_w"][0] ** 2).sum(0))
+            row[mode] = {"rel_diff_pad": np.round(got / ref[0] - 1, 4).tolist(),
+                         "z_pad": np.round((got - ref[0]) / np.hypot(se, ref_se[0]), 2).tolist(),
+                         "rel_se_engine": np.round(se / got, 4).tolist(),
+                         "rel_se_reference": np.round(ref_se[0] / ref[0], 4).tolist()}
+        out["rows"].append(row)
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--only", choices=["direct", "multipath", "accuracy", "reference"])
+    p.add_argument("--only", choices=["direct", "multipath", "accuracy", "reference", "all_orders", "reference_all"])
+    p.add_argument("--quick-reference", action="store_true", help="reference_all: fewer Mitsuba samples")
+    p.add_argument("--all-orders-child", nargs=3, help=argparse.SUPPRESS)
     p.add_argument("--poses", type=int, default=1000)
     p.add_argument("--acc-poses", type=int, default=120)
     p.add_argument("--acc-seeds", type=int, default=10, help="accuracy: pose sets / seeds for the max")
@@ -223,13 +303,17 @@ def main(argv=None):
     p.add_argument("--photons", type=int, help="first-bounce photons per LED (default: the engine's)")
     p.add_argument("--repeat", type=int, default=2)
     args = p.parse_args(argv)
+    if args.all_orders_child:
+        _all_orders_child(*args.all_orders_child[:1], int(args.all_orders_child[1]), int(args.all_orders_child[2]))
+        return
     from qadasim.engines.raytrace.backend import configure
 
     info = configure()
     print(json.dumps({"backend": info.variant, "threads": info.threads, "llvm": info.llvm_version,
                       "load_1min": os.getloadavg()[0]}))
     for case, fn in (("direct", bench_direct), ("multipath", bench_multipath), ("accuracy", bench_accuracy),
-                     ("reference", bench_reference)):
+                     ("reference", bench_reference), ("all_orders", bench_all_orders),
+                     ("reference_all", bench_reference_all)):
         if args.only in (None, case):
             print(json.dumps(fn(args), ensure_ascii=False), flush=True)
 

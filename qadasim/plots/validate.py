@@ -228,7 +228,8 @@ def multipath_figure(d: dict, s: dict):
     g = d["grid"]
     dz = mp["dz"][-1] * 1e3
     if dz.size == len(g["xs"]) * len(g["ys"]):
-        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {b[-1]} bounces", "[mm]", cmap="coolwarm")
+        what = "all orders" if mp.get("all_orders") else f"{b[-1]} bounces"
+        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {what}", "[mm]", cmap="coolwarm")
     else:
         axes[2].axis("off")
     fig.suptitle(f"multipath (ray tracer) — {s['scene']}")

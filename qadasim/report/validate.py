@@ -130,6 +130,14 @@ def summary_markdown(s: dict) -> str:
                      f"{_f(r['dz_median_mm'], '.5g')} / {_f(r['dz_centre_mm'], '.5g')} | "
                      f"{_f(sh['x_mm']['rms'] if sh.get('x_mm') else None, '.3g')}, "
                      f"{_f(sh['y_mm']['rms'] if sh.get('y_mm') else None, '.3g')} |")
+        allo = mp.get("all_orders")
+        if allo:
+            tr = allo.get("truncation") or {}
+            L.append(f"\nAll orders (the engine's converged tail, {tr.get('method', '')}; truncation bound "
+                     f"{max(tr.get('error_fraction') or [0]):.1e} of the reflected power): power / direct "
+                     f"{_f(allo['power_ratio_to_direct'], '.4g')}, p scale κ = {_f(allo['p_scale'], '.5f')} ± "
+                     f"{_f(allo['p_scale_stderr'], '.1e')}, mean Δz = {_f(allo['dz_mean_mm'], '.5g')} ± "
+                     f"{_f(allo['dz_mean_stderr_mm'], '.2g')} mm, centre Δz = {_f(allo['dz_centre_mm'], '.5g')} mm.")
         tail = mp.get("geometric_tail_estimate")
         if tail:
             L.append(f"\nHigher orders (geometric extrapolation, not traced): each order ≈ {tail['ratio_per_order']:.3f}× "

@@ -73,6 +73,23 @@ def first_bounce_wall_sum(scene, pose, cells_per_m: int = 50) -> np.ndarray:
 REFERENCE_POSE = np.array([0.3, -0.2, 0.5, 0.05, -0.1, 0.7])
 
 
+def mitsuba_pads_reference(sc, pose, depths, spp: int, reps: int):
+    """Power on each pad from Mitsuba's ``path`` integrator with irradiance meters on the pad meshes
+    (LEDs as 2 mm Lambertian disc emitters, directly visible light hidden) at ``pose``: (depth, pad)
+    mean and standard error over ``reps`` seeds [W]; depth d holds the orders up to d − 1 (−1: all,
+    Russian roulette)."""
+    asm = build_receiver(sc.receiver)
+    ws = world_scene(sc, rotation_matrix(*pose[3:]), pose[:3], asm, led_radius_m=2e-3, pad_meters=True)
+    ref = np.zeros((len(depths), 4, reps))
+    for k, depth in enumerate(depths):
+        integ = mi.load_dict({"type": "path", "max_depth": depth, "hide_emitters": True})
+        for j, sensor in enumerate(ws.sensors()):
+            for rep in range(reps):
+                img = mi.render(ws, sensor=sensor, integrator=integ, spp=spp, seed=rep)
+                ref[k, j, rep] = float(np.asarray(img).ravel()[0]) * asm.pad_area_mm2[j] * 1e-6
+    return ref.mean(-1), ref.std(-1, ddof=1) / np.sqrt(reps)
+
+
 def mitsuba_multipath_reference(spp: int, reps: int):
     """Multipath per bounce and pad from Mitsuba's own ``path`` integrator with irradiance meters
     on the pad meshes (LEDs as 2 mm Lambertian disc emitters, directly visible light hidden);
@@ -125,7 +142,8 @@ def bundled_dict():
 def mitsuba_photodiode_reference(scene, position, spp: int, reps: int, depths=(2, 3, 4, -1)):
     """Reflected power on a bare photodiode facing up at ``position`` [m], from Mitsuba's own
     ``path`` integrator with an ``irradiancemeter`` on a square of the detector's area (LEDs as
-    1 mm Lambertian disc emitters 1 mm below their position, directly visible light hidden).
+    1 mm Lambertian disc emitters at their positions, which must clear the ceiling; directly
+    visible light hidden).
 
     Returns (depths, mean [W], stderr [W]) over ``reps`` seeds: the power of all orders up to
     depth − 1 (depth −1: every order, Russian roulette from depth 5, unbiased). Orders by
@@ -140,7 +158,7 @@ def mitsuba_photodiode_reference(scene, position, spp: int, reps: int, depths=(2
                    "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(mat.reflectance)}}}
     r = 1e-3
     for k, led in enumerate(scene.leds):
-        pos = np.asarray(led.position_m, float) - [0, 0, 1e-3]
+        pos = np.asarray(led.position_m, float)
         T = mi.ScalarTransform4f().look_at(origin=pos.tolist(), target=(pos + led.pointing).tolist(), up=[0, 1, 0])
         d[f"led{k}"] = {"type": "disk", "to_world": T @ mi.ScalarTransform4f().scale(r),
                         "emitter": {"type": "area", "radiance": {"type": "uniform",

@@ -48,8 +48,8 @@ class SweepsResult:
 
 @dataclass
 class MultipathOrders:
-    """p and pose against the cumulative order 0 … B: ``summary`` (JSON-ready) and ``dz``
-    (B + 1, P) the z shift vs direct light only [m]."""
+    """p and pose against the cumulative order 0 … B (and all orders): ``summary`` (JSON-ready) and
+    ``dz`` (B + 1 or B + 2, P) the z shift vs direct light only [m], all orders last."""
 
     summary: dict[str, Any]
     dz: np.ndarray
@@ -224,20 +224,20 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
 
 
 def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts: ValidateOptions) -> MultipathOrders:
-    """p and pose against the cumulative bounce order 0 (direct) … B, with standard errors."""
+    """p and pose against the cumulative order 0 (direct) … B, with standard errors, and with all
+    orders (``all_orders``, when the response holds the tail of ``bounces = "all"``)."""
     mp = rt.multipath_w if rt.multipath_w is not None else np.zeros(rt.direct_w.shape + (0,))
     B = mp.shape[-1]
+    tail = rt.multipath_tail_w
     dse = rt.meta.get("direct_stderr_w", rt.stderr_w)
     mse = rt.meta.get("multipath_stderr_w", np.zeros_like(mp))
     ok = rt.ok
     p0 = np.stack(ratios(rt.direct_w), -1)
     est0, _ = solve_ratios(scene, p0[..., 0], p0[..., 1], ok, opts.algorithm)
-    orders = []
-    dz = []
     P_dir = rt.direct_w.sum(-1)
-    for b in range(B + 1):
-        pw = rt.direct_w + mp[..., :b].sum(-1)
-        se = rt.stderr_w if b == B else np.sqrt(dse**2 + np.sum(mse[..., :b] ** 2, axis=-1))
+    centre = int(np.argmin(np.linalg.norm(truth[:, :2], axis=1)))
+
+    def stage(order, pw, se):
         p = np.stack(ratios(pw), -1)
         sp = np.stack(ratio_stderr(pw, se), -1)
         est, _ = solve_ratios(scene, p[..., 0], p[..., 1], ok, opts.algorithm)
@@ -245,7 +245,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         d = pose_shift(est, as_poses(np.nan_to_num(est0)))
         d[~np.all(np.isfinite(est0), axis=1)] = np.nan
         sig = pose_sigma(scene, p[..., 0], p[..., 1], ok, sp[..., 0], sp[..., 1], opts.algorithm) \
-            if b > 0 else np.zeros_like(sh)
+            if order != 0 else np.zeros_like(sh)
         m = np.isfinite(p0) & np.isfinite(p) & ok[..., None]
         dp = (p - p0)[m]
         # radial scale of p vs the direct-only p: κ = Σ p p₀ / Σ p₀² (κ < 1: image shrinks)
@@ -257,7 +257,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         den = np.nansum(np.where(m, p0 * p0, 0.0), axis=(1, 2))
         with np.errstate(divide="ignore", invalid="ignore"):
             kap_pose = num / den
-        rec = {"order": b, "power_ratio_to_direct": finite(np.nanmean(pw.sum(-1) / P_dir)) if b else 1.0,
+        rec = {"order": order, "power_ratio_to_direct": finite(np.nanmean(pw.sum(-1) / P_dir)) if order != 0 else 1.0,
                "p_scale": kappa, "p_scale_stderr": kse,
                "dp_mean_abs": finite(np.mean(np.abs(dp))) if dp.size else None,
                "dp_max_abs": finite(np.max(np.abs(dp))) if dp.size else None,
@@ -265,19 +265,31 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
                "p_scale_pose_median": finite(np.nanmedian(kap_pose)),
                "dz_mean_mm": finite(zm * 1e3), "dz_mean_stderr_mm": finite(zse * 1e3),
                "dz_median_mm": finite(np.nanmedian(d[:, 2]) * 1e3),
-               "dz_centre_mm": finite(d[int(np.argmin(np.linalg.norm(truth[:, :2], axis=1))), 2] * 1e3),
+               "dz_centre_mm": finite(d[centre, 2] * 1e3),
                "dz_median_sigma_mm": finite(np.nanmedian(sig[:, 2]) * 1e3),
                "shift_vs_direct": pose_stats(d), "error_vs_truth": pose_stats(sh)}
+        return rec, d[:, 2]
+
+    orders, dz = [], []
+    for b in range(B + 1):
+        pw = rt.direct_w + mp[..., :b].sum(-1)
+        se = rt.stderr_w if (b == B and tail is None) else np.sqrt(dse**2 + np.sum(mse[..., :b] ** 2, axis=-1))
+        rec, d = stage(b, pw, se)
         orders.append(rec)
-        dz.append(d[:, 2])
+        dz.append(d)
     per_order = [float(np.nanmean(mp[..., k].sum(-1) / P_dir)) for k in range(B)]
-    tail = None
-    if B >= 2 and per_order[-2] > 0:
+    summary = {"orders": orders, "per_order_power_ratio": per_order, "geometric_tail_estimate": None,
+               "all_orders": None}
+    if tail is not None:                               # every order: the engine's converged tail
+        rec, d = stage("all", rt.power_w, rt.stderr_w)
+        summary["all_orders"] = rec | {"tail_power_ratio": float(np.nanmean(tail.sum(-1) / P_dir)),
+                                       "truncation": rt.meta.get("truncation")}
+        dz.append(d)
+    elif B >= 2 and per_order[-2] > 0:
         q = per_order[-1] / per_order[-2]
         if 0 < q < 1:
-            tail = {"ratio_per_order": q, "missing_power_ratio": per_order[-1] * q / (1 - q)}
-    return MultipathOrders(summary={"orders": orders, "per_order_power_ratio": per_order,
-                                    "geometric_tail_estimate": tail}, dz=np.array(dz))
+            summary["geometric_tail_estimate"] = {"ratio_per_order": q, "missing_power_ratio": per_order[-1] * q / (1 - q)}
+    return MultipathOrders(summary=summary, dz=np.array(dz))
 
 
 def raytrace_pattern(scene: Scene, poses: np.ndarray, opts: ValidateOptions, B: int) -> dict[str, Any]:
@@ -285,7 +297,7 @@ def raytrace_pattern(scene: Scene, poses: np.ndarray, opts: ValidateOptions, B: 
     sc = scene.replace({"leds": narrow_leds(scene, opts.pattern_half_deg), "name": f"{scene.name}-narrow"})
     rt = _raytrace(sc, poses, B, opts, "point")
     mpo = multipath_orders(sc, as_poses(poses), rt, opts)
-    last = mpo.summary["orders"][-1]
+    last = mpo.summary["all_orders"] or mpo.summary["orders"][-1]
     return {"available": True, "half_angle_deg": opts.pattern_half_deg, "bounces": B,
             "power_ratio_to_direct": last["power_ratio_to_direct"], "p_scale": last["p_scale"],
             "p_scale_stderr": last["p_scale_stderr"], "dz_mean_mm": last["dz_mean_mm"],

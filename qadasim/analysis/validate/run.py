@@ -96,7 +96,8 @@ def run_validation(scene: Scene | str, opts: ValidateOptions | None = None,
             rt_summary["grid"] = rtg.to_json()
             if rtg.multipath is not None:
                 mp = rtg.multipath
-                data["multipath"] = {"orders": mp.summary["orders"], "dz": mp.dz}
+                data["multipath"] = {"orders": mp.summary["orders"], "dz": mp.dz,
+                                     "all_orders": mp.summary["all_orders"] is not None}
                 rt_summary["multipath"] = mp.to_json()
                 say("ray-traced LED-pattern variant")
                 try:
