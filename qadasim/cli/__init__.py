@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..config import one_line
 from ..errors import BackendError, InputError
 from ..version import __version__
 from . import analysis, scene, study, tools
@@ -28,8 +29,16 @@ from .common import EXIT_USAGE, CLIError
 __all__ = ["main", "build_parser", "CLIError"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``qadasim <cmd>: error: …`` and exit code 2 (no usage dump;
+    ``--help`` still shows it)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="qadasim", description="Physics-based simulator of infrared indoor "
+    ap = _Parser(prog="qadasim", description="Physics-based simulator of infrared indoor "
                                  "positioning with a QADA receiver.")
     ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -44,7 +53,7 @@ def main(argv=None) -> int:
     try:
         args.func(args)
     except (InputError, BackendError) as e:
-        print(f"qadasim {args.cmd}: error: {e}", file=sys.stderr)
+        print(f"qadasim {args.cmd}: error: {one_line(e)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:
         return 0

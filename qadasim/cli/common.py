@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
+import os
 import sys
 import types
 import typing
@@ -18,8 +20,8 @@ from ..config import RaytraceOptions, engine_options
 from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
 
-__all__ = ["CLIError", "EXIT_USAGE", "read_poses_csv", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
-           "check_out_file", "check_out_dir", "add_pose_args", "add_engine_args", "engine_flags",
+__all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
+           "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
            "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
 
 EXIT_USAGE = 2
@@ -30,26 +32,72 @@ class CLIError(InputError):
 
 
 # --------------------------------------------------------------------------- CSV inputs
-def read_poses_csv(path: str) -> np.ndarray:
-    """(N, 6) poses [m, rad] from a CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg."""
+#: largest CSV input read [bytes] (a larger file is refused before it is parsed)
+MAX_CSV_BYTES = 256 * 2**20
+
+
+def read_csv(path: str, flag: str, need: list[str], numeric: list[str]) -> list[tuple[int, dict[str, Any]]]:
+    """Rows of a CSV input as ``(line number, {column: value})``, checked: a UTF-8 text file (a
+    BOM is allowed), a header with the ``need`` columns, every row as long as the header, and the
+    ``numeric`` columns finite numbers (converted to float). Blank lines are skipped; a file
+    without data rows is an error. Every error names ``flag``, the file and the line."""
     p = Path(path)
     if not p.is_file():
-        raise CLIError(f"--poses: file {path!r} not found")
-    need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg"]
-    with p.open(newline="") as f:
-        rd = csv.DictReader(f)
-        missing = [c for c in need if c not in (rd.fieldnames or [])]
+        raise CLIError(f"{flag}: file {path!r} not found")
+    if p.stat().st_size > MAX_CSV_BYTES:
+        raise CLIError(f"{flag} {path}: {p.stat().st_size / 2**20:.0f} MiB is larger than the "
+                       f"{MAX_CSV_BYTES // 2**20} MiB a CSV input may have")
+    raw = p.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise CLIError(f"{flag} {path}: line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x}); "
+                       "save the file as UTF-8") from None
+    if "\x00" in text:
+        line = text[: text.index("\x00")].count("\n") + 1
+        raise CLIError(f"{flag} {path}: line {line}: a NUL byte: not a text CSV file")
+    rd = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next((r for r in rd if r), None)
+        if header is None:
+            raise CLIError(f"{flag} {path}: empty file; need the columns {','.join(need)}")
+        header = [h.strip() for h in header]
+        missing = [c for c in need if c not in header]
         if missing:
-            raise CLIError(f"--poses {path}: missing column(s) {missing}; need {','.join(need)}")
+            raise CLIError(f"{flag} {path}: missing column(s) {missing}; need {','.join(need)}")
+        dup = sorted({h for h in header if header.count(h) > 1})
+        if dup:
+            raise CLIError(f"{flag} {path}: column(s) {dup} given twice")
         rows = []
-        for i, row in enumerate(rd, start=2):
-            try:
-                rows.append([float(row[c]) for c in need])
-            except (TypeError, ValueError):
-                raise CLIError(f"--poses {path}: line {i}: non-numeric value in {need}") from None
+        for r in rd:
+            if not r or all(not c.strip() for c in r):
+                continue
+            n = rd.line_num
+            if len(r) != len(header):
+                raise CLIError(f"{flag} {path}: line {n}: {len(r)} fields, the header has {len(header)}")
+            row: dict[str, Any] = {h: c.strip() for h, c in zip(header, r)}
+            for c in numeric:
+                try:
+                    v = float(row[c])
+                except ValueError:
+                    raise CLIError(f"{flag} {path}: line {n}: {c} = {row[c]!r} is not a number") from None
+                if not math.isfinite(v):
+                    raise CLIError(f"{flag} {path}: line {n}: {c} = {row[c]!r} is not a finite number")
+                row[c] = v
+            rows.append((n, row))
+    except csv.Error as e:
+        raise CLIError(f"{flag} {path}: line {rd.line_num}: not valid CSV ({e})") from None
     if not rows:
-        raise CLIError(f"--poses {path}: no poses")
-    a = np.array(rows)
+        raise CLIError(f"{flag} {path}: no data rows (only a header)")
+    return rows
+
+
+def read_poses_csv(path: str, flag: str = "--poses") -> np.ndarray:
+    """(N, 6) poses [m, rad] from a CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg."""
+    need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg"]
+    rows = read_csv(path, flag, need, need)
+    a = np.array([[r[c] for c in need] for _, r in rows], float)
     a[:, 3:] = np.deg2rad(a[:, 3:])
     return a
 
@@ -100,26 +148,48 @@ def dump(obj, out=None) -> None:
 
 
 def check_out_file(path: str | None, flag: str = "--out") -> None:
-    """A file can be written at ``path`` (its folder exists, it is not a folder)."""
+    """A file can be written at ``path`` (its folder exists and is writable, it is not a folder)."""
     if path is None:
         return
     p = Path(path)
     if p.is_dir():
         raise CLIError(f"{flag}: {path!r} is a directory; give a file name")
-    if not p.parent.is_dir():
-        raise CLIError(f"{flag}: folder {str(p.parent)!r} does not exist")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise CLIError(f"{flag}: folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise CLIError(f"{flag}: {path!r} is not writable")
 
 
 def check_out_dir(path: str, flag: str = "--out") -> None:
-    """``path`` is a folder or can be made one."""
+    """``path`` is a writable folder or can be made one (its nearest existing ancestor is a
+    writable folder)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise CLIError(f"{flag}: {path!r} exists and is not a directory")
+    q = p.absolute()
+    while not q.exists():
+        q = q.parent
+    if not q.is_dir():
+        raise CLIError(f"{flag}: {str(q)!r} is a file; {path!r} cannot be made a folder")
+    if not os.access(q, os.W_OK | os.X_OK):
+        raise CLIError(f"{flag}: {str(q)!r} is not writable")
 
 
 # --------------------------------------------------------------------------- arguments
+def finite_float(text: str) -> float:
+    """argparse type: a finite number (NaN and ±inf are refused with the flag named by argparse)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return v
+
+
 def add_pose_args(p) -> None:
-    p.add_argument("--pose", nargs=6, type=float, action="append", metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
+    p.add_argument("--pose", nargs=6, type=finite_float, action="append", metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
                    help="receiver pose: position [m] and angles [deg]; repeatable")
     p.add_argument("--poses", metavar="FILE.csv", help="CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg")
 
@@ -154,6 +224,8 @@ def engine_flags() -> dict[str, dict[str, Any]]:
             kw["choices"] = choices
         else:
             kw["metavar"] = "N" if typ is int else "X"
+            if typ is float:
+                kw["type"] = finite_float
         out["--" + name.replace("_", "-")] = kw
     return out
 

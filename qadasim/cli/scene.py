@@ -17,9 +17,12 @@ from ..pipeline import INVERSES, estimate, locate, summarize
 from ..plots.signal import plot_acquisition
 from ..signal import trace
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_file, dump, engine_from_args,
-                     err_dict, num, pose_dict, poses_from_args, progress_default)
+                     err_dict, finite_float, num, pose_dict, poses_from_args, progress_default, read_csv)
 
-__all__ = ["add_commands"]
+__all__ = ["add_commands", "MAX_SIMULATE"]
+
+#: most poses ``calibrate --simulate`` draws (each costs a render and, with noise, a signal-chain run)
+MAX_SIMULATE = 1_000_000
 
 
 def _engine(args):
@@ -73,28 +76,17 @@ def cmd_render(args):
 def cmd_solve(args):
     check_out_file(args.out)
     sc = load_scene(args.scene)
-    p = Path(args.image_points)
-    if not p.is_file():
-        raise CLIError(f"--image-points: file {args.image_points!r} not found")
     ids = sc.led_ids
     groups: dict[str, dict[str, tuple[float, float]]] = {}
-    with p.open(newline="") as f:
-        rd = csv.DictReader(f)
-        need = ["pose_id", "led", "x_r", "y_r"]
-        miss = [c for c in need if c not in (rd.fieldnames or [])]
-        if miss:
-            raise CLIError(f"--image-points {p}: missing column(s) {miss}; need {','.join(need)}")
-        for i, row in enumerate(rd, start=2):
-            if row["led"] not in ids:
-                raise CLIError(f"--image-points {p}: line {i}: led {row['led']!r} is not in the scene {ids}")
-            try:
-                xy = (float(row["x_r"]), float(row["y_r"]))
-            except ValueError:
-                raise CLIError(f"--image-points {p}: line {i}: x_r, y_r must be numbers") from None
-            g = groups.setdefault(row["pose_id"], {})
-            if row["led"] in g:
-                raise CLIError(f"--image-points {p}: line {i}: LED {row['led']} given twice for pose {row['pose_id']}")
-            g[row["led"]] = xy
+    flag = "--image-points"
+    for i, row in read_csv(args.image_points, flag, ["pose_id", "led", "x_r", "y_r"], ["x_r", "y_r"]):
+        if row["led"] not in ids:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: led {row['led']!r} is not in the scene {ids}")
+        g = groups.setdefault(row["pose_id"], {})
+        if row["led"] in g:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: LED {row['led']} given twice for pose "
+                           f"{row['pose_id']}")
+        g[row["led"]] = (row["x_r"], row["y_r"])
     if not groups:
         raise CLIError(f"--image-points {p}: no rows")
     pids = list(groups)
@@ -194,33 +186,25 @@ def cmd_calibrate(args):
     if (args.data is None) == (args.simulate is None):
         raise CLIError("give exactly one of --data FILE.csv or --simulate N")
     if args.data:
-        p = Path(args.data)
-        if not p.is_file():
-            raise CLIError(f"--data: file {args.data!r} not found")
         need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
-        with p.open(newline="") as f:
-            rd = csv.DictReader(f)
-            miss = [c for c in need if c not in (rd.fieldnames or [])]
-            if miss:
-                raise CLIError(f"--data {p}: missing column(s) {miss}; need {','.join(need)}")
-            rows = list(rd)
+        rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
         ids = sc.led_ids
-        bad = [r["led"] for r in rows if r["led"] not in ids]
-        if bad:
-            raise CLIError(f"--data {p}: led {bad[0]!r} is not in the scene {ids}")
-        try:
-            poses = np.array([[float(r[c]) for c in need[:6]] for r in rows])
-            px = np.array([float(r["px"]) for r in rows])
-            py = np.array([float(r["py"]) for r in rows])
-        except ValueError:
-            raise CLIError(f"--data {p}: non-numeric value") from None
+        for i, r in rows:
+            if r["led"] not in ids:
+                raise CLIError(f"--data {args.data}: line {i}: led {r['led']!r} is not in the scene {ids}")
+            if abs(r["px"]) > 1 or abs(r["py"]) > 1:
+                raise CLIError(f"--data {args.data}: line {i}: px, py must lie in [−1, 1] (quadrant ratios)")
+        rows = [r for _, r in rows]
+        poses = np.array([[r[c] for c in need[:6]] for r in rows])
+        px = np.array([r["px"] for r in rows])
+        py = np.array([r["py"] for r in rows])
         poses[:, 3:] = np.radians(poses[:, 3:])
         k = np.array([ids.index(r["led"]) for r in rows])
         xr = project(sc.led_positions, poses, sc.calibration.height)[np.arange(len(rows)), k]
-        source = str(p)
+        source = str(args.data)
     else:
-        if args.simulate < 2:
-            raise CLIError(f"--simulate: need ≥ 2 poses, got {args.simulate}")
+        if not 2 <= args.simulate <= MAX_SIMULATE:
+            raise CLIError(f"--simulate: need 2 … {MAX_SIMULATE:,} poses, got {args.simulate}")
         rng = np.random.default_rng(args.seed or 0)
         n = args.simulate
         poses = np.c_[rng.uniform(-1, 1, (n, 2)), np.zeros(n), np.radians(rng.uniform(-5, 5, (n, 2))),
@@ -304,7 +288,7 @@ def add_commands(sub) -> None:
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points: eq. (3) or the exact inverse (default eq3)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--snr-db", type=float, help="noise mode 'snr' at this SNR [dB]")
+    g.add_argument("--snr-db", type=finite_float, help="noise mode 'snr' at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")
     p.add_argument("--ratio-rule", choices=["peak-lag", "paper-max"],
                    help="peak-lag: signed correlations at the sum channel's peak; paper-max: max(r)/max(s) as "
@@ -321,7 +305,7 @@ def add_commands(sub) -> None:
     p.add_argument("--data", metavar="FILE.csv", help="columns x,y,z,alpha_deg,beta_deg,gamma_deg,led,px,py")
     p.add_argument("--simulate", type=int, metavar="N", help="simulate N random known poses of the scene")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--snr-db", type=float, help="with --simulate: through the signal chain at this SNR [dB]")
+    g.add_argument("--snr-db", type=finite_float, help="with --simulate: through the signal chain at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="with --simulate: noise mode")
     p.add_argument("--seed", type=int, help="seed of the simulated poses and noise (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..report.study import write_report
 from ..study import load_study, run_study
-from .common import CLIError, add_subcommand, check_out_dir
+from .common import CLIError, add_subcommand, check_out_dir, finite_float
 
 __all__ = ["add_commands"]
 
@@ -52,5 +52,5 @@ def add_commands(sub) -> None:
     p = add_subcommand(sub, "report", "figures, tables and an HTML page for a finished study",
                        ["qadasim report results/quick"])
     p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
-    p.add_argument("--gamma-deg", type=float, help="orientation for the heatmaps [deg] (default 120 if present)")
+    p.add_argument("--gamma-deg", type=finite_float, help="orientation for the heatmaps [deg] (default 120 if present)")
     p.set_defaults(func=cmd_report)

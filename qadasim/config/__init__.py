@@ -27,13 +27,13 @@ from .scene import (
 )
 from .signal import ADCSettings, CodeSettings, NoiseSettings, SignalSettings
 from .units import DEG, MM, NM, UM
-from .validation import format_error
+from .validation import format_error, one_line
 
 __all__ = [
     "ADCSettings", "AnalyticOptions", "Aperture", "Calibration", "CodeSettings", "DEG", "Diode", "ENGINES",
     "EngineOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
-    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "parse_scene", "read_toml",
+    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene", "read_toml",
     "resolve_file", "scene_to_si",
 ]

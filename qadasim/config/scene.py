@@ -4,7 +4,14 @@ A scene is a TOML file (see ``scenes/aparicio2021.toml``). Every key that has a 
 (``side_mm``, ``half_angle_deg``); the models keep those keys verbatim, so an error message names
 exactly the key the user wrote, and expose SI values through properties. Unknown keys are errors
 (typos must not be silently ignored). Files named in a scene (pattern tables, meshes, room XML)
-are resolved when the scene is validated (:mod:`.paths`) and stored as absolute paths.
+are resolved when the scene is validated (:mod:`.paths`), parsed and checked (:mod:`.files`), and
+stored as absolute paths.
+
+Checks at load, each naming its key: every number finite, counts integers and flags booleans
+(:mod:`.types`); a QADA whose hole is smaller than the diode, whose dead gap is narrower than the
+hole, whose hole centre lies over the diode and whose hole lies inside the plate; LED codes inside
+the code set (``signal.code``); a Lambertian order that is finite; grids with ordered ranges and at
+most :data:`MAX_GRID_POINTS` points.
 
 :meth:`Scene.replace` makes a validated variant with the TOML's own keys:
 ``scene.replace("receiver.aperture.side_mm", 3.5)``.
@@ -22,7 +29,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from ..errors import SceneError
 from .paths import resolve_file
+from .files import check_mesh_file, check_room_xml
 from .signal import SignalSettings
+from .types import Count, Finite, Flag, Vec2, Vec3
 from .units import DEG, MM, UM
 from .validation import format_error
 
@@ -35,9 +44,6 @@ __all__ = [
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, ignored_types=(cached_property,))
 
-
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
 
 
 # --------------------------------------------------------------------------- LEDs
@@ -71,10 +77,10 @@ class LED(_Strict):
     id: str
     position_m: Vec3
     pointing: Vec3 = (0.0, 0.0, -1.0)
-    power_w: float = Field(0.5, gt=0, description="optical power [W]")
+    power_w: Finite = Field(0.5, gt=0, description="optical power [W]")
     pattern: Pattern = LambertianPattern()
-    wavelength_nm: float = Field(940.0, gt=0)
-    code: int = Field(ge=0, description="index into the scene's code set")
+    wavelength_nm: Finite = Field(940.0, gt=0)
+    code: Count = Field(ge=0, description="index into the scene's code set")
 
     @field_validator("pointing")
     @classmethod
@@ -84,6 +90,18 @@ class LED(_Strict):
             raise ValueError("pointing must be a non-zero vector")
         return tuple(c / n for c in v)
 
+    @model_validator(mode="after")
+    def _pattern(self) -> "LED":
+        if isinstance(self.pattern, LambertianPattern):
+            try:
+                m = self.pattern.order
+            except ZeroDivisionError:
+                m = math.inf
+            if not math.isfinite(m):
+                raise ValueError(f"pattern.half_angle_deg: {self.pattern.half_angle_deg} is too small "
+                                 "(the Lambertian order would be infinite)")
+        return self
+
     @property
     def position(self) -> np.ndarray:
         return np.asarray(self.position_m, float)
@@ -91,10 +109,10 @@ class LED(_Strict):
 
 # --------------------------------------------------------------------------- receivers
 class Diode(_Strict):
-    diameter_mm: float = Field(7.8, gt=0)
-    gap_um: float = Field(42.0, ge=0)
-    responsivity_a_per_w: float = Field(0.6, gt=0)
-    rotation_deg: float = Field(0.0, description="quadrant axes vs body axes (misalignment)")
+    diameter_mm: Finite = Field(7.8, gt=0)
+    gap_um: Finite = Field(42.0, ge=0)
+    responsivity_a_per_w: Finite = Field(0.6, gt=0)
+    rotation_deg: Finite = Field(0.0, description="quadrant axes vs body axes (misalignment)")
 
     @property
     def rotation(self) -> float:
@@ -111,18 +129,22 @@ class Diode(_Strict):
 
 class Aperture(_Strict):
     shape: Literal["square", "mesh"] = "square"
-    side_mm: float = Field(2.75, gt=0)
-    height_mm: float = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
-    thickness_mm: float = Field(0.0, ge=0)
-    rotation_deg: float = 0.0
+    side_mm: Finite = Field(2.75, gt=0)
+    height_mm: Finite = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
+    thickness_mm: Finite = Field(0.0, ge=0)
+    rotation_deg: Finite = 0.0
     offset_mm: Vec2 = (0.0, 0.0)
-    plate_side_mm: float = Field(12.0, gt=0, description="outer size of the plate (ray tracer)")
+    plate_side_mm: Finite = Field(12.0, gt=0, description="outer size of the plate (ray tracer)")
     mesh: str | None = Field(None, description="PLY/OBJ of the plate in body frame [mm] (shape='mesh')")
 
     @field_validator("mesh")
     @classmethod
     def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
-        return None if v is None else resolve_file(v, info.context, "aperture mesh")
+        if v is None:
+            return None
+        path = resolve_file(v, info.context, "aperture mesh")
+        check_mesh_file(path, "aperture mesh")
+        return path
 
     @model_validator(mode="after")
     def _check(self) -> "Aperture":
@@ -132,6 +154,11 @@ class Aperture(_Strict):
             raise ValueError("mesh: required when shape = 'mesh'")
         if self.plate_side_mm <= self.side_mm * math.sqrt(2):
             raise ValueError("plate_side_mm: must exceed the hole's diagonal")
+        r = math.radians(self.rotation_deg)
+        half = 0.5 * self.side_mm * (abs(math.cos(r)) + abs(math.sin(r)))   # rotated hole's half extent
+        if max(abs(self.offset_mm[0]), abs(self.offset_mm[1])) + half >= 0.5 * self.plate_side_mm:
+            raise ValueError(f"offset_mm: the hole offset by {list(self.offset_mm)} mm reaches beyond the "
+                             f"plate (plate_side_mm = {self.plate_side_mm})")
         return self
 
     @property
@@ -158,9 +185,9 @@ class Aperture(_Strict):
 class Window(_Strict):
     """Glass slab between aperture and diode, resting on the diode side."""
 
-    thickness_mm: float = Field(gt=0)
-    refractive_index: float = Field(1.5, ge=1.0)
-    fresnel: bool = True
+    thickness_mm: Finite = Field(gt=0)
+    refractive_index: Finite = Field(1.5, ge=1.0)
+    fresnel: Flag = True
 
     @property
     def thickness(self) -> float:
@@ -168,9 +195,9 @@ class Window(_Strict):
 
 
 class Housing(_Strict):
-    enabled: bool = True
-    inner_side_mm: float = Field(11.0, gt=0)
-    wall_mm: float = Field(0.5, gt=0)
+    enabled: Flag = True
+    inner_side_mm: Finite = Field(11.0, gt=0)
+    wall_mm: Finite = Field(0.5, gt=0)
 
 
 class QADA(_Strict):
@@ -189,6 +216,16 @@ class QADA(_Strict):
             raise ValueError("housing.inner_side_mm: must be smaller than aperture.plate_side_mm")
         if self.housing.enabled and self.housing.inner_side_mm <= self.diode.diameter_mm:
             raise ValueError("housing.inner_side_mm: must exceed diode.diameter_mm")
+        d = self.diode
+        if a.side_mm >= d.diameter_mm:
+            raise ValueError(f"aperture.side_mm: the hole ({a.side_mm} mm) must be smaller than the diode "
+                             f"(diode.diameter_mm = {d.diameter_mm}); its spot would cover the whole diode")
+        if d.gap_um * 1e-3 >= a.side_mm:
+            raise ValueError(f"diode.gap_um: the dead gap ({d.gap_um} µm) must be narrower than the hole "
+                             f"(aperture.side_mm = {a.side_mm}); a centred spot would fall into it")
+        if math.hypot(*a.offset_mm) >= 0.5 * d.diameter_mm:
+            raise ValueError(f"aperture.offset_mm: the hole's centre {list(a.offset_mm)} mm lies beyond the "
+                             f"diode's edge (radius {0.5 * d.diameter_mm} mm)")
         return self
 
     @property
@@ -200,9 +237,9 @@ class Photodiode(_Strict):
     """Bare single photodiode: the classic VLC receiver."""
 
     type: Literal["photodiode"] = "photodiode"
-    area_mm2: float = Field(50.0, gt=0)
-    fov_deg: float = Field(90.0, gt=0, le=90)
-    responsivity_a_per_w: float = Field(0.6, gt=0)
+    area_mm2: Finite = Field(50.0, gt=0)
+    fov_deg: Finite = Field(90.0, gt=0, le=90)
+    responsivity_a_per_w: Finite = Field(0.6, gt=0)
 
     @property
     def quadrants(self) -> int:
@@ -215,8 +252,8 @@ Receiver = Annotated[Union[QADA, Photodiode], Field(discriminator="type")]
 # --------------------------------------------------------------------------- room
 class Material(_Strict):
     bsdf: Literal["diffuse", "roughplastic", "roughconductor", "conductor", "black"] = "diffuse"
-    reflectance: float = Field(0.8, ge=0, le=1)
-    roughness: float = Field(0.1, gt=0, le=1)
+    reflectance: Finite = Field(0.8, ge=0, le=1)
+    roughness: Finite = Field(0.1, gt=0, le=1)
 
 
 class RoomMaterials(_Strict):
@@ -228,13 +265,15 @@ class RoomMaterials(_Strict):
 class MeshObject(_Strict):
     file: str
     material: Material = Material()
-    scale: float = Field(1.0, gt=0)
+    scale: Finite = Field(1.0, gt=0)
     translate_m: Vec3 = (0.0, 0.0, 0.0)
 
     @field_validator("file")
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
-        return resolve_file(v, info.context, "mesh file")
+        path = resolve_file(v, info.context, "mesh file")
+        check_mesh_file(path, "mesh file")
+        return path
 
 
 class Room(_Strict):
@@ -248,7 +287,11 @@ class Room(_Strict):
     @field_validator("xml")
     @classmethod
     def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
-        return None if v is None else resolve_file(v, info.context, "room XML")
+        if v is None:
+            return None
+        path = resolve_file(v, info.context, "room XML")
+        check_room_xml(path)
+        return path
 
     @model_validator(mode="after")
     def _check(self) -> "Room":
@@ -270,11 +313,11 @@ class Room(_Strict):
 class Calibration(_Strict):
     """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap."""
 
-    side_mm: float = Field(2.75, gt=0, description="l")
-    focal_scale: float = Field(1.0, gt=0, description="λ = h'_ap / h_ap")
-    skew_rad: float = Field(0.0, description="δ")
+    side_mm: Finite = Field(2.75, gt=0, description="l")
+    focal_scale: Finite = Field(1.0, gt=0, description="λ = h'_ap / h_ap")
+    skew_rad: Finite = Field(0.0, description="δ")
     center_mm: Vec2 = (0.0, 0.0)
-    height_mm: float = Field(2.55, gt=0, description="h_ap used as focal length by PnP")
+    height_mm: Finite = Field(2.55, gt=0, description="h_ap used as focal length by PnP")
 
     @property
     def side(self) -> float:
@@ -289,13 +332,37 @@ class Calibration(_Strict):
         return self.height_mm * MM
 
 
+#: largest pose grid [points]: 10⁶ poses hold ~50 MB per float per LED and quadrant downstream
+MAX_GRID_POINTS = 1_000_000
+
+
 class Grid(_Strict):
-    """The scene's default pose grid on the floor (used by validate/design)."""
+    """A pose grid on a horizontal plane (the scene's ``[grid]``, used by validate/design, and a
+    study's ``poses.grid``): x and y from the first to the second value every ``step_m``."""
 
     x_m: Vec2 = (-1.0, 1.0)
     y_m: Vec2 = (-1.0, 1.0)
-    step_m: float = Field(0.1, gt=0)
-    z_m: float = 0.0
+    step_m: Finite = Field(0.1, gt=0)
+    z_m: Finite = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "Grid":
+        for k in ("x_m", "y_m"):
+            lo, hi = getattr(self, k)
+            if hi < lo:
+                raise ValueError(f"{k}: reversed range {[lo, hi]} (give [low, high])")
+        n = self.size
+        if n > MAX_GRID_POINTS:
+            raise ValueError(f"step_m: {self.step_m} m gives {n:.3g} grid points (at most {MAX_GRID_POINTS:,}); "
+                             "use a larger step")
+        return self
+
+    @property
+    def size(self) -> int:
+        """Number of grid points [-] (computed without building them)."""
+        nx = math.floor((self.x_m[1] - self.x_m[0]) / self.step_m + 1e-9) + 1
+        ny = math.floor((self.y_m[1] - self.y_m[0]) / self.step_m + 1e-9) + 1
+        return int(nx) * int(ny)
 
     def points(self) -> np.ndarray:
         xs = arange_inclusive(*self.x_m, self.step_m)
@@ -332,6 +399,11 @@ class Scene(_Strict):
         codes = [l.code for l in self.leds]
         if len(set(codes)) != len(codes):
             raise ValueError("leds: two LEDs share a code; CDMA needs one code per LED")
+        size = self.signal.code.size
+        for k, led in enumerate(self.leds):
+            if led.code >= size:
+                raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: "
+                                 f"{self.signal.code.family} {self.signal.code.length} has {size} codes, 0 … {size - 1})")
         if self.room is not None and self.room.kind == "box":
             for k, led in enumerate(self.leds):
                 if not self.room.contains(led.position, margin=1e-9):
@@ -358,11 +430,24 @@ class Scene(_Strict):
         updates = key if isinstance(key, dict) else {key: value}
         d = self.model_dump(mode="json")
         for k, v in updates.items():
-            _set_key(d, k, v)
+            _set_key(d, k, _plain(v))
         try:
             return type(self).model_validate(d)
         except ValidationError as e:
             raise SceneError(format_error(e, f"<{self.name} with {', '.join(updates)}>")) from None
+
+
+def _plain(v: Any) -> Any:
+    """numpy scalars and arrays as Python numbers and lists (the strict types accept those only)."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return type(v)(_plain(x) for x in v)
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
 
 
 _PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")

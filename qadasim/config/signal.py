@@ -9,9 +9,9 @@ code.family                ``"kasami"`` (small set, n even: 63/255/1023) or ``"g
 code.length                code length 2^n − 1 [chips]
 modulation                 ``"bpsk"`` (chips on a sine carrier) or ``"baseband"``
 chip_rate_hz               chip rate R_c [Hz]
-cycles_per_chip            carrier cycles per chip (BPSK), f_c = cycles · R_c [Hz]
-samples_per_chip           ADC samples per chip, f_s = samples · R_c [Hz]
-periods                    code periods acquired synchronously, averaged coherently [-]
+cycles_per_chip            carrier cycles per chip (BPSK), f_c = cycles · R_c [Hz]; ≤ 64
+samples_per_chip           ADC samples per chip, f_s = samples · R_c [Hz]; ≤ 256
+periods                    code periods acquired synchronously, averaged coherently [-]; ≤ 64
 modulation_depth           κ in P̄ (1 + κ b(t)), 0 < κ ≤ 1 keeps the intensity ≥ 0 [-]
 dark_current_a             dark current per quadrant [A]
 gain_v_per_a               transimpedance R_f of each quadrant's TIA [V/A] (= [Ω])
@@ -41,12 +41,23 @@ mai_cancellation           remove the multiple-access interference: detection on
                            (peak-lag) ratios from the L×L decorrelator (exact noise-free)
 detection_psr              detection threshold on the peak-to-sidelobe ratio [-]
 =========================  ==============================================================
+
+Every number must be finite, counts are integers and flags booleans (:mod:`.types`).
 """
 from __future__ import annotations
 
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .types import Count, Finite, Flag
+
+
+#: upper bounds of the record length (a record has length · samples_per_chip · periods samples per
+#: channel; the bounds keep one period under 2^18 samples and the record under 2^24)
+MAX_SAMPLES_PER_CHIP = 256
+MAX_CYCLES_PER_CHIP = 64
+MAX_PERIODS = 64
 
 
 class _Strict(BaseModel):
@@ -68,21 +79,28 @@ class CodeSettings(_Strict):
                              f"(length {self.length}); use 31, 63, 127, 511 or 1023")
         return self
 
+    @property
+    def size(self) -> int:
+        """Codes in the set (valid ``leds[i].code`` are 0 … size − 1): Kasami small set 2^{n/2},
+        Gold N + 2 (:mod:`qadasim.signal.codes`)."""
+        n = (self.length + 1).bit_length() - 1
+        return 1 << (n // 2) if self.family == "kasami" else self.length + 2
+
 
 class ADCSettings(_Strict):
-    bits: int = Field(12, ge=1, le=32)
-    full_scale_v: float = Field(3.3, gt=0)
-    enabled: bool = True
+    bits: Count = Field(12, ge=1, le=32)
+    full_scale_v: Finite = Field(3.3, gt=0)
+    enabled: Flag = True
 
 
 class NoiseSettings(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
-    snr_db: float = 10.0
-    ambient_w_m2: float = Field(0.0, ge=0)
-    temperature_k: float = Field(300.0, gt=0)
-    amp_current_noise_a_rthz: float = Field(1e-14, ge=0)
-    amp_voltage_noise_v_rthz: float = Field(5e-9, ge=0)
-    diode_capacitance_pf: float = Field(0.0, ge=0)
+    snr_db: Finite = 10.0
+    ambient_w_m2: Finite = Field(0.0, ge=0)
+    temperature_k: Finite = Field(300.0, gt=0)
+    amp_current_noise_a_rthz: Finite = Field(1e-14, ge=0)
+    amp_voltage_noise_v_rthz: Finite = Field(5e-9, ge=0)
+    diode_capacitance_pf: Finite = Field(0.0, ge=0)
 
 
 class SignalSettings(_Strict):
@@ -90,23 +108,23 @@ class SignalSettings(_Strict):
 
     code: CodeSettings = CodeSettings()
     modulation: Literal["bpsk", "baseband"] = "bpsk"
-    chip_rate_hz: float = Field(12.5e3, gt=0)
-    cycles_per_chip: int = Field(1, ge=1)
-    samples_per_chip: int = Field(8, ge=1)
-    periods: int = Field(1, ge=1)
-    modulation_depth: float = Field(1.0, gt=0, le=1)
-    dark_current_a: float = Field(1e-9, ge=0)
-    gain_v_per_a: float = Field(1e6, gt=0)
-    bandpass: bool = True
-    bandpass_low_hz: float | None = Field(None, ge=0)
-    bandpass_high_hz: float | None = Field(None, gt=0)
+    chip_rate_hz: Finite = Field(12.5e3, gt=0)
+    cycles_per_chip: Count = Field(1, ge=1, le=MAX_CYCLES_PER_CHIP)
+    samples_per_chip: Count = Field(8, ge=1, le=MAX_SAMPLES_PER_CHIP)
+    periods: Count = Field(1, ge=1, le=MAX_PERIODS)
+    modulation_depth: Finite = Field(1.0, gt=0, le=1)
+    dark_current_a: Finite = Field(1e-9, ge=0)
+    gain_v_per_a: Finite = Field(1e6, gt=0)
+    bandpass: Flag = True
+    bandpass_low_hz: Finite | None = Field(None, ge=0)
+    bandpass_high_hz: Finite | None = Field(None, gt=0)
     channel: Literal["auto", "dc", "cir"] = "auto"
-    cir_spread_chips: float = Field(1e-3, gt=0)
+    cir_spread_chips: Finite = Field(1e-3, gt=0)
     adc: ADCSettings = ADCSettings()
     noise: NoiseSettings = NoiseSettings()
     ratio_rule: Literal["peak-lag", "paper-max"] = "peak-lag"
-    mai_cancellation: bool = True
-    detection_psr: float = Field(3.0, ge=0)
+    mai_cancellation: Flag = True
+    detection_psr: Finite = Field(3.0, ge=0)
 
     @model_validator(mode="after")
     def _check(self) -> SignalSettings:
