@@ -7,7 +7,7 @@ with code 2. Anything else that escapes is a bug.
 """
 from __future__ import annotations
 
-__all__ = ["InputError", "SceneError", "StudyError", "OptionsError", "BackendError"]
+__all__ = ["InputError", "SceneError", "StudyError", "OptionsError", "ResourceError", "BackendError"]
 
 
 class InputError(ValueError):
@@ -28,3 +28,8 @@ class OptionsError(InputError, TypeError):
 
 class BackendError(RuntimeError):
     """Mitsuba / Dr.Jit cannot run here; the message says why and how to fix it."""
+
+
+class ResourceError(InputError):
+    """A run would exceed this machine's memory or a stated bound; the message gives the estimate
+    and the option to change."""

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 __all__ = [
     "Pose", "as_poses", "rotation_matrix", "euler_from_matrix", "world_to_camera",
     "camera_directions", "project", "wrap_angle", "pose_errors", "rotation_angle_error",
@@ -65,11 +67,15 @@ def as_poses(poses) -> np.ndarray:
         return poses.as_array()[None]
     if isinstance(poses, (list, tuple)) and poses and isinstance(poses[0], Pose):
         return np.stack([p.as_array() for p in poses])
-    a = np.asarray(poses, float)
+    try:
+        a = np.asarray(poses, float)
+    except (TypeError, ValueError):
+        raise InputError(f"poses: expected numbers of shape (P, 6) [x, y, z, alpha, beta, gamma], "
+                         f"got {type(poses).__name__}") from None
     if a.ndim == 1:
         a = a[None]
     if a.ndim != 2 or a.shape[1] != 6:
-        raise ValueError(f"poses: expected shape (P, 6) [x, y, z, alpha, beta, gamma], got {a.shape}")
+        raise InputError(f"poses: expected shape (P, 6) [x, y, z, alpha, beta, gamma], got {a.shape}")
     return a
 
 

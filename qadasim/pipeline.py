@@ -5,6 +5,8 @@ puts the time-domain CDMA signal chain in between, with noise realizations that 
 """
 from __future__ import annotations
 
+import os
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,16 +14,104 @@ import numpy as np
 
 from .channel import STATUS, ChannelResponse
 from .config import QADA, Scene, load_scene
+from .config.args import choice, count, finite
+from .config.resources import check_memory
 from .engines import render
+from .errors import InputError, OptionsError
 from .estimate.imagepoints import eq3, exact_inverse
-from .estimate.pnp import solve_pnp
+from .estimate.pnp import ALGORITHMS, solve_pnp
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .signal import measure
 from .signal.chain import REASONS
+from .signal.noise import BLOCK
 
-__all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "summarize", "INVERSES"]
+__all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "summarize", "INVERSES", "pnp_limits",
+           "RMS_SIGMAS", "RMS_FLOOR", "VOLUME_MARGIN", "MAX_REALIZATIONS"]
 
 INVERSES = ("eq3", "exact")
+NOISE_MODES = ("snr", "physical", "none")
+RATIO_RULES = ("peak-lag", "paper-max")
+
+#: the sanity limits of a pose (:func:`pnp_limits`)
+RMS_SIGMAS = 10.0      # reprojection limit in units of the measured image-point noise [-]
+RMS_FLOOR = 0.2        # ... and never below this fraction of the calibrated half side (l/2)·λ [-]
+VOLUME_MARGIN = 3.0    # plausible volume: the LED box grown by this many LED heights [-]
+#: most noise realizations per pose in one call
+MAX_REALIZATIONS = 1_000_000
+
+
+def pnp_limits(scene: Scene, image_points: np.ndarray | None = None) -> dict[str, Any]:
+    """The sanity limits a pose must pass to be ``ok`` (:func:`~qadasim.estimate.pnp.solve_pnp`'s
+    ``max_rms``, ``bounds`` and ``max_image``), from the scene and the measured image points.
+
+    * ``max_image``: the largest |x_r| the receiver can produce, where the spot still touches the
+      diode, h_cal/h_ap · (r + l/√2 + |offset|), and never below eq. (3)'s own range
+      (l/2)·λ·(1 + |δ|) + |c| [m]. Points beyond it (e.g. given in mm instead of m) are refused.
+    * ``max_rms`` (P, R): the RMS reprojection residual on the sensor may reach ``RMS_SIGMAS`` ×
+      the image-point noise σ̂ measured over the realizations of each pose (RMS over its LEDs and
+      axes; 0 with one realization or without noise), and never less than ``RMS_FLOOR`` × (l/2)·λ:
+      at 10 σ̂ a correct pose is refused with probability e⁻¹⁰⁰ (χ² with 2n − 6 degrees of
+      freedom), and the floor leaves the model's own inconsistency (saturated eq. (3) points,
+      ≤ 0.2 mm on the bundled grid) alone while refusing poses that do not fit their points.
+    * ``bounds``: the box of the LEDs grown by ``VOLUME_MARGIN`` × H on every side (H: the LEDs'
+      mean height above the scene's pose grid), and capped at the highest LED when every LED
+      points downwards (a receiver above them sees no light). It is deliberately wider than any
+      room: the multipath bias of a room puts estimates metres below its floor, and that is a
+      finding to report, not a failed pose.
+    """
+    cal = scene.calibration
+    half = 0.5 * cal.side * cal.focal_scale
+    eq3_range = half * (1 + abs(cal.skew_rad)) + float(np.hypot(*cal.center))
+    out: dict[str, Any] = {}
+    rcv = scene.receiver
+    if isinstance(rcv, QADA):
+        a = rcv.aperture
+        reach = rcv.diode.radius + a.side / np.sqrt(2) + float(np.hypot(*a.offset))
+        out["max_image"] = max(cal.height / a.height * reach, eq3_range)
+    floor = RMS_FLOOR * half
+    if image_points is not None:
+        xr = np.asarray(image_points, float)            # (P, R, L, 2)
+        sig = np.zeros(xr.shape[0])
+        if xr.shape[1] >= 2:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                sig = np.sqrt(np.nanmean(np.nanvar(xr, axis=1), axis=(1, 2)))
+            sig = np.nan_to_num(sig)
+        out["max_rms"] = np.broadcast_to(np.maximum(RMS_SIGMAS * sig, floor)[:, None], xr.shape[:2])
+    else:
+        out["max_rms"] = floor
+    led = scene.led_positions
+    H = float(led[:, 2].mean() - scene.grid.z_m)
+    if H <= 0:
+        H = max(float(np.ptp(led, axis=0).max()), 1.0)
+    lo, hi = led.min(0) - VOLUME_MARGIN * H, led.max(0) + VOLUME_MARGIN * H
+    if all(l.pointing[2] < 0 for l in scene.leds):
+        hi[2] = led[:, 2].max()
+    out["bounds"] = (lo, hi)
+    return out
+
+
+def _need_qada(scene: Scene, what: str) -> None:
+    if not isinstance(scene.receiver, QADA):
+        raise InputError(f"receiver: a {scene.receiver.type} gives one signal per LED and no image points; "
+                         f"{what} needs a QADA receiver (receiver.type = 'qada')")
+
+
+def _algorithms(algorithm) -> list[str]:
+    algs = [algorithm] if isinstance(algorithm, str) else algorithm
+    if not isinstance(algs, (list, tuple)) or not algs:
+        raise OptionsError(f"algorithm: must be one of {', '.join(ALGORITHMS)} or a list of them, got {algorithm!r}")
+    return [choice("algorithm", a, ALGORITHMS) for a in algs]
+
+
+def _signal_bytes(scene: Scene, P: int, R: int, L: int) -> float:
+    """Peak memory of the signal chain and the solvers for P poses × R realizations [bytes]:
+    the per-realization results (~200 B per pose, realization and LED), and the records of the
+    blocks in flight (noise spectrum and time record, 16 B per sample, one block per thread)."""
+    s = scene.signal
+    n = s.code.length * s.samples_per_chip * s.periods
+    threads = max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else 1
+    return 200.0 * P * R * L + 16.0 * 3 * n * min(R, BLOCK) * threads + 2 * 16 * 3 * L * n * 16
 
 
 def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "eq3") -> tuple[np.ndarray, np.ndarray]:
@@ -72,8 +162,10 @@ def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, a
     P, R, L = xr.shape[:3]
     pts = scene.led_positions if led_positions is None else led_positions
     pts = np.broadcast_to(pts, (P, R, L, 3)).reshape(P * R, L, 3)
+    lim = pnp_limits(scene, xr)
+    lim["max_rms"] = np.asarray(lim["max_rms"]).reshape(P * R)
     res = solve_pnp(pts, xr.reshape(P * R, L, 2), scene.calibration.height, algorithm,
-                    mask=valid.reshape(P * R, L))
+                    mask=valid.reshape(P * R, L), **lim)
     est = res.poses.reshape(P, R, 6)
     err = pose_errors(est.reshape(-1, 6), np.repeat(truth, R, axis=0))
     reason = res.reason.reshape(P, R).astype(object)
@@ -98,6 +190,8 @@ def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: 
     returns         :class:`Estimate` with R = 1 for (P, L, 2) input
     ==============  ==================================================================
     """
+    scene = load_scene(scene)
+    algorithm = _algorithms(algorithm)[0] if isinstance(algorithm, str) else choice("algorithm", algorithm, ALGORITHMS)
     xr = np.asarray(image_points, float)
     valid = np.asarray(valid, bool)
     if xr.ndim == 3:
@@ -119,8 +213,12 @@ def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.n
 
 def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inverse: str = "eq3",
            response: ChannelResponse | None = None, **render_options) -> Estimate:
-    """Noise-free end-to-end estimate for each pose (R = 1)."""
+    """Noise-free end-to-end estimate for each pose (R = 1); ``render_options`` go to
+    :func:`~qadasim.engines.render` (engine options, checked there)."""
     scene = load_scene(scene)
+    _need_qada(scene, "locate")
+    algorithm = _algorithms(algorithm)[0] if isinstance(algorithm, str) else choice("algorithm", algorithm, ALGORITHMS)
+    choice("inverse", inverse, INVERSES)
     truth = as_poses(poses)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     px, py = resp.ratios()
@@ -153,14 +251,24 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     ============== ==================================================================
     """
     scene = load_scene(scene)
+    _need_qada(scene, "estimate")
+    algs = _algorithms(algorithm)
+    choice("inverse", inverse, INVERSES)
+    realizations = count("realizations", realizations, 1, MAX_REALIZATIONS)
+    seed = count("seed", seed, 0)
+    snr_db = finite("snr_db", snr_db, optional=True)
+    choice("noise", noise, NOISE_MODES, optional=True)
+    choice("ratio_rule", ratio_rule, RATIO_RULES, optional=True)
     truth = as_poses(poses)
+    check_memory(_signal_bytes(scene, len(truth), realizations, len(scene.leds)),
+                 f"estimate ({len(truth)} poses × {realizations} realizations)",
+                 "lower the realizations, the poses per call, or signal.samples_per_chip / periods")
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule)
     xr, valid = image_points(scene, m.px, m.py, inverse)
     valid &= m.detected
     why = _led_reasons(scene, np.asarray(m.reason_code), REASONS)
-    algs = [algorithm] if isinstance(algorithm, str) else list(algorithm)
     out = {}
     for alg in algs:
         sol = _solve(scene, truth, xr, valid, alg, why, led_positions)
@@ -174,6 +282,9 @@ def summarize(est: Estimate) -> dict[str, Any]:
 
     Positions in m, angles in degrees; ``rate`` is the fraction of realizations with a pose.
     """
+    if not isinstance(est, Estimate):
+        raise OptionsError(f"est: summarize() needs an Estimate (from locate, estimate or solve), "
+                           f"got {type(est).__name__}")
     out: dict[str, Any] = {"n": int(est.ok.size), "ok_rate": float(est.ok.mean()),
                            "detection_rate": float(est.detected.mean())}
     for k in (*POSE_COLUMNS, "position"):

@@ -224,8 +224,6 @@ def engine_flags() -> dict[str, dict[str, Any]]:
             kw["choices"] = choices
         else:
             kw["metavar"] = "N" if typ is int else "X"
-            if typ is float:
-                kw["type"] = finite_float
         out["--" + name.replace("_", "-")] = kw
     return out
 

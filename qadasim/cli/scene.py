@@ -13,7 +13,7 @@ from ..engines import render
 from ..estimate.calibrate import fit_eq3
 from ..estimate.pnp import ALGORITHMS, solve_pnp
 from ..geometry import project
-from ..pipeline import INVERSES, estimate, locate, summarize
+from ..pipeline import INVERSES, estimate, locate, pnp_limits, summarize
 from ..plots.signal import plot_acquisition
 from ..signal import trace
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_file, dump, engine_from_args,
@@ -94,7 +94,8 @@ def cmd_solve(args):
     for a, pid in enumerate(pids):
         for lid, xy in groups[pid].items():
             img[a, ids.index(lid)] = xy
-    res = solve_pnp(sc.led_positions, img, sc.calibration.height, args.algorithm, refine=args.refine)
+    res = solve_pnp(sc.led_positions, img, sc.calibration.height, args.algorithm, refine=args.refine,
+                    **pnp_limits(sc))
     cols = ["pose_id", "x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "reprojection_rms", "ok", "reason"]
     rows = []
     for a, pid in enumerate(pids):

@@ -5,10 +5,31 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_batch", "point_shape", "guard_finite", "sym4_adjugate", "rotation_from_cov", "reprojection_error",
+__all__ = ["solve_batch", "as_batch", "point_shape", "guard_finite", "sym4_adjugate", "rotation_from_cov", "reprojection_error",
            "nan_pose", "finish", "HORN_ITERATIONS"]
 
 HORN_ITERATIONS = 100      # max Newton steps for the largest root of Horn's quartic
+
+
+def solve_batch(A, b):
+    """Batched ``np.linalg.solve(A, b)`` for A (..., m, m) and b (..., m, k) that never raises on
+    a singular stack: the problems whose matrix is singular get NaN, the others their solution.
+    One degenerate problem must not take the batch down with it."""
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        pass
+    A, b = np.asarray(A, float), np.asarray(b, float)
+    shape = np.broadcast_shapes(A.shape[:-2], b.shape[:-2])
+    Af = np.broadcast_to(A, shape + A.shape[-2:]).reshape((-1,) + A.shape[-2:])
+    bf = np.broadcast_to(b, shape + b.shape[-2:]).reshape((-1,) + b.shape[-2:])
+    out = np.full(bf.shape, np.nan)
+    for i in range(len(Af)):
+        try:
+            out[i] = np.linalg.solve(Af[i], bf[i])
+        except np.linalg.LinAlgError:
+            pass
+    return out.reshape(shape + b.shape[-2:])
 
 
 def as_batch(obj, img):

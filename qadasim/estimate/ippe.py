@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .batch import solve_batch
+
 __all__ = ["ippe"]
 
 
@@ -75,7 +77,7 @@ def _translation(R: np.ndarray, X: np.ndarray, u: np.ndarray) -> np.ndarray:
     b = b.reshape(N, 2 * n)
     AtA = np.einsum("nki,nkj->nij", A, A)
     Atb = np.einsum("nki,nk->ni", A, b)
-    return np.linalg.solve(AtA, Atb[..., None])[..., 0]
+    return solve_batch(AtA, Atb[..., None])[..., 0]
 
 
 def ippe(X: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,7 +91,7 @@ def ippe(X: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     Rv = _rot_z_to(t)
     Bm = np.concatenate([np.tile(np.eye(2), (N, 1, 1)), -v[:, :, None]], axis=2) @ Rv[:, :, :2]
-    A = np.linalg.solve(Bm, J)
+    A = solve_batch(Bm, J)
     AA = np.swapaxes(A, 1, 2) @ A
     gamma = np.sqrt(0.5 * (AA[:, 0, 0] + AA[:, 1, 1]
                            + np.sqrt((AA[:, 0, 0] - AA[:, 1, 1]) ** 2 + 4 * AA[:, 0, 1] ** 2)))

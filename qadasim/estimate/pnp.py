@@ -26,17 +26,23 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ..errors import InputError
 from ..geometry import euler_from_matrix
+from .batch import solve_batch
 from .epnp import epnp
 from .ippe import ippe
 from .rpnp import rpnp
 
 __all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "ALGORITHMS",
-           "MIN_POINTS"]
+           "MIN_POINTS", "COLLINEAR_TOL", "COINCIDE_TOL"]
 
 ALGORITHMS = ("ippe", "epnp", "rpnp", "sqpnp", "lm")
 MIN_POINTS = {"ippe": 4, "epnp": 4, "rpnp": 4, "sqpnp": 3, "lm": 4}
 _FLAT_TOL = 0.02  # out-of-plane / in-plane spread below which IPPE and EPnP solve on the best-fit plane
+#: second / first singular value of the centred points below which they are collinear [-]
+COLLINEAR_TOL = 1e-6
+#: closest pair of image points, relative to their spread, below which two coincide [-]
+COINCIDE_TOL = 1e-9
 
 
 @dataclass
@@ -196,10 +202,7 @@ def refine_lm(R: np.ndarray, t: np.ndarray, X: np.ndarray, u: np.ndarray, iters:
         H = np.einsum("nki,nkj->nij", J, J)
         g = np.einsum("nki,nk->ni", J, rf)
         Hd = H + mu[:, None, None] * (np.eye(6) * np.maximum(np.diagonal(H, axis1=1, axis2=2), 1e-12)[:, None])
-        try:
-            d = -np.linalg.solve(Hd, g[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            break
+        d = -solve_batch(Hd, g[..., None])[..., 0]      # NaN for a singular problem: its step is refused
         Rn = _expm_so3(d[:, :3]) @ R
         tn = t + d[:, 3:]
         c1, r1 = cost(Rn, tn)
@@ -251,13 +254,32 @@ def _solve_group(alg: str, X: np.ndarray, u: np.ndarray, planar: np.ndarray):
     elif alg == "rpnp":
         R, t, _ = rpnp(X, u)
     else:
-        raise ValueError(f"algorithm: unknown {alg!r}; choose one of {ALGORITHMS}")
+        raise InputError(f"algorithm: unknown {alg!r}; choose one of {', '.join(ALGORITHMS)}")
     return R, t, alt_R, alt_t, reason
 
 
+def _degenerate(X: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Per problem, why its points determine no pose ('' when they may): LEDs or image points
+    that coincide or lie on a line. ``X`` (N, n, 3) [m], ``u`` (N, n, 2) normalized [-]."""
+    N, n = u.shape[:2]
+    why = np.full(N, "", dtype=object)
+    sx = np.linalg.svd(X - X.mean(1, keepdims=True), compute_uv=False)            # (N, 3)
+    why[sx[:, 1] <= COLLINEAR_TOL * np.maximum(sx[:, 0], 1e-300)] = "collinear LEDs"
+    du = u - u.mean(1, keepdims=True)
+    su = np.linalg.svd(du, compute_uv=False)                                        # (N, 2)
+    d = np.linalg.norm(u[:, :, None] - u[:, None], axis=-1) + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+    scale = np.maximum(su[:, 0], 1e-300)
+    coincide = d.min(axis=(1, 2)) <= COINCIDE_TOL * scale
+    line = su[:, 1] <= COLLINEAR_TOL * scale
+    why[(why == "") & (su[:, 0] <= 1e-12)] = "degenerate image points (all coincide)"
+    why[(why == "") & coincide] = "degenerate image points (two coincide)"
+    why[(why == "") & line] = "collinear image points"
+    return why
+
+
 def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=None,
-              refine: bool = False) -> PnPResult:
-    """Estimate receiver poses.
+              refine: bool = False, max_rms=None, bounds=None, max_image: float | None = None) -> PnPResult:
+    """Estimate receiver poses, one outcome per problem (a degenerate problem never fails the batch).
 
     ============  ==========================================================================
     points        (L, 3) or (N, L, 3) LED positions, world frame [m]
@@ -266,12 +288,27 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     algorithm     one of :data:`ALGORITHMS`
     mask          (N, L) bool, LEDs to use (default: all with finite image points)
     refine        polish any solver's result with :func:`refine_lm`
-    returns       :class:`PnPResult`; problems with too few points or a failed solver get
-                  ``ok = False`` with the reason, never a made-up pose
+    max_rms       largest accepted RMS reprojection residual on the sensor [m], scalar or (N,)
+                  (default: no limit)
+    bounds        ``(lo, hi)``, each (3,): the plausible volume of the receiver [m] (default: any)
+    max_image     largest |x_r| the sensor can produce [m] (default: any)
+    returns       :class:`PnPResult`
     ============  ==========================================================================
+
+    A pose is ``ok`` only when all of these hold; otherwise ``ok = False``, the pose is NaN and
+    ``reason`` says which failed, in this order:
+
+    1. enough points (:data:`MIN_POINTS`): ``too few points (k < n for alg)``;
+    2. every image point within ``max_image``: ``image points outside the sensor's field of view``;
+    3. points in general position (:func:`_degenerate`): ``collinear LEDs``, ``collinear image
+       points``, ``degenerate image points (two coincide | all coincide)``;
+    4. a finite solution: ``<alg> found no solution``;
+    5. every LED in front of the receiver: ``solution puts LEDs behind the receiver``;
+    6. the RMS reprojection residual ≤ ``max_rms``: ``reprojection error … above …``;
+    7. the position inside ``bounds``: ``position outside the plausible volume``.
     """
     if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm: unknown {algorithm!r}; choose one of {ALGORITHMS}")
+        raise InputError(f"algorithm: unknown {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     img = np.asarray(image_points, float)
     if img.ndim == 2:
         img = img[None]
@@ -286,10 +323,11 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     rms = np.full(N, np.nan)
     reason = np.full(N, "", dtype=object)
     need = MIN_POINTS[algorithm]
+    lim = np.broadcast_to(np.inf if max_rms is None else np.asarray(max_rms, float), (N,))
     if algorithm == "ippe" and np.asarray(points).ndim == 2 and len(points) >= 4:
         _, _, planar = plane_frame(np.asarray(points, float)[None])
         if not planar[0]:
-            raise ValueError("algorithm 'ippe' needs coplanar LEDs (within 2 % of their spread); "
+            raise InputError("algorithm: 'ippe' needs coplanar LEDs (within 2 % of their spread); "
                              "use epnp, rpnp, sqpnp or lm")
     for pattern in np.unique(m, axis=0):
         sel = np.flatnonzero(np.all(m == pattern, axis=1))
@@ -299,28 +337,54 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
             continue
         X = P[sel][:, pattern]
         uu = u[sel][:, pattern]
+        pre = _degenerate(X, uu)
+        if max_image is not None:
+            far = np.max(np.abs(img[sel][:, pattern]), axis=(1, 2))
+            pre = np.where(far > max_image, "image points outside the sensor's field of view (|x_r| up to "
+                           + np.char.mod("%.3g", far * 1e3).astype(object) + f" mm > {max_image * 1e3:.3g} mm)",
+                           pre)
+        if np.all(pre != ""):
+            reason[sel] = pre
+            continue
+        live = pre == ""
+        sel_l, X, uu = sel[live], X[live], uu[live]
+        reason[sel[~live]] = pre[~live]
         c, E, planar = plane_frame(X)
         Xf = np.einsum("nij,nkj->nki", E, X - c[:, None])
-        R, t, aR, at, why = _solve_group(algorithm, Xf, uu, planar)
-        fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
-        if refine and algorithm != "lm" and fin.any():
-            R[fin], t[fin] = refine_lm(R[fin], t[fin], Xf[fin], uu[fin])
-        # a solution with any LED behind the camera is not a pose
-        Xc = np.einsum("nij,nkj->nki", np.nan_to_num(R), Xf) + np.nan_to_num(t)[:, None]
-        front = np.all(Xc[..., 2] > 0, axis=1)
-        good = fin & front
+        with np.errstate(all="ignore"):   # degenerate problems give NaN, caught below
+            R, t, aR, at, why = _solve_group(algorithm, Xf, uu, planar)
+            fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
+            if refine and algorithm != "lm" and fin.any():
+                R[fin], t[fin] = refine_lm(R[fin], t[fin], Xf[fin], uu[fin])
+                fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
+            Xc = np.einsum("nij,nkj->nki", np.nan_to_num(R), Xf) + np.nan_to_num(t)[:, None]
+            front = np.all(Xc[..., 2] > 0, axis=1)
+            e = np.full(len(sel_l), np.nan)
+            e[fin] = h_ap * normalized_rms(R[fin], t[fin], Xf[fin], uu[fin])
         why = np.where((why == "") & ~fin, f"{algorithm} found no solution", why)
-        why = np.where((why == "") & fin & ~front, "solution puts LEDs behind the receiver", why)
-        reason[sel] = np.where(good, "ok", why)
-        if good.any():
-            g = np.flatnonzero(good)
+        why = np.where((why == "") & ~front, "solution puts LEDs behind the receiver", why)
+        high = ~(e <= lim[sel_l])
+        why = np.where((why == "") & high, "reprojection error " + np.char.mod("%.3g", e * 1e6).astype(object)
+                       + " µm above the limit " + np.char.mod("%.3g", lim[sel_l] * 1e6).astype(object) + " µm",
+                       why)
+        g = np.flatnonzero(why == "")
+        if g.size:
             Rb, tb = _to_body(R[g], t[g], c[g], E[g])
-            poses[sel[g]] = _pose6(Rb, tb)
-            rms[sel[g]] = h_ap * normalized_rms(R[g], t[g], Xf[g], uu[g])
+            p6 = _pose6(Rb, tb)
+            if bounds is not None:
+                lo, hi = (np.asarray(b, float) for b in bounds)
+                out = ~np.all((p6[:, :3] >= lo) & (p6[:, :3] <= hi), axis=1)
+                why[g[out]] = "position outside the plausible volume"
+                keep = ~out
+                g, p6, Rb = g[keep], p6[keep], Rb[keep]
+            poses[sel_l[g]] = p6
+            rms[sel_l[g]] = e[g]
             fa = np.all(np.isfinite(at[g]), axis=1)
             if fa.any():
                 Ra, ta = _to_body(aR[g][fa], at[g][fa], c[g][fa], E[g][fa])
-                alt[sel[g][fa]] = _pose6(Ra, ta)
+                alt[sel_l[g][fa]] = _pose6(Ra, ta)
+        why[g] = "ok"
+        reason[sel_l] = why
     ok = reason == "ok"
     return PnPResult(poses=poses, ok=ok, reason=reason, reprojection_rms=rms, algorithm=algorithm,
                      alternative=alt)

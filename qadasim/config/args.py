@@ -1,0 +1,55 @@
+"""Checks of the Python API's plain arguments (counts, finite numbers, choices), one line naming
+the argument: a wrong type raises :class:`~qadasim.errors.OptionsError` (a ``TypeError``), a value
+out of range :class:`~qadasim.errors.InputError` (a ``ValueError``). ``realizations=2.5`` must not
+run 2, ``True`` is not a count, and ``algorithm=None`` must not fail deep inside a solver."""
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..errors import InputError, OptionsError
+
+__all__ = ["count", "finite", "choice", "no_extra"]
+
+
+def count(name: str, v: Any, lo: int = 0, hi: int | None = None) -> int:
+    """``v`` as an int in [lo, hi]; bools, floats (even 2.0) and strings are refused."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+        raise OptionsError(f"{name}: must be an integer, got {v!r}")
+    v = int(v)
+    if v < lo or (hi is not None and v > hi):
+        rng = f"≥ {lo}" if hi is None else f"in {lo} … {hi:,}"
+        raise InputError(f"{name}: must be {rng}, got {v}")
+    return v
+
+
+def finite(name: str, v: Any, optional: bool = False) -> float | None:
+    """``v`` as a finite float (None allowed when ``optional``)."""
+    if v is None and optional:
+        return None
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        raise OptionsError(f"{name}: must be a number, got {v!r}")
+    if not math.isfinite(float(v)):
+        raise InputError(f"{name}: must be a finite number, got {v!r}")
+    return float(v)
+
+
+def choice(name: str, v: Any, choices: Iterable[str], optional: bool = False) -> str | None:
+    """``v`` as one of ``choices`` (None allowed when ``optional``)."""
+    choices = tuple(choices)
+    if v is None and optional:
+        return None
+    if not isinstance(v, str):
+        raise OptionsError(f"{name}: must be one of {', '.join(choices)}, got {v!r}")
+    if v not in choices:
+        raise InputError(f"{name}: unknown {v!r}; choose one of {', '.join(choices)}")
+    return v
+
+
+def no_extra(func: str, kw: dict[str, Any]) -> None:
+    """Refuse keyword arguments a function does not take (OptionsError naming the first)."""
+    if kw:
+        raise OptionsError(f"{next(iter(kw))}: not an argument of {func}()")
