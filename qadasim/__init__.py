@@ -16,11 +16,11 @@ summarize          absolute-error statistics of an :class:`Estimate`
 from .channel import ChannelResponse
 from .config import RaytraceOptions, Scene, load_scene, scene_to_si
 from .engines import render
-from .errors import BackendError, InputError, OptionsError, SceneError, StudyError
+from .errors import BackendError, InputError, OptionsError, ResourceError, SceneError, StudyError
 from .geometry import Pose, pose_errors, project, rotation_matrix
 from .pipeline import Estimate, estimate, locate, summarize
 from .version import __version__
 
-__all__ = ["__version__", "Scene", "SceneError", "StudyError", "OptionsError", "InputError", "BackendError",
+__all__ = ["__version__", "Scene", "SceneError", "StudyError", "OptionsError", "InputError", "ResourceError", "BackendError",
            "RaytraceOptions", "load_scene", "scene_to_si", "Pose", "pose_errors", "project", "rotation_matrix",
            "ChannelResponse", "render", "locate", "estimate", "summarize", "Estimate"]

@@ -4,8 +4,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..report.study import write_report
 from ..study import load_study, run_study
+from ..study.store import check_results
 from .common import CLIError, add_subcommand, check_out_dir, finite_float
 
 __all__ = ["add_commands"]
@@ -30,8 +33,10 @@ def cmd_study(args):
 
 
 def cmd_report(args):
-    if not (Path(args.dir) / "results.parquet").is_file():
-        raise CLIError(f"DIR {args.dir}: no results.parquet (run `qadasim study` first)")
+    have = check_results(Path(args.dir))                # a readable qadasim table, before any work
+    if args.gamma_deg is not None and not np.any(np.isclose(have["gamma_deg"], args.gamma_deg)):
+        raise CLIError(f"--gamma-deg: the study has no poses at γ = {args.gamma_deg:g}° (it has "
+                       f"{', '.join(f'{g:g}' for g in have['gamma_deg'][:12])}{' …' if len(have['gamma_deg']) > 12 else ''})")
     for f in write_report(Path(args.dir), gamma_map=args.gamma_deg):
         print(f)
 

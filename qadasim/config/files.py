@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_room_xml", "MESH_SUFFIXES"]
+__all__ = ["check_mesh_file", "check_room_xml", "xml_references", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -51,14 +51,23 @@ def check_room_xml(path: str) -> None:
     if root.tag != "scene":
         raise ValueError(f"room XML {path!r}: the root element is <{root.tag}>, not <scene>")
     base = Path(path).parent
-    for el in root.iter("string"):
-        if el.get("name") != "filename":
-            continue
-        name = el.get("value") or ""
-        if not name or "$" in name:   # a parameter substituted at load time: not checkable here
-            continue
-        f = Path(name) if Path(name).is_absolute() else base / name
+    for name, f in _references(root, base):
         if not f.is_file():
             raise ValueError(f"room XML {path!r}: references {name!r}, which does not exist (looked in {base})")
         if f.suffix.lower() in MESH_SUFFIXES:
             check_mesh_file(str(f), f"mesh {name!r} of room XML")
+
+
+def _references(root: ET.Element, base: Path) -> list[tuple[str, Path]]:
+    out = []
+    for el in root.iter("string"):
+        name = el.get("value") or ""
+        if el.get("name") != "filename" or not name or "$" in name:   # "$x": substituted at load, not checkable
+            continue
+        out.append((name, Path(name) if Path(name).is_absolute() else base / name))
+    return out
+
+
+def xml_references(path: str) -> list[str]:
+    """The files a (valid) room XML names, as paths [str]."""
+    return [str(f) for _, f in _references(ET.parse(path).getroot(), Path(path).parent)]

@@ -10,9 +10,9 @@ Ray tracer (:class:`RaytraceOptions`):
 option          meaning [unit] (default)
 ==============  ==================================================================================
 bounces         reflection orders of multipath [-] (None: 0 in free space, 3 in a room)
-samples         direct-light lattice points per (pose, LED), over all replicas [-] (98304)
-paths           multipath paths per pose and quadrant [-] (2048; 4·paths are traced per pose)
-photons         first-bounce photons per LED over all replicas [-] (16384; 0 = gathering only)
+samples         direct-light lattice points per (pose, LED), over all replicas [-] (98304; ≤ 2²⁶)
+paths           multipath paths per pose and quadrant [-] (2048; 4·paths are traced per pose; ≤ 2²²)
+photons         first-bounce photons per LED over all replicas [-] (16384; 0 = gathering only; ≤ 2²⁶)
 replicas        independent randomisations for the standard errors [-] (None: 4 direct, 8 multipath)
 seed            Monte Carlo seed; the same seed gives identical results [-] (0)
 cir_bin_s       delay-bin width of the channel impulse response [s] (1e-9)
@@ -30,7 +30,8 @@ variant         Mitsuba variant: ``"llvm_ad_mono"``, ``"cuda_ad_mono"``, ``"auto
 threads         Dr.Jit worker threads [-] (None: env ``QADASIM_THREADS``, else the usable CPUs)
 ==============  ==================================================================================
 
-The analytic engine (:class:`AnalyticOptions`) has no options.
+The analytic engine (:class:`AnalyticOptions`) has no options. The cost of a whole call (rays,
+delay bins, memory, ``bounces`` ≤ 100) is checked before it starts (:mod:`qadasim.engines.limits`).
 """
 from __future__ import annotations
 
@@ -46,6 +47,12 @@ __all__ = ["ENGINES", "EngineOptions", "AnalyticOptions", "RaytraceOptions", "en
 ENGINES = ("analytic", "raytrace")
 
 Count = Annotated[int, Field(strict=True)]
+
+#: upper bounds of the ray tracer's counts (the cost of a whole call is checked by
+#: :mod:`qadasim.engines.limits`): 2²⁶ direct samples is 680× the default, whose error is ≤ 0.2 %
+MAX_SAMPLES = 1 << 26
+MAX_PATHS = 1 << 22
+MAX_PHOTONS = 1 << 26
 
 #: options that steer a run, not its physics (kept out of study files and fingerprints)
 RUN_OPTIONS = ("progress", "variant", "threads")
@@ -70,14 +77,14 @@ class RaytraceOptions(EngineOptions):
 
     bounces: Count | None = Field(None, ge=0, description="reflection orders of multipath [-]; "
                                   "default 0 in free space, 3 in a room")
-    samples: Count = Field(98304, ge=2, description="direct-light samples per pose and LED [-]")
-    paths: Count = Field(2048, ge=1, description="multipath paths per pose and quadrant [-]")
-    photons: Count = Field(16384, ge=0, description="first-bounce photons per LED, combined with "
+    samples: Count = Field(98304, ge=2, le=MAX_SAMPLES, description="direct-light samples per pose and LED [-]")
+    paths: Count = Field(2048, ge=1, le=MAX_PATHS, description="multipath paths per pose and quadrant [-]")
+    photons: Count = Field(16384, ge=0, le=MAX_PHOTONS, description="first-bounce photons per LED, combined with "
                            "gathering by MIS [-] (0: off)")
-    replicas: Count | None = Field(None, ge=2, description="independent replicas for the standard "
+    replicas: Count | None = Field(None, ge=2, le=1024, description="independent replicas for the standard "
                                    "errors [-] (default 4 direct, 8 multipath)")
     seed: Count = Field(0, ge=0, description="Monte Carlo seed [-]")
-    cir_bin_s: float = Field(1e-9, gt=0, allow_inf_nan=False, description="CIR delay-bin width [s]")
+    cir_bin_s: float = Field(1e-9, gt=0, allow_inf_nan=False, strict=True, description="CIR delay-bin width [s]")
     source: Literal["point", "parallel"] = Field("point", description="LED as a point source "
                                                   "(physics) or parallel rays (the analytic model)")
     multipath: Literal["auto", "cache", "path"] = Field("auto", description="radiance cache for "

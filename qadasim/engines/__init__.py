@@ -12,13 +12,16 @@ Options are validated by :func:`qadasim.config.engine_options` before any work s
 """
 from __future__ import annotations
 
-from ..channel import STATUS, ChannelResponse
-from ..config import ENGINES, EngineOptions, Scene, engine_options, load_scene
-from ..errors import BackendError
+import numpy as np
+
+from ..channel import STATUS, STATUS_CODE, ChannelResponse
+from ..config import ENGINES, QADA, EngineOptions, Scene, engine_options, load_scene
+from ..errors import BackendError, InputError, SceneError
 from ..geometry import as_poses
 from .analytic import render_analytic
+from .limits import check_render
 
-__all__ = ["render", "ChannelResponse", "STATUS", "ENGINES"]
+__all__ = ["render", "flag_outside_room", "ChannelResponse", "STATUS", "ENGINES"]
 
 
 def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineOptions | dict | None = None,
@@ -34,16 +37,42 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     returns         ChannelResponse
     ==============  ==========================================================
 
-    Raises :class:`~qadasim.errors.OptionsError` for an unknown or invalid option and
-    :class:`~qadasim.errors.BackendError` when the ray tracer cannot run here.
+    A receiver outside a box room (or under its floor) gets the status ``outside_room`` for every
+    LED, whatever the engine computed there. Raises :class:`~qadasim.errors.OptionsError` for an
+    unknown or invalid option, :class:`~qadasim.errors.InputError` for non-finite poses or a
+    scene the engine cannot render, :class:`~qadasim.errors.ResourceError` for a render beyond the
+    bounds of :mod:`.limits`, and :class:`~qadasim.errors.BackendError` when the ray tracer cannot
+    run here.
     """
     opts = engine_options(engine, options, **kw)
     scene = load_scene(scene)
     poses = as_poses(poses)
+    bad = ~np.all(np.isfinite(poses), axis=1)
+    if bad.any():
+        raise InputError(f"poses: pose {int(np.flatnonzero(bad)[0])} is not finite ({poses[bad][0].tolist()})")
+    if engine == "analytic" and isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh":
+        raise SceneError("receiver.aperture.shape: 'mesh' is modelled by the ray tracer only; the analytic "
+                         "engine knows the square hole (use engine 'raytrace')")
+    check_render(scene, poses, engine, opts)
     if engine == "analytic":
-        return render_analytic(scene, poses, opts)
-    try:
-        from .raytrace import render_raytrace  # Mitsuba: only when the ray tracer is asked for
-    except ImportError as e:
-        raise BackendError(f"engine raytrace: cannot import Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
-    return render_raytrace(scene, poses, opts)
+        resp = render_analytic(scene, poses, opts)
+    else:
+        try:
+            from .raytrace import render_raytrace  # Mitsuba: only when the ray tracer is asked for
+        except ImportError as e:
+            raise BackendError(f"engine raytrace: cannot import Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
+        resp = render_raytrace(scene, poses, opts)
+    return flag_outside_room(scene, resp)
+
+
+def flag_outside_room(scene: Scene, resp: ChannelResponse) -> ChannelResponse:
+    """Set the status ``outside_room`` for every LED of the poses whose receiver lies outside the
+    scene's box room or under its floor (boundary included in the room); other scenes unchanged."""
+    room = scene.room
+    if room is None or room.kind != "box":
+        return resp
+    out = ~room.contains(resp.poses[:, :3], margin=1e-9)
+    if out.any():
+        resp.status = np.array(resp.status, copy=True)
+        resp.status[out] = STATUS_CODE["outside_room"]
+    return resp

@@ -27,14 +27,19 @@ returns         :class:`CalibrationFit`
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import MM, Scene
+from ..errors import InputError
 from ..geometry import project
 
-__all__ = ["fit_eq3", "calibrate_scene", "CalibrationFit"]
+__all__ = ["fit_eq3", "calibrate_scene", "CalibrationFit", "MAX_COND"]
+
+#: largest condition number of the (column-scaled) design matrix of a fit [-]
+MAX_COND = 1e8
 
 
 @dataclass
@@ -66,12 +71,20 @@ def fit_eq3(image_points, px, py, side: float, p_max: float = 0.95, huber_k: flo
     use = np.isfinite(px) & np.isfinite(py) & np.all(np.isfinite(xr), 1) & (np.abs(px) < p_max) & (np.abs(py) < p_max)
     n = int(use.sum())
     if n < 3:
-        raise ValueError(f"calibration: only {n} usable points (need ≥ 3 unsaturated, finite ratios)")
+        raise InputError(f"calibration: only {n} usable points (need ≥ 3 unsaturated, finite ratios)")
     X, Y, p = xr[use, 0], xr[use, 1], np.c_[px[use], py[use]]
     # unknowns θ = (A, B, C, D); rows: p_x equations then p_y equations
     Am = np.zeros((2 * n, 4))
     Am[:n] = np.c_[X, Y, np.ones(n), np.zeros(n)]
     Am[n:] = np.c_[Y, -X, np.zeros(n), np.ones(n)]
+    # identifiability: the image points must spread (rank 4 in θ); columns scaled to unit norm so
+    # the condition number measures the geometry, not the units
+    Ms = Am / np.maximum(np.linalg.norm(Am, axis=0), 1e-300)
+    sv = np.linalg.svd(Ms, compute_uv=False)
+    if sv[-1] <= MAX_COND ** -1 * sv[0]:
+        raise InputError(f"calibration: underdetermined: the {n} usable image points span too little "
+                         f"(condition number {sv[0] / max(sv[-1], 1e-300):.2g} > {MAX_COND:.0e}); "
+                         "use poses that spread the LEDs over the sensor")
     rhs = np.r_[p[:, 0], p[:, 1]]
     w = np.ones(2 * n)
     for _ in range(iters):
@@ -85,6 +98,10 @@ def fit_eq3(image_points, px, py, side: float, p_max: float = 0.95, huber_k: flo
         w = w_new
     Aw = Am * w[:, None]
     r = rhs - Am @ theta
+    slope = math.hypot(theta[0], theta[1])
+    if not slope > 1e-9 * np.max(np.abs(rhs)) / max(float(np.ptp(xr[use])), 1e-300) or not np.isfinite(theta).all():
+        raise InputError("calibration: underdetermined: the ratios do not change with the image points "
+                         "(zero slope), so λ and δ are undetermined")
     dof = max(2 * n - 4, 1)
     cov = np.sum(w * r * r) / dof * np.linalg.inv(Aw.T @ Am)
 
@@ -106,6 +123,8 @@ def fit_eq3(image_points, px, py, side: float, p_max: float = 0.95, huber_k: flo
         G[:, j] = (params(theta + d) - params(theta - d)) / (2 * h)
     pc = G @ cov @ G.T
     err = np.sqrt(np.diag(pc))
+    if not (np.all(np.isfinite(est)) and np.all(np.isfinite(err))):
+        raise InputError("calibration: underdetermined: the fit has no finite parameters or standard errors")
     # residual in image units: the fitted eq. (3) applied to the ratios vs the true image points
     lam, dlt, xc, yc = est
     k = -0.5 * side * lam

@@ -11,17 +11,24 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..config import Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
+from ..config import QADA, Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
+from ..config.files import xml_references
 from ..config.options import RUN_OPTIONS, EngineOptions
+from ..config.types import Count, Finite, Vec3
 from ..errors import SceneError, StudyError
 from ..estimate.pnp import ALGORITHMS, plane_frame
+from ..version import __version__
 
-__all__ = ["Study", "load_study", "parse_study", "StudyError", "Engine"]
+__all__ = ["Study", "load_study", "parse_study", "StudyError", "Engine", "identity", "scene_files", "what_changed",
+           "MAX_ANGLES"]
+
+#: most values an angle list or range may have
+MAX_ANGLES = 3600
 
 
 class _Strict(BaseModel):
@@ -31,10 +38,21 @@ class _Strict(BaseModel):
 class Range(_Strict):
     """Inclusive range ``start, start + step, …  ≤ stop`` (``stop`` excluded when ``endpoint`` is false)."""
 
-    start: float
-    stop: float
-    step: float = Field(gt=0)
-    endpoint: bool = False
+    start: Finite
+    stop: Finite
+    step: Finite = Field(gt=0)
+    endpoint: bool = Field(False, strict=True)
+
+    @model_validator(mode="after")
+    def _check(self) -> "Range":
+        if self.stop < self.start:
+            raise ValueError(f"stop: reversed range (start {self.start} > stop {self.stop})")
+        n = (self.stop - self.start) / self.step
+        if n > MAX_ANGLES:
+            raise ValueError(f"step: {self.step} gives {n:.3g} values (at most {MAX_ANGLES})")
+        if not self.values():
+            raise ValueError("stop: the range holds no value (stop equals start and endpoint is false)")
+        return self
 
     def values(self) -> list[float]:
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9))
@@ -44,12 +62,12 @@ class Range(_Strict):
         return [round(x, 12) for x in v]
 
 
-Angles = list[float] | Range
+Angles = Annotated[list[Finite], Field(min_length=1, max_length=MAX_ANGLES)] | Range
 
 
 class PoseSet(_Strict):
     grid: Grid | None = None
-    points_m: list[tuple[float, float, float]] | None = None
+    points_m: list[Vec3] | None = None
     alpha_deg: Angles = [0.0]
     beta_deg: Angles = [0.0]
     gamma_deg: Angles = [0.0]
@@ -61,6 +79,13 @@ class PoseSet(_Strict):
         if self.points_m is not None and len(self.points_m) == 0:
             raise ValueError("points_m: empty")
         return self
+
+    def size(self) -> int:
+        """Number of poses [-] (computed without building them)."""
+        n = self.grid.size if self.grid is not None else len(self.points_m)
+        for a in (self.alpha_deg, self.beta_deg, self.gamma_deg):
+            n *= len(self._vals(a))
+        return n
 
     @staticmethod
     def _vals(a: Angles) -> list[float]:
@@ -82,7 +107,7 @@ class PoseSet(_Strict):
 
 class Noise(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
-    snr_db: list[float] = [10.0]
+    snr_db: Annotated[list[Finite], Field(max_length=1000)] = [10.0]
     ratio_rule: Literal["peak-lag", "paper-max"] | None = None
 
     @model_validator(mode="after")
@@ -123,7 +148,7 @@ class LEDPerturbation(_Strict):
 
     kind: Literal["led_position"] = "led_position"
     led: str
-    sigma_m: float | tuple[float, float, float] = Field(0.01)
+    sigma_m: Finite | Vec3 = Field(0.01)
 
     @field_validator("sigma_m")
     @classmethod
@@ -139,14 +164,14 @@ class Study(_Strict):
     description: str = ""
     scene: str
     poses: PoseSet
-    realizations: int = Field(50, ge=1)
+    realizations: Count = Field(50, ge=1, le=1_000_000)
     noise: Noise = Noise()
     algorithms: list[Literal[ALGORITHMS]] = ["ippe"]
     inverse: Literal["eq3", "exact"] = "eq3"
     engine: Engine = Engine()
     perturbations: list[LEDPerturbation] = []
-    seed: int = Field(0, ge=0)
-    chunk_poses: int = Field(32, ge=1, description="poses per work unit")
+    seed: Count = Field(0, ge=0)
+    chunk_poses: Count = Field(32, ge=1, le=100_000, description="poses per work unit")
 
     @field_validator("algorithms")
     @classmethod
@@ -172,9 +197,84 @@ class Study(_Strict):
     def n_chunks(self) -> int:
         return -(-len(self.all_poses()) // self.chunk_poses)
 
-    def fingerprint(self) -> str:
-        """Hash of the validated study: a resumed run must be the same study."""
-        return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()[:16]
+    def n_rows(self) -> int:
+        """Rows of the results table: poses × noise levels × algorithms × realizations [-]."""
+        return self.poses.size() * len(self.noise.levels()) * len(self.algorithms) * self.realizations
+
+
+# --------------------------------------------------------------------------- identity
+def _sha(data) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def scene_files(scene: Scene) -> list[str]:
+    """Every file the scene names: pattern tables, the aperture mesh, the room XML (and the files
+    it names) and the room's meshes, as absolute paths [str]."""
+    out = [getattr(l.pattern, "file", None) for l in scene.leds]
+    if isinstance(scene.receiver, QADA):
+        out.append(scene.receiver.aperture.mesh)
+    if scene.room is not None:
+        if scene.room.xml:
+            out += [scene.room.xml, *xml_references(scene.room.xml)]
+        out += [m.file for m in scene.room.meshes]
+    return sorted({str(f) for f in out if f})
+
+
+def _file_hash(path: str) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        raise StudyError(f"scene file {path}: cannot read ({e.strerror})") from None
+    return h.hexdigest()
+
+
+def identity(study: "Study", scene: Scene) -> dict:
+    """What a resumed run must share with the run that wrote the chunks: the validated study, the
+    resolved scene, the content hash of every file the scene names and the qadasim version; the
+    ``fingerprint`` hashes them all. The study and scene themselves are kept so that
+    :func:`what_changed` can name the keys that differ."""
+    sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
+    parts = {"study": _sha(sd), "scene": _sha(cd), "files": {f: _file_hash(f) for f in scene_files(scene)},
+             "qadasim": __version__}
+    return {"fingerprint": _sha(parts)[:16], "parts": parts, "study_data": sd, "scene_data": cd}
+
+
+def _diff(a, b, path: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += _diff(a.get(k), b.get(k), f"{path}.{k}" if path else str(k))
+        return out
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _diff(x, y, f"{path}[{i}]")]
+    return [] if a == b else [f"{path}: {a!r} → {b!r}"]
+
+
+def what_changed(old: dict, new: dict) -> str:
+    """The differences between two :func:`identity` records, in words (empty if none)."""
+    po, pn = old.get("parts", {}), new["parts"]
+    out = []
+    if po.get("qadasim") != pn["qadasim"]:
+        out.append(f"qadasim version {po.get('qadasim')} → {pn['qadasim']}")
+    for what in ("study", "scene"):
+        if po.get(what) != pn[what]:
+            d = _diff(old.get(f"{what}_data"), new[f"{what}_data"])
+            out.append(f"the {what} changed ({'; '.join(d[:3])}{' …' if len(d) > 3 else ''})" if d
+                       else f"the {what} changed")
+    fo, fn = po.get("files", {}), pn["files"]
+    for f in sorted(set(fo) | set(fn)):
+        if f not in fo:
+            out.append(f"the scene now names {f}")
+        elif f not in fn:
+            out.append(f"the scene no longer names {f}")
+        elif fo[f] != fn[f]:
+            out.append(f"file {f} changed")
+    if not out and old.get("fingerprint") != new["fingerprint"]:
+        out.append("the study's identity changed")
+    return "; ".join(out)
 
 
 def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -> tuple[Study, Scene]:
@@ -186,6 +286,9 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
         scene = st.resolve_scene(base)
     except SceneError as e:
         raise StudyError(f"{source}: scene: {e}") from None
+    if not isinstance(scene.receiver, QADA):
+        raise StudyError(f"{source}: scene: a {scene.receiver.type} receiver gives no image points; a study "
+                         "needs a QADA receiver")
     ids = scene.led_ids
     for i, p in enumerate(st.perturbations):
         if p.led not in ids:

@@ -2,7 +2,10 @@
 
 Layout of a study directory::
 
-    DIR/study.json            manifest: study fingerprint, chunk count, package version
+    DIR/study.json            manifest: the study's identity (fingerprint and its parts: the study,
+                              the resolved scene, the content hash of every file the scene names,
+                              the package version), chunk count
+    DIR/.lock                 held while a process runs the study: pid, host, start time
     DIR/chunks/c00012.parquet one finished chunk (written to a temp file, then renamed: a file with
                               this name is always complete; partial ``*.tmp`` files are discarded)
     DIR/results.parquet       all chunks in order, with the study, the resolved scene, the package
@@ -20,13 +23,25 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_results", "read_metadata"]
+from ..errors import StudyError
+
+__all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_results", "read_metadata", "COLUMNS",
+           "check_results", "read_manifest", "write_manifest", "acquire_lock", "release_lock", "LOCK"]
+
+#: the columns of ``results.parquet``, in order
+COLUMNS = ("pose_id x_true_m y_true_m z_true_m alpha_true_deg beta_true_deg gamma_true_deg snr_db algorithm "
+           "realization x_m y_m z_m alpha_deg beta_deg gamma_deg err_x_m err_y_m err_z_m err_alpha_deg "
+           "err_beta_deg err_gamma_deg err_position_m err_rotation_deg ok reason n_detected clipped").split()
+LOCK = ".lock"
 
 
 def chunk_path(out: Path, idx: int) -> Path:
@@ -89,3 +104,94 @@ def write_manifest(out: Path, manifest: dict) -> None:
     tmp = p.with_suffix(".tmp")
     tmp.write_text(json.dumps(manifest, indent=2))
     os.replace(tmp, p)
+
+
+def read_manifest(out: Path) -> dict | None:
+    """The manifest ``DIR/study.json`` (None when there is none); a corrupt one is a StudyError."""
+    p = Path(out) / "study.json"
+    if not p.exists():
+        return None
+    try:
+        m = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise StudyError(f"--out {out}: study.json is unreadable or corrupt ({type(e).__name__}); "
+                         "remove the folder or choose another one") from None
+    if not isinstance(m, dict) or "fingerprint" not in m:
+        raise StudyError(f"--out {out}: study.json is not a qadasim study manifest")
+    return m
+
+
+def check_results(out: Path) -> dict[str, np.ndarray]:
+    """Check that ``DIR/results.parquet`` is a readable qadasim study table; returns its distinct
+    γ values [deg] and algorithms (StudyError naming the problem otherwise)."""
+    p = Path(out) / "results.parquet"
+    if not p.is_file():
+        raise StudyError(f"DIR {out}: no results.parquet (run `qadasim study` first)")
+    try:
+        schema = pq.read_schema(p)
+    except Exception as e:  # noqa: BLE001 — pyarrow raises several types on a corrupt footer
+        raise StudyError(f"DIR {out}: results.parquet is not a readable Parquet file ({type(e).__name__})") from None
+    missing = [c for c in COLUMNS if c not in schema.names]
+    if missing:
+        raise StudyError(f"DIR {out}: results.parquet is not a qadasim study table (no column {missing[0]!r})")
+    if b"study" not in (schema.metadata or {}):
+        raise StudyError(f"DIR {out}: results.parquet has no study metadata (not written by qadasim study)")
+    try:
+        t = pq.read_table(p, columns=["gamma_true_deg", "algorithm"])
+    except Exception as e:  # noqa: BLE001
+        raise StudyError(f"DIR {out}: results.parquet cannot be read ({type(e).__name__})") from None
+    if t.num_rows == 0:
+        raise StudyError(f"DIR {out}: results.parquet has no rows")
+    g = np.unique(np.round(t.column("gamma_true_deg").to_numpy(), 6))
+    return {"gamma_deg": g, "algorithms": np.unique(t.column("algorithm").to_numpy(zero_copy_only=False))}
+
+
+# --------------------------------------------------------------------------- lock
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:   # another user's process: alive
+        return True
+    return True
+
+
+def acquire_lock(out: Path) -> Path:
+    """Create ``DIR/.lock`` (pid, host, start time), atomically. A lock held by a live process, or
+    by one on another host, is a StudyError naming the holder; a lock left by a dead process on
+    this host is taken over with a warning on stderr."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    p = out / LOCK
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    for _ in range(3):
+        try:
+            fd = os.open(p, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                held = json.loads(p.read_text(encoding="utf-8"))
+                pid, host, started = int(held["pid"]), str(held["host"]), str(held.get("started", "?"))
+            except (OSError, ValueError, KeyError, TypeError):
+                raise StudyError(f"--out {out}: locked by {p} (unreadable); if no study runs there, remove it") from None
+            if host == me["host"] and not _alive(pid):
+                print(f"qadasim study: warning: taking over the stale lock of pid {pid} (started {started}, "
+                      f"no longer running) in {out}", file=sys.stderr)
+                p.unlink(missing_ok=True)
+                continue
+            raise StudyError(f"--out {out}: in use by pid {pid} on {host} since {started} ({p}); wait for it to "
+                             "finish, or remove the lock if that process is gone")
+        with os.fdopen(fd, "w") as f:
+            json.dump(me, f)
+        return p
+    raise StudyError(f"--out {out}: could not take the lock {p}")  # pragma: no cover - racing takeovers
+
+
+def release_lock(out: Path) -> None:
+    """Remove ``DIR/.lock`` if this process holds it."""
+    p = Path(out) / LOCK
+    try:
+        if json.loads(p.read_text(encoding="utf-8")).get("pid") == os.getpid():
+            p.unlink()
+    except (OSError, ValueError, AttributeError):
+        pass

@@ -27,13 +27,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..config import Scene, engine_options, parse_scene, scene_to_si
+from ..config.args import count
+from ..config.resources import check_memory
 from ..engines import render
-from ..errors import StudyError
+from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
 from ..pipeline import estimate
 from ..version import __version__
 from . import store
-from .spec import Study, load_study
+from .spec import Study, identity, load_study, what_changed
 
 __all__ = ["run_study", "run_chunk", "chunk_rows"]
 
@@ -116,34 +118,90 @@ def run_chunk(study_data: dict, scene_data: dict, base_dir: str, idx: int, out: 
     return idx, len(cols["pose_id"])
 
 
-def _manifest(study: Study, n_chunks: int) -> dict:
-    return {"study": study.name, "fingerprint": study.fingerprint(), "n_chunks": n_chunks,
+def _manifest(study: Study, scene: Scene, n_chunks: int) -> dict:
+    return {"study": study.name, **identity(study, scene), "n_chunks": n_chunks,
             "n_poses": int(len(study.all_poses())), "qadasim": __version__}
+
+
+#: bytes per row of the results table in memory while the chunks are merged (28 columns) [bytes]
+ROW_BYTES = 400
+
+
+def _check_dir(out: Path, man: dict, resume: bool) -> None:
+    """Refuse to reuse anything in ``out`` that is not provably this study's (module docstring)."""
+    old = store.read_manifest(out)
+    if old is None:
+        left = [n for n in ("chunks", "results.parquet") if (out / n).exists()]
+        if left and (left != ["chunks"] or any((out / "chunks").glob("c*.parquet"))):
+            raise StudyError(f"--out {out}: holds {' and '.join(left)} but no study.json, so they cannot be "
+                             "checked against this study; remove them or choose another directory")
+        return
+    if not resume:
+        raise StudyError(f"--out {out}: holds a study already; pass --resume to continue it, "
+                         "or choose another directory")
+    if old.get("fingerprint") != man["fingerprint"]:
+        raise StudyError(f"--resume: {out} holds study {old.get('study')!r} with different settings: "
+                         f"{what_changed(old, man)}; run it in another directory")
+
+
+def _connect(scheduler: str):
+    from dask.distributed import Client
+
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise StudyError(f"--scheduler {scheduler}: cannot connect ({type(e).__name__}: {str(e)[:120]})") from None
+
+
+#: how long to wait for a Dask scheduler given by address [s]
+CONNECT_TIMEOUT_S = 10
 
 
 def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume: bool = False,
               progress: bool | None = None, study_text: str | None = None, base_dir: Path | None = None) -> Path:
-    """Run (or resume) a study; returns the path of ``results.parquet``."""
+    """Run (or resume) a study; returns the path of ``results.parquet``.
+
+    Everything is checked before the output folder is touched: the study and its scene, the
+    arguments, the memory the table needs, and the folder itself. The folder's ``study.json``
+    records the study's identity (:func:`~qadasim.study.spec.identity`): a resumed run must match
+    it (the study, the resolved scene, every file the scene names, the qadasim version) or it is
+    refused with what changed, and chunks without a ``study.json`` are never reused. A lock file
+    (``DIR/.lock``) keeps a second process off the same folder."""
     if isinstance(study, (str, Path)):
         study, scene, study_text, path = load_study(study)
         base_dir = path.resolve().parent if base_dir is None else base_dir
-    else:
+    elif isinstance(study, Study):
         scene = study.resolve_scene(base_dir)
-    if workers < 1:
-        raise StudyError(f"--workers: must be ≥ 1, got {workers}")
+    else:
+        raise OptionsError(f"study: a Study, a path or a bundled name, got {type(study).__name__}")
+    workers = count("workers", workers, 1, 1024)
+    if not isinstance(resume, bool):
+        raise OptionsError(f"resume: must be True or False, got {resume!r}")
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out}: exists and is not a directory")
+    n_rows = study.n_rows()
+    check_memory(ROW_BYTES * n_rows, f"the results table of study {study.name!r} ({n_rows:,} rows)",
+                 "lower the realizations, the noise levels, the algorithms or the number of poses")
     n_chunks = study.n_chunks()
-    man = _manifest(study, n_chunks)
-    mpath = out / "study.json"
-    if mpath.exists():
-        old = json.loads(mpath.read_text())
-        if not resume:
-            raise StudyError(f"--out {out}: holds a study already; pass --resume to continue it, "
-                             "or choose another directory")
-        if old.get("fingerprint") != man["fingerprint"]:
-            raise StudyError(f"--resume: {out} holds study {old.get('study')!r} with different settings "
-                             f"(fingerprint {old.get('fingerprint')} ≠ {man['fingerprint']})")
-    out.mkdir(parents=True, exist_ok=True)
+    man = _manifest(study, scene, n_chunks)
+    _check_dir(out, man, resume)
+    client = _connect(scheduler) if scheduler is not None else None
+    try:
+        store.acquire_lock(out)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
+    try:
+        _check_dir(out, man, resume)      # again under the lock: another process may have started
+        return _run(study, scene, out, man, workers, client, progress, study_text, base_dir)
+    finally:
+        store.release_lock(out)
+
+
+def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client, progress, study_text, base_dir):
+    n_chunks = man["n_chunks"]
     store.write_manifest(out, man)
     done = store.finished_chunks(out)
     todo = [i for i in range(n_chunks) if i not in done]
@@ -154,22 +212,21 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     bdir = str(Path(base_dir).resolve()) if base_dir else str(Path.cwd())
     t0 = time.perf_counter()
     try:
-        if scheduler is None and workers == 1:
+        if client is None and workers == 1:
             for i in todo:
                 run_chunk(sd, cd, bdir, i, str(out))
                 bar.update()
         else:
             from dask.distributed import Client, LocalCluster, as_completed
 
-            if scheduler is not None:
-                client, cluster = Client(scheduler), None
-            else:
+            cluster = None
+            if client is None:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=40)
                 client = Client(cluster)
             try:
-                futs = [client.submit(run_chunk, sd, cd, bdir, i, str(out), 1, pure=False, key=f"chunk-{i}-{man['fingerprint']}")
-                        for i in todo]
+                futs = [client.submit(run_chunk, sd, cd, bdir, i, str(out), 1, pure=False,
+                                      key=f"chunk-{i}-{man['fingerprint']}") for i in todo]
                 for f in as_completed(futs):
                     f.result()  # re-raises a worker's exception here
                     bar.update()
