@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_scene, scene_to_si
+from ..config import QADA, load_scene, scene_to_si
 from ..engines import render
 from ..estimate.calibrate import fit_eq3
 from ..estimate.pnp import ALGORITHMS, solve_pnp
@@ -184,6 +184,9 @@ def cmd_estimate(args):
 
 def cmd_calibrate(args):
     sc = load_scene(args.scene)
+    if not isinstance(sc.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: eq. (3) calibrates a QADA receiver (receiver.type = 'qada'), "
+                       f"not a {sc.receiver.type}")
     if (args.data is None) == (args.simulate is None):
         raise CLIError("give exactly one of --data FILE.csv or --simulate N")
     if args.data:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import load_scene
+from ..config import QADA, load_scene
 from ..report.preview import write_preview
 from .common import CLIError, add_pose_args, add_subcommand, check_out_dir, dump, poses_from_args
 
@@ -29,6 +29,9 @@ def cmd_doctor(args):
 def cmd_preview(args):
     check_out_dir(args.out)
     sc = load_scene(args.scene)
+    if not isinstance(sc.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: preview draws a QADA receiver (receiver.type = 'qada'), "
+                       f"not a {sc.receiver.type}")
     poses = poses_from_args(args) if (args.pose or args.poses) else np.zeros((1, 6))
     if len(poses) > 1:
         raise CLIError(f"--pose/--poses: preview draws one pose per call, got {len(poses)}")

@@ -45,6 +45,7 @@ import scipy.fft as sfft
 
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
+from ..config.args import count
 from .correlate import decorrelate, peak_psr, read_at_lags
 from .frontend import CHANNELS, adc_step_v, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
@@ -322,12 +323,9 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
             ratio_rule: str | None = None, workers: int | None = None) -> Measurement:
     """Run the signal chain on every pose of ``response`` (parameters: module docstring)."""
+    R, seed = count("realizations", realizations, 1), count("seed", seed, 0)   # 2.5 must not run 2
     s, plan, mode, spread = prepare(response, scene, snr_db, noise, ratio_rule)
-    P, L, R = response.n_poses, plan.n_leds, int(realizations)
-    if R < 1:
-        raise ValueError(f"realizations: must be ≥ 1, got {realizations}")
-    if seed < 0:
-        raise ValueError("seed: must be ≥ 0")
+    P, L = response.n_poses, plan.n_leds
     pose_ids = np.arange(P) if pose_ids is None else np.asarray(pose_ids, np.int64).reshape(-1)
     if pose_ids.shape != (P,) or (pose_ids < 0).any():
         raise ValueError(f"pose_ids: need {P} non-negative ids")

@@ -114,7 +114,7 @@ class DesignOptions(BaseModel):
     noise: Literal["physical", "snr"] = "physical"
     snr_db: float | None = Field(None, allow_inf_nan=False)
     ambient_w_m2: float | None = Field(None, ge=0, allow_inf_nan=False)
-    realizations: int = Field(20, ge=0)
+    realizations: int = Field(20, ge=0, le=10_000)
     algorithm: Literal[ALGORITHMS] = "lm"
     linearity: float = Field(0.01, gt=0, lt=1)
     seed: int = Field(0, ge=0)

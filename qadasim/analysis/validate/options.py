@@ -48,7 +48,7 @@ class ValidateOptions(BaseModel):
     window_index: float = Field(1.5, ge=1, allow_inf_nan=False)
     small_diode_mm: float = Field(6.0, gt=0, allow_inf_nan=False)
     pattern_half_deg: float = Field(30.0, gt=0, lt=90)
-    sweep_points: int = Field(1601, ge=11)
+    sweep_points: int = Field(1601, ge=11, le=100_001)
 
     @field_validator("gammas_deg")
     @classmethod
