@@ -49,7 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     ap = build_parser()
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra:   # named by the subcommand, not by the top-level parser
+        ap.exit(EXIT_USAGE, f"qadasim {args.cmd}: error: unrecognized arguments: {' '.join(extra)} "
+                            f"(see qadasim {args.cmd} --help)\n")
     try:
         args.func(args)
     except (InputError, BackendError) as e:
