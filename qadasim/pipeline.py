@@ -97,6 +97,12 @@ def _need_qada(scene: Scene, what: str) -> None:
                          f"{what} needs a QADA receiver (receiver.type = 'qada')")
 
 
+def _no_options_with_response(response, render_options: dict) -> None:
+    if response is not None and render_options:
+        raise OptionsError(f"{next(iter(render_options))}: an engine option has no effect when a rendered "
+                           "response is given")
+
+
 def _algorithms(algorithm) -> list[str]:
     algs = [algorithm] if isinstance(algorithm, str) else algorithm
     if not isinstance(algs, (list, tuple)) or not algs:
@@ -220,6 +226,7 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
     algorithm = _algorithms(algorithm)[0] if isinstance(algorithm, str) else choice("algorithm", algorithm, ALGORITHMS)
     choice("inverse", inverse, INVERSES)
     truth = as_poses(poses)
+    _no_options_with_response(response, render_options)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     px, py = resp.ratios()
     xr, valid = image_points(scene, px, py, inverse)
@@ -263,6 +270,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     check_memory(_signal_bytes(scene, len(truth), realizations, len(scene.leds)),
                  f"estimate ({len(truth)} poses × {realizations} realizations)",
                  "lower the realizations, the poses per call, or signal.samples_per_chip / periods")
+    _no_options_with_response(response, render_options)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule)

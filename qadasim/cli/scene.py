@@ -189,7 +189,7 @@ def cmd_calibrate(args):
                        f"not a {sc.receiver.type}")
     if (args.data is None) == (args.simulate is None):
         raise CLIError("give exactly one of --data FILE.csv or --simulate N")
-    if args.data:
+    if args.data is not None:
         need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
         rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
         ids = sc.led_ids

@@ -25,12 +25,17 @@ def toml_value(v) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{_key(k)} = {toml_value(x)}" for k, x in v.items() if x is not None) + "}"
     raise TypeError(type(v))
 
 
+def _key(k) -> str:
+    k = str(k)
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else json.dumps(k)
+
+
 def to_toml(d: dict) -> str:
-    return "".join(f"{k} = {toml_value(v)}\n" for k, v in d.items() if v is not None)
+    return "".join(f"{_key(k)} = {toml_value(v)}\n" for k, v in d.items() if v is not None)
 
 
 def bundled_scene(name: str = "aparicio2021") -> dict:
