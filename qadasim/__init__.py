@@ -21,6 +21,7 @@ from .geometry import Pose, pose_errors, project, rotation_matrix
 from .pipeline import Estimate, estimate, locate, summarize
 from .version import __version__
 
-__all__ = ["__version__", "Scene", "SceneError", "StudyError", "OptionsError", "InputError", "ResourceError", "BackendError",
+__all__ = ["__version__", "Scene", "SceneError", "StudyError", "OptionsError", "InputError", "ResourceError",
+           "BackendError",
            "RaytraceOptions", "load_scene", "scene_to_si", "Pose", "pose_errors", "project", "rotation_matrix",
            "ChannelResponse", "render", "locate", "estimate", "summarize", "Estimate"]

@@ -197,7 +197,7 @@ def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: 
     ==============  ==================================================================
     """
     scene = load_scene(scene)
-    algorithm = _algorithms(algorithm)[0] if isinstance(algorithm, str) else choice("algorithm", algorithm, ALGORITHMS)
+    algorithm = choice("algorithm", algorithm, ALGORITHMS)
     xr = np.asarray(image_points, float)
     valid = np.asarray(valid, bool)
     if xr.ndim == 3:
@@ -223,7 +223,7 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
     :func:`~qadasim.engines.render` (engine options, checked there)."""
     scene = load_scene(scene)
     _need_qada(scene, "locate")
-    algorithm = _algorithms(algorithm)[0] if isinstance(algorithm, str) else choice("algorithm", algorithm, ALGORITHMS)
+    algorithm = choice("algorithm", algorithm, ALGORITHMS)
     choice("inverse", inverse, INVERSES)
     truth = as_poses(poses)
     _no_options_with_response(response, render_options)

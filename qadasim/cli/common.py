@@ -20,7 +20,8 @@ from ..config import RaytraceOptions, engine_options
 from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
 
-__all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
+__all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict",
+           "err_dict", "num", "dump",
            "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
            "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
 
@@ -189,7 +190,8 @@ def finite_float(text: str) -> float:
 
 
 def add_pose_args(p) -> None:
-    p.add_argument("--pose", nargs=6, type=finite_float, action="append", metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
+    p.add_argument("--pose", nargs=6, type=finite_float, action="append",
+                   metavar=("X", "Y", "Z", "ALPHA", "BETA", "GAMMA"),
                    help="receiver pose: position [m] and angles [deg]; repeatable")
     p.add_argument("--poses", metavar="FILE.csv", help="CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg")
 

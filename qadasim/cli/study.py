@@ -35,8 +35,9 @@ def cmd_study(args):
 def cmd_report(args):
     have = check_results(Path(args.dir))                # a readable qadasim table, before any work
     if args.gamma_deg is not None and not np.any(np.isclose(have["gamma_deg"], args.gamma_deg)):
-        raise CLIError(f"--gamma-deg: the study has no poses at γ = {args.gamma_deg:g}° (it has "
-                       f"{', '.join(f'{g:g}' for g in have['gamma_deg'][:12])}{' …' if len(have['gamma_deg']) > 12 else ''})")
+        g = have["gamma_deg"]
+        listed = ", ".join(f"{v:g}" for v in g[:12]) + (" …" if len(g) > 12 else "")
+        raise CLIError(f"--gamma-deg: the study has no poses at γ = {args.gamma_deg:g}° (it has {listed})")
     for f in write_report(Path(args.dir), gamma_map=args.gamma_deg):
         print(f)
 

@@ -34,6 +34,7 @@ __all__ = [
     "EngineOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
-    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene", "read_toml",
+    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene",
+    "read_toml",
     "resolve_file", "scene_to_si",
 ]

@@ -402,8 +402,9 @@ class Scene(_Strict):
         size = self.signal.code.size
         for k, led in enumerate(self.leds):
             if led.code >= size:
-                raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: "
-                                 f"{self.signal.code.family} {self.signal.code.length} has {size} codes, 0 … {size - 1})")
+                c = self.signal.code
+                raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: {c.family} "
+                                 f"{c.length} has {size} codes, 0 … {size - 1})")
         if self.room is not None and self.room.kind == "box":
             for k, led in enumerate(self.leds):
                 if not self.room.contains(led.position, margin=1e-9):

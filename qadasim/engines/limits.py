@@ -46,11 +46,19 @@ def _extent(scene: Scene, poses: np.ndarray) -> float:
     return float(d.max()) if d.size else 0.0
 
 
+def _orders(o: RaytraceOptions, scene: Scene) -> int:
+    """Reflection orders traced one by one: ``bounces``, or for a converged ``"all"`` its ``orders``
+    plus one pass for the tail."""
+    B = o.resolved_bounces(scene.room is not None)
+    if isinstance(B, (int, np.integer)) and not isinstance(B, bool):
+        return int(B)
+    return int(getattr(o, "orders", 3)) + 1
+
+
 def raytrace_cost(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> dict[str, float]:
     """Estimated ``rays``, ``cir_bins`` and ``memory_bytes`` of a ray-traced render (table above)."""
     P, L, Q = len(poses), len(scene.leds), scene.receiver.quadrants
-    B = o.resolved_bounces(scene.room is not None)
-    B = int(B) if isinstance(B, (int, np.integer)) else MAX_BOUNCES
+    B = _orders(o, scene)
     rays = P * L * o.samples
     if B > 0:
         rays += B * (4.0 * P * o.paths * (L + 1) + L * o.photons)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["solve_batch", "as_batch", "point_shape", "guard_finite", "sym4_adjugate", "rotation_from_cov", "reprojection_error",
-           "nan_pose", "finish", "HORN_ITERATIONS"]
+__all__ = ["solve_batch", "as_batch", "point_shape", "guard_finite", "sym4_adjugate", "rotation_from_cov",
+           "reprojection_error", "nan_pose", "finish", "HORN_ITERATIONS"]
 
 HORN_ITERATIONS = 100      # max Newton steps for the largest root of Horn's quartic
 

@@ -173,7 +173,8 @@ def acquire_lock(out: Path) -> Path:
                 held = json.loads(p.read_text(encoding="utf-8"))
                 pid, host, started = int(held["pid"]), str(held["host"]), str(held.get("started", "?"))
             except (OSError, ValueError, KeyError, TypeError):
-                raise StudyError(f"--out {out}: locked by {p} (unreadable); if no study runs there, remove it") from None
+                raise StudyError(f"--out {out}: locked by {p} (unreadable); if no study runs there, "
+                                 "remove it") from None
             if host == me["host"] and not _alive(pid):
                 print(f"qadasim study: warning: taking over the stale lock of pid {pid} (started {started}, "
                       f"no longer running) in {out}", file=sys.stderr)

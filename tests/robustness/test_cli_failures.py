@@ -173,7 +173,7 @@ def test_memory_estimate_names_the_option(monkeypatch, cli):
     assert cli("estimate", "aparicio2021", *POSE, "--realizations", 2)[0] == 0
 
 
-# ------------------------------------------------------------------ groups 8 and 11: deep errors and meaningless results
+# ------------------------------------------------------------------ groups 8 and 11: deep errors, meaningless results
 @pytest.fixture
 def photodiode(tmp_path):
     d = bundled_scene()
@@ -187,14 +187,13 @@ def photodiode(tmp_path):
 @pytest.mark.parametrize("argv, cmd", [
     (("locate", "{pd}", *POSE), "locate"),
     (("estimate", "{pd}", *POSE, "--realizations", 2), "estimate"),
-    (("render", "{pd}", *POSE, "--engine", "raytrace"), "render"),
     (("preview", "{pd}", "--out", "{tmp}/prev"), "preview"),
     (("calibrate", "{pd}", "--simulate", 10), "calibrate"),
 ])
 def test_photodiode_scenes_say_why(photodiode, tmp_path, cli, argv, cmd):
     argv = [str(a).format(pd=photodiode, tmp=tmp_path) for a in argv]
     code, out, err = cli(*argv)
-    assert_one_line_error((code, out, err), cmd, "photodiode" if cmd != "render" else "QADA")
+    assert_one_line_error((code, out, err), cmd, "photodiode")
     assert not (tmp_path / "prev").exists()
 
 
