@@ -106,16 +106,28 @@ def test_solve_cli_writes_every_pose(tmp_path, cli):
         assert float(rows[-1]["y"]) == pytest.approx(TRUE[1, 1], abs=1e-9)
 
 
-def test_locate_and_study_with_a_degenerate_pose(tmp_path):
-    # the receiver on the LED plane at the centre: all four LEDs lie on its horizon ("behind")
-    P = np.array([[0.0, 0.0, 3.4, 0, 0, 0], [0.2, 0.1, 0, 0, 0, 0.5]])
-    e = q.locate(SC, P, algorithm="lm")
-    assert not e.ok[0, 0] and e.ok[1, 0] and abs(e.errors["position"][1, 0]) < 0.1
+def test_locate_and_study_with_saturated_poses(tmp_path):
+    """Tilted 40° about y, every LED saturates eq. (3) on x (p_x = 1): the image points lie on one line;
+    at 33° about x and y, two coincide (p = (1, −1) twice). Both once failed the whole batch with
+    LinAlgError; now they fail alone and the level pose next to them is solved."""
+    P = np.array([[0.0, 0.0, 0.0, 0.0, np.radians(40), 0.0], [0.0, 0.0, 0.0, np.radians(33.3), np.radians(33.3), 0.0],
+                  [0.2, 0.1, 0.0, 0.0, 0.0, 0.5], [0.0, 0.0, 3.4, 0.0, 0.0, 0.0]])
+    px, _ = q.render(SC, P).ratios()
+    assert np.all(px[0] == 1.0)                                    # saturated: a fact of eq. (1), not of PnP
+    for alg in ALGORITHMS:
+        e = q.locate(SC, P, algorithm=alg, inverse="eq3")
+        assert e.reason[0, 0] == "collinear image points", (alg, e.reason[0, 0])
+        assert e.reason[1, 0] == "degenerate image points (two coincide)", (alg, e.reason[1, 0])
+        assert e.ok[2, 0] and abs(e.errors["position"][2, 0]) < 0.06       # the 5 cm gap bias of eq. (3)
+        assert not e.ok[3, 0] and "behind" in e.reason[3, 0]               # on the LED plane: LEDs on its horizon
     from qadasim.study import run_study
+    import pyarrow.parquet as pq
     st = tmp_path / "s.toml"
     st.write_text('name = "deg"\nscene = "aparicio2021"\nrealizations = 2\nalgorithms = ["ippe", "lm"]\n'
-                  '[poses]\npoints_m = [[0.0, 0.0, 3.4], [0.2, 0.1, 0.0]]\n[noise]\nmode = "none"\n')
-    import pyarrow.parquet as pq
+                  '[poses]\npoints_m = [[0.0, 0.0, 0.0], [0.2, 0.1, 0.0]]\nbeta_deg = [40.0, 0.0]\n'
+                  '[noise]\nmode = "none"\n')
     t = pq.read_table(run_study(st, tmp_path / "o")).to_pydict()
-    ok = np.array(t["ok"]).reshape(2, 2, 2)                    # algorithms × poses × realizations
-    assert not ok[:, 0].any() and ok[:, 1].all()
+    ok = np.array(t["ok"]).reshape(2, 4, 2)                   # algorithms × (point, β) × realizations
+    assert not ok[:, [0, 2]].any() and ok[:, [1, 3]].all()    # the β = 40° poses fail, the level ones not
+    assert set(np.array(t["reason"])[~np.array(t["ok"])]) <= {"collinear image points",
+                                                              "degenerate image points (two coincide)"}
