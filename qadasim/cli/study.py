@@ -4,9 +4,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..report.study import write_report
 from ..study import load_study, run_study
-from .common import CLIError, add_subcommand, check_out_dir
+from ..study.store import check_results
+from .common import CLIError, add_subcommand, check_out_dir, finite_float
 
 __all__ = ["add_commands"]
 
@@ -30,8 +33,11 @@ def cmd_study(args):
 
 
 def cmd_report(args):
-    if not (Path(args.dir) / "results.parquet").is_file():
-        raise CLIError(f"DIR {args.dir}: no results.parquet (run `qadasim study` first)")
+    have = check_results(Path(args.dir))                # a readable qadasim table, before any work
+    if args.gamma_deg is not None and not np.any(np.isclose(have["gamma_deg"], args.gamma_deg)):
+        g = have["gamma_deg"]
+        listed = ", ".join(f"{v:g}" for v in g[:12]) + (" …" if len(g) > 12 else "")
+        raise CLIError(f"--gamma-deg: the study has no poses at γ = {args.gamma_deg:g}° (it has {listed})")
     for f in write_report(Path(args.dir), gamma_map=args.gamma_deg):
         print(f)
 
@@ -52,5 +58,5 @@ def add_commands(sub) -> None:
     p = add_subcommand(sub, "report", "figures, tables and an HTML page for a finished study",
                        ["qadasim report results/quick"])
     p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
-    p.add_argument("--gamma-deg", type=float, help="orientation for the heatmaps [deg] (default 120 if present)")
+    p.add_argument("--gamma-deg", type=finite_float, help="orientation for the heatmaps [deg] (default 120 if present)")
     p.set_defaults(func=cmd_report)
