@@ -91,18 +91,21 @@ def run_vlcrm(py: Path, pos, res: float) -> dict:
             "peak_gb": rss, "points": d["points"]}
 
 
-def qadasim_worker(scene_path: str, x: float, y: float, paths: int) -> None:
+def qadasim_worker(scene_path: str, x: float, y: float, paths: int, bounces: str) -> None:
     """One qadasim run (child process): JSON with the orders, the tail and the seconds."""
     import qadasim as q
 
     sc = q.load_scene(scene_path)
     pose = [[x, y, 0.0, 0.0, 0.0, 0.0]]
-    q.render(sc, pose, engine="raytrace", paths=256, multipath="path", progress=False)      # compile (cached)
+    b = "all" if bounces == "all" else int(bounces)
+    q.render(sc, pose, engine="raytrace", bounces=b, paths=256, multipath="path", progress=False)  # compile
     t0 = time.perf_counter()
-    r = q.render(sc, pose, engine="raytrace", paths=paths, multipath="path", progress=False)
+    r = q.render(sc, pose, engine="raytrace", bounces=b, paths=paths, multipath="path", progress=False)
     dt = time.perf_counter() - t0
+    tail = r.multipath_tail_w
     print(json.dumps({"h": [float(r.direct_w[0, 0, 0]), *map(float, r.multipath_w[0, 0, 0])],
-                      "tail": float(r.multipath_tail_w[0, 0, 0]), "se": list(map(float, r.meta["multipath_stderr_w"][0, 0, 0])),
+                      "tail": None if tail is None else float(tail[0, 0, 0]),
+                      "se": list(map(float, r.meta["multipath_stderr_w"][0, 0, 0])),
                       "total_se": float(r.meta["multipath_total_stderr_w"][0, 0, 0]), "seconds": dt}))
 
 
@@ -126,10 +129,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(HERE / "vlcrm.json"))
     ap.add_argument("--quick", action="store_true", help="resolutions 0.2 and 0.1 m only, a smaller reference")
-    ap.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--worker", nargs=5, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
-        qadasim_worker(a.worker[0], float(a.worker[1]), float(a.worker[2]), int(a.worker[3]))
+        qadasim_worker(a.worker[0], float(a.worker[1]), float(a.worker[2]), int(a.worker[3]), a.worker[4])
         return 0
     sys.path.insert(0, str(ROOT))
     import qadasim as q
@@ -152,15 +155,22 @@ def main() -> int:
             v = run_vlcrm(py, pos, res)
             v["rel_error"] = (np.array(v["h"]) / href - 1).tolist()
             rec["vlcrm"].append(v)
-        for paths in (1 << 10, 1 << 12, 1 << 14, 1 << 16, 1 << 18, 1 << 20):
+        # orders 0–3 (what vlc-rm computes), at growing path counts
+        for paths in [1 << k for k in range(10, 21)]:
             out, wall, rss = timed([sys.executable, __file__, "--worker", str(scene_file), str(pos[0]), str(pos[1]),
-                                    str(paths)])
+                                    str(paths), "3"])
             d = json.loads(out.strip().splitlines()[-1])
             h = np.array(d["h"])
             d |= {"paths": paths, "peak_gb": rss, "process_s": wall, "rel_error": (h / href - 1).tolist(),
-                  "rel_stderr": (np.r_[0.0, d["se"]] / href).tolist(),
-                  "all_rel_error": float((h[1:].sum() + d["tail"]) / ref["all"] - 1)}
+                  "rel_stderr": (np.r_[0.0, d["se"]] / href).tolist()}
             rec["qadasim"].append(d)
+        # every order (qadasim only): the converged total
+        out, wall, rss = timed([sys.executable, __file__, "--worker", str(scene_file), str(pos[0]), str(pos[1]),
+                                str(1 << 18), "all"])
+        d = json.loads(out.strip().splitlines()[-1])
+        tot = sum(d["h"][1:]) + d["tail"]
+        rec["qadasim_all_orders"] = d | {"paths": 1 << 18, "peak_gb": rss, "rel_error": float(tot / ref["all"] - 1),
+                                         "rel_stderr": float(d["total_se"] / tot)}
         # qadasim's time to reach vlc-rm's accuracy at each resolution: the cheapest run whose error
         # on every order 1–3 is within vlc-rm's there, and whose 3σ is too (not a lucky draw)
         for v in rec["vlcrm"]:
@@ -174,8 +184,9 @@ def main() -> int:
         print(json.dumps({name: {"vlcrm": [(v["resolution_m"], round(v["seconds"], 1), round(v["peak_gb"], 2),
                                             [round(e, 4) for e in v["rel_error"]], v["qadasim_to_match"])
                                            for v in rec["vlcrm"]],
-                                 "qadasim": [(d["paths"], round(d["seconds"], 3), [round(e, 4) for e in d["rel_error"]],
-                                              round(d["all_rel_error"], 4)) for d in rec["qadasim"]]}}, indent=1))
+                                 "qadasim": [(d["paths"], round(d["seconds"], 3), [round(e, 4) for e in d["rel_error"]])
+                                             for d in rec["qadasim"]],
+                                 "qadasim_all_orders": round(rec["qadasim_all_orders"]["rel_error"], 5)}}, indent=1))
     report["machine"] = {"cpus": os.cpu_count(), "note": "shared 2-core machine; times from one invocation"}
     Path(a.out).write_text(json.dumps(report, indent=1) + "\n")
     print(a.out)

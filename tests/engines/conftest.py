@@ -170,13 +170,21 @@ def mitsuba_photodiode_reference(scene, position, spp: int, reps: int, depths=(2
                "sensor": {"type": "irradiancemeter", "film": {"type": "hdrfilm", "width": 1, "height": 1,
                                                               "pixel_format": "luminance", "rfilter": {"type": "box"}}}}
     ws = mi.load_dict(d)
+    # the film accumulates a render's samples in float32: 2²³ samples in one pixel already lose
+    # 0.2 %, so large counts are split into renders of ≤ 2²⁰ samples
+    parts = -(-spp // SPP_PER_RENDER)
     out = np.zeros((len(depths), reps))
     for k, depth in enumerate(depths):
         integ = mi.load_dict({"type": "path", "max_depth": depth, "hide_emitters": True})
         for rep in range(reps):
-            img = mi.render(ws, integrator=integ, spp=spp, seed=rep)
-            out[k, rep] = float(np.asarray(img).ravel()[0]) * rcv.area_mm2 * 1e-6
+            vals = [float(np.asarray(mi.render(ws, integrator=integ, spp=-(-spp // parts), seed=rep * parts + j)).ravel()[0])
+                    for j in range(parts)]
+            out[k, rep] = np.mean(vals) * rcv.area_mm2 * 1e-6
     return list(depths), out.mean(1), out.std(1, ddof=1) / np.sqrt(reps)
+
+
+#: most samples per Mitsuba render of one irradiance meter (float32 film accumulation)
+SPP_PER_RENDER = 1 << 20
 
 
 @pytest.fixture(scope="session")

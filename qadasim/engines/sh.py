@@ -1,0 +1,148 @@
+"""Real spherical harmonics: evaluation, quadrature, projection and fast batched rotation.
+
+A function on the sphere f(ω) is kept as coefficients f_lm = ∫ f Y_lm dω of the orthonormal real
+harmonics up to degree n, at index ``l² + l + m`` (−l ≤ m ≤ l). The integral of a product is then
+the dot product of the coefficients: ∫ f g dω = Σ f_lm g_lm, exactly when either function is
+band-limited to degree n.
+
+Rotating a function, (T_R f)(ω) = f(Rᵀω), maps its coefficients band by band with a matrix D(R)
+(T_{R₁R₂} = T_{R₁} T_{R₂}). For a batch of rotations :func:`rotate` uses the Z-X-Z-X-Z
+factorisation R = Rz(a) Rx(−90°) Rz(b) Rx(90°) Rz(c) (a, b, c the ZYZ Euler angles, Ry(b) =
+Rx(−90°) Rz(b) Rx(90°)): the two fixed 90° matrices are computed once by quadrature, and a
+rotation about z mixes only the (m, −m) pairs, so a batch costs two small dense products per band.
+
+===============  ==================================================================================
+function         what it gives
+===============  ==================================================================================
+``real_sh``      Y_lm at directions (…, 3) → (…, (n+1)²)
+``quadrature``   directions and weights exact for degree ≤ 2·n_theta − 1 in cos θ, < n_phi in φ
+``project``      coefficients of sampled values
+``rotate``       the coefficients of T_R f for a batch of rotations
+===============  ==================================================================================
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.special import sph_harm_y
+
+__all__ = ["n_coeffs", "real_sh", "quadrature", "project", "rotate", "zyz_angles", "rotation_matrix_sh"]
+
+
+def n_coeffs(n: int) -> int:
+    """Coefficients up to degree n: (n + 1)²."""
+    return (n + 1) ** 2
+
+
+def real_sh(n: int, v: np.ndarray) -> np.ndarray:
+    """Real orthonormal spherical harmonics Y_lm up to degree ``n`` at unit vectors ``v`` (…, 3).
+
+    m > 0: √2 (−1)^m Re Y_l^m, m < 0: √2 (−1)^m Im Y_l^|m|, m = 0: Y_l^0 (Condon–Shortley phase
+    as scipy's). Returns (…, (n+1)²)."""
+    v = np.asarray(v, float)
+    shape = v.shape[:-1]
+    v = v.reshape(-1, 3)
+    theta = np.arccos(np.clip(v[:, 2], -1.0, 1.0))
+    phi = np.arctan2(v[:, 1], v[:, 0])
+    out = np.empty((v.shape[0], n_coeffs(n)))
+    for l in range(n + 1):
+        for m in range(0, l + 1):
+            y = sph_harm_y(l, m, theta, phi)
+            if m == 0:
+                out[:, l * l + l] = y.real
+            else:
+                s = np.sqrt(2.0) * (-1) ** m
+                out[:, l * l + l + m] = s * y.real
+                out[:, l * l + l - m] = s * y.imag
+    return out.reshape(shape + (n_coeffs(n),))
+
+
+def quadrature(n_theta: int, n_phi: int, phi_shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes in cos θ × uniform φ (shifted by ``phi_shift`` [rad]): directions
+    (n_theta·n_phi, 3) and weights [sr] summing to 4π."""
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    phi = phi_shift + 2 * np.pi * np.arange(n_phi) / n_phi
+    ct, ph = np.meshgrid(x, phi, indexing="ij")
+    st = np.sqrt(1 - ct**2)
+    v = np.stack([st * np.cos(ph), st * np.sin(ph), ct], axis=-1).reshape(-1, 3)
+    return v, np.repeat(w, n_phi) * (2 * np.pi / n_phi)
+
+
+def project(values: np.ndarray, Y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Coefficients Σ_i w_i f(ω_i) Y_lm(ω_i) of samples ``values`` (…, N) with ``Y`` (N, S)."""
+    return np.einsum("...i,is->...s", np.asarray(values, float) * w, Y)
+
+
+def _rx(deg: float) -> np.ndarray:
+    t = np.radians(deg)
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+@lru_cache(maxsize=8)
+def _fixed(n: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Per band l ≤ n, the matrices of T_{Rx(90°)} and T_{Rx(−90°)} (exact quadrature)."""
+    return tuple(rotation_matrix_sh(n, _rx(90.0))), tuple(rotation_matrix_sh(n, _rx(-90.0)))
+
+
+def rotation_matrix_sh(n: int, R: np.ndarray) -> list[np.ndarray]:
+    """The band matrices D^l of T_R for one rotation R (3, 3), by quadrature (slow; exact)."""
+    v, w = quadrature(n + 2, 2 * n + 3)
+    Y = real_sh(n, v)
+    Yr = real_sh(n, v @ R)                          # Y(Rᵀ ω): rows are ω, (v @ R)_i = Rᵀ v_i
+    full = np.einsum("i,is,it->st", w, Y, Yr)       # ∫ Y_s(ω) Y_t(Rᵀω) dω
+    return [full[l * l:(l + 1) ** 2, l * l:(l + 1) ** 2] for l in range(n + 1)]
+
+
+def zyz_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a, b, c) with R = Rz(a) Ry(b) Rz(c) for rotations (P, 3, 3) [rad]."""
+    R = np.asarray(R, float)
+    b = np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+    sb = np.sin(b)
+    regular = sb > 1e-9
+    a = np.where(regular, np.arctan2(R[:, 1, 2], R[:, 0, 2]), 0.0)
+    c = np.where(regular, np.arctan2(R[:, 2, 1], -R[:, 2, 0]), 0.0)
+    # b ≈ 0 or π: only a ± c is defined; put it all in a
+    a = np.where(regular, a, np.where(R[:, 2, 2] > 0, np.arctan2(R[:, 1, 0], R[:, 0, 0]),
+                                      np.arctan2(-R[:, 1, 0], -R[:, 0, 0])))
+    return a, b, c
+
+
+def _rz(coef: np.ndarray, angle: np.ndarray, n: int) -> np.ndarray:
+    """T_{Rz(angle)} on coefficients (P, S, Q): mixes (m, −m): g_m = f_m cos mφ − f_−m sin mφ,
+    g_−m = f_m sin mφ + f_−m cos mφ."""
+    out = coef.copy()
+    for m in range(1, n + 1):
+        c = np.cos(m * angle)[:, None]
+        s = np.sin(m * angle)[:, None]
+        for l in range(m, n + 1):
+            ip, im = l * l + l + m, l * l + l - m
+            fp, fm = coef[:, ip], coef[:, im]
+            out[:, ip] = fp * c - fm * s
+            out[:, im] = fp * s + fm * c
+    return out
+
+
+def _band(coef: np.ndarray, mats: tuple[np.ndarray, ...], n: int) -> np.ndarray:
+    out = np.empty_like(coef)
+    for l in range(n + 1):
+        sl = slice(l * l, (l + 1) ** 2)
+        out[:, sl] = np.matmul(mats[l], coef[:, sl])
+    return out
+
+
+def rotate(coef: np.ndarray, R: np.ndarray, n: int) -> np.ndarray:
+    """Coefficients of T_R f for each rotation: ``coef`` (S, Q) or (P, S, Q), ``R`` (P, 3, 3) →
+    (P, S, Q)."""
+    R = np.asarray(R, float)
+    coef = np.asarray(coef, float)
+    if coef.ndim == 2:
+        coef = np.broadcast_to(coef, (R.shape[0],) + coef.shape)
+    plus, minus = _fixed(n)
+    a, b, c = zyz_angles(R)
+    x = _rz(np.ascontiguousarray(coef), c, n)
+    x = _band(x, plus, n)
+    x = _rz(x, b, n)
+    x = _band(x, minus, n)
+    return _rz(x, a, n)
