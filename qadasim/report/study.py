@@ -1,28 +1,42 @@
-"""Study report: summary statistics, paper comparison, figures and a self-contained HTML page.
+"""Study report: summary statistics, the paper comparison, figures, and one HTML page.
 
-Data are computed here; figures come from :mod:`qadasim.plots.study` (no physics there).
+Data are computed here; the figures are SVG charts from :mod:`qadasim.plots.svg` (no physics
+there, and fast: the whole report of the quick study takes well under a second to draw).
 
-Outputs in ``DIR/report/``: ``summary.json``, ``summary.md``, ``heatmap_<alg>.png|svg`` (mean
-absolute error over the floor grid, Figs. 3–5), ``cdf_<alg>.png|svg`` (CDFs per γ or per point,
-Figs. 6–10) and ``index.html``.
+Outputs in ``DIR/report/``:
+
+=========================  =======================================================================
+file                       content
+=========================  =======================================================================
+index.html                 the page (:mod:`qadasim.report.pages`): conclusions, settings and
+                           provenance, LED positions, tables, figures, links to the data files
+summary.md                 the same in Markdown (cells with ``|`` escaped)
+summary.json               the numbers: per algorithm (and SNR) the ok rate and error statistics
+heatmap_<q>.svg            mean absolute error of quantity q over the floor grid (Figs. 3–5): rows
+                           = algorithms (× SNR), columns = γ, one colour scale per quantity
+cdf_<alg>.svg              CDFs of the absolute errors per γ (grid) or per point (Figs. 6–10), x
+                           ranges shared across algorithms, the paper's §5 figures drawn on them
+=========================  =======================================================================
 """
 from __future__ import annotations
 
-import base64
-import html
 import json
 from pathlib import Path
 
 import numpy as np
 
-from ..plots import study as plots
+from ..errors import StudyError
+from ..plots import svg
 from ..study import store
+from .pages import Figure, Page, Section, Table, write_page
 
-__all__ = ["load_columns", "summarize", "paper_comparison", "write_report", "PAPER"]
+__all__ = ["load_columns", "summarize", "paper_comparison", "conclusions", "write_report", "PAPER", "QUANTITIES"]
 
+#: (name, column, scale to the display unit, unit)
 QUANTITIES = [("x", "err_x_m", 100.0, "cm"), ("y", "err_y_m", 100.0, "cm"), ("z", "err_z_m", 100.0, "cm"),
               ("alpha", "err_alpha_deg", 1.0, "deg"), ("beta", "err_beta_deg", 1.0, "deg"),
               ("gamma", "err_gamma_deg", 1.0, "deg")]
+_SYM = {"x": "x", "y": "y", "z": "z", "alpha": "α", "beta": "β", "gamma": "γ"}
 
 #: The seed paper's simulated absolute errors (§5 text; docs/conventions.md §5): values read off its CDFs,
 #: "below" bounds for x, y, α, β and typical levels for z and γ.
@@ -34,6 +48,7 @@ PAPER = {
 
 
 def load_columns(out: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The results table as numpy columns (strings as ``str`` arrays) and its metadata."""
     t = store.read_results(out)
     cols = {}
     for name in t.column_names:
@@ -51,20 +66,29 @@ def _stats(e: np.ndarray) -> dict:
             "mean_stderr": float(e.std(ddof=1) / np.sqrt(e.size)) if e.size > 1 else None}
 
 
+def _groups(cols) -> list[tuple[str, str, float, np.ndarray]]:
+    """(key, algorithm, snr, row mask) per algorithm × noise level, in table order."""
+    snrs = np.unique(cols["snr_db"])
+    out = []
+    for alg in dict.fromkeys(cols["algorithm"]):
+        for snr in snrs:
+            same = (cols["snr_db"] == snr) | (np.isnan(snr) & np.isnan(cols["snr_db"]))
+            key = alg if len(snrs) == 1 else f"{alg}@{snr:g}dB"
+            out.append((key, alg, float(snr), (cols["algorithm"] == alg) & same))
+    return out
+
+
 def summarize(cols: dict[str, np.ndarray]) -> dict:
     """Per algorithm (and per noise level): ok rate and absolute-error statistics in cm / deg."""
     out = {}
-    for alg in dict.fromkeys(cols["algorithm"]):
-        for snr in np.unique(cols["snr_db"]):
-            sel = (cols["algorithm"] == alg) & ((cols["snr_db"] == snr) | (np.isnan(snr) & np.isnan(cols["snr_db"])))
-            ok = cols["ok"][sel]
-            key = alg if len(np.unique(cols["snr_db"])) == 1 else f"{alg}@{snr:g}dB"
-            d = {"rows": int(sel.sum()), "ok_rate": float(ok.mean()),
-                 "reasons": {str(r): int(c) for r, c in zip(*np.unique(cols["reason"][sel][~ok], return_counts=True))}}
-            for q, col, scale, unit in QUANTITIES:
-                d[f"{q}_{unit}"] = _stats(cols[col][sel][ok] * scale)
-            d["position_cm"] = _stats(cols["err_position_m"][sel][ok] * 100)
-            out[key] = d
+    for key, _alg, _snr, sel in _groups(cols):
+        ok = cols["ok"][sel]
+        d = {"rows": int(sel.sum()), "ok_rate": float(ok.mean()),
+             "reasons": {str(r): int(c) for r, c in zip(*np.unique(cols["reason"][sel][~ok], return_counts=True))}}
+        for q, col, scale, unit in QUANTITIES:
+            d[f"{q}_{unit}"] = _stats(cols[col][sel][ok] * scale)
+        d["position_cm"] = _stats(cols["err_position_m"][sel][ok] * 100)
+        out[key] = d
     return out
 
 
@@ -78,109 +102,241 @@ def paper_comparison(summary: dict) -> list[dict]:
         for q, (rel, val) in ref.items():
             unit = "deg" if q in ("alpha", "beta", "gamma") else "cm"
             s = summary[key][f"{q}_{unit}"]
+            med = s.get("median")
             rows.append({"algorithm": key, "quantity": q, "unit": unit, "paper": f"{rel} {val:g}",
-                         "ours_median": s.get("median"), "ours_p90": s.get("p90"), "ours_mean": s.get("mean")})
+                         "paper_value": val, "relation": rel,
+                         "ours_median": med, "ours_p90": s.get("p90"), "ours_mean": s.get("mean"),
+                         "median_over_paper": None if med is None else med / val,
+                         "p90_within_bound": (None if rel != "<" or s.get("p90") is None else bool(s["p90"] < val))})
     return rows
 
 
-def _grid_maps(cols, alg: str, gamma: float | None):
-    sel = (cols["algorithm"] == alg) & cols["ok"]
-    if gamma is not None:
-        sel &= np.isclose(cols["gamma_true_deg"], gamma)
-    xs = np.unique(np.round(cols["x_true_m"], 9))
-    ys = np.unique(np.round(cols["y_true_m"], 9))
-    maps = {}
+def conclusions(summary: dict, comparison: list[dict], study: dict) -> list[str]:
+    """Sentences computed from the summary and the paper comparison (nothing hand-typed)."""
+    out = []
+    pos = {k: d["position_cm"].get("median") for k, d in summary.items() if d["position_cm"].get("median") is not None}
+    if pos:
+        best = min(pos, key=pos.get)
+        worst = max(pos, key=pos.get)
+        out.append(f"Lowest median 3-D position error: {best.upper()} ({svg.fmt(pos[best])} cm); highest: "
+                   f"{worst.upper()} ({svg.fmt(pos[worst])} cm).")
+    for k, d in summary.items():
+        if d["ok_rate"] < 0.99:
+            top = sorted(d["reasons"].items(), key=lambda kv: -kv[1])[:2]
+            why = "; ".join(f"{r} ({c})" for r, c in top)
+            out.append(f"{k.upper()} gives a pose in {svg.fmt(100 * d['ok_rate'])} % of realizations; most common "
+                       f"reasons for none: {why}.")
+    by_alg: dict[str, list[dict]] = {}
+    for r in comparison:
+        by_alg.setdefault(r["algorithm"], []).append(r)
+    for alg, rows in by_alg.items():
+        ratios = [f"{_SYM[r['quantity']]} {svg.fmt(r['median_over_paper'], 2)}×" for r in rows
+                  if r["median_over_paper"] is not None]
+        bounds = [r for r in rows if r["p90_within_bound"] is not None]
+        met = sum(r["p90_within_bound"] for r in bounds)
+        out.append(f"{alg.upper()} against the paper: our median / the paper's figure = {', '.join(ratios)}; "
+                   f"{met} of {len(bounds)} of its '<' bounds hold for 90 % of our realizations.")
+    # error scaling with the SNR, measured where several noise levels were run
+    snr_keys = [k for k in summary if "@" in k]
+    algs = dict.fromkeys(k.split("@")[0] for k in snr_keys)
+    for alg in algs:
+        pts = [(float(k.split("@")[1].removesuffix("dB")), summary[k]["position_cm"].get("median"))
+               for k in snr_keys if k.split("@")[0] == alg]
+        pts = [(s, m) for s, m in pts if m]
+        if len(pts) >= 2:
+            s, m = np.array(pts).T
+            slope = np.polyfit(s, 20 * np.log10(m), 1)[0]
+            out.append(f"{alg.upper()}: the median position error falls by {svg.fmt(-slope, 2)} dB per dB of SNR "
+                       f"(1 would be 10^(−SNR/20), the linear regime), from {svg.fmt(m[0])} cm at "
+                       f"{svg.fmt(s[0])} dB to {svg.fmt(m[-1])} cm at {svg.fmt(s[-1])} dB.")
+    noise = study.get("noise", {})
+    if noise.get("mode") == "snr" and comparison:
+        worse = [r for r in comparison if r["median_over_paper"] and r["median_over_paper"] > 1.5]
+        if worse:
+            out.append(f"{len(worse)} of {len(comparison)} of the paper's figures are exceeded by more than 1.5× at "
+                       "this SNR. The paper does not define its SNR; qadasim's definition (the power of the "
+                       "noise-free, band-passed V_sum over the noise power in the pass band) is one of several, so "
+                       "these ratios compare SNR definitions as much as receivers.")
+    if study.get("inverse", "eq3") == "eq3":
+        out.append("Image points by eq. (3) with the scene's calibration; eq. (3) at the nominal l ignores the "
+                   "dead gap (p = 2·spot/(l − g)), a bias at any SNR that the study option inverse = \"exact\" "
+                   "removes.")
+    return out
+
+
+def _maps(cols, sel, xs, ys) -> dict[str, np.ndarray]:
     xi = np.searchsorted(xs, np.round(cols["x_true_m"][sel], 9))
     yi = np.searchsorted(ys, np.round(cols["y_true_m"][sel], 9))
-    for q, col, scale, unit in QUANTITIES:
+    n = np.zeros((len(ys), len(xs)))
+    np.add.at(n, (yi, xi), 1)
+    out = {}
+    for q, col, scale, _unit in QUANTITIES:
         s = np.zeros((len(ys), len(xs)))
-        n = np.zeros((len(ys), len(xs)))
         np.add.at(s, (yi, xi), np.abs(cols[col][sel]) * scale)
-        np.add.at(n, (yi, xi), 1)
-        with np.errstate(invalid="ignore"):
-            maps[f"{q} [{unit}]"] = s / n
-    return xs, ys, maps
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[q] = s / n
+    return out
 
 
-def _img(path: Path) -> str:
-    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
+def _settings(study: dict, scene: dict, meta: dict, n_rows: int) -> list[tuple[str, object]]:
+    noise = study.get("noise", {})
+    poses = study.get("poses", {})
+    grid = poses.get("grid")
+    rc = scene.get("receiver", {})
+    ap, dio = rc.get("aperture", {}), rc.get("diode", {})
+    cal = scene.get("calibration", {})
+    eng = study.get("engine") or {}
+    rows = [("study", f"{study.get('name')}: {study.get('description', '')}"),
+            ("scene", f"{scene.get('name')}: {scene.get('description', '')}"),
+            ("room", "free space" if scene.get("room") is None else f"{scene['room'].get('kind')} "
+             f"{' × '.join(svg.fmt(v) for v in scene['room'].get('size', []))} m"),
+            ("receiver", f"{rc.get('type')}: aperture l = {svg.fmt(1e3 * ap.get('side', float('nan')), 4)} mm, "
+             f"h_ap = {svg.fmt(1e3 * ap.get('height', float('nan')), 4)} mm, thickness "
+             f"{svg.fmt(1e3 * ap.get('thickness', 0.0), 3)} mm; diode Ø {svg.fmt(1e3 * dio.get('diameter', float('nan')), 3)} mm, "
+             f"gap {svg.fmt(1e6 * dio.get('gap', float('nan')), 3)} µm"),
+            ("calibration (eq. 3)", f"λ = {svg.fmt(cal.get('focal_scale'), 5)}, δ = {svg.fmt(cal.get('skew'), 4)} rad, "
+             f"centre = ({', '.join(svg.fmt(1e3 * c, 4) for c in cal.get('center', [0, 0]))}) mm, "
+             f"l = {svg.fmt(1e3 * cal.get('side', float('nan')), 4)} mm, h = {svg.fmt(1e3 * cal.get('height', float('nan')), 4)} mm"),
+            ("poses", (f"grid x ∈ [{', '.join(svg.fmt(v) for v in grid['x_m'])}] m, y ∈ [{', '.join(svg.fmt(v) for v in grid['y_m'])}] m, "
+                       f"step {svg.fmt(grid['step_m'])} m, receiver height z = {svg.fmt(grid['z_m'])} m") if grid
+             else f"{len(poses.get('points_m') or [])} points: {poses.get('points_m')}"),
+            ("orientations α, β, γ [deg]", f"{poses.get('alpha_deg')}, {poses.get('beta_deg')}, {poses.get('gamma_deg')}"),
+            ("noise", f"mode {noise.get('mode')}" + (f", SNR {noise.get('snr_db')} dB" if noise.get("snr_db") else "")
+             + (f", ratio rule {noise.get('ratio_rule')}" if noise.get("ratio_rule") else "")),
+            ("SNR definition", "P_s / P_n per pose: P_s the mean power of the noise-free, band-passed V_sum (all LEDs, "
+             "pass band only), P_n the noise variance added to V_sum, all in the pass band (qadasim.signal.noise)"),
+            ("realizations", study.get("realizations")), ("algorithms", ", ".join(study.get("algorithms", []))),
+            ("inverse (ratios → image points)", study.get("inverse")),
+            ("engine", ", ".join(f"{k} = {v}" for k, v in eng.items() if v is not None) or "analytic"),
+            ("perturbations", json.dumps(study.get("perturbations")) if study.get("perturbations") else "none"),
+            ("seed", meta.get("seed")), ("chunk poses", study.get("chunk_poses")), ("table rows", n_rows),
+            ("results written by", f"qadasim {meta.get('qadasim_version')}"),
+            ("study fingerprint", meta.get("fingerprint")),
+            ("run time of the last run [s]", _float(meta.get("elapsed_s_last_run")))]
+    return rows
 
 
-def _md_table(rows: list[dict], keys: list[str]) -> str:
-    fmt = lambda v: "—" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
-    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(fmt(r.get(k)) for k in keys) + " |" for r in rows]
-    return "\n".join(lines)
+def _float(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return v
 
 
 def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
-    """Write the report for a finished study directory; returns the files written."""
+    """Write the report for a finished study directory; returns the files written.
+
+    ``gamma_map`` restricts the heatmaps to one orientation [deg] (default: every γ of the study);
+    a γ the study does not have raises :class:`~qadasim.errors.StudyError`."""
     out = Path(out)
     cols, meta = load_columns(out)
     rep = out / "report"
     rep.mkdir(exist_ok=True)
     summ = summarize(cols)
     comp = paper_comparison(summ)
-    files = []
     study = json.loads(meta.get("study", "{}"))
+    scene = json.loads(meta.get("scene", "{}"))
     gammas = np.unique(np.round(cols["gamma_true_deg"], 6))
-    if gamma_map is None:
-        gamma_map = 120.0 if np.any(np.isclose(gammas, 120.0)) else float(gammas[0])
+    if gamma_map is not None:
+        if not np.any(np.isclose(gammas, gamma_map)):
+            raise StudyError(f"--gamma-deg {gamma_map:g}: the study has γ = {', '.join(f'{g:g}' for g in gammas)} only")
+        map_gammas = [float(gammas[np.isclose(gammas, gamma_map)][0])]
+    else:
+        map_gammas = [float(g) for g in gammas]
     is_grid = bool(study.get("poses", {}).get("grid"))
-    figs = []
-    for alg in dict.fromkeys(cols["algorithm"]):
-        if is_grid:
-            xs, ys, maps = _grid_maps(cols, alg, gamma_map)
-            fig = plots.error_heatmaps(xs, ys, maps, title=f"{alg.upper()}: mean absolute error, γ = {gamma_map:g}°")
-            figs.append((f"heatmap_{alg}", fig, f"{alg}: mean absolute error over the floor (γ = {gamma_map:g}°)"))
-        sel = (cols["algorithm"] == alg) & cols["ok"]
-        if is_grid or len(gammas) <= 4:
-            groups = {f"γ = {g:g}°": sel & np.isclose(cols["gamma_true_deg"], g) for g in gammas}
-        else:  # explicit points swept in γ: one curve per point (Figs. 7–9)
-            pts = np.unique(np.round(np.c_[cols["x_true_m"], cols["y_true_m"]], 6), axis=0)
-            groups = {f"({p[0]:g}, {p[1]:g}) m": sel & np.isclose(cols["x_true_m"], p[0]) & np.isclose(cols["y_true_m"], p[1])
-                      for p in pts}
-        data = {name: {f"{q} [{unit}]": np.abs(cols[col][m]) * scale for q, col, scale, unit in QUANTITIES}
-                for name, m in groups.items()}
-        fig = plots.error_cdfs(data, title=f"{alg.upper()}: CDF of absolute errors")
-        figs.append((f"cdf_{alg}", fig, f"{alg}: CDFs of the absolute errors"))
-    html_figs = []
-    for name, fig, caption in figs:
-        for ext in ("png", "svg"):
-            p = rep / f"{name}.{ext}"
-            fig.savefig(p, dpi=110, bbox_inches="tight")
-            files.append(p)
-        html_figs.append((caption, rep / f"{name}.png"))
-        plots.close(fig)
+    groups = _groups(cols)
+    files: list[Path] = []
+    figs: list[Figure] = []
+    ok = cols["ok"].astype(bool)
+
+    if is_grid:   # heatmaps: one figure per quantity, rows = algorithm (× SNR), columns = γ, one scale
+        xs = np.unique(np.round(cols["x_true_m"], 9))
+        ys = np.unique(np.round(cols["y_true_m"], 9))
+        maps = {(key, g): _maps(cols, sel & ok & np.isclose(cols["gamma_true_deg"], g), xs, ys)
+                for key, _a, _s, sel in groups for g in map_gammas}
+        for q, _col, _scale, unit in QUANTITIES:
+            allv = np.concatenate([m[q].ravel() for m in maps.values()])
+            sc = svg.Scale.of(allv, clip_percentile=99)
+            panels = [[(f"{key.upper()}, γ = {g:g}°", xs, ys, maps[(key, g)][q]) for g in map_gammas]
+                      for key, _a, _s, _sel in groups]
+            name = f"heatmap_{q}.svg"
+            (rep / name).write_text(svg.heatmap_grid(
+                panels, sc, f"|{_SYM[q]}| [{unit}]",
+                f"mean absolute {_SYM[q]} error over the floor [{unit}] (one colour scale; top clipped at the 99th percentile)"))
+            files.append(rep / name)
+            figs.append(Figure(name, f"Mean absolute {_SYM[q]} error over the floor grid [{unit}] for every algorithm "
+                                     f"(rows) and orientation (columns), on one colour scale (Figs. 3–5). Hover a cell "
+                                     "for its value; grey: no pose."))
+    # CDFs: per algorithm (× SNR); x ranges shared across algorithms so panels compare
+    if is_grid or len(gammas) <= 4:
+        sub = {f"γ = {g:g}°": np.isclose(cols["gamma_true_deg"], g) for g in gammas}
+    else:   # explicit points swept in γ: one curve per point (Figs. 7–9)
+        pts = np.unique(np.round(np.c_[cols["x_true_m"], cols["y_true_m"]], 6), axis=0)
+        sub = {f"({p[0]:g}, {p[1]:g}) m": np.isclose(cols["x_true_m"], p[0]) & np.isclose(cols["y_true_m"], p[1])
+               for p in pts}
+    xmax = {}
+    for q, col, scale, _unit in QUANTITIES:
+        v = np.abs(cols[col][ok]) * scale
+        v = v[np.isfinite(v)]
+        hi = float(np.percentile(v, 97.5)) if v.size else 1.0
+        ref = max((PAPER[a][q][1] for a in PAPER), default=0.0)
+        xmax[q] = max(hi, min(1.3 * ref, 3 * hi), 1e-12)
+    cdf_figs = []
+    for key, alg, _snr, sel in groups:
+        panels = []
+        for q, col, scale, unit in QUANTITIES:
+            p = {"title": f"|{_SYM[q]}|", "xlabel": f"absolute error {_SYM[q]} [{unit}]", "xmax": xmax[q],
+                 "curves": {name: np.abs(cols[col][sel & ok & m]) * scale for name, m in sub.items()},
+                 "lines": [], "bands": []}
+            if alg in PAPER:
+                rel, val = PAPER[alg][q]
+                p["lines"].append((val, f"paper {rel} {val:g}"))
+                if rel == "<":
+                    p["bands"].append((0.0, val, f"paper: {_SYM[q]} errors below {val:g} {unit}"))
+            panels.append(p)
+        name = f"cdf_{key.replace('@', '_')}.svg"
+        (rep / name).write_text(svg.cdf_panels(panels, f"{key.upper()}: CDF of the absolute errors"))
+        files.append(rep / name)
+        cdf_figs.append(Figure(name, f"{key.upper()}: CDFs of the absolute errors (Figs. 6–10), the paper's §5 figures "
+                                     "dashed ('<': a bound, shaded below; '≈': a level)."))
+
     doc = {"study": study.get("name"), "qadasim_version": meta.get("qadasim_version"), "seed": meta.get("seed"),
            "rows": int(len(cols["ok"])), "summary": summ, "paper_comparison": comp}
     (rep / "summary.json").write_text(json.dumps(doc, indent=2))
-    srows = [{"algorithm": a, "ok %": 100 * d["ok_rate"],
-              **{f"{k} median": d[k].get("median") for k in ("x_cm", "y_cm", "z_cm", "alpha_deg", "beta_deg", "gamma_deg")}}
-             for a, d in summ.items()]
-    skeys = list(srows[0].keys()) if srows else []
-    md = [f"# Study {study.get('name')}", "", study.get("description", ""), "",
-          f"{len(cols['ok'])} rows; qadasim {meta.get('qadasim_version')}; seed {meta.get('seed')}.", "",
-          "## Median absolute errors (cm, deg)", "", _md_table(srows, skeys), "",
-          "## Against the paper (§5; its numbers are read off CDFs: '<' is a bound, '≈' a level)", "",
-          _md_table(comp, ["algorithm", "quantity", "unit", "paper", "ours_median", "ours_p90", "ours_mean"]), "",
-          "Why the numbers differ from the paper's: qadasim defines the SNR precisely (signal power of the",
-          "noise-free, band-passed V_sum over the noise power in the pass band, per sample; see",
-          "`qadasim.signal.noise`); the paper does not define its SNR. At this definition the paper's error",
-          "levels appear near 25-30 dB (run `qadasim study paper-fig3-6-snr`). Errors scale as 10^(-SNR/20)",
-          "as long as the ratios stay in their linear range. Independently, eq. (3) with the nominal",
-          "calibration ignores the 42 um dead gap (p = 2 spot/(l - g)), which biases z by about +5 cm at",
-          "any SNR; `inverse = \"exact\"` removes it. The paper's EPnP was poor (z 30 cm, gamma 10 deg),",
-          "as OpenCV's EPnP is on 4 coplanar points; the original EPnP with its planar branch is not.", ""]
-    (rep / "summary.md").write_text("\n".join(md))
-    files += [rep / "summary.json", rep / "summary.md"]
-    body = "".join(f"<figure><img src='{_img(p)}' style='max-width:100%'><figcaption>{html.escape(c)}</figcaption></figure>"
-                   for c, p in html_figs)
-    tables = "".join(f"<pre>{html.escape(block)}</pre>" for block in ["\n".join(md[6:])])
-    page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(str(study.get('name')))}</title>"
-            "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}pre{background:#f4f4f4;padding:8px}</style>"
-            f"</head><body><h1>{html.escape(str(study.get('name')))}</h1><p>{html.escape(study.get('description', ''))}</p>"
-            f"{tables}{body}</body></html>")
-    (rep / "index.html").write_text(page)
-    files.append(rep / "index.html")
+
+    qcols = [f"{_SYM[q]} [{u}]" for q, _c, _s, u in QUANTITIES]
+    med = Table(["algorithm", "rows", "ok [%]", *qcols, "3-D position [cm]"],
+                [[k.upper(), d["rows"], 100 * d["ok_rate"], *(d[f"{q}_{u}"].get("median") for q, _c, _s, u in QUANTITIES),
+                  d["position_cm"].get("median")] for k, d in summ.items()],
+                "Median absolute errors", digits=3)
+    p90 = Table(["algorithm", *qcols, "3-D position [cm]"],
+                [[k.upper(), *(d[f"{q}_{u}"].get("p90") for q, _c, _s, u in QUANTITIES), d["position_cm"].get("p90")]
+                 for k, d in summ.items()], "90th percentiles of the absolute errors", digits=3)
+    mean = Table(["algorithm", *qcols],
+                 [[k.upper(), *(f"{svg.fmt(d[f'{q}_{u}'].get('mean'))} ± {svg.fmt(d[f'{q}_{u}'].get('mean_stderr'), 2)}"
+                                for q, _c, _s, u in QUANTITIES)] for k, d in summ.items()],
+                 "Mean absolute errors ± standard error of the mean")
+    cmp_t = Table(["algorithm", "quantity", "unit", "paper", "ours: median", "ours: p90", "ours: mean",
+                   "median / paper", "p90 below the bound"],
+                  [[r["algorithm"].upper(), _SYM[r["quantity"]], r["unit"], r["paper"], r["ours_median"], r["ours_p90"],
+                    r["ours_mean"], r["median_over_paper"], r["p90_within_bound"]] for r in comp],
+                  "The paper's §5 figures ('<' a bound, '≈' a level, read off its CDFs) against ours", digits=3)
+    leds = Table(["LED", "x [m]", "y [m]", "z [m]", "power [W]", "pattern", "code"],
+                 [[l["id"], *l["position"], l.get("power"), l.get("pattern", {}).get("type"), l.get("code")]
+                  for l in scene.get("leds", [])], "LEDs of the scene")
+    rel = lambda p: Path("..") / p
+    links = [("results.parquet (the full table)", str(rel("results.parquet"))), ("study.json (manifest)", str(rel("study.json"))),
+             ("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f.name, f.name) for f in files]
+    page = Page(title=f"Study {study.get('name')}", subtitle=study.get("description", ""),
+                settings=_settings(study, scene, meta, int(len(cols["ok"]))),
+                conclusions=conclusions(summ, comp, study),
+                sections=[Section("Errors", tables=[med, p90, mean]),
+                          Section("Against the paper", tables=[cmp_t]),
+                          Section("Error maps over the floor", figures=figs) if figs else None,
+                          Section("Error distributions", figures=cdf_figs),
+                          Section("Scene", tables=[leds]),
+                          Section("Study file", code=meta.get("study_toml") or json.dumps(study, indent=2))],
+                links=links)
+    page.sections = [s for s in page.sections if s is not None]
+    files = write_page(page, rep / "index.html", rep / "summary.md") + [rep / "summary.json"] + files
     return files
