@@ -25,6 +25,8 @@ import numpy as np
 __all__ = [
     "close",
     "effects_figure",
+    "error_budget",
+    "error_budget_rows",
     "image_error_maps",
     "incidence_figure",
     "multipath_figure",
@@ -117,24 +119,25 @@ def incidence_figure(d: dict, s: dict):
     return fig
 
 
-def _grid_map(ax, fig, xs, ys, values, title, label, log=False, cmap="viridis"):
+def _grid_map(ax, fig, xs, ys, values, title, label, diverging=False):
+    """One floor map on a linear colour scale in the data's unit; signed data on a diverging map
+    centred on 0; a uniform field is shown with its value and unit, not its round-off pattern."""
     m = np.asarray(values, float).reshape(len(ys), len(xs))
     dx = (xs[1] - xs[0]) / 2 if len(xs) > 1 else 0.05
     dy = (ys[1] - ys[0]) / 2 if len(ys) > 1 else 0.05
     ext = (xs[0] - dx, xs[-1] + dx, ys[0] - dy, ys[-1] + dy)
-    if log:
-        if np.nanmax(np.abs(m)) < 1e-6:
-            title = f"{title} (round-off level)"
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m = np.log10(np.maximum(np.abs(m), 1e-18))
-        label = f"log10 {label}"
-    vmin = vmax = None
     fin = m[np.isfinite(m)]
+    cmap = "RdBu_r" if diverging else "viridis"
+    vmin = vmax = None
     if fin.size and np.ptp(fin) <= 1e-6 * max(np.max(np.abs(fin)), 1e-300):
-        # a uniform field (e.g. the gap's Δz at γ = 0): show the value, not its round-off pattern
         c = float(np.mean(fin))
-        vmin, vmax = c - 0.01 * abs(c) - 1e-30, c + 0.01 * abs(c) + 1e-30
-        title = f"{title} (uniform {c:.6g})"
+        title = f"{title}: uniform {c:.4g} {label.strip('[]')}"
+        vmin, vmax = (c - abs(c) - 1e-30, c + abs(c) + 1e-30) if not diverging else (-2 * abs(c) - 1e-30, 2 * abs(c) + 1e-30)
+    elif fin.size and diverging:
+        a = float(np.max(np.abs(fin)))
+        vmin, vmax = -a, a
+    elif fin.size:
+        vmin, vmax = 0.0, float(np.max(fin))
     im = ax.imshow(m, origin="lower", extent=ext, cmap=cmap, aspect="equal", vmin=vmin, vmax=vmax)
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("x [m]")
@@ -143,7 +146,7 @@ def _grid_map(ax, fig, xs, ys, values, title, label, log=False, cmap="viridis"):
 
 
 def image_error_maps(d: dict, s: dict):
-    """Largest image-point error over the LEDs [µm] per method (first γ), log colour scale."""
+    """Largest image-point error over the LEDs [µm] per method (first γ), linear colour scale."""
     g = d["grid"]
     keys = [k for k in ("b", "c", "d", "e") if k in d["methods"]]
     if not keys:
@@ -151,7 +154,7 @@ def image_error_maps(d: dict, s: dict):
     fig, axes = plt.subplots(1, len(keys), figsize=(4.4 * len(keys), 3.8), constrained_layout=True, squeeze=False)
     for ax, k in zip(axes[0], keys):
         v = d["methods"][k]["image_error"][: g["n_first"]] * 1e6
-        _grid_map(ax, fig, g["xs"], g["ys"], v, f"({k}) {s['methods'][k]['label']}", "error [µm]", log=True)
+        _grid_map(ax, fig, g["xs"], g["ys"], v, f"({k}) {s['methods'][k]['label']}", "[µm]")
     fig.suptitle(f"image-point error vs the exact pinhole, γ = {s['options']['gammas_deg'][0]:g}° — {s['scene']}")
     return fig
 
@@ -166,8 +169,8 @@ def pose_error_maps(d: dict, s: dict):
     for j, k in enumerate(keys):
         sh = d["methods"][k]["shift"][: g["n_first"]]
         pos = np.linalg.norm(sh[:, :3], axis=1) * 1e3
-        _grid_map(axes[0, j], fig, g["xs"], g["ys"], pos, f"({k}) |Δposition|", "[mm]", log=True)
-        _grid_map(axes[1, j], fig, g["xs"], g["ys"], sh[:, 2] * 1e3, f"({k}) Δz", "[mm]", cmap="coolwarm")
+        _grid_map(axes[0, j], fig, g["xs"], g["ys"], pos, f"({k}) |Δposition|", "[mm]")
+        _grid_map(axes[1, j], fig, g["xs"], g["ys"], sh[:, 2] * 1e3, f"({k}) Δz", "[mm]", diverging=True)
     fig.suptitle(f"pose error, γ = {s['options']['gammas_deg'][0]:g}° — {s['scene']}")
     return fig
 
@@ -228,8 +231,68 @@ def multipath_figure(d: dict, s: dict):
     g = d["grid"]
     dz = mp["dz"][-1] * 1e3
     if dz.size == len(g["xs"]) * len(g["ys"]):
-        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {b[-1]} bounces", "[mm]", cmap="coolwarm")
+        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {b[-1]} bounces", "[mm]", diverging=True)
     else:
         axes[2].axis("off")
     fig.suptitle(f"multipath (ray tracer) — {s['scene']}")
+    return fig
+
+
+def error_budget_rows(s: dict) -> list[dict]:
+    """The error budget as rows: ``effect``, ``setting`` (free space | room), ``source``,
+    ``before_mm`` / ``after_mm`` (RMS |Δposition| with the reference calibration / after an eq.-3
+    calibration of that very receiver [mm], None when not computed), ``stderr_mm`` where known."""
+    rows = []
+    for name, v in s["effects"]["variants"].items():
+        if name == "ideal":
+            continue
+        b = (v["shift"].get("position_mm") or {}).get("rms")
+        a = ((v.get("shift_calibrated") or {}).get("position_mm") or {}).get("rms")
+        rows.append({"effect": f"{name}: {v['description']}", "setting": "free space", "source": "analytic",
+                     "before_mm": b, "after_mm": a, "stderr_mm": None})
+    rt = s.get("raytrace", {})
+    gr = rt.get("grid", {})
+    ps = gr.get("point_source_effect")
+    if ps:
+        b = ((ps.get("shift_vs_parallel") or {}).get("position_mm") or {}).get("rms")
+        rows.append({"effect": "LED at finite distance (point − parallel rays)",
+                     "setting": "room" if gr.get("room") else "free space", "source": "ray tracer, direct",
+                     "before_mm": b, "after_mm": None, "stderr_mm": ps.get("dz_mean_stderr_mm")})
+    mp = rt.get("multipath", {})
+    if mp.get("orders"):
+        last = mp["orders"][-1]
+        cal = (mp.get("calibrated") or {}).get("all_orders", {})
+        cal_d = (mp.get("calibrated") or {}).get("direct", {})
+        after = ((cal.get("error_vs_truth") or {}).get("position_mm") or {}).get("rms")
+        after_d = ((cal_d.get("error_vs_truth") or {}).get("position_mm") or {}).get("rms")
+        rows.append({"effect": f"multipath, {last['order']} bounces (vs direct light)", "setting": "room",
+                     "source": "ray tracer", "before_mm": ((last["shift_vs_direct"] or {}).get("position_mm") or {}).get("rms"),
+                     "after_mm": None if after is None or after_d is None else after,
+                     "stderr_mm": last.get("dz_mean_stderr_mm")})
+    return rows
+
+
+def error_budget(s: dict):
+    """One figure: RMS |Δposition| [mm] per effect, before and after its own eq.-3 calibration,
+    free space and room (log scale; the value is written on each bar)."""
+    rows = error_budget_rows(s)
+    if not rows:
+        return None
+    fig, ax = plt.subplots(figsize=(11, 0.5 * len(rows) + 1.6), constrained_layout=True)
+    y = np.arange(len(rows))
+    for off, key, lab, col in ((-0.2, "before_mm", "reference (ideal receiver's) calibration", "C3"),
+                               (0.2, "after_mm", "after an eq.-3 calibration of this receiver", "C0")):
+        vals = np.array([r[key] if r[key] is not None else np.nan for r in rows], float)
+        shown = np.where(vals > 0, vals, np.nan)
+        ax.barh(y + off, shown, height=0.38, color=col, label=lab)
+        for yi, v in zip(y + off, vals):
+            if np.isfinite(v):
+                ax.text(v if v > 0 else 1e-6, yi, f" {v:.3g} mm", va="center", fontsize=7)
+    ax.set_xscale("log")
+    ax.set_yticks(y, [f"{r['effect']} [{r['setting']}, {r['source']}]" for r in rows], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("RMS |Δposition| over the grid poses [mm] (no bar: not computed, or exactly 0)")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(f"error budget: each effect alone — {s['scene']}")
     return fig

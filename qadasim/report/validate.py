@@ -1,4 +1,9 @@
-"""Validation report: summary.json, summary.md and the figures of :mod:`qadasim.plots.validate`."""
+"""Validation report: ``index.html`` and ``summary.md`` (one page, :mod:`qadasim.report.pages`),
+``summary.json``, and the figures of :mod:`qadasim.plots.validate` (the error budget first).
+
+The conclusions are computed from the summary: a ray-traced comparison whose RMS z-score exceeds
+:data:`Z_LIMIT` is reported as a disagreement, never passed over.
+"""
 from __future__ import annotations
 
 import json
@@ -6,17 +11,31 @@ from pathlib import Path
 
 from ..analysis.validate import ValidationResult
 from ..plots import validate as pv
+from .pages import Figure, Page, Section, Table, render_page, write_page
 
-__all__ = ["write_validation", "summary_markdown"]
+__all__ = ["write_validation", "summary_markdown", "validation_page", "conclusions", "Z_LIMIT"]
+
+#: an RMS z-score above this says two estimates disagree beyond their stated standard errors
+Z_LIMIT = 3.0
+
+_FIGS = (("error_budget.png", "Error budget: RMS |Δposition| per effect alone, before and after an eq.-3 calibration "
+          "of that receiver, in free space (analytic) and in the room (ray tracer)."),
+         ("incidence.png", "The QADA response against incidence: analytic curves, ray-traced points (± s.e.), the "
+          "straddle limit, disc edge and last light marked."),
+         ("image_error_maps.png", "Largest image-point error over the LEDs [µm] per method (linear scale)."),
+         ("pose_error_maps.png", "Position error |Δt| [mm] and Δz [mm] per method (Δz on a scale centred on 0)."),
+         ("effects.png", "RMS pose shift of each one-factor variant."),
+         ("multipath.png", "Multipath: p scale κ and mean Δz against the bounce order (± s.e.), the Δz map."))
 
 
 def write_validation(result: ValidationResult, out_dir) -> list[Path]:
-    """Write summary.json, summary.md and the figures into ``out_dir``; returns the paths."""
+    """Write index.html, summary.md, summary.json and the figures into ``out_dir``; returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     s, d = result.summary, result.data
     paths = []
-    figs = {"incidence.png": pv.incidence_figure(d, s),
+    figs = {"error_budget.png": pv.error_budget(s),
+            "incidence.png": pv.incidence_figure(d, s),
             "image_error_maps.png": pv.image_error_maps(d, s),
             "pose_error_maps.png": pv.pose_error_maps(d, s),
             "effects.png": pv.effects_figure(s)}
@@ -26,140 +45,198 @@ def write_validation(result: ValidationResult, out_dir) -> list[Path]:
         if fig is None:
             continue
         p = out / name
-        fig.savefig(p, dpi=120)
+        fig.savefig(p, dpi=110)
         pv.close(fig)
         paths.append(p)
     s = dict(s)
     s["figures"] = [p.name for p in paths]
+    s["conclusions"] = conclusions(s)
     (out / "summary.json").write_text(json.dumps(s, indent=2, allow_nan=False) + "\n")
-    (out / "summary.md").write_text(summary_markdown(s))
-    return [out / "summary.json", out / "summary.md", *paths]
+    pages = write_page(validation_page(s), out / "index.html", out / "summary.md")
+    return [out / "summary.json", *pages, *paths]
 
 
 def _f(v, fmt=".4g", none="–"):
     return none if v is None else format(v, fmt)
 
 
-def summary_markdown(s: dict) -> str:
-    """The summary as Markdown (tables of laws, methods, effects, multipath)."""
-    L = [f"# Validation of the QADA approximation — scene `{s['scene']}`", ""]
-    o = s["options"]
-    e = o["engine"]
-    L += [(f"Options: quick={o['quick']}, γ = {o['gammas_deg']} deg, PnP `{o['algorithm']}`, ray tracer "
-          f"samples={e['samples']}, paths={e['paths']}, bounces={e['bounces'] if e['bounces'] is not None else 'auto'}, "
-          f"seed={e['seed']}. Run time {s.get('time_s', 0):.1f} s."), ""]
+def _rms(stats: dict | None, key: str):
+    return None if not stats or not stats.get(key) else stats[key]["rms"]
+
+
+def conclusions(s: dict) -> list[str]:
+    """Sentences from the numbers of a validation summary."""
+    out = []
     lw = s["laws"]
-    g = lw["geometry"]
-    L += ["## Exact laws (analytic model, measured numerically vs closed form)", "",
-          (f"Receiver: l = {g['side_mm']:g} mm, h = {g['height_mm']:g} mm, g = {g['gap_um']:g} µm, "
-          f"r = {g['radius_mm']:g} mm (thin plate, no window)."), "",
-          "| law | measured | closed form | rel. error |", "|---|---|---|---|"]
+    keys = ("slope_abs", "tan_saturation", "tan_disc_edge", "tan_last_light", "image_scale_eq3")
+    worst = max(keys, key=lambda k: lw[k]["rel_error"])
+    out.append(f"The analytic model obeys its exact laws: the largest relative deviation of a measured law from its "
+               f"closed form is {lw[worst]['rel_error']:.1e} ({worst}); the gap law holds to "
+               f"{lw['gap_law_max_residual']:.1e} over 2000 random spot positions.")
+    m = lw["disc_margin_in_linear_range_um"]
+    out.append(f"Disc margin inside the linear range: {m:.1f} µm — "
+               + ("the disc never clips a straddling spot." if m > 0 else "the disc clips straddling spots."))
+    sw = s["raytrace"].get("sweeps", {})
+    if sw.get("available"):
+        bad, good = [], []
+        for k, v in sw["variants"].items():
+            z = v.get("z_rms_vs_point_law") if v.get("z_rms_vs_point_law") is not None else v.get("z_rms")
+            ref = "the point-source law" if v.get("z_rms_vs_point_law") is not None else "the analytic model"
+            (bad if z is not None and z > Z_LIMIT else good).append(f"{k} (RMS z {z:.2f} vs {ref})")
+        if bad:
+            out.append(f"DISAGREEMENT beyond the stated errors (RMS z-score > {Z_LIMIT:g}): {'; '.join(bad)}. "
+                       "Against the analytic model with parallel rays (its own assumption) the two models should agree "
+                       "to the tracer's standard error, so either they model that part differently (e.g. the window's "
+                       "refraction and Fresnel transmission) or the stated standard error is too small. Not a pass; "
+                       "not investigated further here.")
+        if good:
+            out.append(f"Ray tracer and model agree within their errors (RMS z ≤ {Z_LIMIT:g}): {'; '.join(good)}.")
+    meth = s["methods"]
+    if "b" in meth and "c" in meth:
+        b, c = meth["b"], meth["c"]
+        out.append(f"Eq. 3 with the nominal calibration leaves a median image-point error of "
+                   f"{_f(b['image_error_um']['median'], '.3g')} µm and an RMS Δz of {_f(_rms(b['pose_error'], 'z_mm'), '.3g')} mm; "
+                   f"the exact inverse brings them to {_f(c['image_error_um']['median'], '.1e')} µm and "
+                   f"{_f(_rms(c['pose_error'], 'z_mm'), '.1e')} mm.")
+    ev = s["effects"]["variants"]
+    ranked = sorted(((n, (v["shift"].get("position_mm") or {}).get("rms") or 0.0,
+                      ((v.get("shift_calibrated") or {}).get("position_mm") or {}).get("rms")) for n, v in ev.items()
+                     if n != "ideal"), key=lambda t: -t[1])
+    if ranked:
+        n0, b0, a0 = ranked[0]
+        out.append(f"Largest single effect in free space: {n0} ({b0:.3g} mm RMS |Δposition|"
+                   + (f", {a0:.3g} mm after its own eq.-3 calibration)." if a0 is not None else ")."))
+        absorbed = [n for n, b, a in ranked if a is not None and b > 0.1 and a < 0.3 * b]
+        kept = [n for n, b, a in ranked if a is not None and b > 0.1 and a >= 0.3 * b]
+        if absorbed:
+            out.append(f"Calibration absorbs most of: {', '.join(absorbed)}; it cannot absorb: "
+                       f"{', '.join(kept) if kept else 'none'}.")
+    gr = s["raytrace"].get("grid", {})
+    if gr.get("available"):
+        dv = gr["direct_vs_analytic"]
+        out.append(f"Direct light on the grid: ray tracer vs analytic model RMS z-score {_f(dv['z_rms'], '.2f')}"
+                   + (" (agreement)." if (dv["z_rms"] or 0) <= Z_LIMIT else
+                      " — a disagreement beyond the tracer's stated error (point source vs parallel rays)."))
+        ps = gr.get("point_source_effect")
+        if ps:
+            out.append(f"The LEDs' finite distance moves the receiver by a mean Δz of {_f(ps['dz_mean_mm'], '.3g')} ± "
+                       f"{_f(ps['dz_mean_stderr_mm'], '.2g')} mm (p scale {_f(ps['p_scale'], '.5f')}).")
+    mp = s["raytrace"].get("multipath", {})
+    if mp.get("orders"):
+        last = mp["orders"][-1]
+        cal = ((mp.get("calibrated") or {}).get("all_orders") or {}).get("error_vs_truth")
+        txt = (f"Multipath ({last['order']} bounces) adds {last['power_ratio_to_direct'] - 1:.3g}× the direct power, "
+               f"shrinks p by κ = {last['p_scale']:.4f} and moves the receiver by a mean Δz of "
+               f"{last['dz_mean_mm']:.4g} ± {_f(last['dz_mean_stderr_mm'], '.2g')} mm")
+        if cal and cal.get("position_mm"):
+            txt += f"; after an eq.-3 calibration fitted to these ratios {cal['position_mm']['rms']:.4g} mm RMS |Δposition| remains"
+        out.append(txt + ".")
+        tail = mp.get("geometric_tail_estimate")
+        if tail:
+            out.append(f"Beyond the traced orders about {tail['missing_power_ratio']:.3g}× the direct power is still "
+                       "missing (geometric extrapolation, not traced).")
+    return out
+
+
+def validation_page(s: dict) -> Page:
+    """The validation summary as a :class:`~qadasim.report.pages.Page`."""
+    o, e = s["options"], s["options"]["engine"]
+    lw, g = s["laws"], s["laws"]["geometry"]
+    settings = [("scene", s["scene"]), ("quick", o["quick"]), ("γ of the pose grid [deg]", ", ".join(f"{v:g}" for v in o["gammas_deg"])),
+                ("PnP algorithm", o["algorithm"]), ("ray tracer", "on" if o["raytrace"] else "off"),
+                ("ray tracer: samples / paths / bounces", f"{e['samples']} / {e['paths']} / "
+                 f"{e['bounces'] if e['bounces'] is not None else 'auto'}"), ("seed", e["seed"]),
+                ("law receiver", f"l = {g['side_mm']:g} mm, h = {g['height_mm']:g} mm, g = {g['gap_um']:g} µm, "
+                 f"r = {g['radius_mm']:g} mm (thin plate, no window)"),
+                ("run time [s]", s.get("time_s")), ("z-score limit", Z_LIMIT)]
     names = {"slope_abs": "slope |dp_x/d tanθ| = 2h/(l−g)", "tan_saturation": "saturation tanθ = (l−g)/(2h)",
              "tan_disc_edge": "disc edge onset tanθ = (√(r²−l²/4) − l/2)/h",
              "tan_last_light": "last light (FoV) tanθ = (√(r²−g²/4) + l/2)/h",
              "image_scale_eq3": "eq. 3 image magnification l/(l−g)"}
-    for k, lab in names.items():
-        e = lw[k]
-        L.append(f"| {lab} | {e['measured']:.12g} | {e['closed_form']:.12g} | {e['rel_error']:.2e} |")
+    laws = Table(["law", "measured", "closed form", "rel. error"],
+                 [[lab, lw[k]["measured"], lw[k]["closed_form"], lw[k]["rel_error"]] for k, lab in names.items()],
+                 "Exact laws (analytic model, measured numerically vs closed form)", digits=12)
     tp = lw["thick_plate"]
-    L += ["", (f"Gap law p = 2·spot/(l − g) over 2000 random 2-D spot positions: max residual "
-          f"{lw['gap_law_max_residual']:.2e}. Fit intercept {lw['slope_intercept']:.2e}. "
-          f"Saturation at |x_r| = {lw['saturation_image_mm']['measured']:.6f} mm "
-          f"((l − g)/2 = {lw['saturation_image_mm']['closed_form']:.6f} mm; gap-free: l/2, tanθ = "
-          f"{lw['ideal_tan_saturation']['measured']:.10g} vs {lw['ideal_tan_saturation']['closed_form']:.10g})."),
-          (f"Thick plate: max |p − (−2h t/(l − g − T|t|))| = {tp['max_residual']:.2e}; straddling ends at tanθ = "
-          f"{tp['tan_saturation']:.10g} (closed form (l − g)/(2h + T) = {tp['tan_saturation_closed_form']:.10g})."),
-          (f"Disc margin inside the linear range: r − √2·(l − g/2) = {lw['disc_margin_in_linear_range_um']:.1f} µm "
-          f"({'the disc never clips a straddling spot' if lw['disc_margin_in_linear_range_um'] > 0 else 'the disc clips straddling spots'})."),
-          ""]
+    law_text = [f"Gap law p = 2·spot/(l − g): max residual {lw['gap_law_max_residual']:.2e}. Thick plate: max |p − "
+                f"(−2h t/(l − g − T|t|))| = {tp['max_residual']:.2e}; straddling ends at tanθ = {tp['tan_saturation']:.10g} "
+                f"(closed form {tp['tan_saturation_closed_form']:.10g})."]
+    sections = [Section("Budget", figures=[Figure("error_budget.png", _FIGS[0][1])] if "error_budget.png" in s["figures"] else [],
+                        tables=[Table(["effect", "setting", "source", "RMS |Δpos| before [mm]", "after own calibration [mm]",
+                                       "s.e. of mean Δz [mm]"],
+                                      [[r["effect"], r["setting"], r["source"], r["before_mm"], r["after_mm"], r["stderr_mm"]]
+                                       for r in pv.error_budget_rows(s)], "Error budget", digits=3)]),
+                Section("Exact laws", paragraphs=law_text, tables=[laws])]
     rt = s["raytrace"]
     sw = rt.get("sweeps", {})
-    L += ["## Ray-traced incidence sweeps (direct light, one LED above, receiver tilted)", ""]
     if sw.get("available"):
-        L += [(f"LED {sw['led_height_m']:g} m above the aperture; z-scores are (ray traced − model)/σ_p with the "
-              "tracer's stated σ_p (≈ 1 when they agree)."), "",
-              ("| receiver (rays) | max |Δp| vs analytic | max σ_p | RMS z vs analytic | RMS z vs point-source law | "
-              "slope (± s.e.) vs law |"), "|---|---|---|---|---|---|"]
+        rows = []
         for k, v in sw["variants"].items():
             sl = v.get("slope")
-            sls = (f"{sl['measured']:.6f} ± {sl['stderr']:.6f} vs {sl['law']} = {sl['closed_form']:.6f} "
-                   f"(z = {sl['z']:+.2f})" if sl else "")
-            L.append(f"| {k} ({v['source']}) | {_f(v['max_abs_diff'], '.2e')} | {_f(v['max_sigma_p'], '.2e')} | "
-                     f"{_f(v['z_rms'], '.2f')} | {_f(v.get('z_rms_vs_point_law'), '.2f')} | {sls} |")
+            z = v.get("z_rms_vs_point_law") if v.get("z_rms_vs_point_law") is not None else v.get("z_rms")
+            rows.append([f"{k} ({v['source']})", v["max_abs_diff"], v["max_sigma_p"], v["z_rms"],
+                         v.get("z_rms_vs_point_law"),
+                         (f"{sl['measured']:.6f} ± {sl['stderr']:.6f} vs {sl['law']} = {sl['closed_form']:.6f} "
+                          f"(z = {sl['z']:+.2f})") if sl else "",
+                         "DISAGREES" if z is not None and z > Z_LIMIT else "agrees"])
+        sweeps = [Table(["receiver (rays)", "max |Δp| vs analytic", "max σ_p", "RMS z vs analytic",
+                         "RMS z vs point-source law", "slope (± s.e.) vs law", f"verdict (z ≤ {Z_LIMIT:g})"], rows,
+                        f"LED {sw['led_height_m']:g} m above the aperture; z = (ray traced − model)/σ_p", digits=3)]
+        sections.append(Section("Ray-traced incidence sweeps (direct light)", tables=sweeps))
     else:
-        L.append(f"Unavailable: {sw.get('reason')}")
-    L += ["", "## Image points and poses on the grid", "",
-          ("| method | poses | image error median / max [µm] | |Δx| / |Δy| / |Δz| RMS [mm] | "
-          "|Δα| / |Δβ| / |Δγ| RMS [deg] | failed |"), "|---|---|---|---|---|---|"]
+        sections.append(Section("Ray-traced incidence sweeps (direct light)", paragraphs=[f"Unavailable: {sw.get('reason')}"]))
+    mrows = []
     for k, m in s["methods"].items():
         pe = m["pose_error"]
-        rms = lambda c, pe=pe: _f(pe[c]["rms"] if pe.get(c) else None, ".3g")
-        L.append(f"| ({k}) {m['label']} | {m['poses']} | {_f(m['image_error_um']['median'], '.3g')} / "
-                 f"{_f(m['image_error_um']['max'], '.3g')} | {rms('x_mm')} / {rms('y_mm')} / {rms('z_mm')} | "
-                 f"{rms('alpha_deg')} / {rms('beta_deg')} / {rms('gamma_deg')} | {pe['n_failed']} |")
-    for k in ("d", "e"):
-        if k not in s["methods"]:
-            L.append(f"\n({k}) unavailable: {rt.get('grid', {}).get('reason') or rt.get('multipath', {}).get('reason')}")
-    e = s["effects"]
-    L += ["", "## One factor at a time (analytic, vs the ideal receiver)", "",
-          (f"{e['linear_poses']} of {e['poses']} grid poses have every LED straddling in the ideal receiver; "
-          f"statistics over those. Reference calibration (fitted to the ideal): λ = "
-          f"{e['reference_calibration']['focal_scale']:.9g}, δ = {e['reference_calibration']['skew_rad']:.3g}."), "",
-          ("| effect | Δz at centre [mm] | mean Δz [mm] | RMS Δx, Δy, Δz [mm] | RMS Δα, Δβ, Δγ [deg] | "
-          "sat. LEDs | max |Δp| | RMS |Δpos| after own calibration [mm] |"), "|---|---|---|---|---|---|---|---|"]
-    for name, v in e["variants"].items():
+        mrows.append([f"({k}) {m['label']}", m["poses"], m["image_error_um"]["median"], m["image_error_um"]["max"],
+                      _rms(pe, "x_mm"), _rms(pe, "y_mm"), _rms(pe, "z_mm"), _rms(pe, "alpha_deg"), _rms(pe, "beta_deg"),
+                      _rms(pe, "gamma_deg"), pe["n_failed"]])
+    grid_par = [f"({k}) unavailable: {rt.get('grid', {}).get('reason') or rt.get('multipath', {}).get('reason')}"
+                for k in ("d", "e") if k not in s["methods"]]
+    sections.append(Section("Image points and poses on the grid", paragraphs=grid_par, tables=[Table(
+        ["method", "poses", "image error median [µm]", "max [µm]", "RMS Δx [mm]", "RMS Δy [mm]", "RMS Δz [mm]",
+         "RMS Δα [deg]", "RMS Δβ [deg]", "RMS Δγ [deg]", "failed"], mrows, digits=3)],
+        figures=[Figure(n, c) for n, c in _FIGS[2:4] if n in s["figures"]]))
+    ef = s["effects"]
+    erows = []
+    for name, v in ef["variants"].items():
         sh = v["shift"]
-        r = lambda c, sh=sh: _f(sh[c]["rms"] if sh.get(c) else None, ".3g")
-        cal_pos = v.get("shift_calibrated", {}).get("position_mm")
-        L.append(f"| {name}: {v['description']} | {_f(v['centre']['z_mm'], '.4g')} | "
-                 f"{_f(sh['z_mm']['mean'] if sh.get('z_mm') else None, '.4g')} | {r('x_mm')}, {r('y_mm')}, {r('z_mm')} | "
-                 f"{r('alpha_deg')}, {r('beta_deg')}, {r('gamma_deg')} | {v['saturated_leds_on_linear_poses']} | "
-                 f"{_f(v['max_ratio_change'], '.2e')} | {_f(cal_pos['rms'] if cal_pos else None, '.3g')} |")
-    L += ["", "## Multipath by bounce order (ray tracer, room)", ""]
+        cal = (v.get("shift_calibrated") or {}).get("position_mm")
+        erows.append([f"{name}: {v['description']}", v["centre"]["z_mm"], (sh.get("z_mm") or {}).get("mean"),
+                      _rms(sh, "x_mm"), _rms(sh, "y_mm"), _rms(sh, "z_mm"), _rms(sh, "alpha_deg"), _rms(sh, "beta_deg"),
+                      v["saturated_leds_on_linear_poses"], v["max_ratio_change"], cal["rms"] if cal else None])
+    sections.append(Section("One factor at a time (analytic, vs the ideal receiver)", paragraphs=[
+        f"{ef['linear_poses']} of {ef['poses']} grid poses have every LED straddling in the ideal receiver; statistics "
+        f"over those. Reference calibration (fitted to the ideal): λ = {ef['reference_calibration']['focal_scale']:.9g}, "
+        f"δ = {ef['reference_calibration']['skew_rad']:.3g}."], tables=[Table(
+            ["effect", "Δz at centre [mm]", "mean Δz [mm]", "RMS Δx [mm]", "RMS Δy [mm]", "RMS Δz [mm]", "RMS Δα [deg]",
+             "RMS Δβ [deg]", "saturated LEDs", "max |Δp|", "RMS |Δpos| after own calibration [mm]"], erows, digits=4)],
+        figures=[Figure("effects.png", _FIGS[4][1])] if "effects.png" in s["figures"] else []))
     mp = rt.get("multipath", {})
     if mp.get("orders"):
-        L += [("| order ≤ | power / direct | p scale κ pooled (± s.e.) / per-pose median | mean |Δp| | "
-              "mean Δz vs direct [mm] (± s.e.) | median / centre Δz [mm] | RMS Δx, Δy [mm] |"),
-              "|---|---|---|---|---|---|---|"]
-        for r in mp["orders"]:
-            sh = r["shift_vs_direct"]
-            L.append(f"| {r['order']} | {_f(r['power_ratio_to_direct'], '.4g')} | {_f(r['p_scale'], '.5f')} ± "
-                     f"{_f(r['p_scale_stderr'], '.1e')} / {_f(r['p_scale_pose_median'], '.4f')} | "
-                     f"{_f(r['dp_mean_abs'], '.4g')} | "
-                     f"{_f(r['dz_mean_mm'], '.5g')} ± {_f(r['dz_mean_stderr_mm'], '.2g')} | "
-                     f"{_f(r['dz_median_mm'], '.5g')} / {_f(r['dz_centre_mm'], '.5g')} | "
-                     f"{_f(sh['x_mm']['rms'] if sh.get('x_mm') else None, '.3g')}, "
-                     f"{_f(sh['y_mm']['rms'] if sh.get('y_mm') else None, '.3g')} |")
-        tail = mp.get("geometric_tail_estimate")
-        if tail:
-            L.append(f"\nHigher orders (geometric extrapolation, not traced): each order ≈ {tail['ratio_per_order']:.3f}× "
-                     f"the previous; ≈ {tail['missing_power_ratio']:.3f}× the direct power is still missing.")
+        rows = [[r["order"], r["power_ratio_to_direct"], r["p_scale"], r["p_scale_stderr"], r["p_scale_pose_median"],
+                 r["dp_mean_abs"], r["dz_mean_mm"], r["dz_mean_stderr_mm"], r["dz_median_mm"], r["dz_centre_mm"],
+                 _rms(r["shift_vs_direct"], "x_mm"), _rms(r["shift_vs_direct"], "y_mm")] for r in mp["orders"]]
+        par = []
         pt = rt.get("pattern", {})
         if pt.get("available"):
-            last = mp["orders"][-1]
-            L.append(f"\nLED pattern: with a {pt['half_angle_deg']:g}° half angle the multipath power is "
-                     f"{pt['power_ratio_to_direct']:.4g}× direct (Lambertian scene: {last['power_ratio_to_direct']:.4g}×), "
-                     f"p scale κ = {pt['p_scale']:.5f} (vs {last['p_scale']:.5f}), mean Δz = {pt['dz_mean_mm']:.5g} ± "
-                     f"{pt['dz_mean_stderr_mm']:.2g} mm (vs {last['dz_mean_mm']:.5g} mm).")
-        elif pt:
-            L.append(f"\nLED pattern (room): unavailable: {pt.get('reason')}")
-    else:
-        L.append(f"Unavailable: {mp.get('reason')}")
-    gr = rt.get("grid", {})
-    if gr.get("available"):
-        dv = gr["direct_vs_analytic"]
-        L += ["", "## Ray tracer vs analytic model on the grid (direct light)", "",
-              (f"Point source (physics): RMS z-score {_f(dv['z_rms'], '.3f')}, max |Δp| {_f(dv['max_abs_dp'], '.2e')}, "
-              f"median σ_p {_f(dv['median_sigma_p'], '.2e')}; {gr['rays']} rays in {gr['time_s']:.1f} s.")]
-        pv = gr.get("parallel_vs_analytic", {})
-        if pv.get("available") is False:
-            L.append(f"Parallel rays: unavailable: {pv.get('reason')}")
-        elif pv:
-            ps = gr["point_source_effect"]
-            L += [(f"Parallel rays (the analytic model's assumption): RMS z-score {_f(pv['z_rms'], '.3f')}, max |Δp| "
-                  f"{_f(pv['max_abs_dp'], '.2e')}."),
-                  (f"LED at finite distance (point − parallel): p scale {_f(ps['p_scale'], '.6f')} (first order "
-                  f"(l − g)/((1 + h/D⊥)l − g): {_f(ps['p_scale_first_order'], '.6f')}), mean Δz "
-                  f"{_f(ps['dz_mean_mm'], '.4g')} ± {_f(ps['dz_mean_stderr_mm'], '.2g')} mm.")]
-    L += ["", "Figures: " + ", ".join(f"`{f}`" for f in s.get("figures", [])), ""]
-    return "\n".join(L)
+            par.append(f"LED pattern: with a {pt['half_angle_deg']:g}° half angle the multipath power is "
+                       f"{pt['power_ratio_to_direct']:.4g}× direct, κ = {pt['p_scale']:.5f}, mean Δz = "
+                       f"{pt['dz_mean_mm']:.5g} ± {pt['dz_mean_stderr_mm']:.2g} mm.")
+        sections.append(Section("Multipath by bounce order (ray tracer, room)", paragraphs=par, tables=[Table(
+            ["order ≤", "power / direct", "κ pooled", "± s.e.", "κ per-pose median", "mean |Δp|", "mean Δz [mm]",
+             "± s.e. [mm]", "median Δz [mm]", "Δz at centre [mm]", "RMS Δx [mm]", "RMS Δy [mm]"], rows, digits=5)],
+            figures=[Figure("multipath.png", _FIGS[5][1])] if "multipath.png" in s["figures"] else []))
+    elif mp:
+        sections.append(Section("Multipath by bounce order", paragraphs=[f"Unavailable: {mp.get('reason')}"]))
+    sections.append(Section("Incidence", figures=[Figure("incidence.png", _FIGS[1][1])] if "incidence.png" in s["figures"] else []))
+    links = [("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f, f) for f in s["figures"]]
+    return Page(title=f"Validation of the QADA approximation — {s['scene']}",
+                subtitle="The pinhole/eq. 3 approximation against exact laws, the analytic model and the ray tracer.",
+                settings=settings, conclusions=s.get("conclusions") or conclusions(s), sections=sections, links=links)
+
+
+def summary_markdown(s: dict) -> str:
+    """The summary as Markdown (the page's Markdown twin)."""
+    s = dict(s)
+    s.setdefault("figures", [])
+    return render_page(validation_page(s), "md")

@@ -81,7 +81,7 @@ def test_table_shape_and_truth(tmp_path):
     np.testing.assert_allclose(err, np.array(c["err_x_m"])[ok], atol=1e-12)
     files = write_report(out)
     names = {f.name for f in files}
-    assert {"index.html", "summary.json", "summary.md", "heatmap_ippe.png", "cdf_epnp.svg"} <= names
+    assert {"index.html", "summary.json", "summary.md", "heatmap_z.svg", "cdf_epnp.svg"} <= names
 
 
 def test_existing_dir_needs_resume(tmp_path):

@@ -22,6 +22,7 @@ import numpy as np
 from ...channel import ChannelResponse
 from ...config import Scene
 from ...engines import render
+from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
 from ...sensor.qada import ratios
@@ -270,6 +271,18 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
                "shift_vs_direct": pose_stats(d), "error_vs_truth": pose_stats(sh)}
         orders.append(rec)
         dz.append(d[:, 2])
+    # what an eq.-3 calibration fitted to the traced ratios (direct only, and all orders) leaves
+    calibrated = {}
+    for name, pw in (("direct", rt.direct_w), ("all_orders", rt.direct_w + mp.sum(-1))):
+        p = np.stack(ratios(pw), -1)
+        try:
+            sc_c, _ = calibrate_scene(scene, truth, p[..., 0], p[..., 1])
+        except ValueError as e:
+            calibrated[name] = {"error": str(e)}
+            continue
+        est, _ = solve_ratios(sc_c, p[..., 0], p[..., 1], ok, opts.algorithm)
+        calibrated[name] = {"focal_scale": sc_c.calibration.focal_scale,
+                            "error_vs_truth": pose_stats(pose_shift(est, truth))}
     per_order = [float(np.nanmean(mp[..., k].sum(-1) / P_dir)) for k in range(B)]
     tail = None
     if B >= 2 and per_order[-2] > 0:
@@ -277,7 +290,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         if 0 < q < 1:
             tail = {"ratio_per_order": q, "missing_power_ratio": per_order[-1] * q / (1 - q)}
     return MultipathOrders(summary={"orders": orders, "per_order_power_ratio": per_order,
-                                    "geometric_tail_estimate": tail}, dz=np.array(dz))
+                                    "geometric_tail_estimate": tail, "calibrated": calibrated}, dz=np.array(dz))
 
 
 def raytrace_pattern(scene: Scene, poses: np.ndarray, opts: ValidateOptions, B: int) -> dict[str, Any]:
