@@ -29,6 +29,7 @@ from .validation import format_error
 __all__ = [
     "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
     "Housing", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
+    "ROUND_SEGMENTS",
 ]
 
 
@@ -109,9 +110,26 @@ class Diode(_Strict):
         return self.gap_um * UM
 
 
+#: polygon vertices of a round hole in the analytic model (area-preserving; the spot area is then
+#: exact and its outline within 0.05 % of the circle's radius)
+ROUND_SEGMENTS = 64
+
+
 class Aperture(_Strict):
-    shape: Literal["square", "mesh"] = "square"
+    """The hole in the aperture plate.
+
+    ``shape``: ``square`` (side ``side_mm``, turned by ``rotation_deg``); ``round`` (a circular hole
+    of ``diameter_mm`` through a plate of ``thickness_mm``); ``chamfer`` (a conical hole: ``diameter_mm``
+    on top, ``diameter_mm + 2·chamfer_mm`` at the bottom, over ``thickness_mm``; a negative chamfer
+    narrows towards the diode); ``mesh`` (a PLY/OBJ plate, ray tracer only). Round and chamfered
+    holes are parametric, so they can be swept; the analytic model draws them as
+    :data:`ROUND_SEGMENTS`-gons and the ray tracer meshes them. ``side_mm`` stays the nominal size
+    that eq. 3's calibration defaults use."""
+
+    shape: Literal["square", "mesh", "round", "chamfer"] = "square"
     side_mm: float = Field(2.75, gt=0)
+    diameter_mm: float | None = Field(None, gt=0, description="round/chamfer: hole diameter on top [mm]")
+    chamfer_mm: float = Field(0.0, description="chamfer: radial widening from top to bottom [mm]")
     height_mm: float = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
     thickness_mm: float = Field(0.0, ge=0)
     rotation_deg: float = 0.0
@@ -132,7 +150,28 @@ class Aperture(_Strict):
             raise ValueError("mesh: required when shape = 'mesh'")
         if self.plate_side_mm <= self.side_mm * math.sqrt(2):
             raise ValueError("plate_side_mm: must exceed the hole's diagonal")
+        if self.shape in ("round", "chamfer"):
+            if self.diameter_mm is None:
+                raise ValueError(f"diameter_mm: required when shape = {self.shape!r}")
+            if self.shape == "chamfer" and self.thickness_mm <= 0:
+                raise ValueError("thickness_mm: a chamfered hole needs a plate thickness > 0")
+            if self.diameter_mm + 2 * self.chamfer_mm <= 0:
+                raise ValueError("chamfer_mm: the bottom diameter diameter_mm + 2·chamfer_mm must be > 0")
+            if max(self.diameter_mm, self.diameter_mm + 2 * self.chamfer_mm) >= self.plate_side_mm:
+                raise ValueError("diameter_mm: the hole must fit in the plate (plate_side_mm)")
+        elif self.chamfer_mm != 0:
+            raise ValueError("chamfer_mm: only with shape = 'chamfer'")
         return self
+
+    @property
+    def diameter(self) -> float:
+        """Hole diameter on top [m] (round and chamfered holes)."""
+        return (self.diameter_mm or 0.0) * MM
+
+    @property
+    def bottom_diameter(self) -> float:
+        """Hole diameter at the bottom of the plate [m] (chamfer: diameter + 2·chamfer)."""
+        return ((self.diameter_mm or 0.0) + (2 * self.chamfer_mm if self.shape == "chamfer" else 0.0)) * MM
 
     @property
     def side(self) -> float:

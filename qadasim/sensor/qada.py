@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import QADA
+from ..config.scene import ROUND_SEGMENTS
 from .area import clip_halfplane, polygon_disc_area, rect_disc_area
 
 __all__ = ["quadrant_powers", "spot_polygons", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
@@ -33,9 +34,21 @@ __all__ = ["quadrant_powers", "spot_polygons", "ratios", "ratios_from_direction"
 QUADRANT_SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
 
 
-def hole_vertices(rcv: QADA) -> np.ndarray:
-    """(4, 2) CCW corners of the square hole in the body frame [m], rotated by the aperture rotation."""
+def _disc_polygon(diameter: float, n: int = ROUND_SEGMENTS) -> np.ndarray:
+    """(n, 2) CCW n-gon with the area of a disc of ``diameter`` [m]."""
+    d = 2 * np.pi / n
+    r = 0.5 * diameter * np.sqrt(d / np.sin(d))
+    a = np.arange(n) * d
+    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+
+
+def hole_vertices(rcv: QADA, bottom: bool = False) -> np.ndarray:
+    """(K, 2) CCW outline of the hole in the body frame [m], on top of the plate (or at its
+    ``bottom``): the square's 4 corners, rotated by the aperture rotation, or a round/chamfered
+    hole as an area-preserving polygon."""
     a = rcv.aperture
+    if a.shape in ("round", "chamfer"):
+        return _disc_polygon(a.bottom_diameter if bottom else a.diameter)
     h = 0.5 * a.side
     sq = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
     c, s = np.cos(a.rotation), np.sin(a.rotation)
@@ -78,9 +91,10 @@ def spot_polygons(rcv: QADA, v: np.ndarray) -> np.ndarray:
     hole = hole_vertices(rcv) + a.offset
     poly = hole[None] + _shift(rcv, v, +0.5 * a.thickness)[:, None, :]
     if a.thickness > 0:
-        bot = hole[None] + _shift(rcv, v, -0.5 * a.thickness)[:, None, :]
-        for k in range(4):  # clip by the bottom square's four edges (CCW: inside is to the left)
-            p, q = bot[:, k], bot[:, (k + 1) % 4]
+        bot = (hole_vertices(rcv, bottom=True) + a.offset)[None] + _shift(rcv, v, -0.5 * a.thickness)[:, None, :]
+        K = bot.shape[1]
+        for k in range(K):  # clip by the bottom outline's edges (CCW: inside is to the left)
+            p, q = bot[:, k], bot[:, (k + 1) % K]
             e = q - p
             nrm = np.stack([e[:, 1], -e[:, 0]], axis=1)  # outward normal of a CCW edge
             poly = clip_halfplane(poly, nrm, np.einsum("bj,bj->b", nrm, p))

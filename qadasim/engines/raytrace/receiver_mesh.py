@@ -39,7 +39,7 @@ import trimesh
 
 from ...config import QADA
 
-__all__ = ["EntryFace", "ReceiverAssembly", "build_receiver", "export", "plate_mesh", "pad_polygon",
+__all__ = ["parametric_plate", "HOLE_SEGMENTS", "EntryFace", "ReceiverAssembly", "build_receiver", "export", "plate_mesh", "pad_polygon",
            "pad_mesh", "ring_triangles", "round_hole", "square_hole", "ROLE_ABSORBER", "ROLE_WINDOW", "ROLE_PAD"]
 
 #: part roles for the tracer: pads are ROLE_PAD + j (j = 0..3 for Q1..Q4)
@@ -307,7 +307,11 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
     roles: dict[str, int] = {}
 
     # ---- plate
-    if a.shape == "mesh":
+    if a.shape in ("round", "chamfer"):
+        plate, entry_top = parametric_plate(a)
+        z_top, z_plate_bot = 0.5 * T, -0.5 * T
+        half_outer, plate_rot = 0.5 * a.plate_side_mm, 0.0
+    elif a.shape == "mesh":
         plate = trimesh.load(a.mesh, force="mesh", process=False)
         plate = trimesh.Trimesh(np.asarray(plate.vertices, float), np.asarray(plate.faces), process=False)
         v = plate.vertices
@@ -400,3 +404,25 @@ def export(assembly: ReceiverAssembly, out_dir: str | Path, fmt: str = "ply") ->
         mesh.export(p)
         files.append(p)
     return files
+
+
+# --------------------------------------------------------------------------- parametric holes
+#: polygon segments of a meshed round or chamfered hole (area-preserving, as ``round_hole``)
+HOLE_SEGMENTS = 256
+
+
+def parametric_plate(a) -> tuple[trimesh.Trimesh, EntryFace]:
+    """The plate of a round or chamfered hole (``Aperture.shape`` ``"round"`` | ``"chamfer"``) and its
+    entry face: Ø ``diameter_mm`` on top (z = +T/2), Ø ``diameter_mm + 2·chamfer_mm`` at the bottom
+    (z = −T/2), in a square plate of ``plate_side_mm`` [mm]. The entry face is the square around the
+    top opening (every ray that reaches the diode crosses it; rays that land on the plate are absorbed)."""
+    d_top = a.diameter_mm
+    d_bot = d_top + (2 * a.chamfer_mm if a.shape == "chamfer" else 0.0)
+    top = round_hole(d_top, HOLE_SEGMENTS)
+    bot = round_hole(d_bot, HOLE_SEGMENTS) if a.thickness_mm > 0 else None
+    plate = plate_mesh(top, a.plate_side_mm, a.thickness_mm, 0.0, bot)
+    r = 0.5 * d_top * math.sqrt((2 * math.pi / HOLE_SEGMENTS) / math.sin(2 * math.pi / HOLE_SEGMENTS)) + 1e-3
+    z = 0.5 * a.thickness_mm + 1e-6
+    entry = EntryFace(np.array([-r, -r, z]), np.array([2 * r, 0.0, 0.0]), np.array([0.0, 2 * r, 0.0]),
+                      np.array([0.0, 0.0, 1.0]))
+    return plate, entry
