@@ -73,7 +73,8 @@ def cmd_design(args) -> None:
     opts = _options(DesignOptions, vary=vary, steps=args.steps, gammas_deg=gammas, quick=args.quick,
                     noise=args.noise, snr_db=args.snr_db, ambient_w_m2=args.ambient_w_m2,
                     realizations=args.realizations, algorithm=args.algorithm, linearity=args.linearity,
-                    seed=args.seed or 0, ideal_adc=args.ideal_adc, inverse=args.inverse, engine=engine)
+                    seed=args.seed or 0, ideal_adc=args.ideal_adc, inverse=args.inverse, engine=engine, mc=args.mc,
+                    tolerance_study=not args.no_tolerance)
     check_out_dir(args.out)
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
@@ -122,7 +123,13 @@ def add_commands(sub) -> None:
                    help="noise model of the CRLB and the Monte Carlo (default physical)")
     p.add_argument("--snr-db", dest="snr_db", type=float, help="with --noise snr: the SNR [dB]")
     p.add_argument("--ambient-w-m2", dest="ambient_w_m2", type=float, help="ambient irradiance [W/m²] (physical)")
-    p.add_argument("--realizations", type=int, default=20, help="MC realizations per pose (0: skip; default 20)")
+    p.add_argument("--realizations", type=int, default=5,
+                   help="Monte Carlo realizations per pose (0: skip the simulated error; default 5)")
+    p.add_argument("--mc", choices=["grid", "table1"], default="grid",
+                   help="Monte Carlo poses: grid = every covered grid pose and γ (RMSE ± s.e.), table1 = the paper's "
+                        "Table 1 points at the first γ (default grid)")
+    p.add_argument("--no-tolerance", dest="no_tolerance", action="store_true",
+                   help="skip the tolerance study of the best design")
     p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")

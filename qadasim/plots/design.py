@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["PANELS", "aperture_curves", "close", "design_charts"]
+__all__ = ["PANELS", "aperture_curves", "close", "design_charts", "pareto_figure", "tolerance_figure"]
 
 #: metric → (title, colour-bar label)
 PANELS = {
@@ -24,10 +24,26 @@ PANELS = {
     "coverage": ("grid coverage (all LEDs straddle)", "[-]"),
     "crlb_median_mm": ("CRLB, median 3-D position", "[mm]"),
     "sim_rmse_mm": ("simulated RMSE, 3-D position", "[mm]"),
+    "noise_free_error_mm": ("noise-free error (eq. 3 / inverse)", "[mm]"),
+    "disc_margin_um": ("disc margin at the straddle limit", "[µm]"),
 }
 
 
-_LOG = {"sim_rmse_mm"}
+_LOG = {"sim_rmse_mm", "noise_free_error_mm"}
+
+
+def _boundaries(ax, xs, ys, grids, top_coverage):
+    """The constraint boundaries on a 2-D panel: full coverage and disc clipping (margin 0)."""
+    handles = []
+    cov = np.asarray(grids.get("coverage", np.full((len(xs), len(ys)), np.nan)), float)
+    if np.isfinite(cov).sum() >= 4 and np.nanmin(cov) < top_coverage - 1e-9 < np.nanmax(cov):
+        ax.contour(xs, ys, cov.T, levels=[top_coverage - 1e-6], colors="r", linewidths=1.6, linestyles="--")
+        handles.append(("r", "--", f"coverage = {top_coverage:.3g}"))
+    dm = np.asarray(grids.get("disc_margin_um", np.full((len(xs), len(ys)), np.nan)), float)
+    if np.isfinite(dm).sum() >= 4 and np.nanmin(dm) < 0 < np.nanmax(dm):
+        ax.contour(xs, ys, dm.T, levels=[0.0], colors="m", linewidths=1.6, linestyles=":")
+        handles.append(("m", ":", "disc clips (margin 0)"))
+    return handles
 
 
 def close(fig) -> None:
@@ -68,6 +84,15 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
             ax.set_xlabel(xlab)
             ax.set_ylabel(f"{vary[1]['key']} [{vary[1]['unit']}]")
             kx, ky = f"{vary[0]['key']}_{vary[0]['unit']}", f"{vary[1]['key']}_{vary[1]['unit']}"
+            X, Y = np.meshgrid(xs, ys, indexing="ij")
+            feas = np.isfinite(np.asarray(grids.get("fov_any_deg", g), float))
+            ax.plot(X[feas], Y[feas], ".", color="k", ms=3, label="computed design")
+            if (~feas).any():
+                ax.plot(X[~feas], Y[~feas], "x", color="k", ms=5, label="infeasible")
+            cov = np.asarray(grids.get("coverage"), float) if "coverage" in grids else None
+            top = float(np.nanmax(cov)) if cov is not None and np.isfinite(cov).any() else 1.0
+            for col, ls, lab in _boundaries(ax, xs, ys, grids, top):
+                ax.plot([], [], color=col, ls=ls, label=lab)
             if nom.get(kx) is not None and nom.get(ky) is not None:
                 ax.plot(nom[kx], nom[ky], "*", color="w", mec="k", ms=12, label="scene", clip_on=False)
             if best:
@@ -76,7 +101,8 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
     for ax in axs.ravel()[len(names):]:
         ax.axis("off")
     if len(vary) == 2:
-        axs.ravel()[0].legend(fontsize=7, loc="upper left")
+        h, lab = axs.ravel()[0].get_legend_handles_labels()
+        fig.legend(h, lab, loc="lower center", ncol=len(lab), fontsize=8, bbox_to_anchor=(0.5, -0.04))
     fig.suptitle(f"aperture design — {summary['scene']} — noise: {summary['noise_model'].split(':')[0]}")
     return fig
 
@@ -95,4 +121,76 @@ def aperture_curves(curves: dict[str, dict[str, np.ndarray]], scene_name: str):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(f"mesh apertures vs the square hole (ray tracer, direct light) — {scene_name}")
+    return fig
+
+
+def _label(d: dict, keys: list[str]) -> str:
+    return ", ".join(f"{d['values'][k]:g}" for k in keys)
+
+
+def pareto_figure(summary: dict):
+    """Coverage against the simulated RMSE (± s.e.) and the straddle FoV against the median CRLB;
+    the Pareto-optimal designs joined and labelled with their values."""
+    designs = summary["designs"]
+    keys = [f"{v['key']}_{v['unit']}" for v in summary["vary"]]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
+    best = (summary.get("best") or {}).get("design")
+    for ax, (name, (xm, ym)) in zip(axes, (("coverage_vs_rmse", ("coverage", "sim_rmse_mm")),
+                                           ("fov_vs_crlb", ("fov_straddle_deg", "crlb_median_mm")))):
+        pts = [(i, d) for i, d in enumerate(designs) if d.get(xm) is not None and d.get(ym) is not None]
+        if not pts:
+            ax.text(0.5, 0.5, f"no design has both {xm} and {ym}", transform=ax.transAxes, ha="center")
+            continue
+        x = np.array([d[xm] for _, d in pts])
+        y = np.array([d[ym] for _, d in pts])
+        err = np.array([d.get("sim_rmse_stderr_mm") or 0.0 for _, d in pts]) if ym == "sim_rmse_mm" else None
+        ax.errorbar(x, y, yerr=err, fmt="o", color="0.55", ms=4, lw=0.8, label="design (± s.e.)" if err is not None else "design")
+        front = [i for i in summary.get("pareto", {}).get(name, [])]
+        fi = [k for k, (i, _) in enumerate(pts) if i in front]
+        if fi:
+            order = sorted(fi, key=lambda k: x[k])
+            ax.plot(x[order], y[order], "o-", color="C3", ms=6, label="Pareto front")
+            for k in order:
+                ax.annotate(_label(pts[k][1], keys), (x[k], y[k]), fontsize=7, xytext=(4, 4), textcoords="offset points")
+        if best is not None:
+            bk = [k for k, (i, _) in enumerate(pts) if i == best]
+            if bk:
+                ax.plot(x[bk], y[bk], "o", mfc="none", mec="b", ms=13, mew=2, label="best")
+        if np.nanmin(y) > 0 and np.nanmax(y) / np.nanmin(y) > 30:
+            ax.set_yscale("log")
+        ax.set_xlabel({"coverage": "grid coverage (all LEDs straddle) [-]", "fov_straddle_deg": "FoV, all quadrants lit [deg]"}[xm])
+        ax.set_ylabel({"sim_rmse_mm": "simulated RMSE, 3-D position [mm]", "crlb_median_mm": "CRLB, median 3-D position [mm]"}[ym])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"trade-offs (labels: {', '.join(keys)}) — {summary['scene']}")
+    return fig
+
+
+def tolerance_figure(tol: dict, title: str):
+    """Noise-free position error [mm] of the best design as built, each tolerance alone, ± its amount."""
+    rows = [r for r in tol["rows"] if "noise_free_error_mm" in r]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(rows) + 1.8), constrained_layout=True)
+    y = np.arange(len(rows))
+    labels = [f"{r['label']} {r['change']:+g} {r['unit']}" for r in rows]
+    e0 = tol["nominal"]["noise_free_error_mm"]
+    ax = axes[0]
+    ax.barh(y, [r["noise_free_error_mm"] for r in rows], color=["C3" if r["change"] > 0 else "C0" for r in rows])
+    ax.axvline(e0, color="k", ls="--", lw=1, label=f"nominal {e0:.3g} mm")
+    for yi, r in zip(y, rows):
+        ax.text(r["noise_free_error_mm"], yi, f" {r['noise_free_error_mm']:.3g}", va="center", fontsize=7)
+    ax.set_yticks(y, labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("noise-free RMS 3-D position error, as built, nominal calibration [mm]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="x")
+    ax = axes[1]
+    ax.barh(y, [r["coverage"] for r in rows], color="C2")
+    ax.axvline(tol["nominal"]["coverage"], color="k", ls="--", lw=1, label="nominal")
+    ax.set_yticks(y, labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1.02)
+    ax.set_xlabel("grid coverage [-]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="x")
+    fig.suptitle(title)
     return fig

@@ -128,7 +128,8 @@ def test_run_design_small_grid(tmp_path):
     assert res.grids["crlb_median_mm"].shape == (2, 2)
     paths = write_design(res, tmp_path)
     s = json.loads((tmp_path / "design.json").read_text())
-    assert {p.name for p in paths} == {"design.json", "design.md", "design_charts.png"}
+    assert {p.name for p in paths} == {"design.json", "design.md", "design.csv", "index.html", "design_charts.png",
+                                       "pareto.png", "tolerance.png"}
     assert len(s["designs"]) == 4 and s["noise_model"].startswith("physical")
     # each design is calibrated: λ absorbs the gap, λ = (l − g)/l for a thin plate
     for d in s["designs"]:

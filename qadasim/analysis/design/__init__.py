@@ -26,9 +26,12 @@ area_mm2               lit diode area at normal incidence [mm²] (power = E·are
 coverage               fraction of grid poses (× γ) with every LED straddling [-]
 crlb_*_mm              Cramér–Rao bound of the 3-D position, sqrt(tr Σ_xyz), over the covered
                        poses: median, mean, p90, max [mm]
+disc_margin_um         r − the farthest spot vertex at the diagonal straddle limit [µm]; < 0: the
+                       disc edge clips straddling spots (a constraint boundary on the charts)
 sim_rmse_mm            simulated RMS 3-D position error, :func:`qadasim.pipeline.estimate` (signal
-                       chain, ``realizations`` per pose) at a few poses [mm]; with its noise-free
-                       bias ``sim_bias_mm`` and the CRLB at the same poses ``sim_crlb_mm``
+                       chain, ``realizations`` per pose) over every covered grid pose and γ
+                       (``mc = "grid"``) [mm], ± ``sim_rmse_stderr_mm``; with the noise-free
+                       error ``noise_free_error_mm`` and the CRLB at the same poses ``sim_crlb_mm``
 =====================  ===========================================================================
 
 Noise model of the CRLB (stated in the output): the ratio noise σ(p_x), σ(p_y) of each LED comes
@@ -45,14 +48,18 @@ noise σ_x/h_ap = (l − g)σ_p/(2h) makes the bound ∝ 1/h; in physical mode �
 at normal incidence (same power), so at the centre pose the bound falls with h as well.
 
 Modules: :mod:`.options` (:class:`DesignOptions`, :class:`Vary`), :mod:`.metrics` (one design),
-:mod:`.run` (the grid, :func:`run_design`), :mod:`.apertures` (mesh apertures through the ray
-tracer). Files and charts are written by :mod:`qadasim.report.design`.
+:mod:`.run` (the grid, :func:`run_design`, the Pareto fronts), :mod:`.tolerance` (the best design
+± stated tolerances, as built), :mod:`.apertures` (mesh apertures through the ray tracer). Round
+and chamfered holes are parametric (``--vary aperture.diameter=…``, ``aperture.chamfer``) and use
+their own exact analytic model, so ``--inverse exact`` judges them fairly. Files and charts are written by :mod:`qadasim.report.design`.
 """
 from .apertures import ApertureComparison, compare_apertures
 from .metrics import TABLE1_POINTS, design_scene, evaluate_design, mc_poses, optics_metrics
 from .options import UNITS, VARY_KEYS, DesignOptions, Vary, parse_vary
-from .run import METRICS, DesignResult, run_design
+from .run import METRICS, PARETO, DesignResult, pareto_front, run_design
+from .tolerance import tolerance_study
+from .options import Tolerances
 
-__all__ = ["ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
+__all__ = ["ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
            "Vary", "compare_apertures", "design_scene", "evaluate_design", "mc_poses", "optics_metrics",
            "parse_vary", "run_design"]

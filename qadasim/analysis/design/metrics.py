@@ -13,7 +13,7 @@ from ...estimate.calibrate import calibrate_scene
 from ...estimate.crlb import image_sigma_from_ratio, pose_std_bound
 from ...pipeline import estimate, locate
 from ...sensor.laws import last_light, straddle_limit
-from ...sensor.qada import quadrant_areas, ratios_from_direction
+from ...sensor.qada import quadrant_areas, ratios_from_direction, spot_polygons
 from ...signal import predict_ratio_std
 from .options import UNITS, VARY_KEYS, DesignOptions
 
@@ -45,6 +45,8 @@ def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | 
             upd["receiver.window"] = {"refractive_index": 1.5, "fresnel": True, name: float(v) / UNITS[unit]}
         else:
             upd[f"receiver.{table}.{name}"] = float(v) / UNITS[unit]
+    if "receiver.aperture.diameter_mm" in upd:   # a round hole's nominal size follows its diameter
+        upd["receiver.aperture.side_mm"] = upd["receiver.aperture.diameter_mm"]
     side = upd.get("receiver.aperture.side_mm", rc.aperture.side_mm)
     height = upd.get("receiver.aperture.height_mm", rc.aperture.height_mm)
     upd |= {"calibration.side_mm": side, "calibration.height_mm": height, "calibration.focal_scale": 1.0,
@@ -94,13 +96,19 @@ def optics_metrics(rcv: QADA, linearity: float = 0.01, n: int = 4000) -> dict[st
         bad = np.flatnonzero(~(dev <= linearity))
         t_lin.append(t_str if bad.size == 0 else (t[bad[0] - 1] if bad[0] > 0 else 0.0))
     area0 = float(quadrant_areas(rcv, np.array([[0.0, 0.0, 1.0]])).sum())
+    # disc margin: r minus the farthest spot vertex from the diode centre at the diagonal straddle
+    # limit (> 0: the disc edge never clips a straddling spot; < 0: it does, and eq. 3 keeps a bias)
+    t_d = straddle_limit(rcv, math.pi / 4)
+    v = np.array([[t_d / math.sqrt(2), t_d / math.sqrt(2), 1.0]])
+    poly = spot_polygons(rcv, v / np.linalg.norm(v))[0]
+    margin = rcv.diode.radius - float(np.max(np.linalg.norm(poly, axis=1)))
     return {"sensitivity_per_rad": float(abs(slope)),
             "fov_straddle_deg": math.degrees(math.atan(straddle_limit(rcv))),
             "fov_any_deg": math.degrees(math.atan(t_any)),
             "linear_range_deg": math.degrees(math.atan(min(t_lin))),
             "linear_range_axis_deg": math.degrees(math.atan(t_lin[0])),
             "linear_range_diagonal_deg": math.degrees(math.atan(t_lin[1])),
-            "area_mm2": area0 / MM**2}
+            "area_mm2": area0 / MM**2, "disc_margin_um": margin * 1e6}
 
 
 def mc_poses(scene: Scene, gamma_deg: float, quick: bool) -> np.ndarray:
@@ -111,8 +119,23 @@ def mc_poses(scene: Scene, gamma_deg: float, quick: bool) -> np.ndarray:
     return np.array([[x, y, g.z_m, 0.0, 0.0, gamma_deg * DEG] for x, y in pts], float)
 
 
+def rmse_with_stderr(e: np.ndarray) -> tuple[float, float]:
+    """RMS of the errors ``e`` and its standard error (delta method: se(mean e²)/(2·RMS)) [unit of e]."""
+    e = np.asarray(e, float)
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return float("nan"), float("nan")
+    r = float(np.sqrt(np.mean(e**2)))
+    se = float(np.std(e**2, ddof=1) / math.sqrt(e.size) / (2 * r)) if e.size > 1 and r > 0 else float("nan")
+    return r, se
+
+
 def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions) -> dict[str, Any]:
-    """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``."""
+    """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``
+    (the Monte Carlo poses; those where every LED straddles are simulated).
+
+    To add a metric: compute it here into the returned dict and name it in
+    :data:`qadasim.analysis.design.METRICS` (the charts and the CSV pick it up)."""
     rcv = sd.receiver
     out: dict[str, Any] = optics_metrics(rcv, opts.linearity)
     resp = render(sd, poses)
@@ -151,15 +174,20 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
     if mc_ok.any():
         b = pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height, sigma_x(rm.subset(mc_ok)))["position"]
         out["sim_crlb_mm"] = float(np.sqrt(np.mean(b**2))) / MM
-        out["crlb_centre_mm"] = float(b[0]) / MM if mc_ok[0] else None
+        r_xy = np.linalg.norm(mc_poses[mc_ok, :2], axis=1)      # the bound at the pose under the LED centre
+        out["crlb_centre_mm"] = float(b[int(np.argmin(r_xy))]) / MM if r_xy.min() < 1e-9 else None
         loc = locate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, inverse=opts.inverse,
                      response=rm.subset(mc_ok))
-        out["sim_bias_mm"] = float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM
+        # the noise-free error: what eq. 3 (or the inverse) leaves with this design's calibration
+        out["noise_free_error_mm"] = float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM
         if opts.realizations > 0:
             est = estimate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, realizations=opts.realizations,
                            seed=opts.seed, inverse=opts.inverse, response=rm.subset(mc_ok), **kw)
             e = est.errors["position"][est.ok]
             out["sim_ok_rate"] = float(est.ok.mean())
-            out["sim_rmse_mm"] = float(np.sqrt(np.mean(e**2))) / MM if e.size else None
-            out["sim_rmse_over_crlb"] = (out["sim_rmse_mm"] / out["sim_crlb_mm"]) if e.size else None
+            out["sim_samples"] = int(e.size)
+            if e.size:
+                r, se = rmse_with_stderr(e)
+                out["sim_rmse_mm"], out["sim_rmse_stderr_mm"] = r / MM, se / MM
+                out["sim_rmse_over_crlb"] = out["sim_rmse_mm"] / out["sim_crlb_mm"]
     return out

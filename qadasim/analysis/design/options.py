@@ -12,7 +12,7 @@ from ...config import RaytraceOptions
 from ...estimate.pnp import ALGORITHMS
 from ...pipeline import INVERSES
 
-__all__ = ["VARY_KEYS", "UNITS", "Vary", "parse_vary", "DesignOptions"]
+__all__ = ["VARY_KEYS", "UNITS", "Vary", "parse_vary", "DesignOptions", "Tolerances"]
 
 #: varied key → (receiver sub-table, scene key, unit of the scene key)
 VARY_KEYS = {
@@ -22,6 +22,8 @@ VARY_KEYS = {
     "diode.diameter": ("diode", "diameter_mm", "mm"),
     "diode.gap": ("diode", "gap_um", "um"),
     "window.thickness": ("window", "thickness_mm", "mm"),
+    "aperture.diameter": ("aperture", "diameter_mm", "mm"),
+    "aperture.chamfer": ("aperture", "chamfer_mm", "mm"),
 }
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
 
@@ -38,7 +40,7 @@ class Vary(BaseModel):
     def _range(self) -> "Vary":
         if self.hi <= self.lo:
             raise ValueError(f"{self.key}: need LO < HI")
-        if self.lo == 0 and self.key not in ("aperture.thickness", "diode.gap"):
+        if self.lo == 0 and self.key not in ("aperture.thickness", "diode.gap", "aperture.chamfer"):
             raise ValueError(f"{self.key}: values must be > 0")
         return self
 
@@ -78,9 +80,21 @@ def parse_vary(spec: str) -> Vary:
         raise ValueError(f"{spec!r}: LO and HI must be numbers") from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         raise ValueError(f"{spec!r}: need LO < HI, got {a}..{b}")
-    if lo < 0 or (lo == 0 and key not in ("aperture.thickness", "diode.gap")):
+    if lo < 0 or (lo == 0 and key not in ("aperture.thickness", "diode.gap", "aperture.chamfer")):
         raise ValueError(f"{spec!r}: values must be > 0" + ("" if lo >= 0 else f" (got {a})"))
     return Vary(key=key, lo=lo, hi=hi)
+
+
+class Tolerances(BaseModel):
+    """± amounts of the tolerance study (:mod:`.tolerance`): each is applied alone to the chosen
+    design as built, with the calibration fitted to the nominal design kept."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    height_mm: float = Field(0.05, ge=0, allow_inf_nan=False, description="aperture height h_ap [mm]")
+    side_mm: float = Field(0.02, ge=0, allow_inf_nan=False, description="hole side (or diameter) [mm]")
+    offset_mm: float = Field(0.05, ge=0, allow_inf_nan=False, description="hole offset along x [mm]")
+    rotation_deg: float = Field(1.0, ge=0, allow_inf_nan=False, description="hole rotation [deg]")
+    tilt_deg: float = Field(2.0, ge=0, allow_inf_nan=False, description="receiver tilt α (mounting) [deg]")
 
 
 class DesignOptions(BaseModel):
@@ -90,10 +104,14 @@ class DesignOptions(BaseModel):
     vary                list of :class:`Vary` (one or two)
     steps               grid points per varied key [-] (2 … 41)
     gammas_deg          yaw angles of the pose grid [deg]
-    quick               grid every 0.5 m, first γ only, 3 Monte Carlo poses, ≤ 10 realizations
+    quick               grid every 0.5 m, first γ only, ≤ 5 realizations (3 Monte Carlo poses with ``mc = "table1"``)
     noise, snr_db       noise mode of the CRLB and the Monte Carlo (``physical`` | ``snr``), SNR [dB]
     ambient_w_m2        ambient irradiance on the aperture plane (physical mode) [W/m²]
     realizations        Monte Carlo realizations per pose (0: skip the simulated error)
+    mc                  Monte Carlo poses: ``grid`` (every covered grid pose, all γ: the RMSE has a
+                        standard error) or ``table1`` (the paper's Table 1 points at the first γ)
+    tolerances          ± amounts of the tolerance study of the best design (:class:`Tolerances`);
+                        ``tolerance_study`` turns it off
     algorithm           PnP algorithm of the Monte Carlo (default ``lm``, maximum likelihood)
     linearity           relative tolerance of the linear range [-]
     seed                Monte Carlo seed
@@ -114,7 +132,10 @@ class DesignOptions(BaseModel):
     noise: Literal["physical", "snr"] = "physical"
     snr_db: float | None = Field(None, allow_inf_nan=False)
     ambient_w_m2: float | None = Field(None, ge=0, allow_inf_nan=False)
-    realizations: int = Field(20, ge=0)
+    realizations: int = Field(5, ge=0)
+    mc: Literal["grid", "table1"] = "grid"
+    tolerances: Tolerances = Tolerances()
+    tolerance_study: bool = True
     algorithm: Literal[ALGORITHMS] = "lm"
     linearity: float = Field(0.01, gt=0, lt=1)
     seed: int = Field(0, ge=0)
@@ -143,5 +164,5 @@ class DesignOptions(BaseModel):
         """The options with the ``quick`` preset applied."""
         if not self.quick:
             return self
-        return self.model_copy(update={"realizations": min(self.realizations, 10),
+        return self.model_copy(update={"realizations": min(self.realizations, 5),
                                        "gammas_deg": self.gammas_deg[:1]})

@@ -11,10 +11,13 @@ import numpy as np
 from ...config import QADA, Scene, load_scene
 from ...errors import OptionsError, SceneError
 from ..common import grid_poses, jsonable
-from .metrics import evaluate_design, mc_poses, design_scene
+from ...engines import render
+from ...estimate.calibrate import calibrate_scene
+from .metrics import design_scene, evaluate_design, mc_poses
 from .options import VARY_KEYS, DesignOptions, Vary
+from .tolerance import tolerance_study
 
-__all__ = ["DesignResult", "METRICS", "run_design"]
+__all__ = ["DesignResult", "METRICS", "PARETO", "run_design", "pareto_front"]
 
 
 @dataclass
@@ -31,9 +34,28 @@ class DesignResult:
         return self.summary
 
 
-METRICS = ("fov_straddle_deg", "fov_any_deg", "linear_range_deg", "linear_range_axis_deg", "linear_range_diagonal_deg", "sensitivity_per_rad", "area_mm2", "coverage",
-           "crlb_median_mm", "crlb_p90_mm", "sim_crlb_mm", "sim_bias_mm", "sim_rmse_mm", "sim_rmse_over_crlb",
-           "crlb_centre_mm", "image_sigma_median_um")
+#: the metrics gathered into grids, charts and the CSV (add a name here when evaluate_design gains one)
+METRICS = ("fov_straddle_deg", "fov_any_deg", "linear_range_deg", "linear_range_axis_deg", "linear_range_diagonal_deg",
+           "sensitivity_per_rad", "area_mm2", "disc_margin_um", "coverage",
+           "crlb_median_mm", "crlb_p90_mm", "sim_crlb_mm", "noise_free_error_mm", "sim_rmse_mm", "sim_rmse_stderr_mm",
+           "sim_rmse_over_crlb", "sim_ok_rate", "crlb_centre_mm", "image_sigma_median_um")
+
+#: trade-offs of the Pareto view: (name, (metric, +1 to maximise | −1 to minimise) × 2)
+PARETO = {"coverage_vs_rmse": (("coverage", 1), ("sim_rmse_mm", -1)),
+          "fov_vs_crlb": (("fov_straddle_deg", 1), ("crlb_median_mm", -1))}
+
+
+def pareto_front(designs: list[dict], objectives) -> list[int]:
+    """Indices of the designs not dominated in ``objectives`` ((metric, sense), …); designs missing
+    a metric are left out."""
+    pts = [(i, [d.get(m) for m, _ in objectives]) for i, d in enumerate(designs)]
+    pts = [(i, [s * v for v, (_, s) in zip(vals, objectives)]) for i, vals in pts if all(v is not None for v in vals)]
+    front = []
+    for i, a in pts:
+        dominated = any(all(bj >= aj for aj, bj in zip(a, b)) and any(bj > aj for aj, bj in zip(a, b)) for _, b in pts)
+        if not dominated:
+            front.append(i)
+    return front
 
 
 def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], None] | None = None) -> DesignResult:
@@ -48,7 +70,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
     t0 = time.perf_counter()
     axes = [v.values(opts.steps) for v in opts.vary]
     poses, _, _ = grid_poses(scene, opts.gammas_deg, opts.quick)
-    mc = mc_poses(scene, opts.gammas_deg[0], opts.quick)
+    mc = poses if opts.mc == "grid" else mc_poses(scene, opts.gammas_deg[0], opts.quick)
     sig_upd: dict[str, Any] = {}
     if opts.ambient_w_m2 is not None:
         sig_upd["noise"] = {"ambient_w_m2": opts.ambient_w_m2}
@@ -73,14 +95,25 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
             if isinstance(m.get(k), (int, float)) and m.get(k) is not None:
                 grids[k][idx] = m[k]
         designs.append(rec)
-        say(f"design {n_done + 1}/{int(np.prod(shape))}: {rec['values']}")
+        say(f"design {n_done + 1}/{int(np.prod(shape))}: " + ", ".join(f"{k} = {v:g}" for k, v in rec["values"].items()))
     nominal = {v.key: _nominal(scene, v) for v in opts.vary}
     summary = {"scene": scene.name, "options": jsonable(opts.model_dump(mode="json")),
                "vary": [{"key": v.key, "unit": v.unit, "values": v.to_scene_unit(a).tolist()}
                         for v, a in zip(opts.vary, axes)],
                "nominal": {f"{k}_{VARY_KEYS[k][2]}": v for k, v in nominal.items()},
                "noise_model": _noise_text(scene, opts), "poses": len(poses), "mc_poses": mc.tolist(),
-               "designs": designs, "best": _best(designs), "time_s": time.perf_counter() - t0}
+               "mc": opts.mc, "designs": designs, "best": _best(designs),
+               "pareto": {k: pareto_front(designs, obj) for k, obj in PARETO.items()}}
+    best = summary["best"]
+    if opts.tolerance_study and best is not None:
+        say("tolerance study of the best design")
+        bd = designs[best["design"]]
+        values = {v.key: float(axes[k][i]) for k, (v, i) in enumerate(zip(opts.vary, bd["index"]))}
+        sd = design_scene(scene, values, sig_upd or None)
+        px, py = render(sd, poses).ratios()
+        sd, _ = calibrate_scene(sd, poses, px, py)
+        summary["tolerance"] = tolerance_study(sd, poses, opts)
+    summary["time_s"] = time.perf_counter() - t0
     return DesignResult(summary=jsonable(summary), grids=grids, axes=axes)
 
 
@@ -115,5 +148,6 @@ def _best(designs: list[dict]) -> dict | None:
     by_sim = [d for d in cand if d.get("sim_rmse_mm") is not None]
     key = "sim_rmse_mm" if by_sim else "crlb_median_mm"
     b = min(by_sim or cand, key=lambda d: d[key])
-    return {"criterion": f"lowest {key} at coverage {top:.3g}", "values": b["values"], "coverage": b["coverage"],
-            "crlb_median_mm": b["crlb_median_mm"], "sim_rmse_mm": b.get("sim_rmse_mm")}
+    return {"criterion": f"lowest {key} at coverage {top:.3g}", "design": designs.index(b), "values": b["values"],
+            "coverage": b["coverage"], "crlb_median_mm": b["crlb_median_mm"], "sim_rmse_mm": b.get("sim_rmse_mm"),
+            "sim_rmse_stderr_mm": b.get("sim_rmse_stderr_mm")}
