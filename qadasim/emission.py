@@ -4,54 +4,68 @@
 axis, normalised so that ∫ I dΩ over the sphere equals the optical power P_t.
 
 * Generalized Lambertian: I(φ) = P_t (m+1)/(2π) cos^m φ for φ < 90°, 0 beyond.
-* Tabulated: a relative pattern f(φ) = I(φ)/I(0) from a CSV with columns ``angle_deg,relative``
-  (0–180°, linear interpolation, 0 beyond the table), scaled by P_t / (2π ∫ f(φ) sin φ dφ).
+* Tabulated: a relative pattern f(C, φ) from a CSV, IES LM-63 or EULUMDAT file
+  (:mod:`qadasim.config.photometry`: linear interpolation in φ, periodic-linear in the azimuth C,
+  0 beyond the table), scaled by P_t / ∫ f dΩ. Azimuth-dependent tables need the emission
+  direction, not only its angle: :func:`led_intensities` passes the azimuth; :func:`intensity`
+  without one gives the azimuthal average (what the ray tracer uses).
+
+The azimuth C of a direction is measured in the LED's frame (:func:`led_frame`): C = 0 along the
+world x axis projected normal to the LED's axis (world y when the axis is along x), turned by the
+pattern's ``rotation_deg``; C = 90° is counter-clockwise from it seen from behind the LED.
 """
 from __future__ import annotations
-
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
 from .config import LED, LambertianPattern, TablePattern
+from .config.photometry import read_pattern
 
-__all__ = ["intensity", "load_table", "led_intensities"]
+__all__ = ["intensity", "load_table", "led_intensities", "led_frame", "emission_angles", "axisymmetric"]
 
 
-@lru_cache(maxsize=32)
 def load_table(file: str) -> tuple[np.ndarray, np.ndarray, float]:
-    """Read a tabulated pattern (an absolute path, as the scene stores it): (angles [rad],
-    relative f [-], ∫ f dΩ [sr])."""
-    path = Path(file)
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as e:
-        raise ValueError(f"pattern file {file}: cannot parse (expected 'angle_deg,relative' rows): {e}") from None
-    ang = np.deg2rad(data[:, 0])
-    f = data[:, 1]
-    if data.shape[1] != 2 or np.any(np.diff(ang) <= 0) or ang[0] != 0 or np.any(f < 0):
-        raise ValueError(f"pattern file {file}: angles must start at 0 and increase, values must be ≥ 0")
-    # exact integral of the piecewise-linear f against sin φ (no quadrature error)
-    a0, a1, f0, f1 = ang[:-1], ang[1:], f[:-1], f[1:]
-    h = a1 - a0
-    s = (f1 - f0) / h
-    # ∫ (f0 + s (φ − a0)) sin φ dφ
-    prim = lambda phi, fa, sl, a: -(fa + sl * (phi - a)) * np.cos(phi) + sl * np.sin(phi)
-    omega = 2 * np.pi * np.sum(prim(a1, f0, s, a0) - prim(a0, f0, s, a0))
-    return ang, f, float(omega)
+    """A pattern file's azimuthal-average profile: (angles [rad], relative f [-], ∫ f dΩ [sr])."""
+    t = read_pattern(file)
+    return t.gamma, t.average(), t.omega
 
 
-def intensity(led: LED, cos_phi: np.ndarray) -> np.ndarray:
-    """Radiant intensity I(φ) [W/sr] of ``led`` at emission angles with cosine ``cos_phi`` [-]."""
+def axisymmetric(led: LED) -> bool:
+    """True when the LED's intensity depends on the emission angle only."""
+    return not isinstance(led.pattern, TablePattern) or led.pattern.table.axisymmetric
+
+
+def led_frame(led: LED) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(axis, e0, e90): the LED's axis and the directions of its C = 0° and C = 90° planes [-]."""
+    a = np.asarray(led.pointing, float)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e0 = ref - (ref @ a) * a
+    e0 /= np.linalg.norm(e0)
+    e90 = np.cross(e0, a)
+    rot = led.pattern.rotation if isinstance(led.pattern, TablePattern) else 0.0
+    if rot:
+        e0, e90 = np.cos(rot) * e0 + np.sin(rot) * e90, -np.sin(rot) * e0 + np.cos(rot) * e90
+    return a, e0, e90
+
+
+def emission_angles(led: LED, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cos φ, C [rad]) of unit directions ``u`` (..., 3) leaving ``led``."""
+    a, e0, e90 = led_frame(led)
+    u = np.asarray(u, float)
+    return u @ a, np.arctan2(u @ e90, u @ e0)
+
+
+def intensity(led: LED, cos_phi: np.ndarray, azimuth: np.ndarray | None = None) -> np.ndarray:
+    """Radiant intensity I [W/sr] of ``led`` at emission angles with cosine ``cos_phi`` [-] and
+    azimuths ``azimuth`` [rad] (None: the azimuthal average of an azimuth-dependent table)."""
     c = np.clip(np.asarray(cos_phi, float), -1.0, 1.0)
     pat = led.pattern
     if isinstance(pat, LambertianPattern):
         m = pat.order
         return np.where(c > 0, led.power_w * (m + 1) / (2 * np.pi) * np.power(np.maximum(c, 0), m), 0.0)
     if isinstance(pat, TablePattern):
-        ang, f, omega = load_table(pat.file)
-        return led.power_w / omega * np.interp(np.arccos(c), ang, f, right=0.0)
+        t = pat.table
+        return led.power_w / t.omega * t.relative(np.arccos(c), azimuth)
     raise TypeError(f"unknown pattern {pat!r}")
 
 
@@ -65,10 +79,11 @@ def led_intensities(leds: list[LED], points: np.ndarray) -> tuple[np.ndarray, np
     ============  =========================================
     """
     pos = np.array([l.position_m for l in leds], float)
-    axis = np.array([l.pointing for l in leds], float)
     d = np.asarray(points, float)[:, None, :] - pos[None]
     dist = np.linalg.norm(d, axis=-1)
     u = d / dist[..., None]
-    cos_phi = np.einsum("plk,lk->pl", u, axis)
-    I = np.stack([intensity(l, cos_phi[:, k]) for k, l in enumerate(leds)], axis=1)
-    return I, dist, u
+    cols = []
+    for k, l in enumerate(leds):
+        cos_phi, c = emission_angles(l, u[:, k])
+        cols.append(intensity(l, cos_phi, None if axisymmetric(l) else c))
+    return np.stack(cols, axis=1), dist, u

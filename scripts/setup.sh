@@ -16,7 +16,7 @@ ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19' || pkgs+=(libllvm1
 command -v python3 >/dev/null || pkgs+=(python3)
 python3 -c 'import ensurepip' 2>/dev/null || pkgs+=(python3-venv)
 # the test job renders every report page in headless Chromium (tests/report)
-[ "$job" = test ] && ! command -v chromium >/dev/null && pkgs+=(chromium)
+if [ "$job" = test ] && ! command -v chromium >/dev/null; then pkgs+=(chromium); fi
 if [ "${#pkgs[@]}" -gt 0 ]; then
   echo "[setup] apt-get install ${pkgs[*]}"
   $SUDO apt-get update -qq

@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from ..errors import SceneError
 from .paths import resolve_file
+from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .units import DEG, MM, UM
 from .validation import format_error
@@ -54,15 +55,45 @@ class LambertianPattern(_Strict):
 
 
 class TablePattern(_Strict):
-    """Tabulated relative intensity I(φ)/I(0) from a CSV (columns ``angle_deg,relative``)."""
+    """Tabulated relative intensity f(C, γ) from a file (:mod:`qadasim.config.photometry`): a CSV
+    (``angle_deg,relative`` or ``relative_percent``, a symmetric −γ…+γ datasheet profile, or
+    C-plane columns), an IES LM-63 or a EULUMDAT (LDT) file. The file is read and checked when the
+    scene is loaded.
+
+    ==================  =====================================================================
+    file                the pattern file (.csv, .ies, .ldt)
+    format              ``auto`` (by extension) | ``csv`` | ``ies`` | ``ldt``
+    symmetry_tolerance  largest disagreement of the −γ and +γ halves of a folded CSV profile,
+                        as a fraction of the peak [-]
+    rotation_deg        turn of the C = 0 plane about the LED axis from its default (the world
+                        x axis projected normal to the axis) [deg]
+    ==================  =====================================================================
+    """
 
     type: Literal["table"] = "table"
     file: str
+    format: Literal["auto", "csv", "ies", "ldt"] = "auto"
+    symmetry_tolerance: float = Field(0.05, ge=0, le=1)
+    rotation_deg: float = Field(0.0, allow_inf_nan=False)
 
     @field_validator("file")
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
         return resolve_file(v, info.context, "pattern file")
+
+    @model_validator(mode="after")
+    def _read(self) -> "TablePattern":
+        read_pattern(self.file, self.format, self.symmetry_tolerance)   # PhotometryError (a ValueError) names the problem
+        return self
+
+    @property
+    def table(self) -> PatternTable:
+        """The parsed, checked table (cached)."""
+        return read_pattern(self.file, self.format, self.symmetry_tolerance)
+
+    @property
+    def rotation(self) -> float:
+        return self.rotation_deg * DEG
 
 
 Pattern = Annotated[Union[LambertianPattern, TablePattern], Field(discriminator="type")]

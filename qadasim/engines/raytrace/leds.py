@@ -1,7 +1,9 @@
 """LED radiant intensity inside kernels: a fine table of :func:`qadasim.emission.intensity`.
 
 The emission model stays in one place (``qadasim.emission``); kernels read it through a table
-uniform in the emission angle φ ∈ [0, π] with linear interpolation. With 8193 nodes the
+uniform in the emission angle φ ∈ [0, π] with linear interpolation. An azimuth-dependent pattern
+(IES/LDT C-planes) enters the ray tracer as its azimuthal average, with a warning naming the LED;
+the analytic engine uses the full table. With 8193 nodes the
 interpolation error is below 1e-5 relative even for a 20° half-angle Lambertian (m ≈ 45).
 
 ==============  ==========================================================
@@ -12,12 +14,14 @@ returns         (L, n) intensities I(φ_k) [W/sr], φ_k = k π / (n − 1)
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 import drjit as dr
 import mitsuba as mi
 
-from ...emission import intensity
+from ...emission import axisymmetric, intensity
 
 __all__ = ["intensity_table", "lookup", "TABLE_NODES"]
 
@@ -25,6 +29,10 @@ TABLE_NODES = 8193
 
 
 def intensity_table(leds, n: int = TABLE_NODES) -> np.ndarray:
+    odd = [l.id for l in leds if not axisymmetric(l)]
+    if odd:
+        warnings.warn(f"LED(s) {', '.join(odd)}: the ray tracer uses the azimuthal average of the "
+                      "azimuth-dependent pattern (the analytic engine uses every C-plane)", stacklevel=2)
     phi = np.linspace(0.0, np.pi, n)
     return np.stack([intensity(led, np.cos(phi)) for led in leds])
 
