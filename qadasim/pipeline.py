@@ -66,6 +66,59 @@ class Estimate:
     response: ChannelResponse | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def to_xarray(self):
+        """The estimates as an :class:`xarray.Dataset` with dims ``pose``, ``realization``, ``led``,
+        ``axis`` (x_r, y_r) and ``component`` (x … gamma): ``truth``, ``estimate`` [m, rad], the
+        errors ``error_<x|…|position|rotation>``, ``ok``, ``reason``, ``detected``,
+        ``image_points`` [m], ``reprojection_rms`` [normalized image units]; units in attributes."""
+        import xarray as xr
+
+        P, R = self.ok.shape
+        L = self.detected.shape[-1]
+        comp = list(POSE_COLUMNS)
+        units = lambda k: "m" if k in ("x", "y", "z", "position") else "rad"
+        data = {"truth": (("pose", "component"), self.truth, {"units": "m (x, y, z), rad (alpha, beta, gamma)"}),
+                "estimate": (("pose", "realization", "component"), self.poses,
+                             {"units": "m (x, y, z), rad (alpha, beta, gamma)"}),
+                "ok": (("pose", "realization"), self.ok), "reason": (("pose", "realization"), self.reason.astype(str)),
+                "detected": (("pose", "realization", "led"), np.broadcast_to(self.detected, (P, R, L))),
+                "image_points": (("pose", "realization", "led", "axis"), np.broadcast_to(self.image_points, (P, R, L, 2)),
+                                 {"units": "m"}),
+                "reprojection_rms": (("pose", "realization"), self.reprojection_rms, {"units": "1 (normalized image)"})}
+        for k, v in self.errors.items():
+            data[f"error_{k}"] = (("pose", "realization"), v, {"units": units(k), "definition": "estimate − truth"})
+        led = list(self.response.led_ids) if self.response is not None else list(range(L))
+        return xr.Dataset(data, coords={"pose": np.arange(P), "realization": np.arange(R), "led": led,
+                                        "axis": ["x_r", "y_r"], "component": comp},
+                          attrs={"algorithm": self.algorithm,
+                                 "meta": str({k: v for k, v in self.meta.items() if k != "measurement"})})
+
+    def to_dataframe(self):
+        """One row per (pose, realization) (a :class:`pandas.DataFrame`): the truth ``<c>_true``, the
+        estimate ``<c>``, the errors ``err_<c>`` (c in x … gamma, position, rotation), ``ok``,
+        ``reason``, ``n_detected``, ``reprojection_rms``; angles in rad, units in
+        ``df.attrs["units"]``."""
+        import pandas as pd
+
+        P, R = self.ok.shape
+        idx = pd.MultiIndex.from_product([np.arange(P), np.arange(R)], names=["pose", "realization"])
+        cols: dict[str, Any] = {}
+        units: dict[str, str] = {}
+        for i, c in enumerate(POSE_COLUMNS):
+            cols[f"{c}_true"] = np.repeat(self.truth[:, i], R)
+            cols[c] = self.poses[..., i].reshape(-1)
+            units[f"{c}_true"] = units[c] = "m" if i < 3 else "rad"
+        for k, v in self.errors.items():
+            cols[f"err_{k}"] = v.reshape(-1)
+            units[f"err_{k}"] = "m" if k in ("x", "y", "z", "position") else "rad"
+        cols["ok"] = self.ok.reshape(-1)
+        cols["reason"] = self.reason.astype(str).reshape(-1)
+        cols["n_detected"] = np.broadcast_to(self.detected, (P, R, self.detected.shape[-1])).sum(-1).reshape(-1)
+        cols["reprojection_rms"] = self.reprojection_rms.reshape(-1)
+        df = pd.DataFrame(cols, index=idx)
+        df.attrs = {"units": units, "algorithm": self.algorithm}
+        return df
+
 
 def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, algorithm: str,
            reasons_in: np.ndarray | None = None, led_positions: np.ndarray | None = None) -> dict:

@@ -19,7 +19,7 @@ from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_poses_csv", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
-           "check_out_file", "check_out_dir", "add_pose_args", "add_engine_args", "engine_flags",
+           "check_out_file", "check_out_dir", "plain", "add_pose_args", "add_engine_args", "engine_flags",
            "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
 
 EXIT_USAGE = 2
@@ -83,6 +83,15 @@ def err_dict(errs: dict, i, j=0) -> dict:
     for k in ("alpha", "beta", "gamma", "rotation"):
         d[f"{k}_deg"] = num(np.degrees(errs[k][i, j]))
     return d
+
+
+def plain(v, digits: int = 6) -> str:
+    """A number as a person writes it: ``0.3``, ``30`` (not ``np.float64(0.3)``, ``29.999999999999996``)."""
+    v = float(v)
+    if v == 0:
+        return "0"
+    s = format(v, f".{digits}g")
+    return s if "e" not in s else f"{s.split('e')[0]}e{int(s.split('e')[1])}"
 
 
 def num(v) -> float | None:

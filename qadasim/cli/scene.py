@@ -15,9 +15,11 @@ from ..estimate.pnp import ALGORITHMS, solve_pnp
 from ..geometry import project
 from ..pipeline import INVERSES, estimate, locate, summarize
 from ..plots.signal import plot_acquisition
+from ..report.export import FORMATS as EXPORT_FORMATS
+from ..report.export import write_response
 from ..signal import trace
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_file, dump, engine_from_args,
-                     err_dict, num, pose_dict, poses_from_args, progress_default)
+                     err_dict, num, plain, pose_dict, poses_from_args, progress_default)
 
 __all__ = ["add_commands"]
 
@@ -58,11 +60,16 @@ def cmd_render(args):
                 "photons_per_led", "multipath_replicas", "multipath_mode", "angular")
         out["raytrace"] = {k: resp.meta.get(k) for k in keys} | {
             "time_s": {k: round(v, 3) for k, v in resp.meta["time_s"].items()}}
+    if args.out and Path(args.out).suffix.lower() in EXPORT_FORMATS:
+        print(write_response(resp, args.out))
+        return
     if args.json or args.out:
         dump(out, args.out)
         return
     for rec in out["poses"]:
-        print("pose", rec["pose"])
+        q = rec["pose"]
+        print(f"pose x = {plain(q['x'])} m, y = {plain(q['y'])} m, z = {plain(q['z'])} m, α = {plain(q['alpha_deg'])}°, "
+              f"β = {plain(q['beta_deg'])}°, γ = {plain(q['gamma_deg'])}°")
         for led in rec["leds"]:
             p = ", ".join(f"{v:.4e}" for v in led["power_w"])
             px = "—" if led["px"] is None else f"{led['px']:+.5f}"
@@ -270,7 +277,8 @@ def add_commands(sub) -> None:
     add_engine_args(p)
     p.add_argument("--cir", action="store_true", help="include the channel impulse response (raytrace)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'render JSON')")
-    p.add_argument("--out", metavar="FILE.json", help="write the JSON to this file")
+    p.add_argument("--out", metavar="FILE", help="write the result to FILE: .json (the --json document), .mat "
+                   "(MATLAB) or .h5/.hdf5 (HDF5): every array with its dims and units (qadasim.report.export)")
     p.set_defaults(func=cmd_render)
 
     p = add_subcommand(sub, "solve", "PnP on image points from a CSV (pose_id,led,x_r,y_r)",

@@ -453,7 +453,10 @@ def _set_key(d: dict, key: str, value: Any) -> None:
             if not isinstance(node, list) or p >= len(node):
                 raise SceneError(f"{key}: index [{p}] is out of range")
         elif not isinstance(node, dict) or p not in node:
-            raise SceneError(f"{key}: no key {p!r} in this scene (check its spelling and unit suffix)")
+            hint = ""
+            if n == 0 and isinstance(d.get("receiver"), dict) and p in d["receiver"]:
+                hint = f"; did you mean 'receiver.{key}'?"
+            raise SceneError(f"{key}: no key {p!r} in this scene (check its spelling and unit suffix){hint}")
         elif node[p] is None:
             raise SceneError(f"{key}: {'.'.join(map(str, parts[:n + 1]))} is not set in this scene; "
                              f"give the whole table, e.g. replace({'.'.join(map(str, parts[:n + 1]))!r}, {{...}})")

@@ -26,7 +26,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_results", "read_metadata"]
+__all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_results", "read_metadata", "read_dataframe",
+           "to_xarray", "UNITS"]
 
 
 def chunk_path(out: Path, idx: int) -> Path:
@@ -89,3 +90,46 @@ def write_manifest(out: Path, manifest: dict) -> None:
     tmp = p.with_suffix(".tmp")
     tmp.write_text(json.dumps(manifest, indent=2))
     os.replace(tmp, p)
+
+
+#: unit of a results column by its suffix (angles in degrees, as stored)
+UNITS = {"_m": "m", "_deg": "deg", "_db": "dB"}
+
+
+def _column_unit(name: str) -> str:
+    return next((u for suf, u in UNITS.items() if name.endswith(suf)), "1")
+
+
+def read_dataframe(out: Path):
+    """The study's results as a :class:`pandas.DataFrame` (one row per pose × noise level ×
+    algorithm × realization, the columns of this module's docstring); ``df.attrs`` holds the
+    metadata (``study``, ``scene`` as dicts, ``qadasim_version``, ``seed``, …) and ``units``."""
+    t = read_results(out)
+    df = t.to_pandas()
+    meta = read_metadata(out)
+    attrs: dict = {}
+    for k, v in meta.items():
+        try:
+            attrs[k] = json.loads(v) if k in ("study", "scene") else v
+        except json.JSONDecodeError:
+            attrs[k] = v
+    attrs["units"] = {c: _column_unit(c) for c in df.columns}
+    df.attrs = attrs
+    return df
+
+
+#: the dims of a study table: every row is one (pose, noise level, algorithm, realization)
+DIMS = ("pose_id", "snr_db", "algorithm", "realization")
+
+
+def to_xarray(df):
+    """A results DataFrame as an :class:`xarray.Dataset` over the dims (pose_id, snr_db, algorithm,
+    realization) — the named dims ``pose``, ``snr``, ``algorithm``, ``realization`` — with units in
+    each variable's attributes; ``ds.to_dataframe()`` gives the table back."""
+    ds = df.set_index(list(DIMS)).to_xarray()
+    for c in ds.data_vars:
+        ds[c].attrs["units"] = _column_unit(c)
+    ds = ds.rename({"pose_id": "pose", "snr_db": "snr", })
+    ds["snr"].attrs["units"] = "dB"
+    ds.attrs = {k: json.dumps(v) if isinstance(v, dict) else v for k, v in df.attrs.items() if k != "units"}
+    return ds
