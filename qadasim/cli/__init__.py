@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from ..errors import BackendError, InputError
 from ..version import __version__
@@ -38,11 +39,18 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: commands that report their elapsed time on stderr when done (unless --quiet)
+TIMED = ("render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate")
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    t0 = time.perf_counter()
     try:
         args.func(args)
+        if args.cmd in TIMED and not getattr(args, "quiet", False):
+            print(f"qadasim {args.cmd}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     except (InputError, BackendError) as e:
         print(f"qadasim {args.cmd}: error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -14,7 +14,7 @@ from ..estimate.pnp import ALGORITHMS
 from ..pipeline import INVERSES
 from ..report.design import write_apertures, write_design
 from ..report.validate import write_validation
-from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args
+from .common import CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_from_args, stage_log
 
 __all__ = ["add_commands"]
 
@@ -36,10 +36,6 @@ def _options(model, **kw):
         raise CLIError(f"{flag}: {msg}") from None
 
 
-def _stderr_log(cmd: str):
-    return lambda m: print(f"{cmd}: {m}", file=sys.stderr)
-
-
 def cmd_validate(args) -> None:
     engine = engine_from_args(args, "raytrace")
     gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
@@ -49,7 +45,11 @@ def cmd_validate(args) -> None:
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
         raise CLIError(f"SCENE {args.scene}: validate needs a QADA receiver")
-    res = run_validation(scene, opts, log=_stderr_log("validate"))
+    bar = Progress(args, "validate")
+    try:
+        res = run_validation(scene, opts, log=stage_log(args, "validate"), progress=bar)
+    finally:
+        bar.close()
     for p in write_validation(res, Path(args.out)):
         print(p)
 
@@ -79,10 +79,15 @@ def cmd_design(args) -> None:
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
         raise CLIError(f"SCENE {args.scene}: design needs a QADA receiver")
-    say = _stderr_log("design")
+    say = stage_log(args, "design")
     out = Path(args.out)
     if opts.vary:
-        for p in write_design(run_design(scene, opts, log=say), out):
+        bar = Progress(args, "design")
+        try:
+            res = run_design(scene, opts, log=say, progress=bar)
+        finally:
+            bar.close()
+        for p in write_design(res, out):
             print(p)
     if args.mesh:
         res = compare_apertures(scene, args.mesh, opts.effective(), n_sweep=21 if opts.quick else 41, log=say)
@@ -133,7 +138,7 @@ def add_commands(sub) -> None:
     p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
-    p.add_argument("--linearity", type=float, default=0.01, help="relative tolerance of the linear range (0.01)")
+    p.add_argument("--linearity", type=float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points for the simulated error (default eq3)")
     p.add_argument("--ideal-adc", dest="ideal_adc", action="store_true",

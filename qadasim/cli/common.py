@@ -20,7 +20,7 @@ from ..errors import InputError, OptionsError
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_poses_csv", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
            "check_out_file", "check_out_dir", "plain", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
+           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "Progress", "stage_log"]
 
 EXIT_USAGE = 2
 
@@ -199,14 +199,56 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
 
 
 def progress_default(args) -> bool:
-    """Progress bars on a terminal, unless JSON goes to stdout."""
-    return not getattr(args, "json", False) and sys.stderr.isatty()
+    """Progress bars on a terminal, unless JSON goes to stdout or ``--quiet`` is given."""
+    return not getattr(args, "json", False) and not getattr(args, "quiet", False) and sys.stderr.isatty()
+
+
+class Progress:
+    """A progress bar with ETA on stderr (tqdm) for a command's stages, when on a terminal and not
+    ``--quiet``; call it as ``progress(done, total, label)``. Off a terminal it prints nothing."""
+
+    def __init__(self, args, desc: str):
+        self.enabled = progress_default(args)
+        self.desc = desc
+        self.bar = None
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            import shutil
+
+            from tqdm import tqdm
+
+            cols = shutil.get_terminal_size((100, 24)).columns or 100    # a pty may report 0 columns
+            self.bar = tqdm(total=total, desc=self.desc, unit="step", file=sys.stderr, ncols=min(cols, 140),
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} "
+                                       "[{elapsed} elapsed, ETA {remaining}] {postfix}")
+        self.bar.set_postfix_str(label, refresh=False)
+        self.bar.update(done - self.bar.n)
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def stage_log(args, cmd: str):
+    """Stage lines on stderr (``cmd: message``), none with ``--quiet`` or while a bar is shown."""
+    if getattr(args, "quiet", False) or progress_default(args):
+        return None
+    return lambda m: print(f"{cmd}: {m}", file=sys.stderr)
 
 
 def add_subcommand(sub, name: str, help: str, examples: list[str] | None = None) -> argparse.ArgumentParser:
-    """A subcommand parser with its examples in the epilog."""
+    """A subcommand parser with its examples in the epilog and ``--quiet``."""
     epilog = None
     if examples:
         epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
-    return sub.add_parser(name, help=help, description=help, epilog=epilog,
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(name, help=help, description=help, epilog=epilog,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bars, stage lines or elapsed time on stderr (results still go to stdout)")
+    return p

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..report.study import write_report
 from ..study import load_study, run_study
-from .common import CLIError, add_subcommand, check_out_dir
+from .common import CLIError, add_subcommand, check_out_dir, progress_default
 
 __all__ = ["add_commands"]
 
@@ -18,7 +18,7 @@ def cmd_study(args):
     check_out_dir(args.out)
     try:
         res = run_study(st, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        study_text=text, base_dir=path.resolve().parent)
+                        study_text=text, base_dir=path.resolve().parent, progress=progress_default(args))
     except KeyboardInterrupt:
         print(f"qadasim study: interrupted; finished chunks are kept in {args.out}; "
               "continue with --resume", file=sys.stderr)

@@ -58,8 +58,10 @@ def pareto_front(designs: list[dict], objectives) -> list[int]:
     return front
 
 
-def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], None] | None = None) -> DesignResult:
-    """Evaluate every design of the grid (:mod:`qadasim.analysis.design`)."""
+def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], None] | None = None,
+               progress: Callable[[int, int, str], None] | None = None) -> DesignResult:
+    """Evaluate every design of the grid (:mod:`qadasim.analysis.design`); ``log`` gets a line per
+    step, ``progress(done, total, label)`` a call after each step (designs, then the tolerance study)."""
     scene = load_scene(scene)
     if not isinstance(scene.receiver, QADA):
         raise OptionsError("design: needs a QADA receiver (receiver.type = 'qada')")
@@ -79,6 +81,8 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
     shape = tuple(len(a) for a in axes)
     grids = {m: np.full(shape, np.nan) for m in METRICS}
     designs = []
+    n_steps = int(np.prod(shape)) + int(opts.tolerance_study)
+    tick = progress or (lambda *_: None)
     for n_done, idx in enumerate(itertools.product(*(range(n) for n in shape))):
         values = {v.key: float(axes[k][i]) for k, (v, i) in enumerate(zip(opts.vary, idx))}
         rec: dict[str, Any] = {"index": list(idx),
@@ -88,6 +92,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
         except SceneError as e:
             rec["infeasible"] = str(e).splitlines()[-1].strip()
             designs.append(rec)
+            tick(n_done + 1, n_steps, "design")
             continue
         m = evaluate_design(sd, poses, mc, opts)
         rec.update(m)
@@ -96,6 +101,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
                 grids[k][idx] = m[k]
         designs.append(rec)
         say(f"design {n_done + 1}/{int(np.prod(shape))}: " + ", ".join(f"{k} = {v:g}" for k, v in rec["values"].items()))
+        tick(n_done + 1, n_steps, "design")
     nominal = {v.key: _nominal(scene, v) for v in opts.vary}
     summary = {"scene": scene.name, "options": jsonable(opts.model_dump(mode="json")),
                "vary": [{"key": v.key, "unit": v.unit, "values": v.to_scene_unit(a).tolist()}
@@ -113,6 +119,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
         px, py = render(sd, poses).ratios()
         sd, _ = calibrate_scene(sd, poses, px, py)
         summary["tolerance"] = tolerance_study(sd, poses, opts)
+    tick(n_steps, n_steps, "done")
     summary["time_s"] = time.perf_counter() - t0
     return DesignResult(summary=jsonable(summary), grids=grids, axes=axes)
 

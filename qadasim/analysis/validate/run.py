@@ -34,14 +34,28 @@ class ValidationResult:
         return self.summary
 
 
+#: the stages of a validation, in order (``progress`` counts them)
+STAGES = ("exact laws", "one factor at a time", "ray-traced incidence sweeps", "ray-traced grid",
+          "ray-traced LED-pattern variant", "grid comparison (a)–(e)")
+
+
 def run_validation(scene: Scene | str, opts: ValidateOptions | None = None,
-                   log: Callable[[str], None] | None = None) -> ValidationResult:
-    """Run every part of the validation (:mod:`qadasim.analysis.validate`) on ``scene``."""
+                   log: Callable[[str], None] | None = None,
+                   progress: Callable[[int, int, str], None] | None = None) -> ValidationResult:
+    """Run every part of the validation (:mod:`qadasim.analysis.validate`) on ``scene``; ``log``
+    gets a line per stage, ``progress(done, total, stage)`` a call as each stage starts and at the end."""
     scene = load_scene(scene)
     opts = opts or ValidateOptions()
     if not isinstance(scene.receiver, QADA):
         raise OptionsError("validate: needs a QADA receiver (receiver.type = 'qada')")
-    say = log or (lambda *_: None)
+    _log = log or (lambda *_: None)
+    _tick = progress or (lambda *_: None)
+
+    def say(msg: str) -> None:
+        _log(msg)
+        k = next((i for i, st in enumerate(STAGES) if msg.startswith(st)), None)
+        if k is not None:
+            _tick(k, len(STAGES), STAGES[k])
     t_start = time.perf_counter()
     rt_opts = opts.raytrace_options()
     summary: dict[str, Any] = {"scene": scene.name,
@@ -120,4 +134,5 @@ def run_validation(scene: Scene | str, opts: ValidateOptions | None = None,
     data["methods"] = gc.data
     summary["methods"] = gc.to_json()
     summary["time_s"] = time.perf_counter() - t_start
+    _tick(len(STAGES), len(STAGES), "done")
     return ValidationResult(summary=jsonable(summary), data=data)
