@@ -5,7 +5,7 @@ import numpy as np
 
 from ..config import load_scene
 from ..report.preview import write_preview
-from .common import CLIError, add_pose_args, add_subcommand, check_out_dir, dump, poses_from_args
+from .common import CLIError, add_pose_args, add_subcommand, check_out_dir, dump, poses_from_args, stage_log
 
 __all__ = ["add_commands"]
 
@@ -30,9 +30,10 @@ def cmd_preview(args):
     check_out_dir(args.out)
     sc = load_scene(args.scene)
     poses = poses_from_args(args) if (args.pose or args.poses) else np.zeros((1, 6))
-    if len(poses) > 1:
-        raise CLIError(f"--pose/--poses: preview draws one pose per call, got {len(poses)}")
-    for f in write_preview(sc, poses[0], args.out):
+    if args.bounces is not None and args.bounces < 0:
+        raise CLIError(f"--bounces: must be ≥ 0, got {args.bounces}")
+    say = stage_log(args, "preview")
+    for f in write_preview(sc, poses, args.out, bounces=args.bounces, samples=args.samples, log=say):
         print(f)
 
 
@@ -42,9 +43,16 @@ def add_commands(sub) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_doctor)
 
-    p = add_subcommand(sub, "preview", "room render and diode irradiance map for a pose (PNG)",
-                       ["qadasim preview aparicio2021-room --pose 0.5 0.5 0.01 0 0 30 --out runs/preview"])
+    p = add_subcommand(sub, "preview", "labelled room render and diode map (direct and reflected light), one "
+                       "pair of PNGs per pose",
+                       ["qadasim preview aparicio2021-room --pose 0.5 0.5 0.01 0 0 30 --out runs/preview",
+                        "qadasim preview aparicio2021-room --poses scenes/table1.csv --bounces 2 --out runs/preview"])
     p.add_argument("scene", help="scene TOML or bundled name")
     add_pose_args(p)
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder for the PNGs")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder for the PNGs (<scene>[_p<i>]_room.png, "
+                   "<scene>[_p<i>]_diode.png)")
+    p.add_argument("--bounces", type=int, metavar="N", help="raytrace: reflection orders of the reflected-light panel "
+                   "[-] (default 3 in a room, 0 in free space: direct light only)")
+    p.add_argument("--samples", type=int, metavar="N", help="raytrace: direct-light samples per pose and LED of the "
+                   "reflected-light panel [-] (default: the ray tracer's)")
     p.set_defaults(func=cmd_preview)

@@ -1,26 +1,44 @@
-"""Preview pictures of one pose: the room as Mitsuba renders it and the spots on the diode."""
+"""Preview pictures of poses: the room as Mitsuba renders it (labelled) and the spots on the diode,
+with the direct and the reflected light shown apart. One pair of files per pose, never a drop."""
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..config import Scene, load_scene
-from ..geometry import Pose
+from ..engines import render
+from ..geometry import Pose, as_poses
 from ..plots.render import diode_figure, room_figure
 
 __all__ = ["write_preview"]
 
 
-def write_preview(scene: Scene | str, pose, out_dir) -> list[Path]:
-    """Write ``<name>_room.png`` and ``<name>_diode.png`` for ``pose`` ((6,) [m, rad] or a Pose)."""
+def write_preview(scene: Scene | str, poses, out_dir, bounces: int | None = None, samples: int | None = None,
+                  log=None, size: tuple[int, int] = (640, 480), spp: int = 64, map_samples: int = 1 << 18) -> list[Path]:
+    """Write ``<name>_room.png`` and ``<name>_diode.png`` per pose (``_p<i>`` added when there are
+    several). ``poses``: (6,) or (P, 6) [m, rad] or a Pose. ``bounces``: reflection orders of the
+    reflected-light panel (default: 3 in a room, none in free space); ``samples`` its direct samples;
+    ``size`` and ``spp`` of the room picture [pixels], [-]; ``map_samples`` rays per LED of the diode map."""
     from ..engines.raytrace.irradiance_map import irradiance_map   # Mitsuba: only when asked for
     from ..engines.raytrace.preview import room_image
 
     scene = load_scene(scene)
-    if isinstance(pose, Pose):
-        pose = pose.as_array()
+    if isinstance(poses, Pose):
+        poses = poses.as_array()
+    P = as_poses(poses)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    room_png, diode_png = out / f"{scene.name}_room.png", out / f"{scene.name}_diode.png"
-    room_figure(room_image(scene, pose), scene.name).savefig(room_png)
-    diode_figure(irradiance_map(scene, pose), pose).savefig(diode_png)
-    return [room_png, diode_png]
+    B = bounces if bounces is not None else (3 if scene.room is not None else 0)
+    files = []
+    for i, pose in enumerate(P):
+        tag = "" if len(P) == 1 else f"_p{i}"
+        if log:
+            log(f"pose {i + 1}/{len(P)}")
+        room_png, diode_png = out / f"{scene.name}{tag}_room.png", out / f"{scene.name}{tag}_diode.png"
+        room_figure(room_image(scene, pose, size[0], size[1], spp), scene.name).savefig(room_png)
+        resp = None
+        if B > 0:
+            kw = {"samples": samples} if samples else {}
+            resp = render(scene, pose[None], engine="raytrace", bounces=B, progress=False, **kw)
+        diode_figure(irradiance_map(scene, pose, samples=map_samples), pose, resp, B).savefig(diode_png)
+        files += [room_png, diode_png]
+    return files
