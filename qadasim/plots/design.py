@@ -125,7 +125,7 @@ def aperture_curves(curves: dict[str, dict[str, np.ndarray]], scene_name: str):
 
 
 def _label(d: dict, keys: list[str]) -> str:
-    return ", ".join(f"{d['values'][k]:g}" for k in keys)
+    return ", ".join(f"{d['values'][k]:.3g}" for k in keys)
 
 
 def pareto_figure(summary: dict):

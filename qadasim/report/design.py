@@ -54,7 +54,7 @@ def write_design(res: DesignResult, out_dir) -> list[Path]:
 
 
 def _vals(d: dict, keys: list[str]) -> str:
-    return ", ".join(f"{k.rsplit('_', 1)[0]} = {d['values'][k]:g} {k.rsplit('_', 1)[1]}" for k in keys)
+    return ", ".join(f"{k.rsplit('_', 1)[0]} = {d['values'][k]:.4g} {k.rsplit('_', 1)[1]}" for k in keys)
 
 
 def design_conclusions(s: dict) -> list[str]:

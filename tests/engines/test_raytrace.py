@@ -410,7 +410,7 @@ def test_preview_writes_pngs(backend, tmp_path):
     diode_figure(irradiance_map(sc, pose, resolution=64, samples=1 << 14), pose).savefig(tmp_path / "diode.png")
     for f in (tmp_path / "room.png", tmp_path / "diode.png"):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    files = write_preview(load_scene("aparicio2021"), np.zeros(6), tmp_path / "p")
+    files = write_preview(load_scene("aparicio2021"), np.zeros(6), tmp_path / "p", size=(96, 72), spp=4, map_samples=1 << 14)
     assert len(files) == 2 and all(f.exists() for f in files)
 
 

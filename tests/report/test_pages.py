@@ -11,6 +11,7 @@ import pytest
 
 from qadasim.analysis.design import DesignOptions, parse_vary, run_design
 from qadasim.analysis.validate import ValidateOptions, run_validation
+from qadasim.config import RaytraceOptions
 from qadasim.report.design import write_design
 from qadasim.report.pages import Page, Section, Table, md_cell, num, render_page
 from qadasim.report.study import write_report
@@ -51,7 +52,8 @@ def pages(tmp_path_factory):
         rt = True
     except Exception:  # noqa: BLE001 — no ray tracer here: the analytic parts only
         rt = False
-    res = run_validation("aparicio2021-room", ValidateOptions(quick=True, raytrace=rt))
+    res = run_validation("aparicio2021-room", ValidateOptions(quick=True, raytrace=rt, gammas_deg=(0.0, 120.0),
+                                                              engine=RaytraceOptions(samples=2048, paths=128, photons=2048, bounces=2)))
     write_validation(res, root / "validate")
     d = run_design("aparicio2021", DesignOptions(vary=[parse_vary("aperture.side=2..4mm"),
                                                        parse_vary("aperture.height=1.5..3.5mm")],

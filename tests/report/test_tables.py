@@ -116,3 +116,9 @@ def test_api_tour_runs(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "tour done" in r.stdout and (tmp_path / "render.mat").is_file()
+
+
+def test_replace_with_a_key_missing_its_table_says_which_key_was_meant():
+    with pytest.raises(q.SceneError, match=r"did you mean 'receiver\.aperture\.side_mm'"):
+        q.load_scene("aparicio2021").replace("aperture.side_mm", 3.0)
+    assert q.load_scene("aparicio2021").replace("receiver.aperture.side_mm", 3.0).receiver.aperture.side == 3e-3

@@ -35,7 +35,8 @@ def _flat(prefix: str, d: dict) -> dict[str, Any]:
 
 def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | None = None) -> Scene:
     """The scene with the varied receiver keys set (SI ``values``); eq. 3's l and h_ap follow the
-    aperture; a window created by ``window.thickness`` has n = 1.5; ``signal_updates`` are nested
+    aperture; varying ``aperture.diameter`` makes a square hole round, ``aperture.chamfer`` makes
+    it chamfered (its diameter then defaults to the square's side); a window created by ``window.thickness`` has n = 1.5; ``signal_updates`` are nested
     ``[signal]`` keys (``{"noise": {"ambient_w_m2": 1.0}}``). Raises SceneError."""
     rc = scene.receiver
     upd: dict[str, Any] = {}
@@ -47,6 +48,12 @@ def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | 
             upd[f"receiver.{table}.{name}"] = float(v) / UNITS[unit]
     if "receiver.aperture.diameter_mm" in upd:   # a round hole's nominal size follows its diameter
         upd["receiver.aperture.side_mm"] = upd["receiver.aperture.diameter_mm"]
+        if rc.aperture.shape == "square":          # varying a diameter makes the square hole round
+            upd["receiver.aperture.shape"] = "round"
+    if "receiver.aperture.chamfer_mm" in upd and rc.aperture.shape != "chamfer":
+        upd["receiver.aperture.shape"] = "chamfer"
+        if rc.aperture.diameter_mm is None:
+            upd.setdefault("receiver.aperture.diameter_mm", rc.aperture.side_mm)
     side = upd.get("receiver.aperture.side_mm", rc.aperture.side_mm)
     height = upd.get("receiver.aperture.height_mm", rc.aperture.height_mm)
     upd |= {"calibration.side_mm": side, "calibration.height_mm": height, "calibration.focal_scale": 1.0,
