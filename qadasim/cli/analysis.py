@@ -2,7 +2,6 @@
 (aperture design charts). Their options are validated by the analyses' own models."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from pydantic import ValidationError

@@ -315,7 +315,8 @@ def read_ldt(path: str) -> PatternTable:
             raise PhotometryError(f"pattern file {name}: line {i + 1}: {lines[i]!r} is not a number ({what})") from None
 
     isym = int(num(2, "Isym"))
-    mc, dc, ng, dg = int(num(3, "Mc")), num(4, "Dc"), int(num(5, "Ng")), num(6, "Dg")
+    mc, ng = int(num(3, "Mc")), int(num(5, "Ng"))
+    num(4, "Dc"), num(6, "Dg")        # present and numeric (the angle lists below are what counts)
     if isym not in (0, 1, 2, 3, 4):
         raise PhotometryError(f"pattern file {name}: line 3: symmetry indicator Isym = {isym} (must be 0…4)")
     if ng < 2 or mc < 1:

@@ -12,7 +12,6 @@ struct ``attrs``; in HDF5 they are attributes of each dataset and of the root. A
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np

@@ -162,3 +162,17 @@ def test_mesh_apertures_through_the_ray_tracer(tmp_path):
     assert rd["sensitivity_per_rad"] > sq["sensitivity_per_rad"]
     names = {p.name for p in write_apertures(cmp, tmp_path, SCENE.name)}
     assert names == {"apertures.json", "apertures.md", "apertures.png"}
+
+
+def test_round_holes_are_swept_and_judged_with_their_own_inverse():
+    opts = D.DesignOptions(vary=[D.parse_vary("aperture.diameter=2.5..3mm")], steps=2, quick=True, realizations=0,
+                           inverse="exact", tolerance_study=False)
+    res = D.run_design(SCENE, opts)
+    for d in res.summary["designs"]:
+        assert d["noise_free_error_mm"] < 1e-4          # the exact inverse of the round-hole model (< 0.1 µm)
+    eq3 = D.run_design(SCENE, opts.model_copy(update={"inverse": "eq3"}))
+    assert all(d["noise_free_error_mm"] > 10 for d in eq3.summary["designs"])   # eq. 3 cannot read a round hole
+    # the slope of a thin round hole: 8h(d − g)/(π d² − 8gd) (docs/findings.md §6)
+    d0 = res.summary["designs"][0]
+    dm, h, g = 2.5e-3, 2.55e-3, 42e-6
+    assert d0["sensitivity_per_rad"] == pytest.approx(8 * h * (dm - g) / (np.pi * dm**2 - 8 * g * dm), rel=2e-3)

@@ -127,7 +127,8 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
 def _nominal(scene: Scene, v: Vary) -> float | None:
     table, name, _ = VARY_KEYS[v.key]
     sub = getattr(scene.receiver, table)
-    return None if sub is None else float(getattr(sub, name))
+    v = None if sub is None else getattr(sub, name)
+    return None if v is None else float(v)
 
 
 def _noise_text(scene: Scene, o: DesignOptions) -> str:
