@@ -1,18 +1,17 @@
 """The hand-off type between engines and the signal chain: optical power per pose, LED and quadrant."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
-
 import dataclasses
 import json
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from .geometry import POSE_COLUMNS, as_poses
 from .sensor.qada import ratios
 
-__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name", "DIMS", "UNITS"]
+__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name", "delay_statistics", "DIMS", "UNITS"]
 
 #: per (pose, LED) status codes; anything but ``ok`` means the LED gives no usable measurement
 STATUS = {
@@ -29,11 +28,17 @@ STATUS_CODE = {v: k for k, v in STATUS.items()}
 #: ``<field>_index`` for its further axes, so new fields convert without a change here)
 DIMS = {"power_w": ("pose", "led", "quadrant"), "current_a": ("pose", "led", "quadrant"),
         "status": ("pose", "led"), "direct_w": ("pose", "led", "quadrant"),
-        "multipath_w": ("pose", "led", "quadrant", "order"), "stderr_w": ("pose", "led", "quadrant"),
-        "cir_w": ("pose", "led", "quadrant", "delay")}
+        "multipath_w": ("pose", "led", "quadrant", "order"), "multipath_tail_w": ("pose", "led", "quadrant"),
+        "stderr_w": ("pose", "led", "quadrant"), "cir_w": ("pose", "led", "quadrant", "delay"),
+        "led_power_w": ("led",)}
 #: unit of a name by its suffix
 UNITS = {"_w": "W", "_a": "A", "_s": "s", "_m": "m", "_rad": "rad", "_deg": "deg"}
 _ORDER = ("pose", "led", "quadrant")
+
+
+def _elements(q: int) -> list[str]:
+    """Names of the receiver's elements: Q1…Q4 (QADA) or PD (a bare photodiode)."""
+    return [f"Q{j + 1}" for j in range(q)] if q != 1 else ["PD"]
 
 
 def _unit(name: str) -> str:
@@ -42,6 +47,24 @@ def _unit(name: str) -> str:
 
 def status_name(code: np.ndarray) -> np.ndarray:
     return np.vectorize(STATUS.get, otypes=[object])(code)
+
+
+def delay_statistics(cir: np.ndarray, bin_s: float) -> dict[str, np.ndarray]:
+    """Delay statistics of impulse responses ``cir`` (..., T) [W per bin] [s]: ``first`` arrival,
+    ``mean`` delay τ̄ = Σ τ h / Σ h, ``mean_excess`` delay τ̄ − first and ``rms_spread``
+    √(Σ (τ − τ̄)² h / Σ h), all at bin centres τ_k = (k + ½)·bin_s (so exact to half a bin); NaN
+    where the CIR is empty."""
+    h = np.asarray(cir, float)
+    tau = (np.arange(h.shape[-1]) + 0.5) * bin_s
+    tot = h.sum(-1)
+    empty = ~(tot > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = (h * tau).sum(-1) / tot
+        var = (h * (tau - mean[..., None]) ** 2).sum(-1) / tot
+    nz = h > 0
+    first = np.where(nz.any(-1), (np.argmax(nz, axis=-1) + 0.5) * bin_s, np.nan)
+    return {"first": first, "mean": np.where(empty, np.nan, mean), "mean_excess": np.where(empty, np.nan, mean - first),
+            "rms_spread": np.where(empty, np.nan, np.sqrt(np.maximum(var, 0.0)))}
 
 
 @dataclass
@@ -56,12 +79,17 @@ class ChannelResponse:
     status           (P, L) int status code (:data:`STATUS`)
     direct_w         (P, L, Q) line-of-sight part of ``power_w`` [W]
     multipath_w      (P, L, Q, B) power per reflection order 1..B [W], or None
+    multipath_tail_w (P, L, Q) power of all orders after B (``bounces = "all"``) [W], or None
     stderr_w         (P, L, Q) Monte Carlo standard error of ``power_w`` [W]; zeros if exact
     cir_w            (P, L, Q, T) power per delay bin [W], or None
     cir_bin_s        delay-bin width [s]; bin k spans [k, k+1)·cir_bin_s of path delay
     engine           ``"analytic"`` or ``"raytrace"``
     rays_traced      rays launched (ray tracer) [-]
+    led_power_w      (L,) optical power of each LED [W] (for the DC gains), or None
     ===============  ===================================================================
+
+    VLC channel quantities: :meth:`dc_gain` (H(0) = P_rx / P_t by order and in total) and
+    :meth:`delay_stats` (mean excess delay and RMS delay spread from the CIR).
     """
 
     poses: np.ndarray
@@ -71,12 +99,14 @@ class ChannelResponse:
     status: np.ndarray
     direct_w: np.ndarray
     multipath_w: np.ndarray | None = None
+    multipath_tail_w: np.ndarray | None = None
     stderr_w: np.ndarray | None = None
     cir_w: np.ndarray | None = None
     cir_bin_s: float | None = None
     engine: str = "analytic"
     rays_traced: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
+    led_power_w: np.ndarray | None = None
 
     def __post_init__(self):
         self.poses = as_poses(self.poses)
@@ -107,10 +137,32 @@ class ChannelResponse:
     def subset(self, idx) -> "ChannelResponse":
         """The response for a subset of poses (index or mask on the pose axis)."""
         pick = lambda a: None if a is None else a[idx]
-        return ChannelResponse(self.poses[idx], list(self.led_ids), self.power_w[idx], self.current_a[idx],
-                               self.status[idx], self.direct_w[idx], pick(self.multipath_w),
-                               pick(self.stderr_w), pick(self.cir_w), self.cir_bin_s, self.engine,
-                               self.rays_traced, dict(self.meta))
+        return replace(self, poses=self.poses[idx], led_ids=list(self.led_ids), power_w=self.power_w[idx],
+                       current_a=self.current_a[idx], status=self.status[idx], direct_w=self.direct_w[idx],
+                       multipath_w=pick(self.multipath_w), multipath_tail_w=pick(self.multipath_tail_w),
+                       stderr_w=pick(self.stderr_w), cir_w=pick(self.cir_w), meta=dict(self.meta))
+
+    # ------------------------------------------------------------------ VLC channel quantities
+    def dc_gain(self) -> dict[str, np.ndarray]:
+        """DC gains H(0) = P_rx / P_t [-] per pose, LED and element: ``los`` (P, L, Q), ``orders``
+        (P, L, Q, B) reflection orders 1..B, ``tail`` (P, L, Q) all further orders (zeros unless
+        ``bounces = "all"``), ``reflected`` and ``total`` (P, L, Q), and ``stderr`` of the total."""
+        if self.led_power_w is None:
+            raise ValueError("dc_gain: the response does not know the LED powers (led_power_w)")
+        pt = np.asarray(self.led_power_w, float)[None, :, None]
+        orders = (self.multipath_w if self.multipath_w is not None
+                  else np.zeros(self.power_w.shape + (0,))) / pt[..., None]
+        tail = (self.multipath_tail_w if self.multipath_tail_w is not None else np.zeros_like(self.power_w)) / pt
+        los = self.direct_w / pt
+        refl = orders.sum(-1) + tail
+        return {"los": los, "orders": orders, "tail": tail, "reflected": refl, "total": los + refl,
+                "stderr": self.stderr_w / pt}
+
+    def delay_stats(self) -> dict[str, np.ndarray]:
+        """:func:`delay_statistics` of the CIR, per pose, LED and element [s]."""
+        if self.cir_w is None or self.cir_bin_s is None:
+            raise ValueError("delay_stats: no channel impulse response (render with engine='raytrace')")
+        return delay_statistics(self.cir_w, self.cir_bin_s)
 
     def to_json(self, cir: bool = False) -> list[dict[str, Any]]:
         """One JSON-ready dict per pose (keys documented in README, "render JSON")."""
@@ -136,6 +188,8 @@ class ChannelResponse:
                     led["direct_w"] = self.direct_w[p, k].tolist()
                     led["multipath_w"] = (self.multipath_w[p, k].T.tolist()
                                           if self.multipath_w is not None else [])
+                    if self.multipath_tail_w is not None:
+                        led["multipath_tail_w"] = self.multipath_tail_w[p, k].tolist()
                     led["stderr_w"] = self.stderr_w[p, k].tolist()
                     if cir and self.cir_w is not None:
                         led["cir_w"] = self.cir_w[p, k].tolist()
@@ -152,6 +206,9 @@ class ChannelResponse:
         fields += [(f"meta.{k}", v) for k, v in self.meta.items()
                    if isinstance(v, np.ndarray) and v.shape[:2] == (P, L)]
         for name, v in fields:
+            if isinstance(v, np.ndarray) and v.shape == (L,):       # per LED (e.g. its power)
+                out[name] = (("led",), v)
+                continue
             if not isinstance(v, np.ndarray) or v.ndim < 2 or v.shape[:2] != (P, L):
                 continue
             base = name.removeprefix("meta.")
@@ -185,7 +242,7 @@ class ChannelResponse:
                 if d in coords:
                     continue
                 if d == "quadrant":
-                    coords[d] = [f"Q{j + 1}" for j in range(v.shape[k])]
+                    coords[d] = _elements(v.shape[k])
                 elif d == "order":
                     coords[d] = np.arange(1, v.shape[k] + 1)
                 elif d == "delay" and self.cir_bin_s:
@@ -224,7 +281,7 @@ class ChannelResponse:
 
         P, L = self.status.shape
         Q = self.n_quadrants
-        idx = pd.MultiIndex.from_product([np.arange(P), list(self.led_ids), [f"Q{j + 1}" for j in range(Q)]],
+        idx = pd.MultiIndex.from_product([np.arange(P), list(self.led_ids), _elements(Q)],
                                          names=["pose", "led", "quadrant"])
         cols: dict[str, np.ndarray] = {}
         units: dict[str, str] = {}
@@ -232,6 +289,10 @@ class ChannelResponse:
             cols[c] = np.repeat(self.poses[:, i], L * Q)
             units[c] = "m" if i < 3 else "rad"
         for name, (dims, v) in self._arrays().items():
+            if dims == ("led",):
+                cols[name] = np.tile(np.repeat(v, Q), P)
+                units[name] = _unit(name)
+                continue
             if dims[:2] != ("pose", "led"):
                 continue
             if len(dims) == 2:
@@ -261,7 +322,7 @@ class ChannelResponse:
         leds = list(dict.fromkeys(df.index.get_level_values("led")))
         L, Q = len(leds), df.index.get_level_values("quadrant").nunique()
         df = df.sort_index(level="pose", sort_remaining=False)
-        first = df.xs(leds[0], level="led").xs("Q1", level="quadrant")
+        first = df.xs(leds[0], level="led").xs(df.index.get_level_values("quadrant")[0], level="quadrant")
         poses = np.stack([first[c].to_numpy() for c in POSE_COLUMNS], axis=1)
         kw: dict[str, Any] = {}
         meta = json.loads(df.attrs.get("meta", "{}"))
@@ -274,10 +335,11 @@ class ChannelResponse:
                 groups.setdefault(head, []).append((int(tail), c))
             else:
                 groups.setdefault(c, []).append((-1, c))
+        per_led = {f.name for f in dataclasses.fields(cls) if DIMS.get(f.name) == ("led",)}
         for name, parts in groups.items():
             if parts[0][0] < 0:
                 a = df[parts[0][1]].to_numpy().reshape(P, L, Q)
-                a = a[:, :, 0] if name in ("status",) else a
+                a = a[0, :, 0] if name in per_led else a
             else:
                 a = np.stack([df[c].to_numpy() for _, c in sorted(parts)], axis=-1).reshape(P, L, Q, -1)
             if name.startswith("meta."):

@@ -8,7 +8,10 @@ the coordinates (``x`` … ``gamma`` per pose [m, rad], ``led`` ids, ``quadrant`
 dims and units are structs ``dims`` and ``units`` keyed by the array's name, the run attributes a
 struct ``attrs``; in HDF5 they are attributes of each dataset and of the root. A name with a dot
 (``meta.direct_stderr_w``) is written with ``__`` (``meta__direct_stderr_w``), MATLAB's rules.
-:func:`read_response` reads either back into a ChannelResponse (arrays bit for bit).
+When the response knows its LED powers, the DC gains H(0) of
+:meth:`~qadasim.channel.ChannelResponse.dc_gain` are added as ``dc_gain.los``, ``dc_gain.orders``, …
+[-]. :func:`read_response` reads either file back into a ChannelResponse (arrays bit for bit; the
+DC gains, being derived, are left out).
 """
 from __future__ import annotations
 
@@ -39,6 +42,9 @@ def write_response(resp: ChannelResponse, path) -> Path:
     if fmt is None:
         raise ValueError(f"{path}: unknown format; use .mat, .h5 or .hdf5")
     ds = resp.to_xarray()
+    if resp.led_power_w is not None:
+        for k, v in resp.dc_gain().items():
+            ds[f"dc_gain.{k}"] = (ds["power_w"].dims + (("order",) if v.ndim == 4 else ()), v, {"units": "1"})
     names = list(ds.data_vars) + [c for c in ds.coords]
     attrs = {k: (v if not isinstance(v, float) or np.isfinite(v) else "nan") for k, v in ds.attrs.items()}
     if fmt == "mat":
@@ -101,6 +107,8 @@ def read_response(path) -> ChannelResponse:
         if v.ndim < len(dd):            # MATLAB squeezes singleton dims: restore them
             v = v.reshape(_shape(dims, n, m if fmt == "mat" else raw))
         name = _unname(n)
+        if name.startswith("dc_gain."):   # derived: recomputed by ChannelResponse.dc_gain()
+            continue
         (coords if name in all_dims or name in POSE_COLUMNS else data)[name] = (dd, v)
     if "status" in data:
         data["status"] = (data["status"][0], np.asarray(data["status"][1]).astype(np.int8))
