@@ -100,6 +100,7 @@ def read_response(path) -> ChannelResponse:
     else:
         raise ValueError(f"{path}: unknown format; use .mat, .h5 or .hdf5")
     coords, data = {}, {}
+    dims = {n: d for n, d in dims.items() if not _unname(n).startswith("dc_gain.")}   # derived: dc_gain()
     all_dims = {x for d in dims.values() for x in str(d).split(",") if x}
     for n, d in dims.items():
         dd = tuple(str(d).split(",")) if str(d) else ()
@@ -107,8 +108,6 @@ def read_response(path) -> ChannelResponse:
         if v.ndim < len(dd):            # MATLAB squeezes singleton dims: restore them
             v = v.reshape(_shape(dims, n, m if fmt == "mat" else raw))
         name = _unname(n)
-        if name.startswith("dc_gain."):   # derived: recomputed by ChannelResponse.dc_gain()
-            continue
         (coords if name in all_dims or name in POSE_COLUMNS else data)[name] = (dd, v)
     if "status" in data:
         data["status"] = (data["status"][0], np.asarray(data["status"][1]).astype(np.int8))

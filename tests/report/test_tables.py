@@ -18,7 +18,8 @@ from qadasim.study import load_study, run_study
 from qadasim.study.store import DIMS, read_dataframe, to_xarray
 
 POSES = np.array([[0.5, 0.5, 0.0, 0.02, -0.01, 0.5], [-0.3, 0.2, 0.0, 0.0, 0.0, 2.0], [0.0, 0.0, 0.0, 0, 0, 0]])
-FIELDS = ("power_w", "current_a", "status", "direct_w", "stderr_w", "multipath_w", "cir_w", "poses")
+FIELDS = ("power_w", "current_a", "status", "direct_w", "stderr_w", "multipath_w", "multipath_tail_w", "cir_w", "poses",
+          "led_power_w")
 
 
 def _same(a: ChannelResponse, b: ChannelResponse):
@@ -122,3 +123,13 @@ def test_replace_with_a_key_missing_its_table_says_which_key_was_meant():
     with pytest.raises(q.SceneError, match=r"did you mean 'receiver\.aperture\.side_mm'"):
         q.load_scene("aparicio2021").replace("aperture.side_mm", 3.0)
     assert q.load_scene("aparicio2021").replace("receiver.aperture.side_mm", 3.0).receiver.aperture.side == 3e-3
+
+
+def test_hdf5_export_carries_the_dc_gains(tmp_path):
+    import h5py
+
+    r = q.render("aparicio2021", POSES)
+    write_response(r, tmp_path / "r.h5")
+    with h5py.File(tmp_path / "r.h5") as f:
+        np.testing.assert_array_equal(f["dc_gain.los"][()], r.dc_gain()["los"])
+        assert f["power_w"].attrs["dims"] == "pose,led,quadrant" and f["power_w"].attrs["units"] == "W"
