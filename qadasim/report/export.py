@@ -9,7 +9,7 @@ dims and units are structs ``dims`` and ``units`` keyed by the array's name, the
 struct ``attrs``; in HDF5 they are attributes of each dataset and of the root. A name with a dot
 (``meta.direct_stderr_w``) is written with ``__`` (``meta__direct_stderr_w``), MATLAB's rules.
 When the response knows its LED powers, the DC gains H(0) of
-:meth:`~qadasim.channel.ChannelResponse.dc_gain` are added as ``dc_gain.los``, ``dc_gain.orders``, …
+:meth:`~qadasim.channel.ChannelResponse.dc_gain` are added as ``dc_gain.los``, ``dc_gain.orders``, … (``dc_gain__los`` … in the files)
 [-]. :func:`read_response` reads either file back into a ChannelResponse (arrays bit for bit; the
 DC gains, being derived, are left out).
 """

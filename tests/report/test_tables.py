@@ -131,5 +131,5 @@ def test_hdf5_export_carries_the_dc_gains(tmp_path):
     r = q.render("aparicio2021", POSES)
     write_response(r, tmp_path / "r.h5")
     with h5py.File(tmp_path / "r.h5") as f:
-        np.testing.assert_array_equal(f["dc_gain.los"][()], r.dc_gain()["los"])
+        np.testing.assert_array_equal(f["dc_gain__los"][()], r.dc_gain()["los"])
         assert f["power_w"].attrs["dims"] == "pose,led,quadrant" and f["power_w"].attrs["units"] == "W"
