@@ -231,7 +231,8 @@ def multipath_figure(d: dict, s: dict):
     g = d["grid"]
     dz = mp["dz"][-1] * 1e3
     if dz.size == len(g["xs"]) * len(g["ys"]):
-        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {b[-1]} bounces", "[mm]", diverging=True)
+        what = "all orders" if mp.get("all_orders") else f"{b[-1]} bounces"
+        _grid_map(axes[2], fig, g["xs"], g["ys"], dz, f"Δz, {what}", "[mm]", diverging=True)
     else:
         axes[2].axis("off")
     fig.suptitle(f"multipath (ray tracer) — {s['scene']}")
@@ -260,12 +261,13 @@ def error_budget_rows(s: dict) -> list[dict]:
                      "before_mm": b, "after_mm": None, "stderr_mm": ps.get("dz_mean_stderr_mm")})
     mp = rt.get("multipath", {})
     if mp.get("orders"):
-        last = mp["orders"][-1]
+        last = mp.get("all_orders") or mp["orders"][-1]
         cal = (mp.get("calibrated") or {}).get("all_orders", {})
         cal_d = (mp.get("calibrated") or {}).get("direct", {})
         after = ((cal.get("error_vs_truth") or {}).get("position_mm") or {}).get("rms")
         after_d = ((cal_d.get("error_vs_truth") or {}).get("position_mm") or {}).get("rms")
-        rows.append({"effect": f"multipath, {last['order']} bounces (vs direct light)", "setting": "room",
+        what = "all orders" if mp.get("all_orders") else f"{last['order']} bounces"
+        rows.append({"effect": f"multipath, {what} (vs direct light)", "setting": "room",
                      "source": "ray tracer", "before_mm": ((last["shift_vs_direct"] or {}).get("position_mm") or {}).get("rms"),
                      "after_mm": None if after is None or after_d is None else after,
                      "stderr_mm": last.get("dz_mean_stderr_mm")})

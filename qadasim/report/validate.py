@@ -123,9 +123,10 @@ def conclusions(s: dict) -> list[str]:
                        f"{_f(ps['dz_mean_stderr_mm'], '.2g')} mm (p scale {_f(ps['p_scale'], '.5f')}).")
     mp = s["raytrace"].get("multipath", {})
     if mp.get("orders"):
-        last = mp["orders"][-1]
+        last = mp.get("all_orders") or mp["orders"][-1]
+        what = "all orders" if mp.get("all_orders") else f"{last['order']} bounces"
         cal = ((mp.get("calibrated") or {}).get("all_orders") or {}).get("error_vs_truth")
-        txt = (f"Multipath ({last['order']} bounces) adds {last['power_ratio_to_direct'] - 1:.3g}× the direct power, "
+        txt = (f"Multipath ({what}) adds {last['power_ratio_to_direct'] - 1:.3g}× the direct power, "
                f"shrinks p by κ = {last['p_scale']:.4f} and moves the receiver by a mean Δz of "
                f"{last['dz_mean_mm']:.4g} ± {_f(last['dz_mean_stderr_mm'], '.2g')} mm")
         if cal and cal.get("position_mm"):
@@ -217,6 +218,19 @@ def validation_page(s: dict) -> Page:
                  r["dp_mean_abs"], r["dz_mean_mm"], r["dz_mean_stderr_mm"], r["dz_median_mm"], r["dz_centre_mm"],
                  _rms(r["shift_vs_direct"], "x_mm"), _rms(r["shift_vs_direct"], "y_mm")] for r in mp["orders"]]
         par = []
+        allo = mp.get("all_orders")
+        if allo:
+            tr = allo.get("truncation") or {}
+            rows.append(["all", allo["power_ratio_to_direct"], allo["p_scale"], allo["p_scale_stderr"],
+                         allo.get("p_scale_pose_median"), allo.get("dp_mean_abs"), allo["dz_mean_mm"],
+                         allo["dz_mean_stderr_mm"], allo.get("dz_median_mm"), allo["dz_centre_mm"],
+                         _rms(allo.get("shift_vs_direct"), "x_mm"), _rms(allo.get("shift_vs_direct"), "y_mm")])
+            par.append(f"Row 'all': every order, with the engine's converged tail ({tr.get('method', '')}; truncation "
+                       f"bound {max(tr.get('error_fraction') or [0]):.1e} of the reflected power).")
+        tail = mp.get("geometric_tail_estimate")
+        if tail:
+            par.append(f"Higher orders (geometric extrapolation, not traced): each order ≈ {tail['ratio_per_order']:.3f}× "
+                       f"the previous; ≈ {tail['missing_power_ratio']:.3f}× the direct power is still missing.")
         pt = rt.get("pattern", {})
         if pt.get("available"):
             par.append(f"LED pattern: with a {pt['half_angle_deg']:g}° half angle the multipath power is "

@@ -9,7 +9,6 @@ import pytest
 
 import qadasim as q
 from qadasim.cli import main
-from qadasim.errors import OptionsError
 
 pytestmark = pytest.mark.raytrace
 
@@ -178,7 +177,7 @@ def test_photodiode_orders_match_mitsuba(backend, pd_scene, mitsuba_pd_reference
 
 
 def test_photodiode_gives_no_image_points_and_says_so(pd_scene, capsys, tmp_path):
-    with pytest.raises(OptionsError, match="photodiode gives no image points"):
+    with pytest.raises(q.InputError, match="photodiode gives one signal per LED and no image points"):
         q.locate(pd_scene, [[0, 0, 0, 0, 0, 0]])
     p = tmp_path / "pd.toml"
     p.write_text(PD_TOML)

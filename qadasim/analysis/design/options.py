@@ -132,7 +132,7 @@ class DesignOptions(BaseModel):
     noise: Literal["physical", "snr"] = "physical"
     snr_db: float | None = Field(None, allow_inf_nan=False)
     ambient_w_m2: float | None = Field(None, ge=0, allow_inf_nan=False)
-    realizations: int = Field(5, ge=0)
+    realizations: int = Field(5, ge=0, le=10_000)
     mc: Literal["grid", "table1"] = "grid"
     tolerances: Tolerances = Tolerances()
     tolerance_study: bool = True
