@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: commands that report their elapsed time on stderr when done (unless --quiet)
-TIMED = ("render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate")
+TIMED = ("render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate", "channel")
 
 
 def main(argv=None) -> int:
