@@ -15,11 +15,13 @@ from ..estimate.pnp import ALGORITHMS, solve_pnp
 from ..geometry import project
 from ..pipeline import INVERSES, estimate, locate, pnp_limits, summarize
 from ..plots.signal import plot_acquisition
+from ..report.export import FORMATS as EXPORT_FORMATS
+from ..report.export import write_response
 from ..signal import trace
 from ..report.channel import EXPORT_SUFFIXES, write_channel, write_channel_map
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_dir, check_out_file, dump,
-                     engine_from_args, err_dict, finite_float, num, pose_dict, poses_from_args, progress_default,
-                     read_csv)
+                     engine_from_args, err_dict, finite_float, num, plain, pose_dict, poses_from_args,
+                     progress_default, read_csv)
 
 __all__ = ["add_commands", "MAX_SIMULATE"]
 
@@ -51,13 +53,17 @@ def cmd_render(args):
     opts = _engine(args)
     check_out_file(args.out)
     suffix = Path(args.out).suffix.lower() if args.out else ".json"
-    if suffix not in (".json", *EXPORT_SUFFIXES):
-        raise CLIError(f"--out: unknown format {suffix!r}; use .json, {', '.join(EXPORT_SUFFIXES)}")
+    known = (".json", *dict.fromkeys((*EXPORT_SUFFIXES, *EXPORT_FORMATS)))
+    if suffix not in known:
+        raise CLIError(f"--out: unknown format {suffix!r}; use {', '.join(known)}")
     if suffix == ".csv" and args.engine != "raytrace":
         raise CLIError("--out: the flat CIR table (.csv) needs --engine raytrace")
     sc = load_scene(args.scene)
     poses = poses_from_args(args)
     resp = render(sc, poses, engine=args.engine, options=opts)
+    if suffix in EXPORT_FORMATS:          # .mat, .h5, .hdf5: named dims and units, read back by read_response
+        print(write_response(resp, args.out))
+        return
     if suffix != ".json":
         print(write_channel(resp, args.out))
         return
@@ -83,7 +89,9 @@ def cmd_render(args):
         dump(out, args.out)
         return
     for rec in out["poses"]:
-        print("pose", rec["pose"])
+        q = rec["pose"]
+        print(f"pose x = {plain(q['x'])} m, y = {plain(q['y'])} m, z = {plain(q['z'])} m, α = {plain(q['alpha_deg'])}°, "
+              f"β = {plain(q['beta_deg'])}°, γ = {plain(q['gamma_deg'])}°")
         for led in rec["leds"]:
             p = ", ".join(f"{v:.4e}" for v in led["power_w"])
             px = "—" if led["px"] is None else f"{led['px']:+.5f}"
@@ -297,7 +305,8 @@ def add_commands(sub) -> None:
     p.add_argument("--cir", action="store_true", help="include the channel impulse response (raytrace)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'render JSON')")
     p.add_argument("--out", metavar="FILE", help="write the result to this file: .json (the JSON below), "
-                   ".npz (arrays), .csv (flat CIR table, raytrace) or .h5 (HDF5, needs h5py)")
+                   ".npz (arrays), .csv (flat CIR table, raytrace), .mat (MATLAB) or .h5/.hdf5 (HDF5): every array "
+                   "with its dims and units, the DC gains included (qadasim.report.export)")
     p.set_defaults(func=cmd_render)
 
     p = add_subcommand(sub, "channel", "VLC channel over the scene's floor grid: DC gains by order, delays, a map",

@@ -30,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 from ..errors import SceneError
 from .paths import resolve_file
 from .files import check_mesh_file, check_room_xml
+from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .types import Count, Finite, Flag, Vec2, Vec3
 from .units import DEG, MM, UM
@@ -38,6 +39,7 @@ from .validation import format_error
 __all__ = [
     "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
     "Housing", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
+    "ROUND_SEGMENTS",
 ]
 
 
@@ -59,15 +61,45 @@ class LambertianPattern(_Strict):
 
 
 class TablePattern(_Strict):
-    """Tabulated relative intensity I(φ)/I(0) from a CSV (columns ``angle_deg,relative``)."""
+    """Tabulated relative intensity f(C, γ) from a file (:mod:`qadasim.config.photometry`): a CSV
+    (``angle_deg,relative`` or ``relative_percent``, a symmetric −γ…+γ datasheet profile, or
+    C-plane columns), an IES LM-63 or a EULUMDAT (LDT) file. The file is read and checked when the
+    scene is loaded.
+
+    ==================  =====================================================================
+    file                the pattern file (.csv, .ies, .ldt)
+    format              ``auto`` (by extension) | ``csv`` | ``ies`` | ``ldt``
+    symmetry_tolerance  largest disagreement of the −γ and +γ halves of a folded CSV profile,
+                        as a fraction of the peak [-]
+    rotation_deg        turn of the C = 0 plane about the LED axis from its default (the world
+                        x axis projected normal to the axis) [deg]
+    ==================  =====================================================================
+    """
 
     type: Literal["table"] = "table"
     file: str
+    format: Literal["auto", "csv", "ies", "ldt"] = "auto"
+    symmetry_tolerance: float = Field(0.05, ge=0, le=1)
+    rotation_deg: float = Field(0.0, allow_inf_nan=False)
 
     @field_validator("file")
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
         return resolve_file(v, info.context, "pattern file")
+
+    @model_validator(mode="after")
+    def _read(self) -> "TablePattern":
+        read_pattern(self.file, self.format, self.symmetry_tolerance)   # PhotometryError (a ValueError) names the problem
+        return self
+
+    @property
+    def table(self) -> PatternTable:
+        """The parsed, checked table (cached)."""
+        return read_pattern(self.file, self.format, self.symmetry_tolerance)
+
+    @property
+    def rotation(self) -> float:
+        return self.rotation_deg * DEG
 
 
 Pattern = Annotated[Union[LambertianPattern, TablePattern], Field(discriminator="type")]
@@ -127,9 +159,26 @@ class Diode(_Strict):
         return self.gap_um * UM
 
 
+#: polygon vertices of a round hole in the analytic model (area-preserving; the spot area is then
+#: exact and its outline within 0.05 % of the circle's radius)
+ROUND_SEGMENTS = 64
+
+
 class Aperture(_Strict):
-    shape: Literal["square", "mesh"] = "square"
+    """The hole in the aperture plate.
+
+    ``shape``: ``square`` (side ``side_mm``, turned by ``rotation_deg``); ``round`` (a circular hole
+    of ``diameter_mm`` through a plate of ``thickness_mm``); ``chamfer`` (a conical hole: ``diameter_mm``
+    on top, ``diameter_mm + 2·chamfer_mm`` at the bottom, over ``thickness_mm``; a negative chamfer
+    narrows towards the diode); ``mesh`` (a PLY/OBJ plate, ray tracer only). Round and chamfered
+    holes are parametric, so they can be swept; the analytic model draws them as
+    :data:`ROUND_SEGMENTS`-gons and the ray tracer meshes them. ``side_mm`` stays the nominal size
+    that eq. 3's calibration defaults use."""
+
+    shape: Literal["square", "mesh", "round", "chamfer"] = "square"
     side_mm: Finite = Field(2.75, gt=0)
+    diameter_mm: Finite | None = Field(None, gt=0, description="round/chamfer: hole diameter on top [mm]")
+    chamfer_mm: Finite = Field(0.0, description="chamfer: radial widening from top to bottom [mm]")
     height_mm: Finite = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
     thickness_mm: Finite = Field(0.0, ge=0)
     rotation_deg: Finite = 0.0
@@ -154,12 +203,35 @@ class Aperture(_Strict):
             raise ValueError("mesh: required when shape = 'mesh'")
         if self.plate_side_mm <= self.side_mm * math.sqrt(2):
             raise ValueError("plate_side_mm: must exceed the hole's diagonal")
+        if self.shape in ("round", "chamfer"):
+            if self.diameter_mm is None:
+                raise ValueError(f"diameter_mm: required when shape = {self.shape!r}")
+            if self.shape == "chamfer" and self.thickness_mm <= 0:
+                raise ValueError("thickness_mm: a chamfered hole needs a plate thickness > 0")
+            if self.diameter_mm + 2 * self.chamfer_mm <= 0:
+                raise ValueError("chamfer_mm: the bottom diameter diameter_mm + 2·chamfer_mm must be > 0")
+            if max(self.diameter_mm, self.diameter_mm + 2 * self.chamfer_mm) >= self.plate_side_mm:
+                raise ValueError("diameter_mm: the hole must fit in the plate (plate_side_mm)")
+        elif self.chamfer_mm != 0:
+            raise ValueError("chamfer_mm: only with shape = 'chamfer'")
         r = math.radians(self.rotation_deg)
         half = 0.5 * self.side_mm * (abs(math.cos(r)) + abs(math.sin(r)))   # rotated hole's half extent
+        if self.shape in ("round", "chamfer"):
+            half = 0.5 * max(self.diameter_mm, self.diameter_mm + 2 * self.chamfer_mm)
         if max(abs(self.offset_mm[0]), abs(self.offset_mm[1])) + half >= 0.5 * self.plate_side_mm:
             raise ValueError(f"offset_mm: the hole offset by {list(self.offset_mm)} mm reaches beyond the "
                              f"plate (plate_side_mm = {self.plate_side_mm})")
         return self
+
+    @property
+    def diameter(self) -> float:
+        """Hole diameter on top [m] (round and chamfered holes)."""
+        return (self.diameter_mm or 0.0) * MM
+
+    @property
+    def bottom_diameter(self) -> float:
+        """Hole diameter at the bottom of the plate [m] (chamfer: diameter + 2·chamfer)."""
+        return ((self.diameter_mm or 0.0) + (2 * self.chamfer_mm if self.shape == "chamfer" else 0.0)) * MM
 
     @property
     def side(self) -> float:
@@ -469,7 +541,10 @@ def _set_key(d: dict, key: str, value: Any) -> None:
             if not isinstance(node, list) or p >= len(node):
                 raise SceneError(f"{key}: index [{p}] is out of range")
         elif not isinstance(node, dict) or p not in node:
-            raise SceneError(f"{key}: no key {p!r} in this scene (check its spelling and unit suffix)")
+            hint = ""
+            if n == 0 and isinstance(d.get("receiver"), dict) and p in d["receiver"]:
+                hint = f"; did you mean 'receiver.{key}'?"
+            raise SceneError(f"{key}: no key {p!r} in this scene (check its spelling and unit suffix){hint}")
         elif node[p] is None:
             raise SceneError(f"{key}: {'.'.join(map(str, parts[:n + 1]))} is not set in this scene; "
                              f"give the whole table, e.g. replace({'.'.join(map(str, parts[:n + 1]))!r}, {{...}})")

@@ -3,7 +3,7 @@
 Flat CIR table (``.csv``; one row per pose, LED, element and non-empty delay bin):
 ``pose_id, x_m, y_m, z_m, alpha_deg, beta_deg, gamma_deg, led, element, bin, delay_s, power_w``
 where ``delay_s`` is the bin's start (bin k spans [k, k + 1)·cir_bin_s) and ``element`` is Q1…Q4 or
-PD. ``.npz`` and ``.h5`` hold the arrays themselves (``power_w``, ``direct_w``, ``multipath_w``,
+PD. ``.npz`` holds the arrays themselves (``power_w``, ``direct_w``, ``multipath_w``,
 ``multipath_tail_w``, ``stderr_w``, ``cir_w``, ``poses``, the DC gains ``h_*``) with their units in
 ``units``.
 """
@@ -21,7 +21,7 @@ from ..plots.channel import dc_gain_map
 
 __all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map"]
 
-EXPORT_SUFFIXES = (".npz", ".csv", ".h5")
+EXPORT_SUFFIXES = (".npz", ".csv")     # .mat and .h5: qadasim.report.export
 
 
 def _elements(resp: ChannelResponse) -> list[str]:
@@ -50,7 +50,7 @@ UNITS = {"poses": "m, rad (x, y, z, alpha, beta, gamma)", "power_w": "W", "direc
 
 
 def write_channel(resp: ChannelResponse, path: str | Path) -> Path:
-    """Write the response to ``path``, by its suffix: ``.npz``, ``.csv`` (flat CIR) or ``.h5``."""
+    """Write the response to ``path``, by its suffix: ``.npz`` or ``.csv`` (flat CIR)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npz":
@@ -58,14 +58,6 @@ def write_channel(resp: ChannelResponse, path: str | Path) -> Path:
         np.savez_compressed(path, units=json.dumps({k: UNITS.get(k, "") for k in arrays}), **arrays)
     elif suffix == ".csv":
         _write_csv(resp, path)
-    elif suffix == ".h5":
-        import h5py   # optional: only for this format
-
-        with h5py.File(path, "w") as f:
-            for k, v in _arrays(resp).items():
-                d = f.create_dataset(k, data=v.astype("S") if v.dtype.kind == "U" else v)
-                d.attrs["units"] = UNITS.get(k, "")
-            f.attrs["status_codes"] = json.dumps(STATUS)
     else:
         raise ValueError(f"{path}: unknown export format {suffix!r}; use one of {', '.join(EXPORT_SUFFIXES)}")
     return path
