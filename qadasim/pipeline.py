@@ -20,6 +20,7 @@ from .engines import render
 from .errors import InputError, OptionsError
 from .estimate.imagepoints import eq3, exact_inverse
 from .estimate.pnp import ALGORITHMS, solve_pnp
+from .estimate.roomaware import RoomModel, fit, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .signal import measure
 from .signal.chain import REASONS
@@ -261,6 +262,46 @@ def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: 
     return Estimate(truth=truth, detected=valid, image_points=xr, algorithm=algorithm, **out)
 
 
+def _room(scene: Scene, model, truth: np.ndarray) -> RoomModel | None:
+    if model is None or isinstance(model, RoomModel):
+        return model
+    return room_model(scene, model, poses=truth)
+
+
+#: fewest LEDs the room-aware fit accepts (6 unknowns, 2 ratios per LED)
+MIN_FIT_LEDS = 3
+
+
+def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray, valid: np.ndarray,
+                model: RoomModel) -> dict:
+    """The pose that makes the assumed room's forward model (direct and reflected light) give
+    the measured ratios (:func:`qadasim.estimate.roomaware.fit`), from the nearest pose of its
+    start table. A fit that does not converge, or with too few LEDs, is reported, not a pose."""
+    P, R, L = px.shape
+    pm = np.stack([px, py], axis=-1).reshape(P * R, L, 2)
+    v = (valid & np.isfinite(px) & np.isfinite(py)).reshape(P * R, L)
+    est, conv, rms = fit(model, pm, v, starts(model, pm, v))
+    # a fit left well above the batch's typical residual sat in a local minimum: try the next starts
+    for rank in (1, 2):
+        again = np.flatnonzero(rms > 3 * np.nanmedian(rms) + 1e-9)
+        if not len(again):
+            break
+        e2, c2, r2 = fit(model, pm[again], v[again], starts(model, pm[again], v[again], rank))
+        better = r2 < rms[again]
+        i = again[better]
+        est[i], conv[i], rms[i] = e2[better], c2[better], r2[better]
+    few = v.sum(1) < MIN_FIT_LEDS
+    ok = conv & ~few & np.all(np.isfinite(est), axis=1)
+    reason = np.where(few, f"fewer than {MIN_FIT_LEDS} LEDs detected",
+                      np.where(ok, "ok", "room-aware fit did not converge")).astype(object)
+    est = np.where(ok[:, None], est, np.nan)
+    err = pose_errors(est, np.repeat(truth, R, axis=0))
+    return dict(poses=est.reshape(P, R, 6), ok=ok.reshape(P, R), reason=reason.reshape(P, R),
+                errors={k: e.reshape(P, R) for k, e in err.items()}, reprojection_rms=rms.reshape(P, R),
+                room_aware={"room": model.name, "not_converged": int((~conv & ~few).sum()),
+                            "too_few_leds": int(few.sum()), "residual": "RMS ratio residual [-]"})
+
+
 def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.ndarray:
     """Per (…, L) code array → per-(…) string 'L1 behind, L3 undetected' ('' when all fine)."""
     ids = scene.led_ids
@@ -271,9 +312,11 @@ def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.n
 
 
 def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inverse: str = "eq3",
-           response: ChannelResponse | None = None, **render_options) -> Estimate:
+           response: ChannelResponse | None = None, room_model=None, **render_options) -> Estimate:
     """Noise-free end-to-end estimate for each pose (R = 1); ``render_options`` go to
-    :func:`~qadasim.engines.render` (engine options, checked there)."""
+    :func:`~qadasim.engines.render` (engine options, checked there); ``room_model`` (an assumed
+    room scene, or a :class:`~qadasim.estimate.roomaware.RoomModel`): remove its predicted
+    reflected light (room-aware estimation)."""
     scene = load_scene(scene)
     _need_qada(scene, "locate")
     algorithm = choice("algorithm", algorithm, ALGORITHMS)
@@ -285,15 +328,21 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
     xr, valid = image_points(scene, px, py, inverse)
     valid &= resp.ok
     why = _led_reasons(scene, resp.status, STATUS)[:, None]
-    out = _solve(scene, truth, xr[:, None], valid[:, None], algorithm, why)
+    model = _room(scene, room_model, truth)
+    meta = {"engine": resp.engine, "inverse": inverse, "noise": "none"}
+    if model is not None:
+        out = _solve_room(scene, truth, px[:, None], py[:, None], resp.ok[:, None], model)
+        meta["room_aware"] = out.pop("room_aware")
+    else:
+        out = _solve(scene, truth, xr[:, None], valid[:, None], algorithm, why)
     return Estimate(truth=truth, detected=resp.ok[:, None], image_points=xr[:, None], algorithm=algorithm,
-                    response=resp, meta={"engine": resp.engine, "inverse": inverse, "noise": "none"}, **out)
+                    response=resp, meta=meta, **out)
 
 
 def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = "ippe", inverse: str = "eq3",
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
-             led_positions: np.ndarray | None = None, **render_options):
+             led_positions: np.ndarray | None = None, room_model=None, **render_options):
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
@@ -307,6 +356,9 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     snr_db, noise  override the scene's noise settings
     led_positions  (P, R, L, 3) [m]: the LED positions the solver believes (perturbation
                    studies); the render always uses the scene's true positions
+    room_model     an assumed room (scene, path, bundled name or
+                   :class:`~qadasim.estimate.roomaware.RoomModel`): its predicted reflected
+                   light is removed from the measured ratios (room-aware estimation)
     returns        :class:`Estimate`, or a dict algorithm → Estimate for a list
     ============== ==================================================================
     """
@@ -330,11 +382,23 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     xr, valid = image_points(scene, m.px, m.py, inverse)
     valid &= m.detected
     why = _led_reasons(scene, np.asarray(m.reason_code), REASONS)
+    model = _room(scene, room_model, truth)
     out = {}
     for alg in algs:
-        sol = _solve(scene, truth, xr, valid, alg, why, led_positions)
-        out[alg] = Estimate(truth=truth, detected=m.detected, image_points=xr, algorithm=alg, response=resp,
-                            meta={"engine": resp.engine, "inverse": inverse, "measurement": m}, **sol)
+        meta = {"engine": resp.engine, "inverse": inverse, "measurement": m}
+        if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
+            if "room" not in out:
+                out["room"] = _solve_room(scene, truth, m.px, m.py, m.detected, model)
+            sol = dict(out["room"])
+            sol["errors"] = dict(sol["errors"])
+            meta["room_aware"] = sol.pop("room_aware")
+            meta["algorithm_used"] = "room-aware fit"
+            pts = xr
+        else:
+            sol, pts = _solve(scene, truth, xr, valid, alg, why, led_positions), xr
+        out[alg] = Estimate(truth=truth, detected=m.detected, image_points=pts, algorithm=alg, response=resp,
+                            meta=meta, **sol)
+    out.pop("room", None)
     return out[algs[0]] if isinstance(algorithm, str) else out
 
 

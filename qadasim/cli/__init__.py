@@ -11,6 +11,7 @@ module        commands
 scene         scene, render, solve, locate, estimate, calibrate
 study         study, report
 analysis      validate, design
+probes        probes build, probes info
 tools         doctor, preview
 common        shared readers, flags (generated from the options models), checks
 ============  ======================================================================
@@ -24,7 +25,7 @@ import time
 from ..config import one_line
 from ..errors import BackendError, InputError
 from ..version import __version__
-from . import analysis, scene, study, tools
+from . import analysis, probes, scene, study, tools
 from .common import EXIT_USAGE, CLIError
 
 __all__ = ["main", "build_parser", "CLIError"]
@@ -43,13 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
                                  "positioning with a QADA receiver.")
     ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for group in (scene, study, analysis, tools):
+    for group in (scene, study, analysis, probes, tools):
         group.add_commands(sub)
     return ap
 
 
 #: commands that report their elapsed time on stderr when done (unless --quiet)
-TIMED = ("render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate", "channel")
+TIMED = ("probes", "render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate", "channel")
 
 
 def main(argv=None) -> int:

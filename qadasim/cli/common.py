@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RaytraceOptions, engine_options
+from ..config import ENGINES, HybridOptions, RaytraceOptions, engine_options
 from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
 
@@ -205,8 +205,10 @@ def add_pose_args(p) -> None:
     p.add_argument("--poses", metavar="FILE.csv", help="CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg")
 
 
-#: the ray tracer's options that have a command-line flag (``progress`` follows the terminal)
-ENGINE_FLAG_FIELDS = tuple(k for k in RaytraceOptions.model_fields if k != "progress")
+#: the engines whose options have command-line flags, and their models
+FLAG_ENGINES = {"raytrace": RaytraceOptions, "hybrid": HybridOptions}
+#: the options that have a command-line flag (``progress`` follows the terminal)
+ENGINE_FLAG_FIELDS = tuple(dict.fromkeys(k for m in FLAG_ENGINES.values() for k in m.model_fields if k != "progress"))
 
 
 def _int_or(words: tuple[str, ...]):
@@ -234,24 +236,33 @@ def _flag_type(annotation) -> tuple[type, tuple | None]:
         args = typing.get_args(annotation)
     if typing.get_origin(annotation) is typing.Literal:
         return str, args
+    if typing.get_origin(annotation) is tuple:
+        return args[0], None
     if typing.get_origin(annotation) is typing.Annotated:
         return args[0], None
     return annotation, None
 
 
 def engine_flags() -> dict[str, dict[str, Any]]:
-    """Flag name → argparse keywords for every ray-tracer option, generated from the model."""
+    """Flag name → argparse keywords for every engine option, generated from the models (an option
+    of both engines has one flag, its help naming each engine's meaning)."""
     out = {}
     for name in ENGINE_FLAG_FIELDS:
-        f = RaytraceOptions.model_fields[name]
+        owners = {e: m.model_fields[name] for e, m in FLAG_ENGINES.items() if name in m.model_fields}
+        f = next(iter(owners.values()))
         typ, choices = _flag_type(f.annotation)
-        default = "auto" if f.default is None else f.default
-        kw: dict[str, Any] = {"dest": name, "type": typ, "default": None,
-                              "help": f"raytrace: {f.description} (default {default})"}
+        helps = []
+        for e, fe in owners.items():
+            default = "auto" if fe.default is None else fe.default
+            helps.append(f"{e}: {fe.description} (default {default})")
+        kw: dict[str, Any] = {"dest": name, "type": typ, "default": None, "help": "; ".join(helps)}
         if choices:
             kw["choices"] = choices
         else:
-            kw["metavar"] = "N" if typ is int else "X" if typ is float else "N|" + typ.__name__.split(" or ")[-1]
+            kw["metavar"] = "N" if typ is int else "X" if typ is float else "FILE" if typ is str else \
+                "N|" + typ.__name__.split(" or ")[-1]
+        if any(typing.get_origin(a) is tuple for a in (f.annotation, *typing.get_args(f.annotation))):
+            kw["nargs"] = "+"                                     # e.g. --probe-heights-m 0 0.8
         out["--" + name.replace("_", "-")] = kw
     return out
 
@@ -259,9 +270,10 @@ def engine_flags() -> dict[str, dict[str, Any]]:
 def add_engine_args(p, engine_choice: bool = True) -> None:
     """``--engine`` (optional) and one flag per ray-tracer option."""
     if engine_choice:
-        p.add_argument("--engine", choices=["analytic", "raytrace"], default="analytic",
+        p.add_argument("--engine", choices=ENGINES, default="analytic",
                        help="analytic: exact closed-form LOS model; raytrace: Mitsuba 3 with the receiver's "
-                            "geometry and the room (default analytic)")
+                            "geometry and the room; hybrid: direct light exact, reflected light from light "
+                            "probes built once per room (default analytic)")
     for flag, kw in engine_flags().items():
         p.add_argument(flag, **kw)
 
@@ -275,13 +287,19 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
     with another engine are an error naming the flag."""
     engine = engine or getattr(args, "engine", "raytrace")
     given = _given(args)
-    if engine != "raytrace":
+    model = FLAG_ENGINES.get(engine)
+    if model is None:
         given.pop("seed", None)   # --seed also seeds the signal noise
         if given:
-            raise CLIError(f"--{next(iter(given)).replace('_', '-')}: only meaningful with --engine raytrace")
+            raise CLIError(f"--{next(iter(given)).replace('_', '-')}: only meaningful with --engine raytrace or hybrid")
         return engine_options(engine)
+    other = [k for k in given if k not in model.model_fields]
+    if other:
+        owners = [e for e, m in FLAG_ENGINES.items() if other[0] in m.model_fields]
+        raise CLIError(f"--{other[0].replace('_', '-')}: only meaningful with --engine {' or '.join(owners)}")
+    fixed = {k: v for k, v in fixed.items() if k in model.model_fields}
     try:
-        return engine_options("raytrace", given | fixed)
+        return engine_options(engine, given | fixed)
     except OptionsError as e:
         name, _, rest = str(e).partition(": ")
         raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None

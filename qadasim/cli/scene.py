@@ -30,7 +30,7 @@ MAX_SIMULATE = 1_000_000
 
 
 def _engine(args):
-    fixed = {"progress": progress_default(args)} if args.engine == "raytrace" else {}
+    fixed = {"progress": progress_default(args)} if args.engine in ("raytrace", "hybrid") else {}
     return engine_from_args(args, **fixed)
 
 

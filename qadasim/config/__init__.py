@@ -4,7 +4,7 @@ The bottom layer of qadasim: it imports nothing from the package but :mod:`qadas
 """
 from ..errors import OptionsError, SceneError
 from .load import bundled, load_scene, parse_scene, read_toml, scene_to_si
-from .options import ENGINES, AnalyticOptions, EngineOptions, RaytraceOptions, engine_options
+from .options import ENGINES, AnalyticOptions, EngineOptions, HybridOptions, RaytraceOptions, engine_options
 from .paths import REPO_ROOT, resolve_file
 from .scene import (
     LED,
@@ -31,7 +31,7 @@ from .validation import format_error, one_line
 
 __all__ = [
     "ADCSettings", "AnalyticOptions", "Aperture", "Calibration", "CodeSettings", "DEG", "Diode", "ENGINES",
-    "EngineOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
+    "EngineOptions", "HybridOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
     "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene",

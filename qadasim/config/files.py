@@ -9,12 +9,13 @@ key's error).
 """
 from __future__ import annotations
 
+import hashlib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_room_xml", "xml_references", "MESH_SUFFIXES"]
+__all__ = ["check_mesh_file", "check_room_xml", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -71,3 +72,28 @@ def _references(root: ET.Element, base: Path) -> list[tuple[str, Path]]:
 def xml_references(path: str) -> list[str]:
     """The files a (valid) room XML names, as paths [str]."""
     return [str(f) for _, f in _references(ET.parse(path).getroot(), Path(path).parent)]
+
+
+def scene_files(scene) -> list[str]:
+    """Every file the scene names: pattern tables, the aperture mesh, the room XML (and the files
+    it names) and the room's meshes, as absolute paths [str]."""
+    out = [getattr(l.pattern, "file", None) for l in scene.leds]
+    if scene.receiver.type == "qada":
+        out.append(scene.receiver.aperture.mesh)
+    if scene.room is not None:
+        if scene.room.xml:
+            out += [scene.room.xml, *xml_references(scene.room.xml)]
+        out += [m.file for m in scene.room.meshes]
+    return sorted({str(f) for f in out if f})
+
+
+def file_hash(path: str, error=ValueError) -> str:
+    """SHA-256 of a file's content [hex]; ``error`` (one line) when it cannot be read."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        raise error(f"scene file {path}: cannot read ({e.strerror})") from None
+    return h.hexdigest()

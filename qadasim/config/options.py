@@ -46,10 +46,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import OptionsError
 
-__all__ = ["ENGINES", "EngineOptions", "AnalyticOptions", "RaytraceOptions", "engine_options",
+__all__ = ["ENGINES", "EngineOptions", "AnalyticOptions", "RaytraceOptions", "HybridOptions", "engine_options",
            "RUN_OPTIONS"]
 
-ENGINES = ("analytic", "raytrace")
+ENGINES = ("analytic", "raytrace", "hybrid")
 
 Count = Annotated[int, Field(strict=True)]
 
@@ -113,7 +113,41 @@ class RaytraceOptions(EngineOptions):
         return "all" if has_room else 0
 
 
-_MODELS: dict[str, type[EngineOptions]] = {"analytic": AnalyticOptions, "raytrace": RaytraceOptions}
+class HybridOptions(EngineOptions):
+    """Options of the hybrid engine: direct light exact, reflected light from light probes
+    (:mod:`qadasim.engines.hybrid`, :mod:`qadasim.engines.probes`).
+
+    The probe options (``probe_*``, ``degree``, ``directions``, ``replicas``, ``tolerance``,
+    ``seed``) are part of the probes' identity: probes built with other values are rebuilt."""
+
+    direct: Literal["analytic", "raytrace"] = Field("analytic", description="direct light and the receiver's "
+                                                     "angular response: the exact analytic model, or the ray "
+                                                     "tracer (receiver geometry, point sources)")
+    probes: str | None = Field(None, description="a probes file (qadasim probes build); default: the probe "
+                               "cache, built when missing")
+    probe_step_m: float = Field(0.1, gt=0, le=1.0, allow_inf_nan=False, strict=True,
+                                description="probe grid step over the floor [m]")
+    probe_heights_m: tuple[float, ...] | None = Field(None, min_length=1, max_length=16,
+                                                      description="probe heights [m] (default: the scene grid's)")
+    degree: Count = Field(16, ge=2, le=32, description="spherical-harmonic degree of the probes [-]")
+    directions: Count = Field(128, ge=16, le=1024, description="probe directions: Gauss-Legendre nodes in "
+                              "cos θ (twice as many in φ) [-]")
+    replicas: Count = Field(4, ge=2, le=64, description="independent probe sets for the standard errors [-]")
+    tolerance: float = Field(1e-3, gt=0, lt=1, allow_inf_nan=False, description="truncation bound of the "
+                             "probes' reflected light [-]")
+    seed: Count = Field(0, ge=0, description="Monte Carlo seed of the probes and the ray-traced direct light [-]")
+    samples: Count = Field(98304, ge=2, le=MAX_SAMPLES, description="direct='raytrace': direct-light samples "
+                           "per pose and LED [-]")
+    progress: bool | None = Field(None, description="progress bar on stderr (default: on a terminal)")
+
+    def probe_spec(self) -> dict:
+        """The options that make a set of probes (their identity; the heights are in its grid)."""
+        return {k: getattr(self, k) for k in ("probe_step_m", "degree", "directions", "replicas", "tolerance",
+                                              "seed")}
+
+
+_MODELS: dict[str, type[EngineOptions]] = {"analytic": AnalyticOptions, "raytrace": RaytraceOptions,
+                                           "hybrid": HybridOptions}
 
 
 def engine_options(engine: str, options: EngineOptions | dict | None = None, **kw) -> EngineOptions:

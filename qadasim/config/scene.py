@@ -373,11 +373,16 @@ class Room(_Strict):
             raise ValueError("xml: required when kind = 'xml'")
         return self
 
-    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        p = np.asarray(p, float)
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the box [m] (floor at z = 0)."""
         lo = np.array([self.center_m[0] - self.size_m[0] / 2, self.center_m[1] - self.size_m[1] / 2, 0.0])
         hi = np.array([self.center_m[0] + self.size_m[0] / 2, self.center_m[1] + self.size_m[1] / 2,
                        self.size_m[2]])
+        return lo, hi
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        p = np.asarray(p, float)
+        lo, hi = self.bounds()
         return np.all((p >= lo - margin) & (p <= hi + margin), axis=-1)
 
 

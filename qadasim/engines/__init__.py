@@ -6,6 +6,8 @@ engine      what it computes
 analytic    the exact closed-form line-of-sight model of the QADA (:mod:`.analytic`); free space
 raytrace    Mitsuba 3: the receiver's geometry, room occlusion and multipath (:mod:`.raytrace`,
             imported only when used, so ``import qadasim`` stays free of Mitsuba)
+hybrid      direct light exact, reflected light of every order from light probes precomputed
+            once per room (:mod:`.hybrid`, :mod:`.probes`); Mitsuba only to build the probes
 ==========  =====================================================================================
 
 Options are validated by :func:`qadasim.config.engine_options` before any work starts.
@@ -19,20 +21,24 @@ from ..config import ENGINES, QADA, EngineOptions, Scene, engine_options, load_s
 from ..errors import BackendError, InputError, SceneError
 from ..geometry import as_poses
 from .analytic import render_analytic
+from .hybrid import render_hybrid
 from .limits import check_render
+from .probes import check_inside, get_probes
 
 __all__ = ["render", "flag_outside_room", "ChannelResponse", "STATUS", "ENGINES"]
 
 
 def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineOptions | dict | None = None,
-           **kw) -> ChannelResponse:
+           log=None, **kw) -> ChannelResponse:
     """Render the optical channel for a batch of poses.
 
     ==============  ==========================================================
     scene           Scene, path to a scene TOML or a bundled scene name
     poses           Pose, list of Poses or (P, 6) array [m, rad]
-    engine          ``"analytic"`` or ``"raytrace"``
-    options         engine options (:class:`~qadasim.config.RaytraceOptions`, or a dict)
+    engine          ``"analytic"``, ``"raytrace"`` or ``"hybrid"``
+    options         engine options (:class:`~qadasim.config.RaytraceOptions`,
+                    :class:`~qadasim.config.HybridOptions`, or a dict)
+    log             where the hybrid engine says it builds probes (a callable taking a line)
     kw              engine options as keywords (``bounces=3``, ``samples=4096`` …)
     returns         ChannelResponse
     ==============  ==========================================================
@@ -41,8 +47,9 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     LED, whatever the engine computed there. Raises :class:`~qadasim.errors.OptionsError` for an
     unknown or invalid option, :class:`~qadasim.errors.InputError` for non-finite poses or a
     scene the engine cannot render, :class:`~qadasim.errors.ResourceError` for a render beyond the
-    bounds of :mod:`.limits`, and :class:`~qadasim.errors.BackendError` when the ray tracer cannot
-    run here.
+    bounds of :mod:`.limits`, :class:`~qadasim.engines.probes.ProbeError` for stale probes or a
+    pose outside the probed volume, and :class:`~qadasim.errors.BackendError` when the ray tracer
+    cannot run here.
     """
     opts = engine_options(engine, options, **kw)
     scene = load_scene(scene)
@@ -50,12 +57,15 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     bad = ~np.all(np.isfinite(poses), axis=1)
     if bad.any():
         raise InputError(f"poses: pose {int(np.flatnonzero(bad)[0])} is not finite ({poses[bad][0].tolist()})")
-    if engine == "analytic" and isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh":
+    analytic_rcv = engine == "analytic" or (engine == "hybrid" and opts.direct == "analytic")
+    if analytic_rcv and isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh":
         raise SceneError("receiver.aperture.shape: 'mesh' is modelled by the ray tracer only; the analytic "
                          "engine knows the square hole (use engine 'raytrace')")
     check_render(scene, poses, engine, opts)
     if engine == "analytic":
         resp = render_analytic(scene, poses, opts)
+    elif engine == "hybrid":
+        resp = _hybrid(scene, poses, opts, log)
     else:
         try:
             from .raytrace import render_raytrace  # Mitsuba: only when the ray tracer is asked for
@@ -65,6 +75,17 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
             raise BackendError(f"engine raytrace: cannot import Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
         resp = render_raytrace(scene, poses, opts)
     return flag_outside_room(scene, resp)
+
+
+def _hybrid(scene: Scene, poses: np.ndarray, opts, log) -> ChannelResponse:
+    try:
+        ps = get_probes(scene, opts, log, poses=poses)
+    except ImportError as e:
+        if (e.name or "").split(".")[0] not in ("mitsuba", "drjit"):
+            raise
+        raise BackendError(f"engine hybrid: building probes needs Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
+    check_inside(ps, poses)
+    return render_hybrid(scene, poses, opts, probes=ps)
 
 
 def flag_outside_room(scene: Scene, resp: ChannelResponse) -> ChannelResponse:

@@ -17,6 +17,7 @@ function         what it gives
 ``real_sh``      Y_lm at directions (…, 3) → (…, (n+1)²)
 ``quadrature``   directions and weights exact for degree ≤ 2·n_theta − 1 in cos θ, < n_phi in φ
 ``project``      coefficients of sampled values
+``project_grid`` the same on the ``quadrature`` grid, fast (FFT in φ, then Legendre in θ)
 ``rotate``       the coefficients of T_R f for a batch of rotations
 ===============  ==================================================================================
 """
@@ -27,7 +28,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import sph_harm_y
 
-__all__ = ["n_coeffs", "real_sh", "quadrature", "project", "rotate", "zyz_angles", "rotation_matrix_sh"]
+__all__ = ["n_coeffs", "real_sh", "quadrature", "project", "project_grid", "rotate", "zyz_angles",
+           "rotation_matrix_sh"]
 
 
 def n_coeffs(n: int) -> int:
@@ -74,6 +76,37 @@ def project(values: np.ndarray, Y: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.einsum("...i,is->...s", np.asarray(values, float) * w, Y)
 
 
+@lru_cache(maxsize=8)
+def _ring_table(n: int, n_theta: int) -> np.ndarray:
+    """θ-parts A_l|m|(θ_i) of the real harmonics on the Gauss–Legendre rings, (n_theta, S):
+    Y_lm(θ, φ) = A_l|m|(θ) · (cos mφ for m ≥ 0, sin |m|φ for m < 0)."""
+    x, _ = np.polynomial.legendre.leggauss(n_theta)
+    A = real_sh(n, np.stack([np.sqrt(1 - x**2), np.zeros_like(x), x], axis=-1))   # φ = 0: cos terms
+    for l in range(1, n + 1):
+        for m in range(1, l + 1):
+            A[:, l * l + l - m] = A[:, l * l + l + m]
+    return A
+
+
+def project_grid(values: np.ndarray, n: int) -> np.ndarray:
+    """Coefficients up to degree ``n`` of samples ``values`` (…, n_theta, n_phi) on the
+    ``quadrature(n_theta, n_phi)`` grid (no φ shift): the same sums as :func:`project`, by an FFT
+    over each ring (n_phi > 2n is needed) and a Legendre sum over the rings."""
+    values = np.asarray(values, float)
+    n_theta, n_phi = values.shape[-2:]
+    if n_phi <= 2 * n:
+        raise ValueError(f"project_grid: n_phi = {n_phi} must exceed 2n = {2 * n}")
+    _, w = np.polynomial.legendre.leggauss(n_theta)
+    F = np.fft.rfft(values, axis=-1)[..., : n + 1] * (2 * np.pi / n_phi)   # Σ f e^{−imφ}
+    G = np.empty(values.shape[:-1] + (n_coeffs(n),))
+    for l in range(n + 1):
+        G[..., l * l + l] = F[..., 0].real
+        for m in range(1, l + 1):
+            G[..., l * l + l + m] = F[..., m].real          # Σ f cos mφ
+            G[..., l * l + l - m] = -F[..., m].imag         # Σ f sin mφ
+    return np.einsum("...ts,ts->...s", G, _ring_table(n, n_theta) * w[:, None])
+
+
 def _rx(deg: float) -> np.ndarray:
     t = np.radians(deg)
     c, s = np.cos(t), np.sin(t)
@@ -109,40 +142,44 @@ def zyz_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return a, b, c
 
 
-def _rz(coef: np.ndarray, angle: np.ndarray, n: int) -> np.ndarray:
-    """T_{Rz(angle)} on coefficients (P, S, Q): mixes (m, −m): g_m = f_m cos mφ − f_−m sin mφ,
-    g_−m = f_m sin mφ + f_−m cos mφ."""
-    out = coef.copy()
+def _rz(x: np.ndarray, angle: np.ndarray, n: int) -> np.ndarray:
+    """T_{Rz(angle)} on coefficients laid out (S, P, Q), in place: mixes (m, −m):
+    g_m = f_m cos mφ − f_−m sin mφ, g_−m = f_m sin mφ + f_−m cos mφ."""
     for m in range(1, n + 1):
         c = np.cos(m * angle)[:, None]
         s = np.sin(m * angle)[:, None]
-        for l in range(m, n + 1):
-            ip, im = l * l + l + m, l * l + l - m
-            fp, fm = coef[:, ip], coef[:, im]
-            out[:, ip] = fp * c - fm * s
-            out[:, im] = fp * s + fm * c
-    return out
+        ip = np.array([l * l + l + m for l in range(m, n + 1)])
+        fp, fm = x[ip], x[ip - 2 * m]
+        x[ip] = fp * c - fm * s
+        x[ip - 2 * m] = fp * s + fm * c
+    return x
 
 
-def _band(coef: np.ndarray, mats: tuple[np.ndarray, ...], n: int) -> np.ndarray:
-    out = np.empty_like(coef)
+def _band(x: np.ndarray, mats: tuple[np.ndarray, ...], n: int) -> np.ndarray:
+    """A fixed matrix per band on (S, P, Q) coefficients: one matrix product per band."""
+    out = np.empty_like(x)
     for l in range(n + 1):
         sl = slice(l * l, (l + 1) ** 2)
-        out[:, sl] = np.matmul(mats[l], coef[:, sl])
+        out[sl] = (mats[l] @ x[sl].reshape(2 * l + 1, -1)).reshape(x[sl].shape)
     return out
 
 
-def rotate(coef: np.ndarray, R: np.ndarray, n: int) -> np.ndarray:
-    """Coefficients of T_R f for each rotation: ``coef`` (S, Q) or (P, S, Q), ``R`` (P, 3, 3) →
-    (P, S, Q)."""
+def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256) -> np.ndarray:
+    """Coefficients of T_R f for each rotation: ``coef`` (S, Q), ``R`` (P, 3, 3) → (S, P, Q)
+    (coefficient-major, so each band's fixed matrix is one matrix product over the batch; poses
+    in chunks that stay in the CPU's cache)."""
     R = np.asarray(R, float)
     coef = np.asarray(coef, float)
-    if coef.ndim == 2:
-        coef = np.broadcast_to(coef, (R.shape[0],) + coef.shape)
     plus, minus = _fixed(n)
     a, b, c = zyz_angles(R)
-    x = _rz(np.ascontiguousarray(coef), c, n)
-    x = _band(x, plus, n)
-    x = _rz(x, b, n)
-    x = _band(x, minus, n)
-    return _rz(x, a, n)
+    P = R.shape[0]
+    out = np.empty((coef.shape[0], P, coef.shape[1]))
+    for p0 in range(0, P, chunk):
+        sl = slice(p0, min(P, p0 + chunk))
+        x = np.repeat(coef[:, None, :], sl.stop - sl.start, axis=1)   # (S, chunk, Q)
+        x = _rz(x, c[sl], n)
+        x = _band(x, plus, n)
+        x = _rz(x, b[sl], n)
+        x = _band(x, minus, n)
+        out[:, sl] = _rz(x, a[sl], n)
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ..config import QADA, Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
-from ..config.files import xml_references
+from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
 from ..config.types import Count, Finite, Vec3
 from ..errors import SceneError, StudyError
@@ -122,10 +122,11 @@ class Noise(_Strict):
 
 class Engine(BaseModel):
     """``[engine]``: ``name`` and that engine's options (:mod:`qadasim.config.options`, one default
-    each). The ray tracer's seed comes from the study's ``seed`` and the chunk index."""
+    each). The ray tracer's seed comes from the study's ``seed`` and the chunk index; the hybrid
+    engine's (its probes) from the study's ``seed`` alone, so every chunk shares one set of probes."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
-    name: Literal["analytic", "raytrace"] = "analytic"
+    name: Literal["analytic", "raytrace", "hybrid"] = "analytic"
 
     @model_validator(mode="after")
     def _check(self) -> "Engine":
@@ -207,37 +208,13 @@ def _sha(data) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-def scene_files(scene: Scene) -> list[str]:
-    """Every file the scene names: pattern tables, the aperture mesh, the room XML (and the files
-    it names) and the room's meshes, as absolute paths [str]."""
-    out = [getattr(l.pattern, "file", None) for l in scene.leds]
-    if isinstance(scene.receiver, QADA):
-        out.append(scene.receiver.aperture.mesh)
-    if scene.room is not None:
-        if scene.room.xml:
-            out += [scene.room.xml, *xml_references(scene.room.xml)]
-        out += [m.file for m in scene.room.meshes]
-    return sorted({str(f) for f in out if f})
-
-
-def _file_hash(path: str) -> str:
-    h = hashlib.sha256()
-    try:
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    except OSError as e:
-        raise StudyError(f"scene file {path}: cannot read ({e.strerror})") from None
-    return h.hexdigest()
-
-
 def identity(study: "Study", scene: Scene) -> dict:
     """What a resumed run must share with the run that wrote the chunks: the validated study, the
     resolved scene, the content hash of every file the scene names and the qadasim version; the
     ``fingerprint`` hashes them all. The study and scene themselves are kept so that
     :func:`what_changed` can name the keys that differ."""
     sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
-    parts = {"study": _sha(sd), "scene": _sha(cd), "files": {f: _file_hash(f) for f in scene_files(scene)},
+    parts = {"study": _sha(sd), "scene": _sha(cd), "files": {f: file_hash(f, StudyError) for f in scene_files(scene)},
              "qadasim": __version__}
     return {"fingerprint": _sha(parts)[:16], "parts": parts, "study_data": sd, "scene_data": cd}
 

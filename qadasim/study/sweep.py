@@ -30,6 +30,7 @@ from ..config import Scene, engine_options, parse_scene, scene_to_si
 from ..config.args import count
 from ..config.resources import check_memory
 from ..engines import render
+from ..engines.probes import get_probes
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
 from ..pipeline import estimate
@@ -66,6 +67,8 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     opts = study.engine.options()
     if study.engine.name == "raytrace":
         opts = engine_options("raytrace", opts, seed=_seed(study.seed, 1, idx), progress=False)
+    elif study.engine.name == "hybrid":      # one set of probes for every chunk
+        opts = engine_options("hybrid", opts, seed=_seed(study.seed, 1) % 2**31, progress=False)
     resp = render(scene, truth, engine=study.engine.name, options=opts)
     R = study.realizations
     believed = _believed_leds(study, scene, pose_ids, R)
@@ -211,6 +214,10 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
     sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
     bdir = str(Path(base_dir).resolve()) if base_dir else str(Path.cwd())
     t0 = time.perf_counter()
+    if study.engine.name == "hybrid" and todo:   # build the probes once, before the workers need them
+        opts = engine_options("hybrid", study.engine.options(), seed=_seed(study.seed, 1) % 2**31,
+                              progress=progress)
+        get_probes(scene, opts, poses=study.all_poses())
     try:
         if client is None and workers == 1:
             for i in todo:

@@ -7,12 +7,13 @@ import qadasim as q
 from qadasim.analysis.design import DesignOptions
 from qadasim.analysis.validate import QUICK_RAYTRACE, ValidateOptions
 from qadasim.cli import build_parser
-from qadasim.cli.common import ENGINE_FLAG_FIELDS, engine_from_args
-from qadasim.config import RaytraceOptions, engine_options
+from qadasim.cli.common import ENGINE_FLAG_FIELDS, CLIError, engine_from_args
+from qadasim.config import HybridOptions, RaytraceOptions, engine_options
 from qadasim.errors import OptionsError, StudyError
 from qadasim.study.spec import parse_study
 
 PHYSICS = [k for k in RaytraceOptions.model_fields if k != "progress"]
+HYBRID = [k for k in HybridOptions.model_fields if k != "progress"]
 
 
 def _cli(*argv):
@@ -55,7 +56,20 @@ def test_every_option_has_one_flag_in_every_command():
                 ["design", "s", "--out", "o"]):
         args = _cli(*cmd)
         assert all(hasattr(args, k) and getattr(args, k) is None for k in ENGINE_FLAG_FIELDS), cmd
-    assert set(ENGINE_FLAG_FIELDS) == set(PHYSICS)
+    assert set(ENGINE_FLAG_FIELDS) == set(PHYSICS) | set(HYBRID)
+
+
+def test_hybrid_flags_reach_the_hybrid_options_and_are_refused_elsewhere():
+    args = _cli("render", "s", "--engine", "hybrid", "--pose", *"000000", "--degree", "8", "--probe-heights-m",
+                "0", "0.5", "--seed", "3")
+    o = engine_from_args(args)
+    assert isinstance(o, HybridOptions) and o.degree == 8 and o.probe_heights_m == (0.0, 0.5) and o.seed == 3
+    with pytest.raises(CLIError, match="^--paths: only meaningful with --engine raytrace$"):
+        engine_from_args(_cli("render", "s", "--engine", "hybrid", "--pose", *"000000", "--paths", "9"))
+    with pytest.raises(CLIError, match="^--degree: only meaningful with --engine hybrid$"):
+        engine_from_args(_cli("render", "s", "--engine", "raytrace", "--pose", *"000000", "--degree", "9"))
+    with pytest.raises(CLIError, match="^--samples: only meaningful with --engine raytrace or hybrid$"):
+        engine_from_args(_cli("render", "s", "--pose", *"000000", "--samples", "9"))
 
 
 @pytest.mark.parametrize("kw, name", [({"bogus": 1}, "bogus"), ({"samples": 1}, "samples"),

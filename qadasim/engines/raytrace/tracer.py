@@ -139,7 +139,13 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
         diffuse = diffuse_table(room)
         lt = use_table and diffuse is not None and photons > 0
         cache_opts = {"tolerance": o.tolerance} if all_orders else {}
-        m = trace_multipath(rs, room, scene, g.R, g.t, paths=4 * paths, bounces=B, replicas=k_mp,
+        # a receiver on a wall of a box gathers from 1 mm inside it: from the wall's plane the rays
+        # towards it start on it and slip through, losing the wall's light (as the cache's rim nodes)
+        t_room = g.t
+        if scene.room.kind == "box":
+            lo, hi = scene.room.bounds()
+            t_room = np.clip(g.t, lo + 1e-3, hi - 1e-3)
+        m = trace_multipath(rs, room, scene, g.R, t_room, paths=4 * paths, bounces=B, replicas=k_mp,
                             seed=seed, cir_bin_s=cir_bin_s, convex=convex, diffuse=diffuse,
                             cache=cache_opts if use_cache else None, angular={} if use_table and not pd else None,
                             photons=-(-photons // k_mp) if lt else None, tail=all_orders, response=response,

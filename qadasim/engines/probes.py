@@ -1,0 +1,325 @@
+"""Light probes: the reflected light of a room, precomputed once, for any receiver pose and design.
+
+The radiance reaching a point x after one or more reflections, L_l(x, ω) (per LED l, every order,
+converged), is smooth in x and ω and does not depend on the receiver. It is kept as real
+spherical-harmonic coefficients c_l(x) (:mod:`qadasim.engines.sh`, degree ``degree``) on a grid of
+probe points over the receiver's volume: the floor region of the scene's pose grid, at the
+scene grid's height and at any further heights asked for. The power a receiver element j
+collects is then
+
+    P_jl = ∫ L_l(x, ω) K_j(Rᵀω) dω = Σ_lm c_l,lm(x) · (D(R) k_j)_lm ,
+
+K_j(ω) the element's angular response in the body frame (effective area × cos θ [m²]), k_j its
+coefficients and D(R) the rotation of the pose (:func:`qadasim.engines.sh.rotate`): a rotation
+re-indexes coefficients, and a new aperture design is a new k_j, not new ray tracing. Between
+probe points c is interpolated trilinearly.
+
+Building (:func:`qadasim.engines.raytrace.probes.build_probes`, Mitsuba): per replica, a radiance
+cache iterated to convergence, then L on a Gauss–Legendre × uniform direction quadrature at every
+probe point (φ rotated at random per replica, so the replicas' spread includes the quadrature's
+aliasing), projected on the harmonics. ``replicas`` independent sets give the standard errors.
+
+Storage: an ``.npz`` with the coefficients and a JSON identity — the room, the LEDs (and the
+content of every file they name), the probe options and the qadasim version. Probes are looked up
+in the probe cache (``$QADASIM_PROBES_DIR``, else ``~/.cache/qadasim/probes``) under the hash of
+that identity and built when missing; a file given explicitly that does not match the scene is
+refused, naming what differs.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config import HybridOptions, Scene
+from ..config.files import file_hash
+from ..errors import InputError
+from ..geometry import rotation_matrix
+from ..version import __version__
+from . import sh
+
+__all__ = ["ProbeSet", "ProbeError", "probe_identity", "probe_grid", "probe_heights", "cache_dir", "plane_path",
+           "load_probes", "get_probes", "stack", "check_inside", "reflected_power", "MAX_PLANES"]
+
+
+class ProbeError(InputError):
+    """Probes missing, stale, or asked for outside the volume they cover."""
+
+
+@dataclass
+class ProbeSet:
+    """Spherical-harmonic coefficients of the reflected radiance on a probe grid.
+
+    ============  ==================================================================
+    xs, ys, zs    probe grid axes [m] (world frame)
+    degree        harmonic degree n [-]
+    coeffs        (K, Nz, Ny, Nx, L, S) float32, K replicas, S = (n+1)² [W/(m² sr)]
+    led_ids       L LED ids
+    identity      what the probes were built from (JSON-ready), and ``key`` its hash
+    meta          build statistics (time, rays, cache orders and truncation)
+    ============  ==================================================================
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    zs: np.ndarray
+    degree: int
+    coeffs: np.ndarray
+    led_ids: list[str]
+    identity: dict
+    meta: dict
+
+    @property
+    def key(self) -> str:
+        return self.identity["key"]
+
+    def mean(self) -> np.ndarray:
+        """The replicas' mean coefficients, (Nz·Ny·Nx, L, S) float64 (computed once)."""
+        if getattr(self, "_mean", None) is None:
+            K, Nz, Ny, Nx, L, S = self.coeffs.shape
+            self._mean = self.coeffs.reshape(K, Nz * Ny * Nx, L, S).astype(np.float64).mean(0)
+        return self._mean
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the probed box [m]."""
+        return (np.array([self.xs[0], self.ys[0], self.zs[0]]), np.array([self.xs[-1], self.ys[-1], self.zs[-1]]))
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")     # concurrent builders never share one
+        np.savez_compressed(tmp, xs=self.xs, ys=self.ys, zs=self.zs, coeffs=self.coeffs,
+                            info=json.dumps({"degree": self.degree, "led_ids": self.led_ids,
+                                             "identity": self.identity, "meta": self.meta}))
+        os.replace(tmp, path)
+        return path
+
+
+# --------------------------------------------------------------------------- identity and grid
+def _sha(data) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def _axis(lo: float, hi: float, step: float) -> np.ndarray:
+    """Nodes from lo to hi at ``step``, with two more within the first and the last step (at ¼ and
+    ½ of it): next to a wall the field changes fastest (the wall's solid angle), and a grid's
+    edge is often at a wall."""
+    n = max(2, int(round((hi - lo) / step)) + 1)
+    a = np.linspace(lo, hi, n)
+    h = a[1] - a[0]
+    if n > 2:
+        a = np.concatenate([a, [lo + h / 4, lo + h / 2, hi - h / 2, hi - h / 4]])
+    return np.unique(np.round(a, 12))
+
+
+def probe_grid(scene: Scene, opts: HybridOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Probe axes x, y [m]: the scene grid's ranges at ``probe_step_m`` (ends included, the first
+    and last step refined)."""
+    g = scene.grid
+    return _axis(*g.x_m, opts.probe_step_m), _axis(*g.y_m, opts.probe_step_m)
+
+
+#: most probe heights found from the poses (beyond: give ``probe_heights_m`` and interpolate)
+MAX_PLANES = 8
+
+
+def probe_heights(scene: Scene, opts: HybridOptions, poses: np.ndarray | None = None) -> np.ndarray:
+    """The probe planes' heights [m]: ``probe_heights_m`` when given, else the distinct heights of
+    ``poses`` (a plane each, built once and cached), else the scene grid's height."""
+    if opts.probe_heights_m:
+        zs = np.array(sorted(set(opts.probe_heights_m)), float)
+    elif poses is not None and len(poses):
+        zs = np.unique(np.round(np.asarray(poses)[:, 2], 6))
+        if len(zs) > MAX_PLANES:
+            raise ProbeError(f"poses: at {len(zs)} heights (a probe plane each is built, at most {MAX_PLANES}); "
+                             "give probe_heights_m (--probe-heights-m) to interpolate between fewer planes")
+    else:
+        zs = np.array([float(scene.grid.z_m)])
+    if scene.room is not None:
+        lo, hi = scene.room.bounds()
+        bad = (zs < lo[2]) | (zs > hi[2])
+        if bad.any():
+            raise ProbeError(f"probe_heights_m: {zs[bad][0]:g} m is outside the room (0…{hi[2]:g} m)")
+    return zs
+
+
+def probe_identity(scene: Scene, opts: HybridOptions) -> dict:
+    """What the probes depend on, every height alike: the room, the LEDs (with their files'
+    content), the x-y grid, the probe options and the version; ``key`` hashes them."""
+    if scene.room is None:
+        raise ProbeError("room: the scene has no room, so there is no reflected light to probe "
+                         "(use engine 'analytic')")
+    leds = [led.model_dump(mode="json") for led in scene.leds]
+    files = {f: file_hash(f, ProbeError) for f in sorted({str(l.pattern.file) for l in scene.leds
+                                                          if getattr(l.pattern, "file", None)})}
+    room = scene.room.model_dump(mode="json")
+    files |= {m.file: file_hash(m.file, ProbeError) for m in scene.room.meshes}
+    xs, ys = probe_grid(scene, opts)
+    ident = {"room": room, "leds": leds, "files": files, "spec": opts.probe_spec(),
+             "grid": {"x": [float(xs[0]), float(xs[-1]), len(xs)], "y": [float(ys[0]), float(ys[-1]), len(ys)]},
+             "qadasim": __version__}
+    return ident | {"key": _sha(ident)[:20]}
+
+
+def _what_differs(old: dict, new: dict) -> str:
+    out = [k for k in ("room", "leds", "files", "spec", "grid", "qadasim") if old.get(k) != new.get(k)]
+    return ", ".join(out) or "unknown"
+
+
+def cache_dir() -> Path:
+    """Folder of the automatic probe cache."""
+    env = os.environ.get("QADASIM_PROBES_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "qadasim" / "probes"
+
+
+def plane_path(scene: Scene, ident: dict, z: float) -> Path:
+    """The cache file of one probe plane."""
+    return cache_dir() / f"{scene.name}-{ident['key']}-z{z:+.6f}.npz"
+
+
+def load_probes(path: str | Path) -> ProbeSet:
+    """Read a probes file (ProbeError in one line when it is missing or not a probes file)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ProbeError(f"probes: file {str(path)!r} not found (build it with qadasim probes build)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            info = json.loads(str(z["info"]))
+            return ProbeSet(xs=z["xs"], ys=z["ys"], zs=z["zs"], degree=int(info["degree"]),
+                            coeffs=z["coeffs"], led_ids=list(info["led_ids"]), identity=info["identity"],
+                            meta=info["meta"])
+    except (OSError, ValueError, KeyError) as e:
+        raise ProbeError(f"probes: {path} is not a probes file ({type(e).__name__})") from None
+
+
+def stack(planes: list[ProbeSet]) -> ProbeSet:
+    """One ProbeSet of several planes of the same identity (sorted by height)."""
+    planes = sorted(planes, key=lambda p: float(p.zs[0]))
+    if len(planes) == 1:
+        return planes[0]
+    first = planes[0]
+    meta = {k: sum((p.meta.get(k) or 0) for p in planes) for k in ("time_s", "rays", "points")}
+    meta |= {k: [v for p in planes for v in (p.meta.get(k) or [])] for k in ("cache_orders", "truncation_error")}
+    meta |= {"scene": first.meta.get("scene"), "directions": first.meta.get("directions")}
+    return ProbeSet(xs=first.xs, ys=first.ys, zs=np.concatenate([p.zs for p in planes]), degree=first.degree,
+                    coeffs=np.concatenate([p.coeffs for p in planes], axis=1), led_ids=first.led_ids,
+                    identity=first.identity, meta=meta)
+
+
+def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | None = None,
+               poses: np.ndarray | None = None) -> ProbeSet:
+    """The probes of ``scene`` at :func:`probe_heights`: the file ``opts.probes`` (refused when
+    built for another scene or options), else the probe cache, each missing plane built with a
+    message (the room, LEDs, materials or options changed, or first use)."""
+    ident = probe_identity(scene, opts)
+    if opts.probes:
+        ps = load_probes(opts.probes)
+        if ps.key != ident["key"]:
+            raise ProbeError(f"probes: {opts.probes} was built for another scene or options "
+                             f"({_what_differs(ps.identity, ident)} differ); rebuild it with qadasim probes build")
+        return ps
+    say = log or (lambda m: print(m, file=sys.stderr))
+    planes, missing = [], []
+    for z in probe_heights(scene, opts, poses):
+        path = plane_path(scene, ident, float(z))
+        ps = load_probes(path) if path.is_file() else None
+        if ps is not None and ps.key == ident["key"]:
+            planes.append(ps)
+        else:
+            missing.append(float(z))
+    if missing:
+        from .raytrace.probes import build_probes   # Mitsuba: only to build
+
+        d = cache_dir()
+        same = d.is_dir() and any(d.glob(f"{scene.name}-{ident['key']}-z*.npz"))
+        other = d.is_dir() and any(d.glob(f"{scene.name}-*.npz"))
+        why = ("a new height" if same else "the room, LEDs, materials, options or qadasim version changed"
+               if other else "first use")
+        say(f"building light probes for {scene.name} at z = {', '.join(f'{z:g}' for z in missing)} m ({why}; "
+            f"cached in {cache_dir()})")
+        for z in missing:
+            ps = build_probes(scene, opts, ident, [z])
+            ps.save(plane_path(scene, ident, z))
+            planes.append(ps)
+    return stack(planes)
+
+
+# --------------------------------------------------------------------------- evaluation
+def _trilinear(ps: ProbeSet, x: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The 8 (flat index, weight) pairs of trilinear interpolation on the probe grid, per point."""
+    out = []
+    axes = (ps.xs, ps.ys, ps.zs)
+    idx, frac = [], []
+    for a, v in zip(axes, x.T):
+        if len(a) == 1:
+            idx.append(np.zeros(len(v), int))
+            frac.append(np.zeros(len(v)))
+            continue
+        i = np.clip(np.searchsorted(a, v, side="right") - 1, 0, len(a) - 2)
+        idx.append(i)
+        frac.append(np.clip((v - a[i]) / (a[i + 1] - a[i]), 0.0, 1.0))
+    Nz, Ny, Nx = len(ps.zs), len(ps.ys), len(ps.xs)
+    for dz in (0, 1):
+        for dy in (0, 1):
+            for dx in (0, 1):
+                iz = np.minimum(idx[2] + dz, Nz - 1)
+                iy = np.minimum(idx[1] + dy, Ny - 1)
+                ix = np.minimum(idx[0] + dx, Nx - 1)
+                w = ((frac[0] if dx else 1 - frac[0]) * (frac[1] if dy else 1 - frac[1])
+                     * (frac[2] if dz else 1 - frac[2]))
+                out.append(((iz * Ny + iy) * Nx + ix, w))
+    return out
+
+
+def check_inside(ps: ProbeSet, poses: np.ndarray, tol: float = 1e-6) -> None:
+    """ProbeError naming the first pose outside the probed box."""
+    lo, hi = ps.bounds()
+    x = poses[:, :3]
+    out = np.any((x < lo - tol) | (x > hi + tol), axis=1)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        raise ProbeError(f"poses: pose {i} at ({x[i, 0]:.3g}, {x[i, 1]:.3g}, {x[i, 2]:.3g}) m is outside the probed "
+                         f"volume x {lo[0]:g}…{hi[0]:g}, y {lo[1]:g}…{hi[1]:g}, z {lo[2]:g}…{hi[2]:g} m "
+                         f"(add its height with probe_heights_m)")
+
+
+def reflected_power(ps: ProbeSet, poses: np.ndarray, k_body: np.ndarray, chunk: int = 256,
+                    stderr: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """Reflected power per pose, LED and element, and its standard error over the replicas [W]
+    (None unless ``stderr``: it costs the replicas' evaluation).
+
+    ``k_body`` (S, Q): the elements' angular-response coefficients [m²]. Rotations shared by many
+    poses (a grid at a few yaws) are rotated once."""
+    poses = np.asarray(poses, float)
+    check_inside(ps, poses)
+    n = ps.degree
+    K, Nz, Ny, Nx, L, S = ps.coeffs.shape
+    Q = k_body.shape[1]
+    flat = ps.coeffs.reshape(K, Nz * Ny * Nx, L, S)
+    mean = ps.mean()
+    R = rotation_matrix(poses[:, 3], poses[:, 4], poses[:, 5])
+    key = np.round(R.reshape(len(R), 9), 12)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    kw = sh.rotate(k_body, uniq.reshape(-1, 3, 3), n)               # (S, U, Q)
+    P = len(poses)
+    power = np.zeros((P, L, Q))
+    rep = np.zeros((K, P, L, Q)) if stderr else None
+    for p0 in range(0, P, chunk):
+        sl = slice(p0, min(P, p0 + chunk))
+        corners = _trilinear(ps, poses[sl, :3])
+        kk = kw[:, inv[sl]]                                           # (S, p, Q)
+        c = sum(w[:, None, None] * mean[i] for i, w in corners)       # (p, L, S)
+        power[sl] = np.einsum("pls,spq->plq", c, kk)
+        if stderr:
+            cr = sum(w[None, :, None, None] * flat[:, i] for i, w in corners)   # (K, p, L, S)
+            rep[:, sl] = np.einsum("kpls,spq->kplq", cr, kk)
+    return power, (rep.std(0, ddof=1) / np.sqrt(K) if stderr else None)
