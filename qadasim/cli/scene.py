@@ -163,7 +163,8 @@ def cmd_locate(args):
     opts = _engine(args)
     sc = load_scene(args.scene)
     poses = poses_from_args(args)
-    est = locate(sc, poses, engine=args.engine, algorithm=args.algorithm, inverse=args.inverse, options=opts)
+    est = locate(sc, poses, engine=args.engine, algorithm=args.algorithm, inverse=args.inverse, options=opts,
+                 room_model=args.room_model)
     if args.json:
         dump(_estimate_json(sc, est))
         return
@@ -188,7 +189,7 @@ def cmd_estimate(args):
     poses = poses_from_args(args)
     est = estimate(sc, poses, engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
                    realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db,
-                   noise=args.noise, ratio_rule=args.ratio_rule, options=opts)
+                   noise=args.noise, ratio_rule=args.ratio_rule, options=opts, room_model=args.room_model)
     summ = summarize(est)
     if args.plot:
         tr = trace(est.response.subset([0]), sc, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
@@ -287,6 +288,12 @@ def cmd_channel(args):
 
 
 # --------------------------------------------------------------------------- parsers
+def _room_arg(p) -> None:
+    p.add_argument("--room-model", metavar="SCENE", help="room-aware estimation: fit the pose with this assumed "
+                   "room's forward model (direct light and its light probes' reflected light) instead of PnP; a "
+                   "scene without a room fits the direct light alone (--algorithm is then not used)")
+
+
 def add_commands(sub) -> None:
     """Register the scene commands on an argparse subparsers object."""
     p = add_subcommand(sub, "scene", "validate a scene and print it (resolved, SI)",
@@ -338,6 +345,7 @@ def add_commands(sub) -> None:
     p.add_argument("--algorithm", choices=ALGORITHMS, default="ippe", help="PnP algorithm (default ippe)")
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points: eq. (3) or the exact inverse of the sensor model (default eq3)")
+    _room_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'locate JSON')")
     p.set_defaults(func=cmd_locate)
 
@@ -350,6 +358,7 @@ def add_commands(sub) -> None:
     p.add_argument("--algorithm", choices=ALGORITHMS, default="ippe", help="PnP algorithm (default ippe)")
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points: eq. (3) or the exact inverse (default eq3)")
+    _room_arg(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--snr-db", type=finite_float, help="noise mode 'snr' at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")

@@ -1,26 +1,37 @@
-"""Room-aware estimation: remove the reflected light an assumed room predicts, then re-solve.
+"""Room-aware estimation: fit the pose to the measured ratios with an assumed room's forward model.
 
 Each LED's measured ratio mixes its direct light D (which the pinhole/QADA model describes) and
-its reflected light R (which shrinks the ratios towards the room's average, ≈ 0.6× in the paper's
+its reflected light R (which pulls the ratios towards the room's average, ≈ 0.6× in the paper's
 room):
 
-    p_meas = (p_D · D + p_R · R) / (D + R)   ⇒   p_D = p_meas · (1 + f) − f · p_R ,  f = R / D
+    p_meas = (p_D · D + p_R · R) / (D + R) ,   p_D = p_meas · (1 + f) − f · p_R ,  f = R / D
 
-An assumed room (a scene of its own, with its light probes) predicts f and p_R at a pose, so
-the estimator iterates: pose → (f, p_R) there → corrected ratios → image points → PnP → pose.
-Only ratios of the LED's own light enter, so the LEDs' absolute power cancels (a power error
-changes nothing); the room's reflectances, the receiver's height and missing furniture do not.
+An assumed room (a scene of its own, with its light probes: :mod:`qadasim.engines.probes`)
+predicts D and R at any pose, so the estimator finds the pose whose predicted ratios match the
+measured ones: least squares over the six pose parameters (:func:`fit`, Levenberg–Marquardt,
+batched), from the pose of a start table whose predicted ratios are nearest the measured ones
+(:func:`starts`; no PnP and no pinhole model, so the start does not inherit their bias). Only
+ratios of each LED's own light enter, so the LEDs' absolute power cancels; the room's
+reflectances, the receiver's height and missing furniture do not.
 
-The prediction is made where the model exists: the estimate is clamped into the probed volume
-(its x-y box, between its lowest and highest plane). The first pose comes from the uncorrected
-ratios (its orientation; its position clamped). An LED the model predicts no direct light for is
-left out (``f`` undefined).
+Why not the simpler iteration "pose → (f, p_R) there → corrected ratios → PnP → pose": in the
+paper's room f ≈ 3, and the correction f·p_R moves faster with the assumed pose than the direct
+light's ratios do (≈ 0.75 against ≈ 0.55 per metre), so the iteration diverges from any start
+but the truth (measured). The fit has no such gain.
+
+The model exists inside the probed volume: the reflected light is evaluated at the pose clamped
+into it (its x-y box, between its lowest and highest plane), the direct light at the pose
+itself. An assumed scene without a room gives the same fit on the direct light alone (the same
+estimator in free space).
 
 ==============  ==========================================================
 RoomModel       the assumed scene, its hybrid options and probes
 room_model      build one, checking its LEDs against the true scene's
-predict         (f, p_Rx, p_Ry) per pose and LED at (clamped) poses
-correct         the corrected ratios
+forward         the model's ratios at poses
+fit             least squares of the pose
+starts          start poses from the ratio-space table
+predict         (f, p_Rx, p_Ry) per pose and LED, the reflected light's share and ratios
+correct         the direct light's ratios from the measured ones, given (f, p_R)
 ==============  ==========================================================
 """
 from __future__ import annotations
@@ -32,15 +43,16 @@ import numpy as np
 from ..config import QADA, HybridOptions, Scene, engine_options, load_scene
 from ..engines.analytic import render_analytic
 from ..engines.hybrid import render_hybrid, response_coeffs
-from ..engines.probes import ProbeError, ProbeSet, get_probes, reflected_power
+from ..engines.probes import ProbeSet, get_probes, reflected_power
 from ..errors import InputError
 from ..sensor.qada import ratios
 
-__all__ = ["RoomModel", "room_model", "predict", "correct", "ITERATIONS", "TOLERANCE_M"]
+__all__ = ["RoomModel", "room_model", "check_assumed", "forward", "fit", "starts", "start_table", "predict", "correct", "ITERATIONS",
+           "TOLERANCE", "STEPS", "YAW_STEP_DEG"]
 
-#: fixed-point iterations at most, and the position change that ends them [m]
-ITERATIONS = 12
-TOLERANCE_M = 1e-4
+#: Levenberg–Marquardt iterations at most, and the relative cost change that ends them [-]
+ITERATIONS = 60
+TOLERANCE = 1e-6
 
 
 @dataclass
@@ -52,8 +64,8 @@ class RoomModel:
     options       the hybrid engine's options (its probes)
     probes        the assumed room's probes, covering the poses' heights (None in free space)
     heights       the start table's heights in free space [m]
-    iterations    fixed-point iterations at most
-    tolerance_m   the position change that ends the iteration [m]
+    iterations    the fit's iterations at most
+    tolerance     the relative cost change that ends the fit [-]
     ============  ==========================================================
     """
 
@@ -61,7 +73,7 @@ class RoomModel:
     options: HybridOptions
     probes: ProbeSet | None
     iterations: int = ITERATIONS
-    tolerance_m: float = TOLERANCE_M
+    tolerance: float = TOLERANCE
     heights: tuple[float, ...] = ()
 
     @property
@@ -69,14 +81,9 @@ class RoomModel:
         return self.scene.name
 
 
-def room_model(true_scene: Scene, assumed: Scene | str, poses: np.ndarray | None = None,
-               options: HybridOptions | dict | None = None, iterations: int = ITERATIONS,
-               tolerance_m: float = TOLERANCE_M) -> RoomModel:
-    """The assumed room ``assumed`` for estimating in ``true_scene`` (probes built for the
-    heights of ``poses`` when missing).
-
-    Raises :class:`~qadasim.errors.InputError` naming the cause when the assumed room has other
-    LEDs (ids, codes or positions) or another receiver type than the true scene, or no room."""
+def check_assumed(true_scene: Scene, assumed: Scene | str) -> Scene:
+    """The assumed scene, loaded and checked against the true one: the same LEDs (ids, codes,
+    positions: the fit and the PnP use them) and a QADA receiver; InputError naming the cause."""
     sc = load_scene(assumed)
     ids_t, ids_a = true_scene.led_ids, sc.led_ids
     if ids_t != ids_a:
@@ -86,15 +93,27 @@ def room_model(true_scene: Scene, assumed: Scene | str, poses: np.ndarray | None
             raise InputError(f"room_model: LED {a.id} has code {b.code} in the assumed room, {a.code} in the true scene")
         if not np.allclose(a.position_m, b.position_m, atol=1e-9):
             raise InputError(f"room_model: LED {a.id} is at {list(b.position_m)} m in the assumed room, "
-                             f"{list(a.position_m)} m in the true scene (the PnP uses the true positions)")
+                             f"{list(a.position_m)} m in the true scene (the fit uses the true positions)")
     if not isinstance(sc.receiver, QADA):
         raise InputError("room_model: the assumed scene's receiver must be a QADA")
+    return sc
+
+
+def room_model(true_scene: Scene, assumed: Scene | str, poses: np.ndarray | None = None,
+               options: HybridOptions | dict | None = None, iterations: int = ITERATIONS,
+               tolerance: float = TOLERANCE) -> RoomModel:
+    """The assumed room ``assumed`` for estimating in ``true_scene`` (probes built for the
+    heights of ``poses`` when missing).
+
+    Raises :class:`~qadasim.errors.InputError` naming the cause when the assumed room has other
+    LEDs (ids, codes or positions) or another receiver type than the true scene."""
+    sc = check_assumed(true_scene, assumed)
     o = engine_options("hybrid", options)
     if sc.room is None:                      # free space: the same fit on the direct light alone
         zs = np.unique(np.round(np.asarray(poses)[:, 2], 6)) if poses is not None else [sc.grid.z_m]
-        return RoomModel(sc, o, None, int(iterations), float(tolerance_m), tuple(float(z) for z in zs))
+        return RoomModel(sc, o, None, int(iterations), float(tolerance), tuple(float(z) for z in zs))
     ps = get_probes(sc, o, poses=poses)
-    return RoomModel(sc, o, ps, int(iterations), float(tolerance_m))
+    return RoomModel(sc, o, ps, int(iterations), float(tolerance))
 
 
 def _axes(model: RoomModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -184,13 +203,14 @@ def starts(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, rank: int = 
 STEPS = np.array([1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4])
 
 
-def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarray, iterations: int = 60,
-        tolerance: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least squares of the measured ratios against the model's, over the pose (Levenberg–
     Marquardt, batched over N poses, forward differences).
 
     ``p_meas`` (N, L, 2), ``valid`` (N, L), ``start`` (N, 6). Returns (poses (N, 6), converged
     (N,), RMS residual (N,))."""
+    iterations, tolerance = model.iterations, model.tolerance
     N, L, _ = p_meas.shape
     w = np.repeat(valid, 2, axis=1).astype(float)                         # (N, 2L)
     y = np.nan_to_num(p_meas.reshape(N, 2 * L))

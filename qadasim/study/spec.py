@@ -20,8 +20,9 @@ from ..config import QADA, Grid, Scene, bundled, engine_options, format_error, l
 from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
 from ..config.types import Count, Finite, Vec3
-from ..errors import SceneError, StudyError
+from ..errors import InputError, SceneError, StudyError
 from ..estimate.pnp import ALGORITHMS, plane_frame
+from ..estimate.roomaware import check_assumed
 from ..version import __version__
 
 __all__ = ["Study", "load_study", "parse_study", "StudyError", "Engine", "identity", "scene_files", "what_changed",
@@ -171,6 +172,8 @@ class Study(_Strict):
     inverse: Literal["eq3", "exact"] = "eq3"
     engine: Engine = Engine()
     perturbations: list[LEDPerturbation] = []
+    room_model: str | None = Field(None, description="room-aware estimation: the assumed room (a scene path "
+                                   "relative to the study, or a bundled name); its fit replaces the algorithms' PnP")
     seed: Count = Field(0, ge=0)
     chunk_poses: Count = Field(32, ge=1, le=100_000, description="poses per work unit")
 
@@ -191,6 +194,14 @@ class Study(_Strict):
             if c.is_file():
                 return load_scene(c)
         return load_scene(self.scene)
+
+    def resolve_room_model(self, base: Path | None = None) -> Scene | None:
+        if self.room_model is None:
+            return None
+        p = Path(self.room_model)
+        if base is not None and not p.is_absolute() and (base / p).is_file():
+            return load_scene(base / p)
+        return load_scene(self.room_model)
 
     def all_poses(self) -> np.ndarray:
         return self.poses.poses()
@@ -216,6 +227,10 @@ def identity(study: "Study", scene: Scene) -> dict:
     sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
     parts = {"study": _sha(sd), "scene": _sha(cd), "files": {f: file_hash(f, StudyError) for f in scene_files(scene)},
              "qadasim": __version__}
+    if study.room_model is not None:          # the assumed room's content, not just its name
+        rm = load_scene(study.room_model)
+        parts["room_model"] = _sha(rm.model_dump(mode="json"))
+        parts["files"] |= {f: file_hash(f, StudyError) for f in scene_files(rm)}
     return {"fingerprint": _sha(parts)[:16], "parts": parts, "study_data": sd, "scene_data": cd}
 
 
@@ -274,6 +289,15 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
     if "ippe" in st.algorithms:
         if not plane_frame(scene.led_positions[None])[2][0]:
             raise StudyError(f"{source}: invalid study\n  algorithms: 'ippe' needs coplanar LEDs")
+    if st.room_model is not None:
+        try:
+            check_assumed(scene, st.resolve_room_model(base))
+        except InputError as e:
+            raise StudyError(f"{source}: room_model: {str(e).removeprefix('room_model: ')}") from None
+        # the resolved file (or bundled name): what every worker and the identity read
+        path = Path(st.room_model)
+        if base is not None and not path.is_absolute() and (base / path).is_file():
+            st = st.model_copy(update={"room_model": str((base / path).resolve())})
     return st, scene
 
 

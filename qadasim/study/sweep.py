@@ -33,6 +33,7 @@ from ..engines import render
 from ..engines.probes import get_probes
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
+from ..estimate.roomaware import room_model
 from ..pipeline import estimate
 from ..version import __version__
 from . import store
@@ -72,9 +73,10 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     resp = render(scene, truth, engine=study.engine.name, options=opts)
     R = study.realizations
     believed = _believed_leds(study, scene, pose_ids, R)
+    rm = None if study.room_model is None else room_model(scene, study.room_model, poses=study.all_poses())
     cols: dict[str, list] = {}
     for lvl_i, snr in enumerate(study.noise.levels()):
-        res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R,
+        res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R, room_model=rm,
                        seed=_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
                        ratio_rule=study.noise.ratio_rule, pose_ids=pose_ids, response=resp,
                        led_positions=believed)
@@ -218,6 +220,8 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
         opts = engine_options("hybrid", study.engine.options(), seed=_seed(study.seed, 1) % 2**31,
                               progress=progress)
         get_probes(scene, opts, poses=study.all_poses())
+    if study.room_model is not None and todo:
+        room_model(scene, study.room_model, poses=study.all_poses())   # its probes, once
     try:
         if client is None and workers == 1:
             for i in todo:
