@@ -14,7 +14,14 @@ samples_per_chip           ADC samples per chip, f_s = samples · R_c [Hz]
 periods                    code periods acquired synchronously, averaged coherently [-]
 modulation_depth           κ in P̄ (1 + κ b(t)), 0 < κ ≤ 1 keeps the intensity ≥ 0 [-]
 dark_current_a             dark current per quadrant [A]
-gain_v_per_a               transimpedance R_f of each quadrant's TIA [V/A] (= [Ω])
+gain                       ``"auto"``: the TIA gain R_f is chosen from the scene so that the acquired
+                           signals fill ``gain_fill`` of the ADC's half range (:mod:`qadasim.signal.gain`);
+                           ``"fixed"``: R_f = ``gain_v_per_a``
+gain_v_per_a               transimpedance R_f of each quadrant's TIA with ``gain = "fixed"`` [V/A] (= [Ω])
+difference_gain            gain of the V_lr and V_bt stages relative to V_sum's with ``gain = "fixed"``
+                           [-]; ``"auto"`` chooses it so that V_lr and V_bt fill the ADC as V_sum does
+gain_fill                  with ``gain = "auto"``: the fraction of the ADC's half range FS/2 reached by the
+                           largest noise-free sample plus 4σ of noise, over the scene's grid [-]
 bandpass                   apply the band-pass (else only the matched filter's reference is
                            band-limited and DC reaches the ADC)
 bandpass_low_hz/high_hz    pass band [Hz]; None = automatic: BPSK main lobe
@@ -28,7 +35,11 @@ adc.bits / full_scale_v    ADC resolution [bit] and input span [V]; bipolar inpu
                            [−FS/2, +FS/2) (AC-coupled after the band-pass, mid-scale bias)
 adc.enabled                quantize and clip (False: ideal, infinitely fine converter)
 noise.mode                 ``"snr"`` (target SNR), ``"physical"`` or ``"none"``
-noise.snr_db               target SNR [dB] (definition: :mod:`qadasim.signal.noise`)
+noise.snr_db               target SNR [dB]
+noise.snr_reference        what the target SNR is measured on (:mod:`qadasim.signal.noise`): ``"sum"``
+                           (qadasim's definition), ``"measured"`` (each acquired signal, MATLAB
+                           ``awgn(x, snr, 'measured')``), ``"quadrant"`` (each quadrant before the sums),
+                           ``"led"`` (one LED's part of V_sum) or ``"matched"`` (the matched-filter output)
 noise.ambient_w_m2         ambient irradiance on the aperture plane [W/m²]
 noise.temperature_k        TIA feedback-resistor temperature [K]
 noise.amp_current_noise_a_rthz  op-amp input current noise density [A/√Hz]
@@ -75,9 +86,14 @@ class ADCSettings(_Strict):
     enabled: bool = True
 
 
+#: what an SNR is measured on (definitions: :mod:`qadasim.signal.noise`)
+SNR_REFERENCES = ("sum", "measured", "quadrant", "led", "matched")
+
+
 class NoiseSettings(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: float = 10.0
+    snr_reference: Literal[SNR_REFERENCES] = "sum"
     ambient_w_m2: float = Field(0.0, ge=0)
     temperature_k: float = Field(300.0, gt=0)
     amp_current_noise_a_rthz: float = Field(1e-14, ge=0)
@@ -96,7 +112,10 @@ class SignalSettings(_Strict):
     periods: int = Field(1, ge=1)
     modulation_depth: float = Field(1.0, gt=0, le=1)
     dark_current_a: float = Field(1e-9, ge=0)
+    gain: Literal["auto", "fixed"] = "auto"
     gain_v_per_a: float = Field(1e6, gt=0)
+    difference_gain: float = Field(1.0, gt=0, allow_inf_nan=False)
+    gain_fill: float = Field(0.8, gt=0, le=1, allow_inf_nan=False)
     bandpass: bool = True
     bandpass_low_hz: float | None = Field(None, ge=0)
     bandpass_high_hz: float | None = Field(None, gt=0)
@@ -107,6 +126,16 @@ class SignalSettings(_Strict):
     ratio_rule: Literal["peak-lag", "paper-max"] = "peak-lag"
     mai_cancellation: bool = True
     detection_psr: float = Field(3.0, ge=0)
+
+    @model_validator(mode="after")
+    def _gain(self) -> SignalSettings:
+        if self.gain == "auto" and self.gain_v_per_a != type(self).model_fields["gain_v_per_a"].default:
+            raise ValueError("gain_v_per_a: only used with gain = 'fixed' (gain = 'auto' chooses R_f from the "
+                             "scene); set signal.gain = 'fixed' as well")
+        if self.gain == "auto" and self.difference_gain != 1.0:
+            raise ValueError("difference_gain: only used with gain = 'fixed' (gain = 'auto' chooses it); "
+                             "set signal.gain = 'fixed' as well")
+        return self
 
     @model_validator(mode="after")
     def _check(self) -> SignalSettings:

@@ -27,6 +27,7 @@ pose_ids        (P,) non-negative ids for the noise streams (default 0 … P−1
                 when rendering in chunks
 snr_db          override ``signal.noise.snr_db`` [dB] (implies mode ``snr``)
 noise           override ``signal.noise.mode``: ``"snr"``, ``"physical"``, ``"none"``
+snr_reference   override ``signal.noise.snr_reference`` (:mod:`~qadasim.signal.noise`)
 ratio_rule      override ``signal.ratio_rule``: ``"peak-lag"``, ``"paper-max"``
 workers         threads (default: the CPUs this process may use)
 returns         :class:`Measurement`
@@ -46,9 +47,10 @@ import scipy.fft as sfft
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
 from .correlate import decorrelate, peak_psr, read_at_lags
-from .frontend import CHANNELS, adc_step_v, combination_matrix, quantize
+from .frontend import CHANNELS, channel_gains, channel_steps, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
-from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_record, prepare, resolve_settings
+from .gain import GainChoice, prepare
+from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_record, resolve_settings
 
 __all__ = [
     "REASONS",
@@ -134,6 +136,9 @@ def _block(plan: Plan, cl: Clean, i: int, n_real: int, rng: np.random.Generator 
     # ---------------------------------------------------------------- noise spectrum (pass band only)
     zs = None
     n, (lo, hi), _ = noise_record(plan)
+    # the noise bins inside the band of the ``sum`` SNR (all of them unless the noise is wide-band)
+    slo, shi = plan.signal_band_record if s.adc.enabled else plan.signal_band
+    sb = slice(max(slo, lo) - lo, min(shi, hi) - lo + 1)
     if rng is not None:
         zs = draw_spectrum(rng, (n_real, cl.noise_scale.shape[1], hi - lo + 1), cl.noise_scale[i])
         if zs.shape[1] != C:                                   # physical: quadrants → channels
@@ -142,16 +147,19 @@ def _block(plan: Plan, cl: Clean, i: int, n_real: int, rng: np.random.Generator 
     nsum = nlrbt = None                                        # difference records, period-averaged
     lrbt_scale = 1.0
     if s.adc.enabled:
-        lsb = lrbt_scale = adc_step_v(s)                       # the record is kept in ADC steps
+        steps = channel_steps(s, C)                            # the record is kept in each channel's ADC steps
+        lsb, lrbt_scale = steps[0], steps[-1]
         dt = adc_dtype(s)
+        if zs is not None:
+            zs *= (1.0 / steps).astype(np.float32)[None, :, None]
         v = _to_time(zs, lo, n).astype(dt, copy=False) if zs is not None else np.zeros((1, C, n), dt)
         if zs is not None:
-            p_n = np.einsum("rn,rn->r", v[:, 0], v[:, 0]) / n * lsb ** 2
+            p_n = 2.0 / n ** 2 * (np.abs(zs[:, 0, sb]) ** 2).sum(-1) * lsb ** 2
         v4 = v.reshape(rows, C, M, n_p)
         v4 += cl.time_lsb[i][:, None, :]
         out["clipped"] = quantize(v, s.adc.bits)
         if keep:
-            out["record_v"] = v.astype(float) * lsb
+            out["record_v"] = v.astype(float) * steps[:, None]
         v4 -= cl.time_lsb[i][:, None, :]
         dif = (v4[:, :, 0] if M == 1 else v4.mean(axis=2)).astype(np.float32, copy=False)
         nsum = sfft.rfft(dif[:, 0], axis=-1)
@@ -160,7 +168,7 @@ def _block(plan: Plan, cl: Clean, i: int, n_real: int, rng: np.random.Generator 
     else:
         out["clipped"] = np.zeros(rows, bool)
         if zs is not None:
-            p_n = 2.0 / n ** 2 * (np.abs(zs[:, 0]) ** 2).sum(-1) * M
+            p_n = 2.0 / n ** 2 * (np.abs(zs[:, 0, sb]) ** 2).sum(-1) * M
             nsum = np.zeros((n_real, n_p // 2 + 1), np.complex64)
             nsum[:, lo:hi + 1] = zs[:, 0]
             nlrbt = _to_time(zs[:, 1:], lo, n_p) if C > 1 else np.zeros((n_real, 0, n_p), np.float32)
@@ -248,9 +256,14 @@ class Measurement:
     reason_code       (P, R, L) int8, see :data:`REASONS`: 0 ok, 1 not_rendered (render status ≠ 0),
                       2 undetected (PSR below threshold), 3 clipped
     false_alarm       (P, R, L) PSR passed although the LED did not render
-    snr_db_measured   (P, R) P_s over the power of the noise actually drawn in V_sum [dB]
+    snr_db_measured   (P, R) P_s over the power of the noise actually drawn in V_sum in the pass band:
+                      the realized SNR in qadasim's ``sum`` definition, whatever ``snr_reference`` [dB]
     signal_power_v2   (P,) P_s, in-band AC power of the noise-free V_sum [V²]
-    noise_power_v2    (P,) expected noise power in V_sum [V²]
+    noise_power_v2    (P,) expected noise power in V_sum, pass band [V²]
+    gain_v_per_a      the TIA gain R_f used [V/A]
+    gain              how it was chosen (:class:`~qadasim.signal.gain.GainChoice`), None if fixed
+    adc_utilisation   (P,) largest |sample| of the noise-free acquired records (V_sum, and V_lr, V_bt
+                      after their difference gain) over FS/2 [-]
     channel_mode      ``"dc"`` or ``"cir"`` (automatic choice, see :mod:`.channel`)
     delay_spread_s    largest RMS delay spread of the CIR [s], None without CIR
     settings          the :class:`SignalSettings` used (overrides applied)
@@ -275,6 +288,32 @@ class Measurement:
     pose_ids: np.ndarray
     seed: int
     led_ids: list[str] = field(default_factory=list)
+    gain: GainChoice | None = None
+    adc_utilisation: np.ndarray | None = None
+
+    @property
+    def gain_v_per_a(self) -> float:
+        return self.settings.gain_v_per_a
+
+    @property
+    def quantized(self) -> bool:
+        """Whether the ADC's quantization and clipping were applied."""
+        return self.settings.adc.enabled
+
+    def front_end_json(self) -> dict[str, Any]:
+        """The front end as used: gain, ADC, utilisation and clipping (JSON-ready)."""
+        s = self.settings
+        u = self.adc_utilisation
+        return {"gain": "auto" if self.gain is not None else "fixed", "gain_v_per_a": s.gain_v_per_a,
+                "difference_gain": s.difference_gain,
+                "gain_choice": None if self.gain is None else self.gain.to_json(),
+                "adc": {"enabled": s.adc.enabled, "quantization": "applied" if s.adc.enabled else "off (ideal ADC)",
+                        "bits": s.adc.bits, "full_scale_v": s.adc.full_scale_v,
+                        "utilisation_max": float(np.max(u)) if u is not None and u.size else None,
+                        "utilisation_median": float(np.median(u)) if u is not None and u.size else None,
+                        "clipped_rate": float(self.clipped.mean()) if self.clipped.size else 0.0},
+                "noise": s.noise.mode,
+                "snr_reference": s.noise.snr_reference if s.noise.mode == "snr" else None}
 
     @property
     def reason(self) -> np.ndarray:
@@ -302,7 +341,8 @@ class Measurement:
                 "snr_db_measured_mean": float(np.mean(self.snr_db_measured)) if self.snr_db_measured.size else None,
                 "detection_rate": float(self.detected.mean()), "clipped_rate": float(self.clipped.mean()),
                 "reasons": {REASONS[k]: int((rc == k).sum()) for k in REASONS},
-                "ratio_rule": self.settings.ratio_rule, "mai_cancellation": self.settings.mai_cancellation}
+                "ratio_rule": self.settings.ratio_rule, "mai_cancellation": self.settings.mai_cancellation,
+                "front_end": self.front_end_json()}
 
 
 def _workers(workers: int | None) -> int:
@@ -320,9 +360,10 @@ def _workers(workers: int | None) -> int:
 # ============================================================================ public API
 def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed: int = 0,
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
-            ratio_rule: str | None = None, workers: int | None = None) -> Measurement:
+            ratio_rule: str | None = None, workers: int | None = None,
+            snr_reference: str | None = None) -> Measurement:
     """Run the signal chain on every pose of ``response`` (parameters: module docstring)."""
-    s, plan, mode, spread = prepare(response, scene, snr_db, noise, ratio_rule)
+    s, plan, mode, spread, gain = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
     P, L, R = response.n_poses, plan.n_leds, int(realizations)
     if R < 1:
         raise ValueError(f"realizations: must be ≥ 1, got {realizations}")
@@ -337,7 +378,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
     o["detect"] = np.zeros((P, R, L), bool)
     o["clipped"] = np.zeros((P, R), bool)
     o["snr_db"] = np.full((P, R), np.inf)
-    p_sig, p_noise = np.zeros(P), np.zeros(P)
+    p_sig, p_noise, util = np.zeros(P), np.zeros(P), np.zeros(P)
     noisy = s.noise.mode != "none"
     n_blocks = math.ceil(R / BLOCK)
 
@@ -362,6 +403,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
             idx = np.arange(c0, min(P, c0 + _POSE_CHUNK))
             cl = clean_records(plan, response, scene, idx, mode)   # overlaps the previous chunk's jobs
             p_sig[idx], p_noise[idx] = cl.signal_power, cl.noise_power
+            util[idx] = (cl.peak * channel_gains(s, H.shape[0])).max(-1) / (0.5 * s.adc.full_scale_v)
             jobs = [(cl, i, int(p), b) for i, p in enumerate(idx) for b in range(n_blocks if noisy else 1)]
             if pool is None:
                 for j in jobs:
@@ -389,7 +431,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
                        clipped=o["clipped"], reason_code=reason, false_alarm=o["detect"] & ~rendered,
                        snr_db_measured=o["snr_db"], signal_power_v2=p_sig, noise_power_v2=p_noise,
                        channel_mode=mode, delay_spread_s=spread, settings=s, pose_ids=pose_ids, seed=int(seed),
-                       led_ids=list(response.led_ids))
+                       led_ids=list(response.led_ids), gain=gain, adc_utilisation=util)
 
 
 # ============================================================================ debug trace
@@ -428,10 +470,10 @@ class Trace:
 
 def trace(response: ChannelResponse, scene: Scene, pose: int = 0, realization: int = 0, seed: int = 0,
           pose_id: int | None = None, snr_db: float | None = None, noise: str | None = None,
-          ratio_rule: str | None = None) -> Trace:
+          ratio_rule: str | None = None, snr_reference: str | None = None) -> Trace:
     """Realization ``realization`` of pose ``pose`` with its time signals: the same numbers as
     :func:`measure` gives for that pose id, seed and realization."""
-    s, plan, mode, _ = prepare(response, scene, snr_db, noise, ratio_rule)
+    s, plan, mode, _, _ = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
     H = combination_matrix(response.n_quadrants)
     pid = pose if pose_id is None else int(pose_id)
     cl = clean_records(plan, response, scene, np.array([pose]), mode)

@@ -11,11 +11,17 @@
   acts on all three channels, so it cannot bias V_lr/V_sum or V_bt/V_sum. DC is always stopped
   (ambient light and dark current are DC); the top edge stays strictly below f_s/2 (no Nyquist bin,
   whose phase is ambiguous).
+* Difference stages: V_lr and V_bt reach the ADC amplified by ``difference_gain`` G_d relative to
+  V_sum (so that the smaller difference signals use the converter too). qadasim keeps every record
+  referred to the combination above (gain 1): the ratios and the noise are unchanged, and the ADC
+  of channel c acts with step FS/2^bits/G_c and range ±FS/(2 G_c) (G = 1, G_d, G_d)
+  (:func:`channel_steps`).
 * ADC: uniform mid-tread quantizer, step FS/2^bits, bipolar input range [−FS/2, +FS/2);
   samples beyond it are clipped and the realization is flagged.
 
 ==================  ==========================================================
 gain_v_per_a        R_f [V/A]
+difference_gain     G_d of the V_lr, V_bt stages [-]
 bandpass_low_hz     pass-band lower edge [Hz] (None: BPSK f_c − R_c, baseband 0)
 bandpass_high_hz    pass-band upper edge [Hz] (None: BPSK f_c + R_c, baseband R_c)
 adc.bits            resolution [bit]
@@ -33,6 +39,8 @@ from ..config import SignalSettings
 __all__ = [
     "CHANNELS",
     "adc_step_v",
+    "channel_gains",
+    "channel_steps",
     "combination_matrix",
     "passband",
     "passband_edges_hz",
@@ -87,6 +95,16 @@ def passband(s: SignalSettings, n_samples: int) -> tuple[int, int]:
 def adc_step_v(s: SignalSettings) -> float:
     """ADC step FS / 2^bits [V]."""
     return s.adc.full_scale_v / 2.0 ** s.adc.bits
+
+
+def channel_gains(s: SignalSettings, n_channels: int) -> np.ndarray:
+    """(C,) gains of the channels before the ADC, relative to V_sum: (1, G_d, G_d) or (1,) [-]."""
+    return np.array([1.0] + [s.difference_gain] * (n_channels - 1))
+
+
+def channel_steps(s: SignalSettings, n_channels: int) -> np.ndarray:
+    """(C,) ADC steps referred to the combination (gain 1): FS / 2^bits / G_c [V]."""
+    return adc_step_v(s) / channel_gains(s, n_channels)
 
 
 def quantize(v_lsb: np.ndarray, bits: int) -> np.ndarray:

@@ -1,15 +1,32 @@
 """Receiver noise: the ``snr`` and ``physical`` models, their spectra and their generation.
 
-**SNR definition** (mode ``snr``, the paper's "Gaussian noise for SNR = 10 dB"): per pose,
+**SNR definitions** (mode ``snr``; ``signal.noise.snr_reference`` says what the SNR is measured on).
+The seed paper adds "a Gaussian noise … in order to have a SNR of 10 dB" without saying on what, so
+qadasim offers the readings below. Each is one sentence here and one branch of :func:`snr_psd`; the
+noise is Gaussian and white over its band, and drawn independently per realization.
 
-    SNR = P_s / P_n,   P_s = mean over the record of the noise-free, band-passed V_sum² (the AC
-                             power of all LEDs together in the sum channel, pass band only) [V²]
-                       P_n = variance of the noise added to V_sum, all of it in the pass band [V²]
+``sum`` (qadasim's definition, the default)
+    SNR = P_s / P_n with P_s the in-band AC power of the noise-free V_sum of all LEDs together and
+    P_n the power of the noise added to V_sum, white over the pass band; V_lr and V_bt receive
+    independent noise of the same power (what four independent, equal quadrant noises give).
+``measured`` (MATLAB ``awgn(x, snr, 'measured')`` on each acquired signal)
+    V_sum, V_lr and V_bt each receive independent noise, white over the whole sampled band
+    (0, f_s/2), whose power is that signal's own mean square over its noise-free acquired record
+    divided by the SNR.
+``quadrant`` (noise before the sums)
+    Each quadrant's TIA output v_j receives independent noise, white over the pass band, of power
+    (in-band AC power of the noise-free v_j) / SNR, and V_sum, V_lr, V_bt carry these noises
+    combined like the signals (correlated when the quadrants differ).
+``led`` (the SNR of one LED, not of the summed signal)
+    As ``sum``, with P_s the mean over the LEDs of the in-band AC power of each LED's own part of
+    the noise-free V_sum.
+``matched`` (the SNR after the matched filter)
+    As ``sum`` in shape (white over the pass band, equal and independent in the three channels),
+    with the level set so that the mean over the LEDs of the squared noise-free matched-filter peak
+    of each LED alone in V_sum, over the variance of the matched-filter output noise, is the SNR.
 
-V_lr and V_bt receive independent noise of the same power: exactly what four independent,
-equal-power quadrant noises give, since the rows of the combination matrix are orthogonal with
-equal norms. The noise is white over the pass band (flat one-sided PSD P_n / B, B the pass band
-width [Hz]) and zero outside it.
+Whatever the reference, :attr:`~qadasim.signal.Measurement.snr_db_measured` reports the realized
+SNR in qadasim's own (``sum``) definition, so the readings can be compared on one scale.
 
 **Physical model** (mode ``physical``): independent per quadrant j, one-sided PSD at the TIA
 output [V²/Hz]
@@ -31,6 +48,7 @@ time-domain noise at the default sampling and needs no filtering step.
 
 ==========================  ====================================================
 snr_db                      target SNR [dB]
+snr_reference               what the SNR is measured on (above)
 temperature_k               T of the feedback resistor [K]
 amp_current_noise_a_rthz    i_n [A/√Hz]
 amp_voltage_noise_v_rthz    e_n [V/√Hz]
@@ -42,16 +60,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from ..config import SignalSettings
+from ..config.signal import SNR_REFERENCES
 
 __all__ = [
     "K_B",
     "Q_E",
+    "SNR_REFERENCES",
+    "SNRInputs",
     "bin_scale",
     "draw_spectrum",
     "quadrant_noise_psd",
     "rng_for",
     "snr_noise_psd",
+    "snr_psd",
 ]
 
 Q_E = 1.602176634e-19   # elementary charge [C]
@@ -65,6 +89,61 @@ BLOCK = 64
 def snr_noise_psd(signal_power_v2: np.ndarray, snr_db: float, bandwidth_hz: float) -> np.ndarray:
     """Flat one-sided PSD [V²/Hz] that puts P_s / SNR of noise power into the pass band."""
     return np.asarray(signal_power_v2, float) / (10.0 ** (snr_db / 10.0) * bandwidth_hz)
+
+
+@dataclass
+class SNRInputs:
+    """Noise-free powers of a chunk of P poses that the SNR definitions refer to.
+
+    ===============  ==================================================================
+    sum_power        (P,) in-band AC power of V_sum (all LEDs) [V²]
+    channel_ms       (P, C) mean square of each acquired channel record (V_sum, V_lr, V_bt) [V²]
+    quadrant_power   (P, Q) in-band AC power of each quadrant's TIA output [V²]
+    led_power        (P, L) in-band AC power of each LED's own part of V_sum [V²]
+    led_peak         (P, L) noise-free matched-filter peak of each LED alone in V_sum [V]
+    ref_energy       (L,) Σ_m |REF_k[m]|² over the pass band of one period's DFT [-]
+    bandwidth_hz     width of the pass band (of the bins that receive noise) [Hz]
+    full_band_hz     width of the whole sampled band, bins 1 … N/2 − 1 [Hz]
+    period_df_hz     bin spacing of one code period's DFT, f_s / N_p [Hz]
+    periods          code periods averaged coherently [-]
+    ===============  ==================================================================
+    """
+
+    sum_power: np.ndarray
+    channel_ms: np.ndarray
+    quadrant_power: np.ndarray
+    led_power: np.ndarray
+    led_peak: np.ndarray
+    ref_energy: np.ndarray
+    bandwidth_hz: float
+    full_band_hz: float
+    period_df_hz: float
+    periods: int
+
+
+def snr_psd(reference: str, snr_db: float, x: SNRInputs) -> tuple[np.ndarray, bool]:
+    """Flat one-sided noise PSD [V²/Hz] of each channel (P, C) or quadrant (P, Q) for a target SNR.
+
+    Returns the PSD and whether it applies to the quadrants (``quadrant``: combine it like the
+    signals) or to the channels. The band is the pass band, except for ``measured`` (the whole
+    sampled band). Definitions in the module docstring."""
+    snr = 10.0 ** (snr_db / 10.0)
+    P = x.sum_power.shape[0]
+    C = x.channel_ms.shape[1]
+    if reference == "sum":
+        return np.repeat(x.sum_power[:, None] / (snr * x.bandwidth_hz), C, axis=1), False
+    if reference == "measured":
+        return x.channel_ms / (snr * x.full_band_hz), False
+    if reference == "quadrant":
+        return x.quadrant_power / (snr * x.bandwidth_hz), True
+    if reference == "led":
+        return np.repeat(x.led_power.mean(1)[:, None] / (snr * x.bandwidth_hz), C, axis=1), False
+    if reference == "matched":
+        # σ²_k = (S / M) Δf_p Σ_m |REF_k|² is the output noise of LED k's filter (predict.py)
+        peak2 = (x.led_peak ** 2).mean(1)
+        psd = peak2 * x.periods / (snr * x.period_df_hz * float(np.mean(x.ref_energy)))
+        return np.repeat(psd[:, None], C, axis=1), False
+    raise ValueError(f"snr_reference: unknown {reference!r}; choose one of {SNR_REFERENCES}")
 
 
 def quadrant_noise_psd(s: SignalSettings, dc_current_a: np.ndarray, freqs_hz: np.ndarray) -> np.ndarray:

@@ -15,12 +15,15 @@ Cov(a_c, a_c') = M⁻¹ C_cc' M⁻ᵀ. Linear error propagation through p_x = a_
 
     σ²(p_x) = [Var(a_lr) − 2 p_x Cov(a_lr, a_sum) + p_x² Var(a_sum)] / a_sum²,
 
-and the same with bt for p_y. In ``snr`` mode the channel noises are independent with equal PSD
-S = P_n / B, so for one LED alone this is σ(p_x) = σ_n √(1 + p_x²) / |s|, with σ_n² = S Δf Σ_m
-|REF_k|² the correlator noise variance and s the noise-free correlator peak. In ``physical`` mode
-S_cc' = Σ_j H_cj H_c'j S_j (quadrant PSDs combined like the signals; Cov(lr, sum) ≠ 0 when the
-quadrant currents differ). The ADC's quantization is added as white noise of variance step²/12
-over [0, f_s/2] when the noise at its input spans at least one step (dithered; with less noise
+and the same with bt for p_y. In ``snr`` mode with the ``sum`` reference the channel noises are
+independent with equal PSD S = P_n / B, so for one LED alone this is σ(p_x) = σ_n √(1 + p_x²) / |s|,
+with σ_n² = S Δf Σ_m |REF_k|² the correlator noise variance and s the noise-free correlator peak;
+the other references (:mod:`~qadasim.signal.noise`) give each channel its own flat PSD (``measured``,
+``led``, ``matched``) or a PSD per quadrant (``quadrant``). Per-quadrant PSDs (``quadrant``, and
+``physical`` mode) combine like the signals, S_cc' = Σ_j H_cj H_c'j S_j (Cov(lr, sum) ≠ 0 when the
+quadrant currents differ). The ADC's quantization is added as white noise of variance step_c²/12
+over [0, f_s/2] (step_c of channel c, referred to the combination) when the noise at its input
+spans at least one step (dithered; with less noise
 the quantization error is a fixed distortion of the noise-free record, a bias and no spread).
 The approximation is first order in the noise (relative error ~ (σ/s)²) and
 ignores peak-lag errors (lags are taken at their noise-free values).
@@ -28,7 +31,7 @@ ignores peak-lag errors (lags are taken at their noise-free values).
 ==============  ====================================================
 response        ChannelResponse (P poses)
 scene           Scene
-snr_db, noise   overrides as in :func:`~qadasim.signal.measure`
+snr_db, noise   overrides as in :func:`~qadasim.signal.measure` (and ``snr_reference``)
 returns         (σ_px, σ_py) each (P, L) [-]; NaN where the LED did not render
 ==============  ====================================================
 """
@@ -38,17 +41,18 @@ import numpy as np
 
 from ..channel import ChannelResponse
 from ..config import Scene
-from .records import clean_records, prepare
-from .frontend import adc_step_v, combination_matrix
-from .noise import quadrant_noise_psd, snr_noise_psd
+from .frontend import channel_steps, combination_matrix
+from .gain import prepare
+from .noise import quadrant_noise_psd
+from .records import channel_noise_var, clean_records
 
 __all__ = ["predict_ratio_std"]
 
 
 def predict_ratio_std(response: ChannelResponse, scene: Scene, snr_db: float | None = None,
-                      noise: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      noise: str | None = None, snr_reference: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """σ(p_x), σ(p_y) per pose and LED from linear noise propagation (module docstring)."""
-    s, plan, mode, _ = prepare(response, scene, snr_db, noise, "peak-lag")
+    s, plan, mode, _, _ = prepare(response, scene, snr_db, noise, "peak-lag", snr_reference)
     Q = response.n_quadrants
     H = combination_matrix(Q)
     if H.shape[0] != 3:
@@ -62,16 +66,26 @@ def predict_ratio_std(response: ChannelResponse, scene: Scene, snr_db: float | N
     avg = float(s.periods)
     # ---------------------------------------------------------------- channel cross-PSDs (P, C, C, K)
     C = 3
-    if s.noise.mode == "none":
+    psd = cl.noise_psd
+    if psd is None:
         S = np.zeros((P, C, C, m.size))
-    elif s.noise.mode == "snr":
-        psd = snr_noise_psd(cl.signal_power, s.noise.snr_db, (hi - lo + 1) * df) / avg
-        S = psd[:, None, None, None] * np.eye(C)[None, :, :, None] * np.ones(m.size)
     else:
-        sq = quadrant_noise_psd(s, cl.dc_current, m * df) / avg                # (P, Q, K)
-        S = np.einsum("cj,dj,pjk->pcdk", H, H, sq)
-    if s.adc.enabled and np.all(np.sqrt(cl.noise_power) >= adc_step_v(s)):
-        S = S + (adc_step_v(s) ** 2 / 12.0 / (plan.fs / 2) / avg) * np.eye(C)[None, :, :, None]
+        # the noise PSD on the period's bins m (flat, or physical and sampled on the record's bins)
+        if psd.ndim == 2:
+            psd = psd[..., None] * np.ones(m.size)
+        else:
+            psd = quadrant_noise_psd(s, cl.dc_current, m * df)
+        psd = psd / avg
+        if cl.noise_on_quadrants:
+            S = np.einsum("cj,dj,pjk->pcdk", H, H, psd)
+        else:
+            S = np.einsum("cd,pck->pcdk", np.eye(C), psd)
+    if s.adc.enabled:
+        steps = channel_steps(s, C)
+        var = channel_noise_var(plan, cl.noise_psd, cl.noise_on_quadrants, H)
+        dith = np.zeros(C, bool) if var is None else np.all(np.sqrt(var) >= steps[None], axis=0)
+        q = np.where(dith, steps ** 2 / 12.0 / (plan.fs / 2) / avg, 0.0)
+        S = S + np.einsum("c,cd->cd", q, np.eye(C))[None, :, :, None]
     # ---------------------------------------------------------------- correlator noise covariance
     lags = np.argmax(cl.corr[:, 0], axis=-1)                                  # (P, L) noise-free lags
     ref = plan.ref_spec[:, lo:hi + 1]                                         # (L, K)

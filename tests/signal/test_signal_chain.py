@@ -132,12 +132,13 @@ def test_not_rendered_led_reported(scene):
 
 def test_adc_clipping_is_reported(scene):
     r = q.render(scene, q.Pose(0.0, 0.0, 0))
-    sc = scene.replace({"signal.adc.full_scale_v": 0.1})
+    sc = scene.replace({"signal.adc.full_scale_v": 0.1, "signal.gain": "fixed"})   # R_f = 1e6 V/A
     m = measure(r, sc, realizations=8)
-    assert m.clipped.all()
+    assert m.clipped.all() and m.adc_utilisation[0] > 1
     assert np.all(m.reason_code == 3) and np.all(np.isnan(m.px))
-    m2 = measure(r, scene, realizations=8)
-    assert not m2.clipped.any()
+    # the automatic gain follows the converter: no clipping at its brightest pose (the centre)
+    m2 = measure(r, scene.replace("signal.adc.full_scale_v", 0.1), realizations=8)
+    assert not m2.clipped.any() and m2.gain is not None and m2.gain_v_per_a < 1e6
 
 
 def test_seeding_independent_of_batch_threads_and_count(scene):

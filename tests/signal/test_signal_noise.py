@@ -88,7 +88,7 @@ def test_physical_noise_psd(scene):
     """Shot + thermal noise only: V_sum noise power = Σ_j R_f² (2 q I_j + 4kT/R_f) B, and
     Cov(V_sum, V_lr) = Σ_j H_sum,j H_lr,j S_j B (non-zero when the quadrant currents differ)."""
     # a large R_f makes shot noise (∝ each quadrant's own current) dominate the thermal noise
-    sc = scene.replace({"signal.adc.enabled": False, "signal.dark_current_a": 2e-9, "signal.gain_v_per_a": 1e8, "signal.noise.amp_current_noise_a_rthz": 0.0, "signal.noise.amp_voltage_noise_v_rthz": 0.0, "signal.noise.ambient_w_m2": 1e-3})
+    sc = scene.replace({"signal.adc.enabled": False, "signal.dark_current_a": 2e-9, "signal.gain": "fixed", "signal.gain_v_per_a": 1e8, "signal.noise.amp_current_noise_a_rthz": 0.0, "signal.noise.amp_voltage_noise_v_rthz": 0.0, "signal.noise.ambient_w_m2": 1e-3})
     r = q.render(sc, q.Pose(0.8, 0.4, 0))
     s = sc.signal
     Rf = s.gain_v_per_a

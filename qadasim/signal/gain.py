@@ -1,0 +1,231 @@
+"""Front-end gain that fits the ADC (``signal.gain = "auto"``, the default).
+
+An engineer sets the transimpedance so that the brightest signal the receiver will see fills the
+converter without clipping. qadasim does the same from the scene: over the scene's pose grid (its
+positions at the grid's height, receiver level and unrotated for V_sum; every other position at
+every 15° of yaw for V_lr and V_bt, which turn with the receiver) it renders the light, builds the
+noise-free acquired records V_sum, V_lr, V_bt of all LEDs at once with the scene's codes and
+modulation (band-passed as the ADC sees them), and takes
+
+    R_f = the gain with   max over poses of ( max_t |V_sum(t)| + 4 σ_sum ) = f · FS/2,
+    G_d = f · FS/2 / max over poses and c ∈ {lr, bt} of ( max_t |V_c(t)| + 4 σ_c )   (at that R_f)
+
+with f = ``gain_fill``, FS the ADC's input span (its range is [−FS/2, +FS/2)), σ_c the noise
+standard deviation per sample of channel c at that gain under the call's noise settings (0 with
+noise ``none``; ∝ R_f in mode ``snr``; shot, feedback-resistor and amplifier noise in mode
+``physical``, so σ_c² is a quadratic in R_f) and G_d the gain of the difference stages
+(:mod:`~qadasim.signal.frontend`): V_lr and V_bt are about a third of V_sum at the paper's poses,
+so with G_d = 1 they would use a third of the converter. The records are linear in R_f, so the
+left side increases with R_f and bisection finds the gain.
+
+* The gain is a property of the scene and the settings, not of the poses a call renders: every
+  chunk of a study gets the same R_f. Whether the ADC is enabled does not change it, so
+  ``adc.enabled = false`` isolates the quantization.
+* Light: the analytic engine (line of sight). For a room scene whose response comes from the ray
+  tracer, the brightest grid pose, the one nearest the grid's centre and the grid's four corners
+  are rendered again by the ray tracer with that response's bounce count (seed 0), since reflected
+  light adds to V_sum (2–3 × the direct light in the paper's room), and the peak is taken over
+  both renders.
+
+=================  ===============================================================
+scene              :class:`~qadasim.config.Scene` (LEDs, receiver, room, grid)
+s                  the resolved :class:`~qadasim.config.SignalSettings` of the call
+engine             engine of the response the chain will process
+bounces            its reflection orders (ray tracer), None for the default
+returns            :class:`GainChoice`
+=================  ===============================================================
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..config import Scene, SignalSettings, engine_options
+from ..engines import render
+from . import channel as chan
+from .frontend import combination_matrix
+from .noise import quadrant_noise_psd
+from .records import Plan, channel_noise_var, front_end, make_plan, noise_psd, noise_record, resolve_settings
+
+__all__ = ["GainChoice", "NOISE_SIGMAS", "YAWS_DEG", "auto_gain", "choose_gain", "prepare"]
+
+#: noise standard deviations kept free above the largest noise-free sample
+NOISE_SIGMAS = 4.0
+
+_CACHE: dict[str, "GainChoice"] = {}
+
+
+@dataclass(frozen=True)
+class GainChoice:
+    """The chosen TIA gain and what it was chosen on.
+
+    ==============  ===============================================================
+    gain_v_per_a    R_f [V/A]
+    difference_gain G_d of the V_lr, V_bt stages [-]
+    fill            target fraction of FS/2 (``gain_fill``) [-]
+    peak_v          largest noise-free sample of V_sum over the grid at R_f [V]
+    noise_std_v     σ of V_sum at that pose [V]
+    pose            (6,) the pose that sets R_f [m, rad]
+    engine          the light it was chosen on (``"analytic"`` or ``"raytrace"``)
+    ==============  ===============================================================
+    """
+
+    gain_v_per_a: float
+    difference_gain: float
+    fill: float
+    peak_v: float
+    noise_std_v: float
+    pose: tuple[float, ...]
+    engine: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"gain_v_per_a": self.gain_v_per_a, "difference_gain": self.difference_gain, "fill": self.fill,
+                "peak_v": self.peak_v, "noise_std_v": self.noise_std_v, "pose": list(self.pose),
+                "engine": self.engine}
+
+
+#: yaws at which the difference channels are checked (V_sum does not depend on the yaw) [deg]
+YAWS_DEG = tuple(range(0, 360, 15))
+_CHUNK = 1024
+
+
+def _grid_poses(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's positions unrotated, and a grid of every other position (ends kept) × :data:`YAWS_DEG`."""
+    g = scene.grid
+    pts = g.points()
+    xs, ys = np.unique(np.round(pts[:, 0], 12)), np.unique(np.round(pts[:, 1], 12))
+    sub = lambda v: v[sorted(set(range(0, len(v), 2)) | {len(v) - 1})]
+    X, Y = np.meshgrid(sub(xs), sub(ys), indexing="xy")
+    pos = np.c_[X.ravel(), Y.ravel(), np.full(X.size, g.z_m)]
+    yaw = np.radians(np.array(YAWS_DEG, float))
+    rot = np.c_[np.repeat(pos, len(yaw), 0), np.zeros((len(pos) * len(yaw), 2)), np.tile(yaw, len(pos))]
+    return np.c_[pts, np.zeros((len(pts), 3))], rot
+
+
+def _levels(scene: Scene, s: SignalSettings, response) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |sample| (P, C) at R_f = 1 V/A and the coefficients (3, P, C) of σ_c²(R_f) = a R_f² + b R_f + c."""
+    codes = tuple(int(l.code) for l in scene.leds)
+    H = combination_matrix(response.n_quadrants)
+    need_q = s.noise.mode == "snr" and s.noise.snr_reference == "quadrant"
+    s1 = s.model_copy(update={"gain": "fixed", "gain_v_per_a": 1.0, "difference_gain": 1.0})
+    plan = make_plan(s1, codes)
+    kk = np.arange(len(codes))
+    peaks, coefs = [], []
+    for c0 in range(0, response.n_poses, _CHUNK):
+        idx = np.arange(c0, min(response.n_poses, c0 + _CHUNK))
+        f = front_end(plan, response, scene, idx, "dc", quadrants=need_q)
+        peaks.append(np.abs(f.time).max(-1))
+        coef = np.zeros((3,) + peaks[-1].shape)
+        if s.noise.mode == "snr":                  # the records, hence the noise, scale with R_f
+            psd, on_q = noise_psd(plan, f, f.A[:, 0] * plan.rho[kk, kk, 0][None])
+            coef[0] = channel_noise_var(plan, psd, on_q, H)
+        elif s.noise.mode == "physical":           # shot ∝ R_f², thermal ∝ R_f, e_n ∝ 1: three gains fix it
+            n, (lo, hi), _ = noise_record(plan)
+            v = [channel_noise_var(plan, quadrant_noise_psd(s1.model_copy(update={"gain_v_per_a": g}), f.dc,
+                                                            plan.freqs(n, lo, hi)), True, H) for g in (1.0, 2.0, 3.0)]
+            coef[0] = (v[2] - 2 * v[1] + v[0]) / 2.0
+            coef[1] = v[1] - v[0] - 3 * coef[0]
+            coef[2] = v[0] - coef[0] - coef[1]
+        coefs.append(coef)
+    return np.concatenate(peaks), np.concatenate(coefs, axis=1)
+
+
+def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, float, int, int]:
+    """R_f from V_sum (column 0), then G_d from the other columns (module docstring); returns
+    (R_f, G_d, pose index of R_f, flat index (pose, channel) of G_d)."""
+    def top(g, cols):
+        sd = np.sqrt(np.clip(coef[0][:, cols] * g * g + coef[1][:, cols] * g + coef[2][:, cols], 0.0, None))
+        return g * peak[:, cols] + NOISE_SIGMAS * sd
+
+    s0 = slice(0, 1)
+    lo, hi = 1e-6, 1e15
+    if top(lo, s0).max() >= target:
+        raise ValueError("signal.gain: even R_f = 1e-6 V/A leaves no room in the ADC for this scene's "
+                         "noise; raise adc.full_scale_v or set gain = 'fixed'")
+    if top(hi, s0).max() <= target:
+        raise ValueError("signal.gain: 'auto' finds no light on the scene's grid; set gain = 'fixed'")
+    for _ in range(200):                                     # bisection in log g
+        mid = np.sqrt(lo * hi)
+        if top(mid, s0).max() <= target:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1 + 1e-12:
+            break
+    p_sum = int(np.argmax(top(lo, s0)))
+    if peak.shape[1] == 1:
+        return lo, 1.0, p_sum, p_sum
+    d = top(lo, slice(1, None))
+    return lo, float(target / d.max()), p_sum, int(np.argmax(d))
+
+
+def _bounces(meta: dict) -> Any:
+    for k in ("bounces_used", "bounces"):
+        if k in meta and meta[k] is not None:
+            return meta[k]
+    return None
+
+
+def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", bounces: Any = None) -> GainChoice:
+    """The automatic TIA gain of ``scene`` under settings ``s`` (module docstring; cached)."""
+    room_rt = engine == "raytrace" and scene.room is not None
+    key = json.dumps([scene.model_dump(mode="json"),
+                      s.model_dump(mode="json", exclude={"gain", "gain_v_per_a", "difference_gain"}),
+                      room_rt, bounces if room_rt else None], sort_keys=True, default=str)
+    if key in _CACHE:
+        return _CACHE[key]
+    flat, yawed = _grid_poses(scene)
+    poses = np.concatenate([flat, yawed])
+    resp = render(scene, poses)
+    peak, coef = _levels(scene, s, resp)
+    peak[len(flat):, 0] = 0.0                 # V_sum from the unrotated grid (yaw does not change it)
+    used = "analytic"
+    if room_rt:
+        tot = resp.power_w[:len(flat)].sum((1, 2))
+        xs, ys = flat[:, 0], flat[:, 1]
+        centre = np.argmin(np.hypot(xs - np.mean(scene.grid.x_m), ys - np.mean(scene.grid.y_m)))
+        corners = [int(np.argmin(np.hypot(xs - x, ys - y))) for x in scene.grid.x_m for y in scene.grid.y_m]
+        pick = sorted({int(np.argmax(tot)), int(centre), *corners})
+        opts = engine_options("raytrace", {} if bounces is None else {"bounces": bounces}, progress=False, seed=0)
+        rt = render(scene, flat[pick], engine="raytrace", options=opts)
+        p2, c2 = _levels(scene, s, rt)
+        poses = np.concatenate([poses, flat[pick]])
+        peak, coef = np.concatenate([peak, p2]), np.concatenate([coef, c2], axis=1)
+        used = "raytrace"
+    target = s.gain_fill * 0.5 * s.adc.full_scale_v
+    g, gd, p, _ = _solve(peak, coef, target)
+    sd = float(np.sqrt(max(coef[0, p, 0] * g * g + coef[1, p, 0] * g + coef[2, p, 0], 0.0)))
+    out = GainChoice(gain_v_per_a=float(g), difference_gain=gd, fill=float(s.gain_fill),
+                     peak_v=float(g * peak[p, 0]), noise_std_v=sd, pose=tuple(float(v) for v in poses[p]),
+                     engine=used)
+    if len(_CACHE) > 64:
+        _CACHE.clear()
+    _CACHE[key] = out
+    return out
+
+
+def choose_gain(scene: Scene, s: SignalSettings, response) -> tuple[SignalSettings, GainChoice | None]:
+    """Settings with R_f resolved (``gain = "fixed"``, ``gain_v_per_a`` set) and the choice made
+    (None when the gain was fixed already)."""
+    if s.gain != "auto":
+        return s, None
+    ch = auto_gain(scene, s, response.engine, _bounces(response.meta) if response.engine == "raytrace" else None)
+    d = s.model_dump()
+    d.update(gain="fixed", gain_v_per_a=ch.gain_v_per_a, difference_gain=ch.difference_gain)
+    return SignalSettings.model_validate(d), ch
+
+
+def prepare(response, scene: Scene, snr_db=None, noise=None, ratio_rule=None, snr_reference=None
+            ) -> tuple[SignalSettings, Plan, str, float | None, GainChoice | None]:
+    """What a call fixes before drawing noise: the settings (overrides applied, gain resolved), the
+    plan, the channel mode and delay spread, and the gain choice (None for a fixed gain)."""
+    s = resolve_settings(scene, snr_db, noise, ratio_rule, snr_reference)
+    if len(scene.leds) != len(response.led_ids):
+        raise ValueError(f"response has {len(response.led_ids)} LEDs, the scene {len(scene.leds)}")
+    s, ch = choose_gain(scene, s, response)
+    plan = make_plan(s, tuple(int(l.code) for l in scene.leds))
+    mode, spread = chan.choose_mode(response, s)
+    return s, plan, mode, spread, ch
