@@ -135,7 +135,7 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inve
 def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = "ippe", inverse: str = "eq3",
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
-             led_positions: np.ndarray | None = None, **render_options):
+             led_positions: np.ndarray | None = None, snr_reference: str | None = None, **render_options):
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
@@ -146,7 +146,8 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     realizations   noise realizations per pose
     seed           noise seed; with ``pose_ids`` (global pose indices) results do not depend
                    on how poses are batched
-    snr_db, noise  override the scene's noise settings
+    snr_db, noise  override the scene's noise settings (and ``snr_reference``, what the SNR is
+                   measured on: :mod:`qadasim.signal.noise`)
     led_positions  (P, R, L, 3) [m]: the LED positions the solver believes (perturbation
                    studies); the render always uses the scene's true positions
     returns        :class:`Estimate`, or a dict algorithm → Estimate for a list
@@ -156,7 +157,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     truth = as_poses(poses)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
-                noise=noise, ratio_rule=ratio_rule)
+                noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
     xr, valid = image_points(scene, m.px, m.py, inverse)
     valid &= m.detected
     why = _led_reasons(scene, np.asarray(m.reason_code), REASONS)

@@ -20,7 +20,8 @@ from ..errors import InputError, OptionsError
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_poses_csv", "poses_from_args", "pose_dict", "err_dict", "num", "dump",
            "check_out_file", "check_out_dir", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand"]
+           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "add_front_end_args",
+           "front_end_from_args", "front_end_text"]
 
 EXIT_USAGE = 2
 
@@ -201,3 +202,46 @@ def add_subcommand(sub, name: str, help: str, examples: list[str] | None = None)
         epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
     return sub.add_parser(name, help=help, description=help, epilog=epilog,
                           formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+# --------------------------------------------------------------------------- front end (gain, ADC)
+def add_front_end_args(p) -> None:
+    """``--gain`` and ``--adc``: the TIA gain and the ADC model."""
+    p.add_argument("--gain", metavar="auto|V/A",
+                   help="TIA gain: 'auto' (chosen from the scene to fill the ADC) or R_f in V/A, e.g. 1e6 "
+                        "(default: the scene's signal.gain)")
+    p.add_argument("--adc", choices=["on", "off"],
+                   help="on: quantize and clip with the scene's ADC; off: an ideal converter (default: the scene's)")
+
+
+def front_end_from_args(scene, args):
+    """The scene with ``--gain`` and ``--adc`` applied."""
+    upd: dict[str, Any] = {}
+    g = getattr(args, "gain", None)
+    if g is not None:
+        if g == "auto":
+            upd |= {"signal.gain": "auto", "signal.gain_v_per_a": 1e6, "signal.difference_gain": 1.0}
+        else:
+            try:
+                v = float(g)
+            except ValueError:
+                raise CLIError(f"--gain: 'auto' or a gain in V/A, got {g!r}") from None
+            if not (math.isfinite(v) and v > 0):
+                raise CLIError(f"--gain: must be a positive number of V/A, got {g!r}")
+            upd |= {"signal.gain": "fixed", "signal.gain_v_per_a": v, "signal.difference_gain": 1.0}
+    if getattr(args, "adc", None) is not None:
+        upd["signal.adc.enabled"] = args.adc == "on"
+    return scene.replace(upd) if upd else scene
+
+
+def front_end_text(m) -> str:
+    """One line on the front end of a measurement: gain, ADC and quantization, utilisation, clipping."""
+    fe = m.front_end_json()
+    a = fe["adc"]
+    how = "auto, from the scene" if fe["gain"] == "auto" else "fixed"
+    adc = (f"{a['bits']}-bit ADC, quantization applied, utilisation ≤ {a['utilisation_max']:.2f} of FS/2, "
+           f"{100 * a['clipped_rate']:.1f} % of realizations clipped" if a["enabled"] else
+           f"ADC off (ideal converter, no quantization; the gain would use ≤ {a['utilisation_max']:.2f} of FS/2)")
+    noise = fe["noise"] + (f" (SNR measured on: {fe['snr_reference']})" if fe["snr_reference"] else "")
+    return (f"front end: R_f = {fe['gain_v_per_a']:.4g} V/A ({how}), difference gain {fe['difference_gain']:.3g}; "
+            f"{adc}; noise {noise}")

@@ -16,8 +16,10 @@ from ..geometry import project
 from ..pipeline import INVERSES, estimate, locate, summarize
 from ..plots.signal import plot_acquisition
 from ..signal import trace
-from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_file, dump, engine_from_args,
-                     err_dict, num, pose_dict, poses_from_args, progress_default)
+from ..config.signal import SNR_REFERENCES
+from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_file, dump,
+                     engine_from_args, err_dict, front_end_from_args, front_end_text, num, pose_dict, poses_from_args,
+                     progress_default)
 
 __all__ = ["add_commands"]
 
@@ -165,21 +167,26 @@ def cmd_estimate(args):
     check_out_file(args.plot, "--plot")
     if args.realizations < 1:
         raise CLIError(f"--realizations: must be ≥ 1, got {args.realizations}")
-    sc = load_scene(args.scene)
+    sc = front_end_from_args(load_scene(args.scene), args)
     poses = poses_from_args(args)
     est = estimate(sc, poses, engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
                    realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db,
-                   noise=args.noise, ratio_rule=args.ratio_rule, options=opts)
+                   noise=args.noise, ratio_rule=args.ratio_rule, snr_reference=args.snr_reference, options=opts)
     summ = summarize(est)
+    m = est.meta["measurement"]
     if args.plot:
-        tr = trace(est.response.subset([0]), sc, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
+        tr = trace(est.response.subset([0]), sc, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
+                   snr_reference=args.snr_reference)
         fig = plot_acquisition(tr)
         fig.savefig(args.plot, dpi=130)
     if args.json:
-        dump(_estimate_json(sc, est, summ))
+        out = _estimate_json(sc, est, summ)
+        out["front_end"] = m.front_end_json()
+        dump(out)
         return
     print(f"{est.ok.size} realizations, {100 * summ['ok_rate']:.1f} % with a pose, "
           f"LED detection rate {100 * summ['detection_rate']:.1f} %")
+    print(front_end_text(m))
     print(f"{'':>10} {'mean':>10} {'median':>10} {'std':>10} {'p90':>10}")
     for k in ("x_m", "y_m", "z_m", "alpha_deg", "beta_deg", "gamma_deg", "position_m"):
         s = summ[k]
@@ -306,6 +313,10 @@ def add_commands(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--snr-db", type=float, help="noise mode 'snr' at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")
+    p.add_argument("--snr-reference", choices=SNR_REFERENCES,
+                   help="what the SNR is measured on: sum (qadasim's definition), measured (each acquired signal, "
+                        "MATLAB awgn 'measured'), quadrant, led, matched (default: the scene's; see qadasim.signal.noise)")
+    add_front_end_args(p)
     p.add_argument("--ratio-rule", choices=["peak-lag", "paper-max"],
                    help="peak-lag: signed correlations at the sum channel's peak; paper-max: max(r)/max(s) as "
                         "eqs. 1–2 literally (default: the scene's)")

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ..config import Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
 from ..config.options import RUN_OPTIONS, EngineOptions
+from ..config.signal import SNR_REFERENCES
 from ..errors import SceneError, StudyError
 from ..estimate.pnp import ALGORITHMS, plane_frame
 
@@ -84,6 +85,7 @@ class Noise(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: list[float] = [10.0]
     ratio_rule: Literal["peak-lag", "paper-max"] | None = None
+    snr_reference: Literal[SNR_REFERENCES] | None = None   # None: the scene's (qadasim.signal.noise)
 
     @model_validator(mode="after")
     def _check(self) -> "Noise":

@@ -14,7 +14,11 @@ estimate − truth, NaN where ``ok`` is false):
 ``pose_id, x_true_m, y_true_m, z_true_m, alpha_true_deg, beta_true_deg, gamma_true_deg, snr_db,
 algorithm, realization, x_m, y_m, z_m, alpha_deg, beta_deg, gamma_deg, err_x_m, err_y_m, err_z_m,
 err_alpha_deg, err_beta_deg, err_gamma_deg, err_position_m, err_rotation_deg, ok, reason,
-n_detected, clipped``
+n_detected, clipped, gain_v_per_a, difference_gain, adc_utilisation``
+
+``gain_v_per_a`` and ``difference_gain`` are the front end's gains (chosen from the scene with
+``signal.gain = "auto"``), ``adc_utilisation`` the pose's largest noise-free sample over the ADC's
+half range (also with the ADC off, when it is not modelled), ``clipped`` whether the realization's record clipped.
 """
 from __future__ import annotations
 

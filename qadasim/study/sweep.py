@@ -72,7 +72,7 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
         res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R,
                        seed=_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
                        ratio_rule=study.noise.ratio_rule, pose_ids=pose_ids, response=resp,
-                       led_positions=believed)
+                       led_positions=believed, snr_reference=study.noise.snr_reference)
         for alg in study.algorithms:
             e = res[alg]
             m = e.meta["measurement"]
@@ -93,6 +93,9 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
                 "reason": e.reason.ravel().astype(str).astype(object),
                 "n_detected": e.detected.sum(-1).ravel().astype(np.int8),
                 "clipped": np.asarray(m.clipped, bool).reshape(len(truth), R).ravel(),
+                "gain_v_per_a": np.full(n, m.gain_v_per_a),
+                "difference_gain": np.full(n, m.settings.difference_gain),
+                "adc_utilisation": rep(m.adc_utilisation),
             }
             for k, v in block.items():
                 cols.setdefault(k, []).append(v)
