@@ -11,6 +11,7 @@ module        commands
 scene         scene, render, solve, locate, estimate, calibrate
 study         study, report
 analysis      validate, design
+reproduce     reproduce (a paper's simulated figures)
 tools         doctor, preview
 common        shared readers, flags (generated from the options models), checks
 ============  ======================================================================
@@ -22,7 +23,7 @@ import sys
 
 from ..errors import BackendError, InputError
 from ..version import __version__
-from . import analysis, scene, study, tools
+from . import analysis, reproduce, scene, study, tools
 from .common import EXIT_USAGE, CLIError
 
 __all__ = ["main", "build_parser", "CLIError"]
@@ -33,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "positioning with a QADA receiver.")
     ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for group in (scene, study, analysis, tools):
+    for group in (scene, study, analysis, reproduce, tools):
         group.add_commands(sub)
     return ap
 

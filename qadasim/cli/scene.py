@@ -313,9 +313,10 @@ def add_commands(sub) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--snr-db", type=float, help="noise mode 'snr' at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")
-    p.add_argument("--snr-reference", choices=SNR_REFERENCES,
+    p.add_argument("--snr-reference", choices=(*SNR_REFERENCES, "paper"),
                    help="what the SNR is measured on: sum (qadasim's definition), measured (each acquired signal, "
-                        "MATLAB awgn 'measured'), quadrant, led, matched (default: the scene's; see qadasim.signal.noise)")
+                        "MATLAB awgn 'measured'), quadrant, led, matched, or paper (the preset: measured) "
+                        "(default: the scene's; see qadasim.signal.noise)")
     add_front_end_args(p)
     p.add_argument("--ratio-rule", choices=["peak-lag", "paper-max"],
                    help="peak-lag: signed correlations at the sum channel's peak; paper-max: max(r)/max(s) as "

@@ -39,7 +39,8 @@ noise.snr_db               target SNR [dB]
 noise.snr_reference        what the target SNR is measured on (:mod:`qadasim.signal.noise`): ``"sum"``
                            (qadasim's definition), ``"measured"`` (each acquired signal, MATLAB
                            ``awgn(x, snr, 'measured')``), ``"quadrant"`` (each quadrant before the sums),
-                           ``"led"`` (one LED's part of V_sum) or ``"matched"`` (the matched-filter output)
+                           ``"led"`` (one LED's part of V_sum), ``"matched"`` (the matched-filter output),
+                           or ``"paper"``, the preset :data:`PAPER_SNR_REFERENCE` (resolved when a call runs)
 noise.ambient_w_m2         ambient irradiance on the aperture plane [W/m²]
 noise.temperature_k        TIA feedback-resistor temperature [K]
 noise.amp_current_noise_a_rthz  op-amp input current noise density [A/√Hz]
@@ -89,11 +90,16 @@ class ADCSettings(_Strict):
 #: what an SNR is measured on (definitions: :mod:`qadasim.signal.noise`)
 SNR_REFERENCES = ("sum", "measured", "quadrant", "led", "matched")
 
+#: the ``paper`` preset: the literal reading of the seed paper's "Gaussian noise has been added in the
+#: received signal in order to have a SNR of 10 dB" (MATLAB awgn 'measured' on each received signal),
+#: chosen from its text. No reading reproduces the paper's error levels (docs/findings.md, §7).
+PAPER_SNR_REFERENCE = "measured"
+
 
 class NoiseSettings(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: float = 10.0
-    snr_reference: Literal[SNR_REFERENCES] = "sum"
+    snr_reference: Literal[(*SNR_REFERENCES, "paper")] = "sum"
     ambient_w_m2: float = Field(0.0, ge=0)
     temperature_k: float = Field(300.0, gt=0)
     amp_current_noise_a_rthz: float = Field(1e-14, ge=0)

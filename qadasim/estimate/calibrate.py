@@ -18,6 +18,14 @@ Identifiability: only l·λ/h_ap, δ and (x_c, y_c)/h_ap are observable from ima
 h_ap are held at the calibration's values and λ absorbs any scale error (aperture side, height,
 dead gap, window); fitting h_ap instead gives h_ap = h_ap,nominal / λ.
 
+**The paper's objective** (:func:`fit_eq3_pose`, §6: "obtained by minimizing the positioning error
+by using iterative methods"): the same four parameters chosen to minimise Σ ‖t̂(θ) − t‖² over the
+known poses, t̂ the PnP position from the eq. (3) image points of the measured ratios. It is not
+linear (a PnP solve per pose and evaluation); Levenberg–Marquardt (``scipy.optimize.least_squares``)
+starts from the closed form. Where the closed form weighs every ratio alike, this objective weighs
+them by their effect on the position, so the two differ when eq. (3) cannot describe the ratios
+(multipath, a thick plate): the residual is then spent where the position cares least.
+
 ==============  ===============================================================
 image_points    (N, 2) true image points, eq. (4) [m]
 px, py          (N,) measured ratios [-]
@@ -30,11 +38,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
-from ..config import MM, Scene
+from ..config import MM, Calibration, Scene
 from ..geometry import project
+from .imagepoints import eq3
+from .pnp import solve_pnp
 
-__all__ = ["fit_eq3", "calibrate_scene", "CalibrationFit"]
+__all__ = ["fit_eq3", "fit_eq3_pose", "calibrate_scene", "CalibrationFit"]
 
 
 @dataclass
@@ -125,3 +136,50 @@ def calibrate_scene(scene: Scene, poses: np.ndarray, px: np.ndarray, py: np.ndar
     fit = fit_eq3(xr.reshape(-1, 2), np.ravel(px), np.ravel(py), scene.calibration.side)
     return scene.replace({"calibration.focal_scale": fit.focal_scale, "calibration.skew_rad": fit.skew_rad,
                           "calibration.center_mm": [c / MM for c in fit.center_m]}), fit
+
+
+def fit_eq3_pose(points: np.ndarray, poses: np.ndarray, px: np.ndarray, py: np.ndarray, cal: Calibration,
+                 algorithm: str = "ippe", p_max: float = 0.95, start: CalibrationFit | None = None) -> CalibrationFit:
+    """Eq. (3) fitted by minimising the PnP position error over known poses (module docstring).
+
+    ==========  ==============================================================
+    points      (L, 3) LED positions [m]
+    poses       (P, 6) known poses [m, rad]
+    px, py      (P, L) measured ratios [-]
+    cal         calibration holding l and h_ap (its λ, δ, centre are the start when ``start`` is None)
+    algorithm   the PnP solver of the objective
+    p_max       poses with any |p| ≥ p_max (saturated) or a missing LED are left out
+    returns     :class:`CalibrationFit`; ``residual_rms_m`` is the RMS 3-D position error [m]
+    ==========  ==============================================================
+    """
+    poses = np.asarray(poses, float)
+    px, py = np.asarray(px, float), np.asarray(py, float)
+    use = np.all(np.isfinite(px) & np.isfinite(py) & (np.abs(px) < p_max) & (np.abs(py) < p_max), axis=1)
+    n = int(use.sum())
+    if n < 2:
+        raise ValueError(f"calibration: only {n} usable poses (need ≥ 2 with every LED unsaturated)")
+    t, qx, qy = poses[use, :3], px[use], py[use]
+    x0 = (np.array([start.focal_scale, start.skew_rad, *start.center_m]) if start is not None else
+          np.array([cal.focal_scale, cal.skew_rad, *cal.center]))
+
+    def resid(th):
+        c = cal.model_copy(update={"focal_scale": float(th[0]), "skew_rad": float(th[1]),
+                                   "center_mm": (float(th[2]) / MM, float(th[3]) / MM)})
+        r = solve_pnp(points, eq3(qx, qy, c), cal.height, algorithm)
+        e = r.poses[:, :3] - t
+        return np.where(np.isfinite(e) & r.ok[:, None], e, 1.0).ravel()    # a failed solve costs 1 m per axis
+
+    sol = least_squares(resid, x0, x_scale=np.array([1e-2, 1e-2, 1e-5, 1e-5]), diff_step=1e-7, method="lm")
+    J, r = sol.jac, sol.fun
+    dof = max(r.size - 4, 1)
+    try:
+        cov = (r @ r) / dof * np.linalg.inv(J.T @ J)
+        err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        err = np.full(4, np.nan)
+    lam, dl, xc, yc = sol.x
+    return CalibrationFit(focal_scale=float(lam), skew_rad=float(dl), center_m=(float(xc), float(yc)),
+                          focal_scale_stderr=float(err[0]), skew_rad_stderr=float(err[1]),
+                          center_stderr_m=(float(err[2]), float(err[3])),
+                          residual_rms_m=float(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, 1)))), n_used=n,
+                          n_total=len(poses))

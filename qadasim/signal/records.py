@@ -20,6 +20,7 @@ import scipy.fft as sfft
 
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
+from ..config.signal import PAPER_SNR_REFERENCE
 from . import channel as chan
 from .codes import bipolar, code_set
 from .correlate import band_limited, correlate_spectrum, correlation_table, decorrelate, lag_windows
@@ -46,6 +47,8 @@ def resolve_settings(scene: Scene, snr_db: float | None = None, noise: str | Non
         upd_noise["snr_reference"] = snr_reference
     d = s.model_dump()
     d["noise"].update(upd_noise)
+    if d["noise"]["snr_reference"] == "paper":
+        d["noise"]["snr_reference"] = PAPER_SNR_REFERENCE
     if ratio_rule is not None:
         d["ratio_rule"] = ratio_rule
     return SignalSettings.model_validate(d)

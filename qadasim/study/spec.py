@@ -85,7 +85,7 @@ class Noise(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: list[float] = [10.0]
     ratio_rule: Literal["peak-lag", "paper-max"] | None = None
-    snr_reference: Literal[SNR_REFERENCES] | None = None   # None: the scene's (qadasim.signal.noise)
+    snr_reference: Literal[(*SNR_REFERENCES, "paper")] | None = None   # None: the scene's (qadasim.signal.noise)
 
     @model_validator(mode="after")
     def _check(self) -> "Noise":
