@@ -25,7 +25,7 @@ def cmd_reproduce(args) -> None:
     refs = tuple(r.strip() for r in args.references.split(",") if r.strip())
     try:
         opts = ReproduceOptions(references=refs, realizations=args.realizations, workers=args.workers,
-                                resume=args.resume)
+                                resume=args.resume, quick=args.quick)
     except ValidationError as e:
         err = e.errors()[0]
         flag = "--" + str(err["loc"][0]).replace("_", "-") if err["loc"] else "options"
@@ -79,6 +79,8 @@ def add_commands(sub) -> None:
     p.add_argument("--realizations", type=int, default=50, help="noise realizations per pose (default 50, the paper's)")
     p.add_argument("--workers", type=int, default=1, help="1: in process; N: Dask LocalCluster of N processes")
     p.add_argument("--resume", action="store_true", help="keep the studies already finished in DIR")
+    p.add_argument("--quick", action="store_true", help="a smoke run: 0.5 m grid, γ every 60° in Figs. 7–9, "
+                                                        "≤ 5 realizations (not the paper's statistics)")
     p.set_defaults(func=cmd_reproduce)
 
     p = add_subcommand(sub, "twin", "the paper's experiment (Table 2) simulated under the hypotheses for its errors",
@@ -90,6 +92,6 @@ def add_commands(sub) -> None:
                    help="room reflectance of a multipath case; repeatable (default 0.1 0.3 0.5 0.7 0.9)")
     p.add_argument("--realizations", type=int, help="noise realizations per evaluation pose (default 50)")
     p.add_argument("--ambient-w-m2", type=float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
-    p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 2 bounces")
-    add_engine_args(p, engine_choice=False)   # --bounces: orders traced before the geometric tail (twin default 10)
+    p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 5 bounces, 10 realizations")
+    add_engine_args(p, engine_choice=False)   # --bounces: orders traced before the geometric tail (twin default 8)
     p.set_defaults(func=cmd_twin)

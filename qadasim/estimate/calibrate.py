@@ -19,12 +19,16 @@ h_ap are held at the calibration's values and λ absorbs any scale error (apertu
 dead gap, window); fitting h_ap instead gives h_ap = h_ap,nominal / λ.
 
 **The paper's objective** (:func:`fit_eq3_pose`, §6: "obtained by minimizing the positioning error
-by using iterative methods"): the same four parameters chosen to minimise Σ ‖t̂(θ) − t‖² over the
-known poses, t̂ the PnP position from the eq. (3) image points of the measured ratios. It is not
-linear (a PnP solve per pose and evaluation); Levenberg–Marquardt (``scipy.optimize.least_squares``)
-starts from the closed form. Where the closed form weighs every ratio alike, this objective weighs
-them by their effect on the position, so the two differ when eq. (3) cannot describe the ratios
-(multipath, a thick plate): the residual is then spent where the position cares least.
+by using iterative methods"): λ and (x_c, y_c) chosen to minimise Σ ‖t̂(θ) − t‖² over the known
+poses, t̂ the PnP position from the eq. (3) image points of the measured ratios. It is not linear (a
+PnP solve per pose and evaluation); Levenberg–Marquardt (``scipy.optimize.least_squares``) starts
+from the closed form. Where the closed form weighs every ratio alike, this objective weighs them
+by their effect on the position, so the two differ when eq. (3) cannot describe the ratios
+(multipath, a thick plate). **It cannot determine δ**: eq. (3)'s skew matrix [[1, δ], [−δ, 1]] is
+√(1 + δ²) times a rotation of the image by −atan δ, and rotating the image about the principal
+point is what turning the receiver about its axis does: the PnP position does not move (only its
+yaw does), so the objective is flat in δ to first order. δ is therefore held (at the start's
+value) and the objective's change over δ ± ``skew_probe`` is reported instead.
 
 ==============  ===============================================================
 image_points    (N, 2) true image points, eq. (4) [m]
@@ -139,8 +143,10 @@ def calibrate_scene(scene: Scene, poses: np.ndarray, px: np.ndarray, py: np.ndar
 
 
 def fit_eq3_pose(points: np.ndarray, poses: np.ndarray, px: np.ndarray, py: np.ndarray, cal: Calibration,
-                 algorithm: str = "ippe", p_max: float = 0.95, start: CalibrationFit | None = None) -> CalibrationFit:
-    """Eq. (3) fitted by minimising the PnP position error over known poses (module docstring).
+                 algorithm: str = "ippe", p_max: float = 0.95, start: CalibrationFit | None = None,
+                 skew_probe: float = 0.1) -> tuple[CalibrationFit, dict]:
+    """λ and (x_c, y_c) of eq. (3) fitted by minimising the PnP position error over known poses, δ held
+    (module docstring).
 
     ==========  ==============================================================
     points      (L, 3) LED positions [m]
@@ -149,7 +155,12 @@ def fit_eq3_pose(points: np.ndarray, poses: np.ndarray, px: np.ndarray, py: np.n
     cal         calibration holding l and h_ap (its λ, δ, centre are the start when ``start`` is None)
     algorithm   the PnP solver of the objective
     p_max       poses with any |p| ≥ p_max (saturated) or a missing LED are left out
-    returns     :class:`CalibrationFit`; ``residual_rms_m`` is the RMS 3-D position error [m]
+    start       the start (usually :func:`fit_eq3`'s result); its δ is kept
+    skew_probe  δ offset [rad] at which the objective's flatness in δ is measured
+    returns     :class:`CalibrationFit` (``residual_rms_m``: RMS 3-D position error [m]; δ's standard
+                error NaN: not determined) and ``{"rms_m": at the fit, "rms_m_skew_plus",
+                "rms_m_skew_minus", "yaw_shift_deg_skew_plus"}`` (the objective and the mean yaw
+                change at δ ± skew_probe)
     ==========  ==============================================================
     """
     poses = np.asarray(poses, float)
@@ -158,28 +169,39 @@ def fit_eq3_pose(points: np.ndarray, poses: np.ndarray, px: np.ndarray, py: np.n
     n = int(use.sum())
     if n < 2:
         raise ValueError(f"calibration: only {n} usable poses (need ≥ 2 with every LED unsaturated)")
-    t, qx, qy = poses[use, :3], px[use], py[use]
-    x0 = (np.array([start.focal_scale, start.skew_rad, *start.center_m]) if start is not None else
-          np.array([cal.focal_scale, cal.skew_rad, *cal.center]))
+    t, qx, qy = poses[use], px[use], py[use]
+    dl = float(start.skew_rad if start is not None else cal.skew_rad)
+    # parameters (λ, c_x [mm], c_y [mm]): comparable scales, so one finite-difference step fits all
+    x0 = (np.array([start.focal_scale, *(np.asarray(start.center_m) / MM)]) if start is not None else
+          np.array([cal.focal_scale, *cal.center_mm]))
 
-    def resid(th):
-        c = cal.model_copy(update={"focal_scale": float(th[0]), "skew_rad": float(th[1]),
-                                   "center_mm": (float(th[2]) / MM, float(th[3]) / MM)})
-        r = solve_pnp(points, eq3(qx, qy, c), cal.height, algorithm)
-        e = r.poses[:, :3] - t
+    def solve(th, skew):
+        c = cal.model_copy(update={"focal_scale": float(th[0]), "skew_rad": float(skew),
+                                   "center_mm": (float(th[1]), float(th[2]))})
+        return solve_pnp(points, eq3(qx, qy, c), cal.height, algorithm)
+
+    def resid(th, skew=dl):
+        r = solve(th, skew)
+        e = r.poses[:, :3] - t[:, :3]
         return np.where(np.isfinite(e) & r.ok[:, None], e, 1.0).ravel()    # a failed solve costs 1 m per axis
 
-    sol = least_squares(resid, x0, x_scale=np.array([1e-2, 1e-2, 1e-5, 1e-5]), diff_step=1e-7, method="lm")
+    sol = least_squares(resid, x0, diff_step=1e-5, method="lm")
     J, r = sol.jac, sol.fun
-    dof = max(r.size - 4, 1)
+    dof = max(r.size - 3, 1)
     try:
         cov = (r @ r) / dof * np.linalg.inv(J.T @ J)
-        err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        err = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * np.array([1.0, MM, MM])
     except np.linalg.LinAlgError:
-        err = np.full(4, np.nan)
-    lam, dl, xc, yc = sol.x
-    return CalibrationFit(focal_scale=float(lam), skew_rad=float(dl), center_m=(float(xc), float(yc)),
-                          focal_scale_stderr=float(err[0]), skew_rad_stderr=float(err[1]),
-                          center_stderr_m=(float(err[2]), float(err[3])),
-                          residual_rms_m=float(np.sqrt(np.mean(np.sum(r.reshape(-1, 3) ** 2, 1)))), n_used=n,
-                          n_total=len(poses))
+        err = np.full(3, np.nan)
+    rms = lambda v: float(np.sqrt(np.mean(np.sum(v.reshape(-1, 3) ** 2, 1))))
+    yaw = lambda skew: solve(sol.x, skew).poses[:, 5]
+    dyaw = np.angle(np.exp(1j * (yaw(dl + skew_probe) - yaw(dl))))
+    flat = {"rms_m": rms(r), "rms_m_skew_plus": rms(resid(sol.x, dl + skew_probe)),
+            "rms_m_skew_minus": rms(resid(sol.x, dl - skew_probe)), "skew_probe_rad": skew_probe,
+            "yaw_shift_deg_skew_plus": float(np.degrees(np.nanmean(dyaw)))}
+    lam, xc, yc = sol.x
+    fit = CalibrationFit(focal_scale=float(lam), skew_rad=dl, center_m=(float(xc) * MM, float(yc) * MM),
+                         focal_scale_stderr=float(err[0]), skew_rad_stderr=float("nan"),
+                         center_stderr_m=(float(err[1]), float(err[2])), residual_rms_m=rms(r), n_used=n,
+                         n_total=len(poses))
+    return fit, flat

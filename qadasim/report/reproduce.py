@@ -37,7 +37,7 @@ def _label(ref: str) -> str:
     return f"paper preset ({resolve_reference(ref)})" if ref == "paper" else ref
 
 
-def _figures(res: ReproduceResult, out: Path) -> list[tuple[str, Path]]:
+def _figures(res: ReproduceResult, out: Path, all_figures: bool = True) -> list[tuple[str, Path]]:
     figs = []
     refs = list(res.stats)
     # ratios of every stated figure, all references
@@ -46,7 +46,7 @@ def _figures(res: ReproduceResult, out: Path) -> list[tuple[str, Path]]:
     ratios = {_label(r): [row["ratio"] for row in res.claims if row["reference"] == r] for r in refs}
     figs.append(("ratios", lambda: pr.ratio_chart(labels, ratios, MATCH, "Stated figures: ours / paper at 10 dB "
                                                                          "(p90 for bounds, median for levels)")))
-    for ref in refs[:2]:
+    for ref in refs[:2] if all_figures else []:
         cv = res.curves[ref]
         for alg in _ALGS:
             m = cv["fig3-6"]["maps"].get(alg)
@@ -182,11 +182,12 @@ def _md_to_html(md: str, figures: list[tuple[str, Path]]) -> str:
             f"<style>{css}</style></head><body>{''.join(out)}</body></html>")
 
 
-def write_reproduce(res: ReproduceResult, out_dir) -> list[Path]:
-    """reproduce.json, reproduce.md, index.html and the PNG figures into ``out_dir``/report."""
+def write_reproduce(res: ReproduceResult, out_dir, figures: bool = True) -> list[Path]:
+    """reproduce.json, reproduce.md, index.html and the PNG figures into ``out_dir``/report
+    (``figures`` False: the ratio chart only, not the paper's figures)."""
     out = Path(out_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
-    figs = _figures(res, out)
+    figs = _figures(res, out, figures)
     md = reproduce_markdown(res, figs)
     (out / "reproduce.md").write_text(md)
     (out / "reproduce.json").write_text(json.dumps(res.to_json(), indent=1, allow_nan=False) + "\n")

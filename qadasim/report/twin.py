@@ -29,15 +29,20 @@ def twin_markdown(res: TwinResult) -> str:
          f"position error) from the closed form. {TABLE2_POINTS_TEXT}.", "",
          "Placements of the three points [m]: " + "; ".join(f"{k}: {', '.join(f'({x:g}, {y:g})' for x, y in v)}"
                                                            for k, v in PLACEMENTS.items()), "",
-         "## Fitted calibration (paper's objective; closed form in brackets)", "",
-         "| case | λ | δ [rad] | c_x [mm] | c_y [mm] | position RMS over the calibration poses [cm] |",
-         "|---|---|---|---|---|---|",
-         f"| **paper** | {pc['focal_scale']} | {pc['skew_rad']} | {pc['center_mm'][0]} | {pc['center_mm'][1]} | – |"]
+         "## Fitted calibration", "",
+         "λ and the centre by the paper's objective (PnP position error; the closed-form fit in brackets); δ by "
+         "the closed form only, because the position objective is flat in δ (its RMS at δ ± 0.1 rad, and the "
+         "yaw it moves, in the last columns).", "",
+         "| case | λ | δ [rad] | c_x [mm] | c_y [mm] | position RMS [cm] | RMS at δ ± 0.1 [cm] | yaw shift at δ + 0.1 [deg] |",
+         "|---|---|---|---|---|---|---|---|",
+         f"| **paper** | {pc['focal_scale']} | {pc['skew_rad']} | {pc['center_mm'][0]} | {pc['center_mm'][1]} | – | – | – |"]
     for c in res.cases:
-        p, k = c["calibration_paper_objective"], c["calibration_closed_form"]
+        p, k, fl = c["calibration_paper_objective"], c["calibration_closed_form"], c["skew_flatness"]
         L.append(f"| {c['case']} | {p['focal_scale']:.4f} ± {p['focal_scale_stderr']:.4f} ({k['focal_scale']:.4f}) | "
-                 f"{p['skew_rad']:+.4f} ({k['skew_rad']:+.4f}) | {p['center_mm'][0]:+.4f} ({k['center_mm'][0]:+.4f}) | "
-                 f"{p['center_mm'][1]:+.4f} ({k['center_mm'][1]:+.4f}) | {p['residual_rms_um'] / 1e4:.2f} |")
+                 f"{k['skew_rad']:+.4f} ± {k['skew_rad_stderr']:.4f} | {p['center_mm'][0]:+.4f} "
+                 f"({k['center_mm'][0]:+.4f}) | {p['center_mm'][1]:+.4f} ({k['center_mm'][1]:+.4f}) | "
+                 f"{p['residual_rms_um'] / 1e4:.2f} | {100 * fl['rms_m_skew_minus']:.2f} / {100 * fl['rms_m_skew_plus']:.2f} | "
+                 f"{fl['yaw_shift_deg_skew_plus']:+.2f} |")
     for stat in ("mean", "median", "std"):
         L += ["", f"## Table 2, 'Total' row: {stat} of the absolute error (cm, deg), placement A", "",
               "| case | " + " | ".join(_Q) + " | ok % |", "|---|" + "---|" * 7,

@@ -23,7 +23,8 @@ left side increases with R_f and bisection finds the gain.
   ``adc.enabled = false`` isolates the quantization.
 * Light: the analytic engine (line of sight). For a room scene whose response comes from the ray
   tracer, the brightest grid pose, the one nearest the grid's centre and the grid's four corners
-  are rendered again by the ray tracer with that response's bounce count (seed 0), since reflected
+  are rendered again by the ray tracer with that response's bounces, direct samples and source
+  (seed 0), since reflected
   light adds to V_sum (2–3 × the direct light in the paper's room), and the peak is taken over
   both renders.
 
@@ -31,7 +32,7 @@ left side increases with R_f and bisection finds the gain.
 scene              :class:`~qadasim.config.Scene` (LEDs, receiver, room, grid)
 s                  the resolved :class:`~qadasim.config.SignalSettings` of the call
 engine             engine of the response the chain will process
-bounces            its reflection orders (ray tracer), None for the default
+raytrace           its ray-tracer settings (bounces, samples, source) for the renders of a room
 returns            :class:`GainChoice`
 =================  ===============================================================
 """
@@ -162,19 +163,28 @@ def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, fl
     return lo, float(target / d.max()), p_sum, int(np.argmax(d))
 
 
-def _bounces(meta: dict) -> Any:
+def _raytrace_settings(meta: dict) -> dict[str, Any]:
+    """The response's ray-tracer settings the gain's own renders reuse (reflection orders, direct
+    samples, source model)."""
+    out: dict[str, Any] = {}
     for k in ("bounces_used", "bounces"):
-        if k in meta and meta[k] is not None:
-            return meta[k]
-    return None
+        if meta.get(k) is not None:
+            out["bounces"] = meta[k]
+            break
+    for k in ("samples", "source"):
+        if meta.get(k) is not None:
+            out[k] = meta[k]
+    return out
 
 
-def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", bounces: Any = None) -> GainChoice:
-    """The automatic TIA gain of ``scene`` under settings ``s`` (module docstring; cached)."""
+def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", raytrace: dict | None = None) -> GainChoice:
+    """The automatic TIA gain of ``scene`` under settings ``s`` (module docstring; cached).
+    ``raytrace``: ray-tracer options of the response (``bounces``, ``samples``, ``source``)."""
     room_rt = engine == "raytrace" and scene.room is not None
+    raytrace = dict(raytrace or {}) if room_rt else {}
     key = json.dumps([scene.model_dump(mode="json"),
                       s.model_dump(mode="json", exclude={"gain", "gain_v_per_a", "difference_gain"}),
-                      room_rt, bounces if room_rt else None], sort_keys=True, default=str)
+                      room_rt, raytrace], sort_keys=True, default=str)
     if key in _CACHE:
         return _CACHE[key]
     flat, yawed = _grid_poses(scene)
@@ -189,7 +199,7 @@ def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", bounces
         centre = np.argmin(np.hypot(xs - np.mean(scene.grid.x_m), ys - np.mean(scene.grid.y_m)))
         corners = [int(np.argmin(np.hypot(xs - x, ys - y))) for x in scene.grid.x_m for y in scene.grid.y_m]
         pick = sorted({int(np.argmax(tot)), int(centre), *corners})
-        opts = engine_options("raytrace", {} if bounces is None else {"bounces": bounces}, progress=False, seed=0)
+        opts = engine_options("raytrace", raytrace, progress=False, seed=0)
         rt = render(scene, flat[pick], engine="raytrace", options=opts)
         p2, c2 = _levels(scene, s, rt)
         poses = np.concatenate([poses, flat[pick]])
@@ -212,7 +222,8 @@ def choose_gain(scene: Scene, s: SignalSettings, response) -> tuple[SignalSettin
     (None when the gain was fixed already)."""
     if s.gain != "auto":
         return s, None
-    ch = auto_gain(scene, s, response.engine, _bounces(response.meta) if response.engine == "raytrace" else None)
+    ch = auto_gain(scene, s, response.engine,
+                   _raytrace_settings(response.meta) if response.engine == "raytrace" else None)
     d = s.model_dump()
     d.update(gain="fixed", gain_v_per_a=ch.gain_v_per_a, difference_gain=ch.difference_gain)
     return SignalSettings.model_validate(d), ch

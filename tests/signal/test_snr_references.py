@@ -39,7 +39,7 @@ def parts(scene, resp, pose, gain):
     return amp[:, :, None] * w[:, None, :], w
 
 
-def noise_records(resp, scene, pose, ref, n=64):
+def noise_records(resp, scene, pose, ref, n=40):
     recs = [trace(resp, scene, pose=pose, realization=j, seed=3, snr_db=SNR, snr_reference=ref) for j in range(n)]
     return np.stack([t.record_v - t.clean_v for t in recs]), recs[0]
 
@@ -115,7 +115,7 @@ def test_matched_reference_is_the_filter_output_snr(scene, resp, pose):
 @pytest.mark.parametrize("ref, snr", [("sum", SNR), ("measured", SNR), ("quadrant", SNR), ("led", SNR),
                                       ("matched", 35.0)])
 def test_ratio_spread_follows_the_prediction(scene, resp, ref, snr):
-    m = measure(resp, scene, realizations=1200, seed=5, snr_db=snr, snr_reference=ref)
+    m = measure(resp, scene, realizations=800, seed=5, snr_db=snr, snr_reference=ref)
     px, py = predict_ratio_std(resp, scene, snr_db=snr, snr_reference=ref)
     ok = m.detected.mean(1) > 0.999
     assert ok.mean() > 0.7

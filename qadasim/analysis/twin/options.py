@@ -32,17 +32,18 @@ class TwinOptions(BaseModel):
     calibration_gammas   yaws of the calibration poses [deg]
     ambient_w_m2         ambient infrared irradiance on the aperture plane [W/m²]
     led_sigma_m          LED position error of the 'LED positions' case (one fixed draw) [m]
+    geometry_in_room     add the case 'aperture geometry + multipath' at the scene's reflectance
     outlier_sigmas       the paper's rule: errors beyond this many σ of their group are dropped [-]
     algorithm            PnP of the evaluation and of the calibration objective (the paper's IPPE)
     seed                 noise and LED-error seed
-    quick                one reflectance (0.5), 0.6 m calibration grid, 10 realizations, 2 bounces
+    quick                one reflectance (0.5), 0.6 m calibration grid, 10 realizations, 5 bounces
     engine               the ray tracer's options (samples, paths, …)
     ===================  =============================================================================
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     reflectances: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7, 0.9)
-    bounces: int = Field(10, ge=1, le=40)
+    bounces: int = Field(8, ge=1, le=40)
     tail: bool = True
     gammas_deg: tuple[float, ...] = (0.0, 120.0, 210.0, 300.0)
     realizations: int = Field(50, ge=2, le=1000)
@@ -50,6 +51,7 @@ class TwinOptions(BaseModel):
     calibration_gammas: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
     ambient_w_m2: float = Field(1.0, ge=0, allow_inf_nan=False)
     led_sigma_m: float = Field(0.01, ge=0, allow_inf_nan=False)
+    geometry_in_room: bool = True
     outlier_sigmas: float = Field(3.0, gt=0, allow_inf_nan=False)
     algorithm: Literal["ippe", "lm", "epnp", "rpnp", "sqpnp"] = "ippe"
     seed: int = Field(0, ge=0)
@@ -68,4 +70,4 @@ class TwinOptions(BaseModel):
         if not self.quick:
             return self
         return self.model_copy(update={"reflectances": (0.5,), "calibration_step_m": 0.6, "realizations": 10,
-                                       "bounces": 2})
+                                       "bounces": 5})

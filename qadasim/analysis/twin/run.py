@@ -13,16 +13,18 @@ multipath ρ            the nominal receiver in the paper's 2 × 2 × 3.4 m room
                        reflectance ρ (swept), reflected light traced to ``bounces`` orders plus
                        a geometric tail
 aperture geometry      the prototype whose hole is turned, offset and lowered so that the paper's
-                       calibration describes it exactly (``aparicio2021-experiment``), free space
+                       calibration describes it exactly (``aparicio2021-experiment``), free space;
+                       and the same in the room at the scene's reflectance
 LED positions          the nominal receiver in free space; the solver believes LED positions off
                        by one fixed draw of N(0, σ²) per axis (the LEDs are installed once)
 =====================  ========================================================================
 
 Per case: the scene is rendered at known calibration poses (a floor grid × yaws) and at the
 evaluation poses; the ratios come from the signal chain (physical noise, the stated ambient
-light); eq. (3) is fitted both in closed form (:func:`~qadasim.estimate.calibrate.fit_eq3`) and
-with the paper's objective (:func:`~qadasim.estimate.calibrate.fit_eq3_pose`, the one used for
-the evaluation); the evaluation follows the paper (IPPE, 3σ rule) at the three points of each
+light); eq. (3) is fitted in closed form (:func:`~qadasim.estimate.calibrate.fit_eq3`), then λ and the
+centre by the paper's objective (:func:`~qadasim.estimate.calibrate.fit_eq3_pose`, δ held at the
+closed form's value: the position objective cannot see δ; its flatness is reported); that
+calibration is the one evaluated; the evaluation follows the paper (IPPE, 3σ rule) at the three points of each
 placement (:data:`~qadasim.analysis.twin.options.PLACEMENTS`, the paper gives no coordinates).
 Table 2's "Total" row is the mean over the 12 point × γ groups of each group's mean, median and
 standard deviation of the absolute error (the paper's row equals that, to its rounding).
@@ -139,7 +141,11 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     resp = render(scene, allp, engine=engine, **ro)
     tail = None
     if engine == "raytrace" and opts.tail:
+        before = resp.power_w.sum((1, 2))
         resp, tail = with_tail(resp, responsivity(scene))
+        # the automatic gain sees the traced orders only: lower its fill by the tail's largest share
+        grow = float(np.max(resp.power_w.sum((1, 2)) / np.where(before > 0, before, np.inf)))
+        scene = scene.replace("signal.gain_fill", scene.signal.gain_fill / max(grow, 1.0))
     leds = scene.led_positions if believed is None else believed
     nc = len(cal_poses)
     # --------------------------------------------------------------- calibration on known poses (one realization)
@@ -150,7 +156,7 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     px, py = meas.px[:, 0], meas.py[:, 0]
     xr = project(leds, cal_poses, scene.calibration.height)
     closed = fit_eq3(xr.reshape(-1, 2), px.ravel(), py.ravel(), scene.calibration.side)
-    paper_obj = fit_eq3_pose(leds, cal_poses, px, py, scene.calibration, algorithm=opts.algorithm, start=closed)
+    paper_obj, flat = fit_eq3_pose(leds, cal_poses, px, py, scene.calibration, algorithm=opts.algorithm, start=closed)
     fitted = scene.replace({"calibration.focal_scale": paper_obj.focal_scale,
                             "calibration.skew_rad": paper_obj.skew_rad,
                             "calibration.center_mm": [c / MM for c in paper_obj.center_m]})
@@ -193,6 +199,7 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     return {"case": name, "engine": engine, "scene": scene.name,
             "room_reflectance": None if scene.room is None else scene.room.materials.walls.reflectance,
             "calibration_closed_form": closed.as_dict(), "calibration_paper_objective": paper_obj.as_dict(),
+            "skew_flatness": flat,
             "table2": tables, "table2_with_paper_calibration": paper_cal, "multipath": mp,
             "front_end": {"gain_v_per_a": fe["gain_v_per_a"], "difference_gain": fe["difference_gain"],
                           "ambient_w_m2": scene.signal.noise.ambient_w_m2, "noise": fe["noise"]},
@@ -218,6 +225,10 @@ def run_twin(scene: Scene | str = "aparicio2021-experiment-room", opts: TwinOpti
         cases.append(_case(f"multipath ρ = {rho:g}", sc, "raytrace", opts, cal_xy, None, say))
     proto = load_scene("aparicio2021-experiment").receiver.model_dump(mode="json")
     cases.append(_case("aperture geometry", free.replace("receiver", proto), "analytic", opts, cal_xy, None, say))
+    if opts.geometry_in_room:
+        rho0 = base.room.materials.walls.reflectance
+        cases.append(_case(f"aperture geometry + multipath ρ = {rho0:g}", base.replace("receiver", proto), "raytrace",
+                           opts, cal_xy, None, say))
     rng = np.random.default_rng(np.random.SeedSequence([opts.seed, 0x1ED]))
     believed = free.led_positions + rng.normal(0.0, opts.led_sigma_m, free.led_positions.shape)
     c = _case(f"LED positions σ = {opts.led_sigma_m * 100:g} cm", free, "analytic", opts, cal_xy, believed, say)

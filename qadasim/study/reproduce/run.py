@@ -54,7 +54,9 @@ def resolve_reference(ref: str) -> str:
 class ReproduceOptions(BaseModel):
     """``references``: SNR references to run (``"paper"`` is the preset, ``"sum"`` qadasim's own
     definition, ``"all"`` every reference); ``snr_db``: the paper's 10 dB; ``realizations`` per pose
-    (the paper's 50); ``workers``: Dask processes (1: in this process); ``resume``."""
+    (the paper's 50); ``workers``: Dask processes (1: in this process); ``resume``; ``quick``: a
+    0.5 m grid for Figs. 3–6 and 10, γ every 60° for Figs. 7–9, at most 5 realizations (a smoke
+    run, not the paper's statistics)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     references: tuple[str, ...] = ("paper", "sum")
@@ -62,6 +64,7 @@ class ReproduceOptions(BaseModel):
     realizations: int = Field(50, ge=1, le=1000)
     workers: int = Field(1, ge=1)
     resume: bool = False
+    quick: bool = False
 
     @field_validator("references")
     @classmethod
@@ -315,6 +318,12 @@ def run_reproduce(out, opts: ReproduceOptions | None = None, log: Callable[[str]
             d = st.model_dump(mode="json")
             d["noise"] |= {"snr_reference": r, "snr_db": [opts.snr_db]}
             d["realizations"] = opts.realizations
+            if opts.quick:
+                d["realizations"] = min(opts.realizations, 5)
+                if d["poses"].get("grid"):
+                    d["poses"]["grid"]["step_m"] = 0.5
+                else:
+                    d["poses"]["gamma_deg"] = {"start": 0.0, "stop": 360.0, "step": 60.0}
             d["name"] = f"{name}@{ref}"
             d["description"] = f"{st.description} (SNR {opts.snr_db:g} dB measured on: {r})"
             study = Study.model_validate(d)
