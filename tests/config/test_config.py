@@ -6,7 +6,7 @@ import pytest
 import qadasim as q
 from qadasim.config import SceneError, parse_scene, scene_to_si
 
-BUNDLED = ["aparicio2021", "aparicio2021-room", "aparicio2021-experiment"]
+BUNDLED = ["aparicio2021", "aparicio2021-room", "aparicio2021-experiment", "aparicio2021-experiment-room"]
 
 
 @pytest.mark.parametrize("name", BUNDLED)

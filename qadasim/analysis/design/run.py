@@ -97,9 +97,12 @@ def _noise_text(scene: Scene, o: DesignOptions) -> str:
                 f"design); image noise (l/2)·λ·σ_p")
     amb = o.ambient_w_m2 if o.ambient_w_m2 is not None else scene.signal.noise.ambient_w_m2
     adc = ("ideal ADC" if o.ideal_adc else
-           f"{scene.signal.adc.bits}-bit ADC (its quantization is not in the CRLB)")
+           f"{scene.signal.adc.bits}-bit ADC (in the CRLB as white noise of step²/12 only where the noise at "
+           "its input spans a step)")
+    rf = (f"R_f chosen per design to fill {scene.signal.gain_fill:g} of the ADC (signal.gain = 'auto')"
+          if scene.signal.gain == "auto" else f"R_f = {scene.signal.gain_v_per_a:g} Ω")
     return (f"physical: ratio noise from predict_ratio_std (shot noise of each quadrant's current incl. "
-            f"{amb:g} W/m² ambient, R_f = {scene.signal.gain_v_per_a:g} Ω thermal, amplifier noise), so it scales "
+            f"{amb:g} W/m² ambient, {rf}: its thermal noise, amplifier noise), so it scales "
             f"with each design's collected power; image noise (l/2)·λ·σ_p; {adc}")
 
 

@@ -1,0 +1,52 @@
+"""Studies carry the SNR reference and report the front end: gain, difference gain, ADC utilisation."""
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from qadasim.config import bundled
+from qadasim.study import load_study, run_study
+
+TINY = """
+name = "tiny-ref"
+scene = "aparicio2021"
+realizations = 3
+algorithms = ["ippe"]
+seed = 3
+chunk_poses = 10
+
+[poses]
+grid = {{ x_m = [-1.0, 1.0], y_m = [-1.0, 1.0], step_m = 1.0, z_m = 0.0 }}
+gamma_deg = [0.0]
+
+[noise]
+mode = "snr"
+snr_db = [10.0]
+{extra}
+"""
+
+
+def test_every_bundled_study_loads():
+    names = sorted(p.stem for p in bundled("studies").glob("*.toml"))
+    assert "aparicio2021-table2" in names
+    for n in names:
+        st, scene, _, _ = load_study(n)
+        assert len(st.all_poses()) > 0
+
+
+def test_snr_reference_and_front_end_columns(tmp_path):
+    tables = {}
+    for ref in ("sum", "measured"):
+        f = tmp_path / f"{ref}.toml"
+        f.write_text(TINY.format(extra=f'snr_reference = "{ref}"'))
+        t = pq.read_table(run_study(f, tmp_path / ref)).to_pydict()
+        tables[ref] = t
+        g = np.asarray(t["gain_v_per_a"])
+        assert np.all(g == g[0]) and 1e6 < g[0] < 1e8
+        assert np.all(np.asarray(t["adc_utilisation"]) <= 0.8 + 1e-9) and not any(t["clipped"])
+        assert np.all(np.asarray(t["difference_gain"]) > 1)
+    # the same noise seeds, another definition: other errors
+    assert not np.allclose(tables["sum"]["err_x_m"], tables["measured"]["err_x_m"], equal_nan=True)
+    f = tmp_path / "bad.toml"
+    f.write_text(TINY.format(extra='snr_reference = "peak"'))
+    with pytest.raises(Exception, match="snr_reference"):
+        load_study(f)
