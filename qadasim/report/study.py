@@ -64,6 +64,11 @@ def summarize(cols: dict[str, np.ndarray]) -> dict:
             for q, col, scale, unit in QUANTITIES:
                 d[f"{q}_{unit}"] = _stats(cols[col][sel][ok] * scale)
             d["position_cm"] = _stats(cols["err_position_m"][sel][ok] * 100)
+            if "gain_v_per_a" in cols:      # the front end (signal.gain), its ADC use and clipping
+                d["front_end"] = {"gain_v_per_a": float(np.nanmax(cols["gain_v_per_a"][sel])),
+                                  "difference_gain": float(np.nanmax(cols["difference_gain"][sel])),
+                                  "adc_utilisation_max": float(np.nanmax(cols["adc_utilisation"][sel])),
+                                  "clipped_rate": float(np.mean(cols["clipped"][sel]))}
             out[key] = d
     return out
 
@@ -159,15 +164,21 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
               **{f"{k} median": d[k].get("median") for k in ("x_cm", "y_cm", "z_cm", "alpha_deg", "beta_deg", "gamma_deg")}}
              for a, d in summ.items()]
     skeys = list(srows[0].keys()) if srows else []
+    fe = next((d["front_end"] for d in summ.values() if "front_end" in d), None)
+    fe_line = ("" if fe is None else f"Front end: R_f = {fe['gain_v_per_a']:.4g} V/A, difference gain "
+               f"{fe['difference_gain']:.3g}, ADC utilisation ≤ {fe['adc_utilisation_max']:.2f} of FS/2, "
+               f"{100 * fe['clipped_rate']:.1f} % of realizations clipped.")
     md = [f"# Study {study.get('name')}", "", study.get("description", ""), "",
-          f"{len(cols['ok'])} rows; qadasim {meta.get('qadasim_version')}; seed {meta.get('seed')}.", "",
+          f"{len(cols['ok'])} rows; qadasim {meta.get('qadasim_version')}; seed {meta.get('seed')}. {fe_line}", "",
           "## Median absolute errors (cm, deg)", "", _md_table(srows, skeys), "",
           "## Against the paper (§5; its numbers are read off CDFs: '<' is a bound, '≈' a level)", "",
           _md_table(comp, ["algorithm", "quantity", "unit", "paper", "ours_median", "ours_p90", "ours_mean"]), "",
           "Why the numbers differ from the paper's: qadasim defines the SNR precisely (signal power of the",
           "noise-free, band-passed V_sum over the noise power in the pass band, per sample; see",
           "`qadasim.signal.noise`); the paper does not define its SNR. At this definition the paper's error",
-          "levels appear near 25-30 dB (run `qadasim study paper-fig3-6-snr`). Errors scale as 10^(-SNR/20)",
+          "levels appear near 25-30 dB (run `qadasim study paper-fig3-6-snr`); none of five definitions of",
+          "its SNR reproduces them (`signal.noise.snr_reference`, `qadasim reproduce aparicio2021 --references",
+          "all`, docs/findings.md §7). Errors scale as 10^(-SNR/20)",
           "as long as the ratios stay in their linear range. Independently, eq. (3) with the nominal",
           "calibration ignores the 42 um dead gap (p = 2 spot/(l - g)), which biases z by about +5 cm at",
           "any SNR; `inverse = \"exact\"` removes it. The paper's EPnP was poor (z 30 cm, gamma 10 deg),",
