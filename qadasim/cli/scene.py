@@ -8,20 +8,24 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import load_scene, scene_to_si
+from ..config import QADA, load_scene, scene_to_si
 from ..engines import render
 from ..estimate.calibrate import fit_eq3
 from ..estimate.pnp import ALGORITHMS, solve_pnp
 from ..geometry import project
-from ..pipeline import INVERSES, estimate, locate, summarize
+from ..pipeline import INVERSES, estimate, locate, pnp_limits, summarize
 from ..plots.signal import plot_acquisition
 from ..signal import trace
 from ..config.signal import SNR_REFERENCES
-from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_file, dump,
-                     engine_from_args, err_dict, front_end_from_args, front_end_text, num, pose_dict, poses_from_args,
-                     progress_default)
+from ..report.channel import EXPORT_SUFFIXES, write_channel, write_channel_map
+from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_dir,
+                     check_out_file, dump, engine_from_args, err_dict, finite_float, front_end_from_args, front_end_text,
+                     num, pose_dict, poses_from_args, progress_default, read_csv)
 
-__all__ = ["add_commands"]
+__all__ = ["add_commands", "MAX_SIMULATE"]
+
+#: most poses ``calibrate --simulate`` draws (each costs a render and, with noise, a signal-chain run)
+MAX_SIMULATE = 1_000_000
 
 
 def _engine(args):
@@ -47,17 +51,33 @@ def cmd_scene(args):
 def cmd_render(args):
     opts = _engine(args)
     check_out_file(args.out)
+    suffix = Path(args.out).suffix.lower() if args.out else ".json"
+    if suffix not in (".json", *EXPORT_SUFFIXES):
+        raise CLIError(f"--out: unknown format {suffix!r}; use .json, {', '.join(EXPORT_SUFFIXES)}")
+    if suffix == ".csv" and args.engine != "raytrace":
+        raise CLIError("--out: the flat CIR table (.csv) needs --engine raytrace")
     sc = load_scene(args.scene)
     poses = poses_from_args(args)
     resp = render(sc, poses, engine=args.engine, options=opts)
+    if suffix != ".json":
+        print(write_channel(resp, args.out))
+        return
     out = {"scene": sc.name, "engine": resp.engine, "units": "W, A; pose in m and degrees",
-           "quadrants": ["Q1", "Q2", "Q3", "Q4"][: resp.n_quadrants], "rays_traced": int(resp.rays_traced),
+           "quadrants": ["Q1", "Q2", "Q3", "Q4"] if resp.n_quadrants == 4 else ["PD"],
+           "rays_traced": int(resp.rays_traced),
            "poses": resp.to_json(cir=args.cir)}
+    if resp.led_power_w is not None:
+        h = resp.dc_gain()
+        for rec, hp in zip(out["poses"], range(resp.n_poses)):
+            for k, led in enumerate(rec["leds"]):
+                led["dc_gain"] = {"los": h["los"][hp, k].tolist(), "orders": h["orders"][hp, k].T.tolist(),
+                                  "tail": h["tail"][hp, k].tolist(), "total": h["total"][hp, k].tolist()}
     if resp.cir_bin_s is not None:
         out["cir_bin_s"] = resp.cir_bin_s
     if resp.engine == "raytrace":
-        keys = ("variant", "threads", "source", "seed", "samples", "direct_replicas", "bounces", "paths_per_pose",
-                "photons_per_led", "multipath_replicas", "multipath_mode", "angular")
+        keys = ("variant", "threads", "receiver", "source", "seed", "samples", "direct_replicas", "bounces",
+                "orders_traced", "paths_per_pose", "photons_per_led", "multipath_replicas", "multipath_mode",
+                "angular", "truncation")
         out["raytrace"] = {k: resp.meta.get(k) for k in keys} | {
             "time_s": {k: round(v, 3) for k, v in resp.meta["time_s"].items()}}
     if args.json or args.out:
@@ -75,36 +95,26 @@ def cmd_render(args):
 def cmd_solve(args):
     check_out_file(args.out)
     sc = load_scene(args.scene)
-    p = Path(args.image_points)
-    if not p.is_file():
-        raise CLIError(f"--image-points: file {args.image_points!r} not found")
     ids = sc.led_ids
     groups: dict[str, dict[str, tuple[float, float]]] = {}
-    with p.open(newline="") as f:
-        rd = csv.DictReader(f)
-        need = ["pose_id", "led", "x_r", "y_r"]
-        miss = [c for c in need if c not in (rd.fieldnames or [])]
-        if miss:
-            raise CLIError(f"--image-points {p}: missing column(s) {miss}; need {','.join(need)}")
-        for i, row in enumerate(rd, start=2):
-            if row["led"] not in ids:
-                raise CLIError(f"--image-points {p}: line {i}: led {row['led']!r} is not in the scene {ids}")
-            try:
-                xy = (float(row["x_r"]), float(row["y_r"]))
-            except ValueError:
-                raise CLIError(f"--image-points {p}: line {i}: x_r, y_r must be numbers") from None
-            g = groups.setdefault(row["pose_id"], {})
-            if row["led"] in g:
-                raise CLIError(f"--image-points {p}: line {i}: LED {row['led']} given twice for pose {row['pose_id']}")
-            g[row["led"]] = xy
+    flag = "--image-points"
+    for i, row in read_csv(args.image_points, flag, ["pose_id", "led", "x_r", "y_r"], ["x_r", "y_r"]):
+        if row["led"] not in ids:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: led {row['led']!r} is not in the scene {ids}")
+        g = groups.setdefault(row["pose_id"], {})
+        if row["led"] in g:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: LED {row['led']} given twice for pose "
+                           f"{row['pose_id']}")
+        g[row["led"]] = (row["x_r"], row["y_r"])
     if not groups:
-        raise CLIError(f"--image-points {p}: no rows")
+        raise CLIError(f"--image-points {args.image_points}: no rows")
     pids = list(groups)
     img = np.full((len(pids), len(ids), 2), np.nan)
     for a, pid in enumerate(pids):
         for lid, xy in groups[pid].items():
             img[a, ids.index(lid)] = xy
-    res = solve_pnp(sc.led_positions, img, sc.calibration.height, args.algorithm, refine=args.refine)
+    res = solve_pnp(sc.led_positions, img, sc.calibration.height, args.algorithm, refine=args.refine,
+                    **pnp_limits(sc))
     cols = ["pose_id", "x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "reprojection_rms", "ok", "reason"]
     rows = []
     for a, pid in enumerate(pids):
@@ -198,36 +208,31 @@ def cmd_estimate(args):
 
 def cmd_calibrate(args):
     sc = load_scene(args.scene)
+    if not isinstance(sc.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: eq. (3) calibrates a QADA receiver (receiver.type = 'qada'), "
+                       f"not a {sc.receiver.type}")
     if (args.data is None) == (args.simulate is None):
         raise CLIError("give exactly one of --data FILE.csv or --simulate N")
-    if args.data:
-        p = Path(args.data)
-        if not p.is_file():
-            raise CLIError(f"--data: file {args.data!r} not found")
+    if args.data is not None:
         need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
-        with p.open(newline="") as f:
-            rd = csv.DictReader(f)
-            miss = [c for c in need if c not in (rd.fieldnames or [])]
-            if miss:
-                raise CLIError(f"--data {p}: missing column(s) {miss}; need {','.join(need)}")
-            rows = list(rd)
+        rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
         ids = sc.led_ids
-        bad = [r["led"] for r in rows if r["led"] not in ids]
-        if bad:
-            raise CLIError(f"--data {p}: led {bad[0]!r} is not in the scene {ids}")
-        try:
-            poses = np.array([[float(r[c]) for c in need[:6]] for r in rows])
-            px = np.array([float(r["px"]) for r in rows])
-            py = np.array([float(r["py"]) for r in rows])
-        except ValueError:
-            raise CLIError(f"--data {p}: non-numeric value") from None
+        for i, r in rows:
+            if r["led"] not in ids:
+                raise CLIError(f"--data {args.data}: line {i}: led {r['led']!r} is not in the scene {ids}")
+            if abs(r["px"]) > 1 or abs(r["py"]) > 1:
+                raise CLIError(f"--data {args.data}: line {i}: px, py must lie in [−1, 1] (quadrant ratios)")
+        rows = [r for _, r in rows]
+        poses = np.array([[r[c] for c in need[:6]] for r in rows])
+        px = np.array([r["px"] for r in rows])
+        py = np.array([r["py"] for r in rows])
         poses[:, 3:] = np.radians(poses[:, 3:])
         k = np.array([ids.index(r["led"]) for r in rows])
         xr = project(sc.led_positions, poses, sc.calibration.height)[np.arange(len(rows)), k]
-        source = str(p)
+        source = str(args.data)
     else:
-        if args.simulate < 2:
-            raise CLIError(f"--simulate: need ≥ 2 poses, got {args.simulate}")
+        if not 2 <= args.simulate <= MAX_SIMULATE:
+            raise CLIError(f"--simulate: need 2 … {MAX_SIMULATE:,} poses, got {args.simulate}")
         rng = np.random.default_rng(args.seed or 0)
         n = args.simulate
         poses = np.c_[rng.uniform(-1, 1, (n, 2)), np.zeros(n), np.radians(rng.uniform(-5, 5, (n, 2))),
@@ -259,6 +264,26 @@ def cmd_calibrate(args):
     print(f"  residual RMS {d['residual_rms_um']:.3f} µm")
 
 
+def cmd_channel(args):
+    opts = _engine(args)
+    check_out_dir(args.out)
+    sc = load_scene(args.scene)
+    g = sc.grid
+    if args.step is not None:
+        if not (args.step > 0 and math.isfinite(args.step)):
+            raise CLIError(f"--step: must be a positive number of metres, got {args.step}")
+        g = g.model_copy(update={"step_m": args.step})
+    z = g.z_m if args.height is None else args.height
+    if not math.isfinite(z):
+        raise CLIError("--height: must be a finite number of metres")
+    pts = g.points()
+    xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
+    poses = np.column_stack([pts[:, :2], np.full(len(pts), z), np.zeros((len(pts), 3))])
+    resp = render(sc, poses, engine=args.engine, options=opts)
+    for f in write_channel_map(resp, xs, ys, args.out, sc.name):
+        print(f)
+
+
 # --------------------------------------------------------------------------- parsers
 def add_commands(sub) -> None:
     """Register the scene commands on an argparse subparsers object."""
@@ -277,8 +302,20 @@ def add_commands(sub) -> None:
     add_engine_args(p)
     p.add_argument("--cir", action="store_true", help="include the channel impulse response (raytrace)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'render JSON')")
-    p.add_argument("--out", metavar="FILE.json", help="write the JSON to this file")
+    p.add_argument("--out", metavar="FILE", help="write the result to this file: .json (the JSON below), "
+                   ".npz (arrays), .csv (flat CIR table, raytrace) or .h5 (HDF5, needs h5py)")
     p.set_defaults(func=cmd_render)
+
+    p = add_subcommand(sub, "channel", "VLC channel over the scene's floor grid: DC gains by order, delays, a map",
+                       ["qadasim channel aparicio2021-room --engine raytrace --out runs/channel",
+                        "qadasim channel my_pd_room.toml --engine raytrace --step 0.2 --bounces all --out runs/pd"])
+    p.add_argument("scene", help="scene TOML or bundled name (QADA or bare photodiode receiver)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (channel.json, channel.npz, "
+                   "dc_gain_map.png)")
+    p.add_argument("--step", type=float, metavar="M", help="grid step [m] (default: the scene's grid)")
+    p.add_argument("--height", type=float, metavar="M", help="receiver height z [m] (default: the scene's grid)")
+    add_engine_args(p)
+    p.set_defaults(func=cmd_channel)
 
     p = add_subcommand(sub, "solve", "PnP on image points from a CSV (pose_id,led,x_r,y_r)",
                        ["qadasim solve aparicio2021 --image-points points.csv --algorithm lm --out poses.csv"])
@@ -311,7 +348,7 @@ def add_commands(sub) -> None:
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points: eq. (3) or the exact inverse (default eq3)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--snr-db", type=float, help="noise mode 'snr' at this SNR [dB]")
+    g.add_argument("--snr-db", type=finite_float, help="noise mode 'snr' at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")
     p.add_argument("--snr-reference", choices=(*SNR_REFERENCES, "paper"),
                    help="what the SNR is measured on: sum (qadasim's definition), measured (each acquired signal, "
@@ -333,7 +370,7 @@ def add_commands(sub) -> None:
     p.add_argument("--data", metavar="FILE.csv", help="columns x,y,z,alpha_deg,beta_deg,gamma_deg,led,px,py")
     p.add_argument("--simulate", type=int, metavar="N", help="simulate N random known poses of the scene")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--snr-db", type=float, help="with --simulate: through the signal chain at this SNR [dB]")
+    g.add_argument("--snr-db", type=finite_float, help="with --simulate: through the signal chain at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="with --simulate: noise mode")
     p.add_argument("--seed", type=int, help="seed of the simulated poses and noise (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -21,7 +21,9 @@ left side increases with R_f and bisection finds the gain.
 * The gain is a property of the scene and the settings, not of the poses a call renders: every
   chunk of a study gets the same R_f. Whether the ADC is enabled does not change it, so
   ``adc.enabled = false`` isolates the quantization.
-* Light: the analytic engine (line of sight). For a room scene whose response comes from the ray
+* Light: the analytic engine (line of sight); a mesh aperture (ray tracer only) is replaced by the
+  square hole of its side for this, which passes at least as much light. For a room scene whose
+  response comes from the ray
   tracer, the brightest grid pose, the one nearest the grid's centre and the grid's four corners
   are rendered again by the ray tracer with that response's bounces, direct samples and source
   (seed 0), since reflected
@@ -44,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Scene, SignalSettings, engine_options
+from ..config import QADA, Scene, SignalSettings, engine_options
 from ..engines import render
 from . import channel as chan
 from .frontend import combination_matrix
@@ -189,10 +191,14 @@ def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", raytrac
         return _CACHE[key]
     flat, yawed = _grid_poses(scene)
     poses = np.concatenate([flat, yawed])
-    resp = render(scene, poses)
+    mesh = isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh"
+    # a mesh hole is ray-traced only: its grid is rendered with the square hole of its side, which
+    # lets at least as much light through as the round or chamfered holes it stands for
+    square = scene.replace({"receiver.aperture.shape": "square", "receiver.aperture.mesh": None}) if mesh else scene
+    resp = render(square, poses)
     peak, coef = _levels(scene, s, resp)
     peak[len(flat):, 0] = 0.0                 # V_sum from the unrotated grid (yaw does not change it)
-    used = "analytic"
+    used = "analytic (square hole)" if mesh else "analytic"
     if room_rt:
         tot = resp.power_w[:len(flat)].sum((1, 2))
         xs, ys = flat[:, 0], flat[:, 1]
