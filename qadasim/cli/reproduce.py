@@ -92,6 +92,6 @@ def add_commands(sub) -> None:
                    help="room reflectance of a multipath case; repeatable (default 0.1 0.3 0.5 0.7 0.9)")
     p.add_argument("--realizations", type=int, help="noise realizations per evaluation pose (default 50)")
     p.add_argument("--ambient-w-m2", type=float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
-    p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 5 bounces, 10 realizations")
-    add_engine_args(p, engine_choice=False)   # --bounces: orders traced before the geometric tail (twin default 8)
+    p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 10 realizations")
+    add_engine_args(p, engine_choice=False)   # --bounces: N orders (+ geometric tail) or all (the twin's default)
     p.set_defaults(func=cmd_twin)

@@ -23,8 +23,10 @@ def twin_markdown(res: TwinResult) -> str:
     L = ["# Experiment twin (seed paper §6, Table 2)", "",
          f"IPPE ({o['algorithm']}), γ ∈ {{{', '.join(f'{g:g}' for g in o['gammas_deg'])}}}°, {o['realizations']} "
          f"realizations per point, errors beyond {o['outlier_sigmas']:g}σ of their group dropped; physical noise with "
-         f"{o['ambient_w_m2']:g} W/m² ambient on the aperture; multipath traced to {o['bounces']} orders"
-         f"{' plus the geometric tail' if o['tail'] else ''}; eq. (3) fitted on a {o['calibration_step_m']:g} m floor "
+         f"{o['ambient_w_m2']:g} W/m² ambient on the aperture; multipath "
+         + ("converged over every order (ray tracer, bounces = 'all')" if o['bounces'] == "all" else
+            f"traced to {o['bounces']} orders{' plus the geometric tail' if o['tail'] else ''}")
+         + f"; eq. (3) fitted on a {o['calibration_step_m']:g} m floor "
          f"grid × γ ∈ {{{', '.join(f'{g:g}' for g in o['calibration_gammas'])}}}° by the paper's objective (PnP "
          f"position error) from the closed form. {TABLE2_POINTS_TEXT}.", "",
          "Placements of the three points [m]: " + "; ".join(f"{k}: {', '.join(f'({x:g}, {y:g})' for x, y in v)}"

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -24,8 +24,10 @@ class TwinOptions(BaseModel):
 
     ===================  =============================================================================
     reflectances         the room's reflectance (every surface) per case [-]
-    bounces              reflection orders traced; the rest is added as a geometric tail [-]
-    tail                 add the geometric tail beyond ``bounces`` (per LED and quadrant)
+    bounces              ``"all"``: the ray tracer's converged reflected light (every order); an integer N:
+                         N orders traced [-]
+    tail                 with an integer ``bounces``: add the orders beyond it as a geometric series
+                         (:func:`~qadasim.analysis.twin.with_tail`)
     gammas_deg           yaws of the evaluation (the paper's Table 2) [deg]
     realizations         noise realizations per evaluation pose (the paper's 50)
     calibration_step_m   grid step of the known calibration poses over the floor [m]
@@ -36,14 +38,14 @@ class TwinOptions(BaseModel):
     outlier_sigmas       the paper's rule: errors beyond this many σ of their group are dropped [-]
     algorithm            PnP of the evaluation and of the calibration objective (the paper's IPPE)
     seed                 noise and LED-error seed
-    quick                one reflectance (0.5), 0.6 m calibration grid, 10 realizations, 5 bounces
+    quick                one reflectance (0.5), 0.6 m calibration grid, 10 realizations
     engine               the ray tracer's options (samples, paths, …)
     ===================  =============================================================================
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     reflectances: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7, 0.9)
-    bounces: int = Field(8, ge=1, le=40)
+    bounces: Annotated[int, Field(ge=1, le=40)] | Literal["all"] = "all"
     tail: bool = True
     gammas_deg: tuple[float, ...] = (0.0, 120.0, 210.0, 300.0)
     realizations: int = Field(50, ge=2, le=1000)
@@ -69,5 +71,4 @@ class TwinOptions(BaseModel):
         """The options with the ``quick`` preset applied."""
         if not self.quick:
             return self
-        return self.model_copy(update={"reflectances": (0.5,), "calibration_step_m": 0.6, "realizations": 10,
-                                       "bounces": 5})
+        return self.model_copy(update={"reflectances": (0.5,), "calibration_step_m": 0.6, "realizations": 10})

@@ -10,8 +10,8 @@ case                   the receiver and the world
 =====================  ========================================================================
 free space             the nominal receiver, no room, physical noise (the noise floor)
 multipath ρ            the nominal receiver in the paper's 2 × 2 × 3.4 m room, every surface of
-                       reflectance ρ (swept), reflected light traced to ``bounces`` orders plus
-                       a geometric tail
+                       reflectance ρ (swept), reflected light converged over every order
+                       (``bounces = "all"``), or ``bounces`` orders plus a geometric tail
 aperture geometry      the prototype whose hole is turned, offset and lowered so that the paper's
                        calibration describes it exactly (``aparicio2021-experiment``), free space;
                        and the same in the room at the scene's reflectance
@@ -139,8 +139,8 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     if engine == "raytrace":
         ro = {"options": engine_options("raytrace", opts.engine, bounces=opts.bounces, seed=opts.seed, progress=False)}
     resp = render(scene, allp, engine=engine, **ro)
-    tail = None
-    if engine == "raytrace" and opts.tail:
+    tail = resp.multipath_tail_w
+    if engine == "raytrace" and opts.tail and opts.bounces != "all":
         before = resp.power_w.sum((1, 2))
         resp, tail = with_tail(resp, responsivity(scene))
         # the automatic gain sees the traced orders only: lower its fill by the tail's largest share
@@ -192,7 +192,8 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
               "kappa_median": float(np.median(kappa[ok])), "kappa_range": [float(kappa[ok].min()), float(kappa[ok].max())],
               "tail_share_of_reflected": (float(tail.sum() / (resp.power_w - resp.direct_w).sum())
                                           if tail is not None else None),
-              "bounces": opts.bounces, "tail_ratio_mean": resp.meta.get("tail_ratio_mean")}
+              "bounces": opts.bounces, "tail_ratio_mean": resp.meta.get("tail_ratio_mean"),
+              "truncation": resp.meta.get("truncation")}
     fe = meas.front_end_json()
     log(f"{name}: λ = {paper_obj.focal_scale:.4f}, δ = {paper_obj.skew_rad:+.4f} rad, "
         f"z mean {tables['A']['total']['z']['mean']:.2f} cm ({time.perf_counter() - t0:.1f} s)")
