@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from ..config import one_line
 from ..errors import BackendError, InputError
@@ -48,14 +49,21 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: commands that report their elapsed time on stderr when done (unless --quiet)
+TIMED = ("render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate", "channel")
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args, extra = ap.parse_known_args(argv)
     if extra:   # named by the subcommand, not by the top-level parser
         ap.exit(EXIT_USAGE, f"qadasim {args.cmd}: error: unrecognized arguments: {' '.join(extra)} "
                             f"(see qadasim {args.cmd} --help)\n")
+    t0 = time.perf_counter()
     try:
         args.func(args)
+        if args.cmd in TIMED and not getattr(args, "quiet", False):
+            print(f"qadasim {args.cmd}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     except (InputError, BackendError) as e:
         print(f"qadasim {args.cmd}: error: {one_line(e)}", file=sys.stderr)
         return EXIT_USAGE

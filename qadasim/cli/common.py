@@ -21,10 +21,10 @@ from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict",
-           "err_dict", "num", "dump",
+           "err_dict", "num", "dump", "plain",
            "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "add_front_end_args",
-           "front_end_from_args", "front_end_text"]
+           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "Progress", "stage_log",
+           "add_front_end_args", "front_end_from_args", "front_end_text"]
 
 EXIT_USAGE = 2
 
@@ -133,6 +133,15 @@ def err_dict(errs: dict, i, j=0) -> dict:
     for k in ("alpha", "beta", "gamma", "rotation"):
         d[f"{k}_deg"] = num(np.degrees(errs[k][i, j]))
     return d
+
+
+def plain(v, digits: int = 6) -> str:
+    """A number as a person writes it: ``0.3``, ``30`` (not ``np.float64(0.3)``, ``29.999999999999996``)."""
+    v = float(v)
+    if v == 0:
+        return "0"
+    s = format(v, f".{digits}g")
+    return s if "e" not in s else f"{s.split('e')[0]}e{int(s.split('e')[1])}"
 
 
 def num(v) -> float | None:
@@ -280,17 +289,59 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
 
 
 def progress_default(args) -> bool:
-    """Progress bars on a terminal, unless JSON goes to stdout."""
-    return not getattr(args, "json", False) and sys.stderr.isatty()
+    """Progress bars on a terminal, unless JSON goes to stdout or ``--quiet`` is given."""
+    return not getattr(args, "json", False) and not getattr(args, "quiet", False) and sys.stderr.isatty()
+
+
+class Progress:
+    """A progress bar with ETA on stderr (tqdm) for a command's stages, when on a terminal and not
+    ``--quiet``; call it as ``progress(done, total, label)``. Off a terminal it prints nothing."""
+
+    def __init__(self, args, desc: str):
+        self.enabled = progress_default(args)
+        self.desc = desc
+        self.bar = None
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None:
+            import shutil
+
+            from tqdm import tqdm
+
+            cols = shutil.get_terminal_size((100, 24)).columns or 100    # a pty may report 0 columns
+            self.bar = tqdm(total=total, desc=self.desc, unit="step", file=sys.stderr, ncols=min(cols, 140),
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} "
+                                       "[{elapsed} elapsed, ETA {remaining}] {postfix}")
+        self.bar.set_postfix_str(label, refresh=False)
+        self.bar.update(done - self.bar.n)
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def stage_log(args, cmd: str):
+    """Stage lines on stderr (``cmd: message``), none with ``--quiet`` or while a bar is shown."""
+    if getattr(args, "quiet", False) or progress_default(args):
+        return None
+    return lambda m: print(f"{cmd}: {m}", file=sys.stderr)
 
 
 def add_subcommand(sub, name: str, help: str, examples: list[str] | None = None) -> argparse.ArgumentParser:
-    """A subcommand parser with its examples in the epilog."""
+    """A subcommand parser with its examples in the epilog and ``--quiet``."""
     epilog = None
     if examples:
         epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)
-    return sub.add_parser(name, help=help, description=help, epilog=epilog,
-                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(name, help=help, description=help, epilog=epilog,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bars, stage lines or elapsed time on stderr (results still go to stdout)")
+    return p
 
 
 # --------------------------------------------------------------------------- front end (gain, ADC)

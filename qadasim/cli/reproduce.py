@@ -89,7 +89,7 @@ def add_commands(sub) -> None:
     p.add_argument("scene", help="a room scene with the experiment's receiver (aparicio2021-experiment-room)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (twin.md, twin.json)")
     p.add_argument("--reflectance", type=float, action="append", metavar="RHO",
-                   help="room reflectance of a multipath case; repeatable (default 0.1 0.3 0.5 0.7 0.9)")
+                   help="room reflectance [-] of a multipath case; repeatable (default 0.1 0.3 0.5 0.7 0.9)")
     p.add_argument("--realizations", type=int, help="noise realizations per evaluation pose (default 50)")
     p.add_argument("--ambient-w-m2", type=float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
     p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 10 realizations")

@@ -22,6 +22,7 @@ import numpy as np
 from ...channel import ChannelResponse
 from ...config import Scene
 from ...engines import render
+from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
 from ...sensor.qada import ratios
@@ -200,7 +201,8 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
         rp = _raytrace(free, truth, 0, opts, "parallel")
         pp = np.stack(rp.ratios(), -1)
         sp = np.stack(ratio_stderr(rp.direct_w, rp.stderr_w), -1)
-        zp = (pp - pa) / sp
+        with np.errstate(divide="ignore", invalid="ignore"):   # σ = 0 where a ratio saturates
+            zp = (pp - pa) / sp
         gp = np.isfinite(zp) & (sp > 0)
         e_pt, _ = solve_ratios(scene, pd[..., 0], pd[..., 1], d_resp.ok, opts.algorithm)
         e_pl, _ = solve_ratios(scene, pp[..., 0], pp[..., 1], rp.ok, opts.algorithm)
@@ -277,6 +279,19 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         rec, d = stage(b, pw, se)
         orders.append(rec)
         dz.append(d)
+    # what an eq.-3 calibration fitted to the traced ratios (direct only, and all orders) leaves
+    calibrated = {}
+    for name, pw in (("direct", rt.direct_w), ("all_orders", rt.power_w)):   # power_w: every order traced (and the tail)
+        p = np.stack(ratios(pw), -1)
+        try:
+            sc_c, _ = calibrate_scene(scene, truth, p[..., 0], p[..., 1])
+        except ValueError as e:
+            calibrated[name] = {"error": str(e)}
+            continue
+        est, _ = solve_ratios(sc_c, p[..., 0], p[..., 1], ok, opts.algorithm)
+        calibrated[name] = {"focal_scale": sc_c.calibration.focal_scale,
+                            "error_vs_truth": pose_stats(pose_shift(est, truth))}
+
     per_order = [float(np.nanmean(mp[..., k].sum(-1) / P_dir)) for k in range(B)]
     summary = {"orders": orders, "per_order_power_ratio": per_order, "geometric_tail_estimate": None,
                "all_orders": None}
@@ -289,6 +304,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         q = per_order[-1] / per_order[-2]
         if 0 < q < 1:
             summary["geometric_tail_estimate"] = {"ratio_per_order": q, "missing_power_ratio": per_order[-1] * q / (1 - q)}
+    summary["calibrated"] = calibrated
     return MultipathOrders(summary=summary, dz=np.array(dz))
 
 
