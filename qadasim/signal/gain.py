@@ -25,10 +25,12 @@ left side increases with R_f and bisection finds the gain.
   square hole of its side for this, which passes at least as much light. For a room scene whose
   response comes from the ray
   tracer, the brightest grid pose, the one nearest the grid's centre and the grid's four corners
-  are rendered again by the ray tracer with that response's bounces, direct samples and source
-  (seed 0), since reflected
+  are rendered again by the ray tracer with that response's bounces, direct samples, source and
+  multipath estimator (seed 0), since reflected
   light adds to V_sum (2–3 × the direct light in the paper's room), and the peak is taken over
-  both renders.
+  both renders. V_lr and V_bt keep the gain set on the line-of-sight grid: reflected light from
+  near walls can take them above the fill (0.90 of FS/2 at the corners of the twin's room,
+  ρ = 0.5), still inside the range.
 
 =================  ===============================================================
 scene              :class:`~qadasim.config.Scene` (LEDs, receiver, room, grid)
@@ -167,7 +169,7 @@ def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, fl
 
 def _raytrace_settings(meta: dict) -> dict[str, Any]:
     """The response's ray-tracer settings the gain's own renders reuse (reflection orders, direct
-    samples, source model)."""
+    samples, source model, multipath estimator)."""
     out: dict[str, Any] = {}
     for k in ("bounces_used", "bounces"):
         if meta.get(k) is not None:
@@ -176,6 +178,8 @@ def _raytrace_settings(meta: dict) -> dict[str, Any]:
     for k in ("samples", "source"):
         if meta.get(k) is not None:
             out[k] = meta[k]
+    if meta.get("multipath_mode") in ("cache", "path"):      # the same estimator of the reflected light
+        out["multipath"] = meta["multipath_mode"]
     return out
 
 
