@@ -39,12 +39,13 @@ def _homography(X: np.ndarray, u: np.ndarray) -> np.ndarray:
     M = np.concatenate([r1, r2], axis=1)                          # (N, 2n, 9)
     _, _, Vt = np.linalg.svd(M)
     Hn = Vt[:, -1].reshape(N, 3, 3)
-    T = np.zeros((N, 3, 3))                                       # un = T·u (homogeneous)
-    T[:, 0, 0] = T[:, 1, 1] = s
-    T[:, 0, 2], T[:, 1, 2] = -s * c[:, 0, 0], -s * c[:, 0, 1]
-    T[:, 2, 2] = 1.0
-    Tinv = np.linalg.inv(T)
-    H = Tinv @ Hn
+    Tinv = np.zeros((N, 3, 3))                                    # un = T·u, T = [[s, 0, −s c], [0, s, −s c], [0, 0, 1]]
+    with np.errstate(divide="ignore", over="ignore"):
+        Tinv[:, 0, 0] = Tinv[:, 1, 1] = 1.0 / s                   # its inverse in closed form: no singular solve
+    Tinv[:, 0, 2], Tinv[:, 1, 2] = c[:, 0, 0], c[:, 0, 1]
+    Tinv[:, 2, 2] = 1.0
+    with np.errstate(invalid="ignore", over="ignore"):
+        H = Tinv @ Hn
     with np.errstate(divide="ignore", invalid="ignore"):
         return H / H[:, 2:3, 2:3]
 

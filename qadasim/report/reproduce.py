@@ -103,7 +103,7 @@ def reproduce_markdown(res: ReproduceResult, figures: list[tuple[str, Path]] | N
         v = res.verdict[r]
         lo, hi = v["ratio_range_without_epnp"]
         L.append(f"| {_label(r)} | {v['matched']} / {v['of']} | {v['matched_without_epnp']} / {v['of_without_epnp']} | "
-                 f"{lo:.2f} – {hi:.2f} | {100 * res.stats[r]['fig3-6']['ippe']['ok_rate']:.1f} % |")
+                 f"{_f(lo, '.2f')} – {_f(hi, '.2f')} | {100 * res.stats[r]['fig3-6']['ippe']['ok_rate']:.1f} % |")
     L += ["", "## Every stated figure (cm, deg)", "",
           "| figure | algorithm | quantity | paper | statistic | " + " | ".join(_label(r) for r in refs) + " |",
           "|---|---|---|---|---|" + "---|" * len(refs)]
@@ -122,7 +122,7 @@ def reproduce_markdown(res: ReproduceResult, figures: list[tuple[str, Path]] | N
         for r in refs:
             q = res.qualitative[r][key]
             if key in ("corners", "points"):
-                det = ", ".join(f"{a} {v['ratio']:.2f}×" for a, v in q["by_algorithm"].items())
+                det = ", ".join(f"{a} {_f(v['ratio'], '.2f')}×" for a, v in q["by_algorithm"].items())
             elif key == "similar":
                 det = ", ".join(f"{a} {v:.2f}×" for a, v in q["median_ratio_fig79_over_fig6"].items())
             else:

@@ -41,9 +41,11 @@ def test_claims_use_p90_for_bounds_and_median_for_levels():
 
 
 def test_small_run_writes_the_page(tmp_path):
-    res = run_reproduce(tmp_path, ReproduceOptions(references=("sum",), realizations=2, quick=True))
+    # 'matched' at 10 dB detects no LED at all: the page must say so, not fail
+    res = run_reproduce(tmp_path, ReproduceOptions(references=("sum", "matched"), realizations=2, quick=True))
+    assert res.verdict["matched"]["matched"] == 0 and res.stats["matched"]["fig3-6"]["ippe"]["ok_rate"] == 0
     assert set(res.stats["sum"]) == {"fig3-6", "fig7-9", "fig10"}
-    assert len(res.claims) == 24 and res.verdict["sum"]["of"] == 24
+    assert len(res.claims) == 48 and res.verdict["sum"]["of"] == 24
     # 10 dB in the 'sum' reference measures 10 dB in qadasim's definition
     assert abs(res.equivalent_snr_db["sum"]["mean"] - 10.0) < 0.2
     assert res.stats["sum"]["fig3-6"]["ippe"]["rows"] == 25 * 3 * 2 and res.stats["sum"]["fig7-9"]["ippe"]["rows"] == 9 * 6 * 2
@@ -51,7 +53,7 @@ def test_small_run_writes_the_page(tmp_path):
     page = files[0].read_text()
     assert "<table>" in page and "data:image/png;base64" in page and "Every stated figure" in page
     d = json.loads((tmp_path / "report" / "reproduce.json").read_text())
-    assert d["preset"]["paper"] == "measured" and len(d["claims"]) == 24
+    assert d["preset"]["paper"] == "measured" and len(d["claims"]) == 48
 
 
 def test_references_are_validated():
