@@ -161,7 +161,8 @@ def conclusions(summary: dict, comparison: list[dict], study: dict) -> list[str]
             out.append(f"{len(worse)} of {len(comparison)} of the paper's figures are exceeded by more than 1.5× at "
                        "this SNR. The paper does not define its SNR; qadasim's definition (the power of the "
                        "noise-free, band-passed V_sum over the noise power in the pass band) is one of several, so "
-                       "these ratios compare SNR definitions as much as receivers.")
+                       "these ratios compare SNR definitions as much as receivers; none of five definitions "
+                       "(signal.noise.snr_reference) reproduces the paper's figures (qadasim reproduce aparicio2021).")
     if study.get("inverse", "eq3") == "eq3":
         out.append("Image points by eq. (3) with the scene's calibration; eq. (3) at the nominal l ignores the "
                    "dead gap (p = 2·spot/(l − g)), a bias at any SNR that the study option inverse = \"exact\" "
