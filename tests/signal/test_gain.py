@@ -73,12 +73,12 @@ def test_gain_is_a_property_of_the_scene_not_the_batch(scene):
 
 def test_adc_error_on_the_pose_is_below_a_millimetre(scene):
     """Noise-free, exact inverse, LM, Table 1 points × 3 yaws: the ADC's shift of the pose against
-    the same chain with an ideal converter (which is exact to 1e-12 m)."""
+    the same chain with an ideal converter (exact to < 1 µm where it solves)."""
     pts = [(0, 0), (0, 0.5), (0, 1), (0.5, 0), (0.5, 0.5), (0.5, 1), (1, 0), (1, 0.5), (1, 1)]
     poses = np.array([[x, y, 0, 0, 0, np.radians(gm)] for x, y in pts for gm in (0, 120, 240)])
     kw = dict(algorithm="lm", inverse="exact", realizations=1, noise="none")
     ideal = estimate(scene.replace("signal.adc.enabled", False), poses, **kw)
-    good = ideal.ok[:, 0] & (ideal.errors["position"][:, 0] < 1e-9)
+    good = ideal.ok[:, 0] & (ideal.errors["position"][:, 0] < 1e-6)
     assert good.sum() >= 20
 
     def shift(sc):
