@@ -12,6 +12,7 @@ scene         scene, render, solve, locate, estimate, calibrate
 study         study, report
 analysis      validate, design
 probes        probes build, probes info
+reproduce     reproduce (a paper's simulated figures)
 tools         doctor, preview
 common        shared readers, flags (generated from the options models), checks
 ============  ======================================================================
@@ -25,7 +26,7 @@ import time
 from ..config import one_line
 from ..errors import BackendError, InputError
 from ..version import __version__
-from . import analysis, probes, scene, study, tools
+from . import analysis, probes, reproduce, scene, study, tools
 from .common import EXIT_USAGE, CLIError
 
 __all__ = ["main", "build_parser", "CLIError"]
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "positioning with a QADA receiver.")
     ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for group in (scene, study, analysis, probes, tools):
+    for group in (scene, study, analysis, probes, reproduce, tools):
         group.add_commands(sub)
     return ap
 

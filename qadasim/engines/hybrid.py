@@ -108,6 +108,7 @@ def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,
     resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
     P, L, Q = power.shape
     meta = dmeta | {
+        "options": {k: v for k, v in o.given().items() if k not in ("progress",)},
         "direct": o.direct, "bounces": "all", "orders_traced": 0, "multipath_mode": "probes",
         "probes": {"key": ps.key, "degree": ps.degree, "replicas": int(ps.coeffs.shape[0]),
                    "step_m": o.probe_step_m, "heights_m": [float(z) for z in ps.zs],

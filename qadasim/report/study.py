@@ -88,6 +88,11 @@ def summarize(cols: dict[str, np.ndarray]) -> dict:
         for q, col, scale, unit in QUANTITIES:
             d[f"{q}_{unit}"] = _stats(cols[col][sel][ok] * scale)
         d["position_cm"] = _stats(cols["err_position_m"][sel][ok] * 100)
+        if "gain_v_per_a" in cols:      # the front end (signal.gain), its ADC use and clipping
+            d["front_end"] = {"gain_v_per_a": float(np.nanmax(cols["gain_v_per_a"][sel])),
+                              "difference_gain": float(np.nanmax(cols["difference_gain"][sel])),
+                              "adc_utilisation_max": float(np.nanmax(cols["adc_utilisation"][sel])),
+                              "clipped_rate": float(np.mean(cols["clipped"][sel]))}
         out[key] = d
     return out
 
@@ -156,7 +161,8 @@ def conclusions(summary: dict, comparison: list[dict], study: dict) -> list[str]
             out.append(f"{len(worse)} of {len(comparison)} of the paper's figures are exceeded by more than 1.5× at "
                        "this SNR. The paper does not define its SNR; qadasim's definition (the power of the "
                        "noise-free, band-passed V_sum over the noise power in the pass band) is one of several, so "
-                       "these ratios compare SNR definitions as much as receivers.")
+                       "these ratios compare SNR definitions as much as receivers; none of five definitions "
+                       "(signal.noise.snr_reference) reproduces the paper's figures (qadasim reproduce aparicio2021).")
     if study.get("inverse", "eq3") == "eq3":
         out.append("Image points by eq. (3) with the scene's calibration; eq. (3) at the nominal l ignores the "
                    "dead gap (p = 2·spot/(l − g)), a bias at any SNR that the study option inverse = \"exact\" "
@@ -203,8 +209,8 @@ def _settings(study: dict, scene: dict, meta: dict, n_rows: int) -> list[tuple[s
             ("orientations α, β, γ [deg]", f"{poses.get('alpha_deg')}, {poses.get('beta_deg')}, {poses.get('gamma_deg')}"),
             ("noise", f"mode {noise.get('mode')}" + (f", SNR {noise.get('snr_db')} dB" if noise.get("snr_db") else "")
              + (f", ratio rule {noise.get('ratio_rule')}" if noise.get("ratio_rule") else "")),
-            ("SNR definition", "P_s / P_n per pose: P_s the mean power of the noise-free, band-passed V_sum (all LEDs, "
-             "pass band only), P_n the noise variance added to V_sum, all in the pass band (qadasim.signal.noise)"),
+            ("SNR definition", _snr_definition(noise.get("snr_reference")
+                                               or scene.get("signal", {}).get("noise", {}).get("snr_reference", "sum"))),
             ("realizations", study.get("realizations")), ("algorithms", ", ".join(study.get("algorithms", []))),
             ("inverse (ratios → image points)", study.get("inverse")),
             ("engine", ", ".join(f"{k} = {v}" for k, v in eng.items() if v is not None) or "analytic"),
@@ -214,6 +220,23 @@ def _settings(study: dict, scene: dict, meta: dict, n_rows: int) -> list[tuple[s
             ("study fingerprint", meta.get("fingerprint")),
             ("run time of the last run [s]", _float(meta.get("elapsed_s_last_run")))]
     return rows
+
+
+def _snr_definition(ref: str) -> str:
+    """What the SNR is measured on (``signal.noise.snr_reference``; qadasim.signal.noise)."""
+    if ref == "sum":
+        return ("P_s / P_n per pose: P_s the mean power of the noise-free, band-passed V_sum (all LEDs, "
+                "pass band only), P_n the noise variance added to V_sum, all in the pass band (qadasim.signal.noise)")
+    return f"snr_reference = {ref!r} (qadasim.signal.noise; 'paper' is 'measured', MATLAB awgn 'measured')"
+
+
+def _front_end(summ: dict) -> list[tuple[str, object]]:
+    fe = next((d["front_end"] for d in summ.values() if "front_end" in d), None)
+    if fe is None:
+        return []
+    return [("front end", f"R_f = {svg.fmt(fe['gain_v_per_a'], 4)} V/A, difference gain {svg.fmt(fe['difference_gain'], 3)} "
+             f"(signal.gain), ADC utilisation ≤ {svg.fmt(fe['adc_utilisation_max'], 3)} of FS/2, "
+             f"{svg.fmt(100 * fe['clipped_rate'], 3)} % of realizations clipped")]
 
 
 def _float(v):
@@ -328,7 +351,7 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
     links = [("results.parquet (the full table)", str(rel("results.parquet"))), ("study.json (manifest)", str(rel("study.json"))),
              ("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f.name, f.name) for f in files]
     page = Page(title=f"Study {study.get('name')}", subtitle=study.get("description", ""),
-                settings=_settings(study, scene, meta, int(len(cols["ok"]))),
+                settings=_settings(study, scene, meta, int(len(cols["ok"]))) + _front_end(summ),
                 conclusions=conclusions(summ, comp, study),
                 sections=[Section("Errors", tables=[med, p90, mean]),
                           Section("Against the paper", tables=[cmp_t]),

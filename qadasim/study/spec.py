@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ..config import QADA, Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
 from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
+from ..config.signal import SNR_REFERENCES
 from ..config.types import Count, Finite, Vec3
 from ..errors import InputError, SceneError, StudyError
 from ..estimate.pnp import ALGORITHMS, plane_frame
@@ -110,6 +111,7 @@ class Noise(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: Annotated[list[Finite], Field(max_length=1000)] = [10.0]
     ratio_rule: Literal["peak-lag", "paper-max"] | None = None
+    snr_reference: Literal[(*SNR_REFERENCES, "paper")] | None = None   # None: the scene's (qadasim.signal.noise)
 
     @model_validator(mode="after")
     def _check(self) -> "Noise":
