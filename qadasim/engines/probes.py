@@ -186,11 +186,25 @@ def plane_path(scene: Scene, ident: dict, z: float) -> Path:
     return cache_dir() / f"{scene.name}-{ident['key']}-z{z:+.6f}.npz"
 
 
+_LOADED: dict[tuple, ProbeSet] = {}
+
+
 def load_probes(path: str | Path) -> ProbeSet:
-    """Read a probes file (ProbeError in one line when it is missing or not a probes file)."""
+    """Read a probes file (ProbeError in one line when it is missing or not a probes file); kept
+    in memory while the file is unchanged, so repeated renders do not re-read it."""
     path = Path(path)
     if not path.is_file():
         raise ProbeError(f"probes: file {str(path)!r} not found (build it with qadasim probes build)")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _LOADED:
+        if len(_LOADED) >= 16:
+            _LOADED.clear()
+        _LOADED[key] = _read(path)
+    return _LOADED[key]
+
+
+def _read(path: Path) -> ProbeSet:
     try:
         with np.load(path, allow_pickle=False) as z:
             info = json.loads(str(z["info"]))
@@ -295,7 +309,8 @@ def check_inside(ps: ProbeSet, poses: np.ndarray, tol: float = 1e-6) -> None:
 def reflected_power(ps: ProbeSet, poses: np.ndarray, k_body: np.ndarray, chunk: int = 256,
                     stderr: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Reflected power per pose, LED and element, and its standard error over the replicas [W]
-    (None unless ``stderr``: it costs the replicas' evaluation).
+    (None unless ``stderr``; evaluated at the probe point nearest each pose, since the error
+    varies slowly and interpolating every replica would cost more than the power).
 
     ``k_body`` (S, Q): the elements' angular-response coefficients [m²]. Rotations shared by many
     poses (a grid at a few yaws) are rotated once."""
@@ -305,21 +320,24 @@ def reflected_power(ps: ProbeSet, poses: np.ndarray, k_body: np.ndarray, chunk: 
     K, Nz, Ny, Nx, L, S = ps.coeffs.shape
     Q = k_body.shape[1]
     flat = ps.coeffs.reshape(K, Nz * Ny * Nx, L, S)
-    mean = ps.mean()
-    R = rotation_matrix(poses[:, 3], poses[:, 4], poses[:, 5])
-    key = np.round(R.reshape(len(R), 9), 12)
-    uniq, inv = np.unique(key, axis=0, return_inverse=True)
-    kw = sh.rotate(k_body, uniq.reshape(-1, 3, 3), n)               # (S, U, Q)
+    mean = ps.mean().astype(np.float32)                              # float32: half the memory traffic
+    ang = np.round(poses[:, 3:6], 12)
+    uniq, inv = np.unique(ang, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    R = rotation_matrix(uniq[:, 0], uniq[:, 1], uniq[:, 2])
+    kw = sh.rotate(k_body, R, n, dtype=np.float32).transpose(1, 0, 2)   # (U, S, Q)
     P = len(poses)
     power = np.zeros((P, L, Q))
     rep = np.zeros((K, P, L, Q)) if stderr else None
     for p0 in range(0, P, chunk):
         sl = slice(p0, min(P, p0 + chunk))
         corners = _trilinear(ps, poses[sl, :3])
-        kk = kw[:, inv[sl]]                                           # (S, p, Q)
-        c = sum(w[:, None, None] * mean[i] for i, w in corners)       # (p, L, S)
-        power[sl] = np.einsum("pls,spq->plq", c, kk)
-        if stderr:
-            cr = sum(w[None, :, None, None] * flat[:, i] for i, w in corners)   # (K, p, L, S)
-            rep[:, sl] = np.einsum("kpls,spq->kplq", cr, kk)
+        kk = kw[inv[sl]]                                              # (p, S, Q)
+        c = sum(w[:, None, None].astype(np.float32) * mean[i] for i, w in corners)   # (p, L, S)
+        power[sl] = c @ kk
+        if stderr:      # a slowly varying error: the replicas at the nearest probe point
+            wts = np.stack([w for _, w in corners])                    # (8, p)
+            idx = np.stack([i for i, _ in corners])[np.argmax(wts, axis=0), np.arange(wts.shape[1])]
+            cr = flat[:, idx].astype(np.float32)                          # (K, p, L, S)
+            rep[:, sl] = cr @ kk[None]
     return power, (rep.std(0, ddof=1) / np.sqrt(K) if stderr else None)

@@ -146,8 +146,8 @@ def _rz(x: np.ndarray, angle: np.ndarray, n: int) -> np.ndarray:
     """T_{Rz(angle)} on coefficients laid out (S, P, Q), in place: mixes (m, −m):
     g_m = f_m cos mφ − f_−m sin mφ, g_−m = f_m sin mφ + f_−m cos mφ."""
     for m in range(1, n + 1):
-        c = np.cos(m * angle)[:, None]
-        s = np.sin(m * angle)[:, None]
+        c = np.cos(m * angle).astype(x.dtype)[:, None]
+        s = np.sin(m * angle).astype(x.dtype)[:, None]
         ip = np.array([l * l + l + m for l in range(m, n + 1)])
         fp, fm = x[ip], x[ip - 2 * m]
         x[ip] = fp * c - fm * s
@@ -164,16 +164,19 @@ def _band(x: np.ndarray, mats: tuple[np.ndarray, ...], n: int) -> np.ndarray:
     return out
 
 
-def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256) -> np.ndarray:
+def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256, dtype=np.float64) -> np.ndarray:
     """Coefficients of T_R f for each rotation: ``coef`` (S, Q), ``R`` (P, 3, 3) → (S, P, Q)
     (coefficient-major, so each band's fixed matrix is one matrix product over the batch; poses
-    in chunks that stay in the CPU's cache)."""
+    in chunks that stay in the CPU's cache); ``dtype`` float32 halves the memory traffic
+    (relative error ~1e-7)."""
     R = np.asarray(R, float)
-    coef = np.asarray(coef, float)
+    coef = np.asarray(coef, dtype)
     plus, minus = _fixed(n)
+    if dtype != np.float64:
+        plus, minus = tuple(m.astype(dtype) for m in plus), tuple(m.astype(dtype) for m in minus)
     a, b, c = zyz_angles(R)
     P = R.shape[0]
-    out = np.empty((coef.shape[0], P, coef.shape[1]))
+    out = np.empty((coef.shape[0], P, coef.shape[1]), dtype)
     for p0 in range(0, P, chunk):
         sl = slice(p0, min(P, p0 + chunk))
         x = np.repeat(coef[:, None, :], sl.stop - sl.start, axis=1)   # (S, chunk, Q)

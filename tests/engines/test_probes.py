@@ -125,7 +125,7 @@ def test_a_quarter_turn_permutes_the_quadrants_as_the_analytic_engine_does(backe
     h1 = render("aparicio2021-room", turned, "hybrid", **TINY)
     r0, r1 = h0.multipath_tail_w, h1.multipath_tail_w
     assert r0.min() > 0
-    assert np.allclose(r1, r0[..., perm], rtol=1e-9)                          # the rotation is exact
+    assert np.allclose(r1, r0[..., perm], rtol=1e-6)          # exact but for the float32 evaluation
 
 
 def test_the_reflected_share_does_not_depend_on_led_power(backend, probe_dir):
