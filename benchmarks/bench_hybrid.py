@@ -103,18 +103,27 @@ def bench_accuracy(out: dict, n: int, paths: int) -> None:
     r2 = render(sc, poses, "raytrace", bounces="all", paths=paths, seed=99)
     r2x, r2y = r2.ratios()
     dp_ref = np.maximum(np.abs(r2x - rx), np.abs(r2y - ry))[ok]
+    # against the mean of both references (half their variance), with the combined 3σ allowance
+    mx, my = 0.5 * (rx + r2x), 0.5 * (ry + r2y)
+    dp_mean = np.maximum(np.abs(hx - mx), np.abs(hy - my))[ok]
+    se_m = np.sqrt(h.stderr_w ** 2 + 0.5 * (r.stderr_w ** 2 + r2.stderr_w ** 2) / 2)
+    sp = (2 * np.sqrt((se_m ** 2).sum(-1)) / r.power_w.sum(-1))[ok]
     out["accuracy"] = {
         "poses": n, "heights_m": [0.0, 0.8], "tilt_deg": 10.0, "reference_paths": paths,
         "quadrant_rel_median": float(np.median(rel)), "quadrant_rel_max": float(rel.max()),
         "within_1pct_3sigma": float(within.mean()), "dp_median": float(np.median(dp)), "dp_max": float(dp.max()),
         "dp_within_2e-3": float(np.mean(dp <= 2e-3)), "dp_max_beyond_2cm_of_walls": float(dp[wall > 0.02].max()),
         "reference_vs_itself_dp_median": float(np.median(dp_ref)), "reference_vs_itself_dp_max": float(dp_ref.max()),
+        "dp_vs_mean_reference_max": float(dp_mean.max()),
+        "dp_vs_mean_reference_within_2e-3_plus_3sigma": float(np.mean(dp_mean <= 2e-3 + 3 * sp)),
         "time_s": {"hybrid_with_build": t_h, "raytrace": t_r}, "load": load()}
     a = out["accuracy"]
     print(f"accuracy ({n} poses): quadrant |rel| median {a['quadrant_rel_median']:.2e}, max {a['quadrant_rel_max']:.2e}, "
           f"{100 * a['within_1pct_3sigma']:.2f} % within 1 % + 3σ; |Δp| median {a['dp_median']:.1e}, max "
           f"{a['dp_max']:.1e} ({100 * a['dp_within_2e-3']:.2f} % ≤ 2e-3); the reference against itself: median "
-          f"{a['reference_vs_itself_dp_median']:.1e}, max {a['reference_vs_itself_dp_max']:.1e}")
+          f"{a['reference_vs_itself_dp_median']:.1e}, max {a['reference_vs_itself_dp_max']:.1e}; against both "
+          f"references' mean: max {a['dp_vs_mean_reference_max']:.1e}, "
+          f"{100 * a['dp_vs_mean_reference_within_2e-3_plus_3sigma']:.2f} % within 2e-3 + 3σ")
 
 
 def bench_study(out: dict, raytrace: bool) -> None:

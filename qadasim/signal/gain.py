@@ -202,9 +202,15 @@ def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", raytrac
     # a mesh hole is ray-traced only: its grid is rendered with the square hole of its side, which
     # lets at least as much light through as the round or chamfered holes it stands for
     square = scene.replace({"receiver.aperture.shape": "square", "receiver.aperture.mesh": None}) if mesh else scene
-    if room_hy:     # the probes give every grid pose its reflected light at once
-        opts = engine_options("hybrid", {k: v for k, v in raytrace.items() if k != "probes"} | {"progress": False})
-        resp = render(square, poses, engine="hybrid", options=opts)
+    if room_hy:     # the probes give every grid pose its reflected light at once, at their height
+        hy = dict(raytrace)
+        heights = hy.pop("heights_m", None)
+        opts = engine_options("hybrid", {k: v for k, v in hy.items() if k != "probes"} | {"progress": False})
+        at = poses.copy()
+        if heights:       # the response's probe planes: no plane built for the gain alone
+            hz = np.asarray(heights, float)
+            at[:, 2] = hz[np.argmin(np.abs(at[:, 2:3] - hz[None]), axis=1)]
+        resp = render(square, at, engine="hybrid", options=opts)
     else:
         resp = render(square, poses)
     peak, coef = _levels(scene, s, resp)
@@ -242,7 +248,8 @@ def choose_gain(scene: Scene, s: SignalSettings, response) -> tuple[SignalSettin
     if s.gain != "auto":
         return s, None
     extra = (_raytrace_settings(response.meta) if response.engine == "raytrace" else
-             dict(response.meta.get("options") or {}) if response.engine == "hybrid" else None)
+             dict(response.meta.get("options") or {}) | {"heights_m": response.meta["probes"]["heights_m"]}
+             if response.engine == "hybrid" else None)
     ch = auto_gain(scene, s, response.engine, extra)
     d = s.model_dump()
     d.update(gain="fixed", gain_v_per_a=ch.gain_v_per_a, difference_gain=ch.difference_gain)
