@@ -127,7 +127,7 @@ class HybridOptions(EngineOptions):
                                "cache, built when missing")
     probe_step_m: float = Field(0.1, gt=0, le=1.0, allow_inf_nan=False, strict=True,
                                 description="probe grid step over the floor [m]")
-    probe_heights_m: tuple[float, ...] | None = Field(None, min_length=1, max_length=16,
+    probe_heights_m: tuple[Annotated[float, Field(allow_inf_nan=False)], ...] | None = Field(None, min_length=1, max_length=16,
                                                       description="probe heights [m] (default: the scene grid's)")
     degree: Count = Field(16, ge=2, le=32, description="spherical-harmonic degree of the probes [-]")
     directions: Count = Field(128, ge=16, le=1024, description="probe directions: Gauss-Legendre nodes in "
@@ -173,5 +173,5 @@ def engine_options(engine: str, options: EngineOptions | dict | None = None, **k
         return model(**data)
     except ValidationError as e:
         err = e.errors()[0]
-        name = ".".join(str(p) for p in err["loc"]) or "options"
+        name = str(err["loc"][0]) if err["loc"] else "options"    # the field, not pydantic's union branch
         raise OptionsError(f"{name}: {err['msg'].removeprefix('Value error, ')} (got {err.get('input')!r})") from None

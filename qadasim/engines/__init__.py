@@ -60,7 +60,7 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     analytic_rcv = engine == "analytic" or (engine == "hybrid" and opts.direct == "analytic")
     if analytic_rcv and isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh":
         raise SceneError("receiver.aperture.shape: 'mesh' is modelled by the ray tracer only; the analytic "
-                         "engine knows the square hole (use engine 'raytrace')")
+                         "model knows the parametric holes (square, round, chamfer): use engine 'raytrace'")
     check_render(scene, poses, engine, opts)
     if engine == "analytic":
         resp = render_analytic(scene, poses, opts)
