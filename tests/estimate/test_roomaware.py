@@ -57,7 +57,8 @@ def test_the_leds_power_cancels(backend, probe_dir):
     resp = q.render(sc, poses, "hybrid", **TINY)
     a = locate(sc, poses, response=resp, room_model=room_model(sc, sc, poses, options=TINY))
     b = locate(sc, poses, response=resp, room_model=room_model(sc, brighter, poses, options=TINY))
-    assert np.allclose(a.poses, b.poses, atol=1e-6, equal_nan=True)
+    # the same estimates, to the fit's convergence (relative cost change 1e-6) and float32 probes
+    assert np.allclose(a.poses, b.poses, atol=1e-5, equal_nan=True)
 
 
 def test_an_assumed_room_with_other_leds_is_refused():

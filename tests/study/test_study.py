@@ -128,7 +128,8 @@ def test_kill_and_resume(tmp_path):
 
 
 def test_ctrl_c_keeps_finished_chunks(tmp_path):
-    p = _write(tmp_path, R=20, C=2, step=0.25)
+    # 221 chunks: long enough that a loaded machine cannot finish it between the poll and the signal
+    p = _write(tmp_path, R=20, C=2, step=0.1)
     out = tmp_path / "int"
     proc = subprocess.Popen([sys.executable, "-m", "qadasim.cli", "study", str(p), "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
