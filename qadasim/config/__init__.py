@@ -13,6 +13,7 @@ from .scene import (
     Calibration,
     Diode,
     Grid,
+    Hood,
     Housing,
     LambertianPattern,
     Material,
@@ -31,7 +32,7 @@ from .validation import format_error, one_line
 
 __all__ = [
     "ADCSettings", "AnalyticOptions", "Aperture", "Calibration", "CodeSettings", "DEG", "Diode", "ENGINES",
-    "EngineOptions", "HybridOptions", "Grid", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
+    "EngineOptions", "HybridOptions", "Grid", "Hood", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
     "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene",

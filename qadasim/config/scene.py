@@ -38,8 +38,8 @@ from .validation import format_error
 
 __all__ = [
     "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
-    "Housing", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
-    "ROUND_SEGMENTS",
+    "Housing", "Hood", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
+    "ROUND_SEGMENTS", "hole_extent_mm",
 ]
 
 
@@ -272,12 +272,59 @@ class Housing(_Strict):
     wall_mm: Finite = Field(0.5, gt=0)
 
 
+class Hood(_Strict):
+    """A square tube (baffle) standing on the aperture plate around the hole, to keep out light
+    that arrives at large angles (reflected light from the walls).
+
+    ==============  ==========================================================================
+    height_mm       height of the tube above the plate's top face [mm]; 0 (or None): no hood
+    inner_side_mm   inner side of the square tube, centred on the hole, axes along the body's
+                    [mm]; default (None): the hole's extent (flush with a square hole)
+    reflectance     Lambertian reflectance of the inner walls [-]; 0: black. The analytic
+                    model is exact for a black hood only (reflective: the ray tracer)
+    wall_mm         wall thickness (ray tracer meshes) [mm]
+    ==============  ==========================================================================
+
+    For a black hood the lit region on the diode is the hole's shadow intersected with the
+    shadow of the tube's top opening (:mod:`qadasim.sensor.qada`): along an axis, light at
+    tangent t starts to be cut at h·|t| = (s − l)/2 and is gone at h·|t| = (s + l)/2
+    (s the inner side, l the hole's side, h the hood's height)."""
+
+    height_mm: Finite | None = Field(0.0, ge=0)
+    inner_side_mm: Finite | None = Field(None, gt=0)
+    reflectance: Finite = Field(0.0, ge=0, le=1)
+    wall_mm: Finite = Field(0.3, gt=0)
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.height_mm)
+
+    @property
+    def height(self) -> float:
+        """Height above the plate's top face [m] (0: no hood)."""
+        return (self.height_mm or 0.0) * MM
+
+    def inner_side_of(self, aperture: "Aperture") -> float:
+        """The inner side [m]: ``inner_side_mm``, or the hole's extent along the body axes."""
+        return (self.inner_side_mm if self.inner_side_mm is not None else hole_extent_mm(aperture)) * MM
+
+
+def hole_extent_mm(a: Aperture) -> float:
+    """Width of the hole's outline along the body axes [mm] (a turned square: side·(|cos| + |sin|);
+    round and chamfered holes: the larger of the two diameters)."""
+    if a.shape in ("round", "chamfer"):
+        return max(a.diameter_mm, a.diameter_mm + 2 * a.chamfer_mm)
+    r = math.radians(a.rotation_deg)
+    return a.side_mm * (abs(math.cos(r)) + abs(math.sin(r)))
+
+
 class QADA(_Strict):
     type: Literal["qada"] = "qada"
     diode: Diode = Diode()
     aperture: Aperture = Aperture()
     window: Window | None = None
     housing: Housing = Housing()
+    hood: Hood = Hood()
 
     @model_validator(mode="after")
     def _check(self) -> "QADA":
@@ -298,7 +345,26 @@ class QADA(_Strict):
         if math.hypot(*a.offset_mm) >= 0.5 * d.diameter_mm:
             raise ValueError(f"aperture.offset_mm: the hole's centre {list(a.offset_mm)} mm lies beyond the "
                              f"diode's edge (radius {0.5 * d.diameter_mm} mm)")
+        hd = self.hood
+        if hd.enabled:
+            if a.shape == "mesh":
+                raise ValueError("hood.height_mm: a hood needs a parametric hole (aperture.shape = 'mesh' has no "
+                                 "known outline; put the hood into the mesh)")
+            ext = hole_extent_mm(a)
+            side = hd.inner_side_mm if hd.inner_side_mm is not None else ext
+            if side < ext - 1e-9:
+                raise ValueError(f"hood.inner_side_mm: the hood ({side} mm inside) must be at least the hole's "
+                                 f"extent ({ext:.6g} mm) so that it stands on the plate around the hole")
+            if side + 2 * hd.wall_mm > a.plate_side_mm:
+                raise ValueError(f"hood.inner_side_mm: the hood and its walls ({side} + 2·{hd.wall_mm} mm) must fit "
+                                 f"on the plate (aperture.plate_side_mm = {a.plate_side_mm})")
         return self
+
+    @property
+    def hood_z(self) -> float:
+        """Height of the hood's top opening above the plate's mid-plane (body frame z) [m];
+        the plate's top face without a hood."""
+        return 0.5 * self.aperture.thickness + self.hood.height
 
     @property
     def quadrants(self) -> int:

@@ -102,8 +102,11 @@ def polygon_disc_area(poly: np.ndarray, r: float) -> np.ndarray:
         t2 = np.where(ok, (-Bq + sq) / (2 * A), 0.0)
     t1 = np.clip(t1, 0.0, 1.0)[..., None]
     t2 = np.clip(t2, 0.0, 1.0)[..., None]
-    p1 = a + t1 * d
-    p2 = a + t2 * d
+    # the end points themselves where the edge does not leave the disc: a + 1·(b − a) is not b in
+    # floating point, and for a vertex at the disc's centre (a gap-free diode's quadrant corner)
+    # that rounding turns the zero sector between p2 and b into a spurious one of any angle
+    p1 = np.where(t1 > 0, a + t1 * d, a)
+    p2 = np.where(t2 < 1, a + t2 * d, b)
 
     def cross(u, v):
         return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]

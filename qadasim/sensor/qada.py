@@ -18,6 +18,17 @@ sits at −offset from the aperture centre.
 
 The opaque housing only blocks light that would enter under the plate; this model ignores that
 light altogether, so the housing does not appear here (the ray tracer models both).
+
+Hood (``receiver.hood``: a square tube of inner side s and height H standing on the plate around
+the hole, axes along the body's): a ray from direction v reaches the hole only if it crossed the
+tube's top opening, at z = T/2 + H. For a black hood that is one more clipping outline, exactly:
+the lit region is the intersection of the hole's shadow(s) with the shadow of the top opening,
+shifted by −(T/2 + H + h)·(v_x, v_y)/v_z (with the window's refraction below the plate, as for
+the hole). An axis-aligned square hole under the square hood lights a rectangle (the
+intersection of the rectangles, then the closed form per quadrant); other holes are clipped as
+polygons by the opening's four edges. A reflective hood (``reflectance`` > 0) adds light
+reflected by its walls, which is no projection of the hole: the analytic model refuses it
+(:class:`~qadasim.errors.OptionsError` naming the key) and the ray tracer models it.
 """
 from __future__ import annotations
 
@@ -25,10 +36,11 @@ import numpy as np
 
 from ..config import QADA
 from ..config.scene import ROUND_SEGMENTS
+from ..errors import OptionsError
 from .area import clip_halfplane, polygon_disc_area, rect_disc_area
 
 __all__ = ["quadrant_powers", "spot_polygons", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
-           "window_transmittance", "hole_vertices"]
+           "window_transmittance", "hole_vertices", "check_analytic"]
 
 #: (sign_x, sign_y) of each quadrant Q1..Q4
 QUADRANT_SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
@@ -78,6 +90,25 @@ def window_transmittance(rcv: QADA, cos_theta: np.ndarray) -> np.ndarray:
     return 0.5 * ((1 - rs) ** 2 + (1 - rp) ** 2)
 
 
+def check_analytic(rcv: QADA) -> None:
+    """OptionsError (one line, naming the key) when the analytic model is not exact for ``rcv``:
+    a hood with reflective inner walls."""
+    hd = rcv.hood
+    if hd.enabled and hd.reflectance > 0:
+        raise OptionsError(f"receiver.hood.reflectance: {hd.reflectance:g} > 0 — the analytic model is exact only "
+                           "for a black hood (light reflected by its walls is no projection of the hole); use engine "
+                           "'raytrace', or engine 'hybrid' with direct = 'raytrace'")
+
+
+def _hood(rcv: QADA, v: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Centre (B, 2) [m, diode-plane coordinates before the diode's rotation] and half side [m] of
+    the shadow of the hood's top opening, or None without a hood."""
+    hd = rcv.hood
+    if not hd.enabled:
+        return None
+    return _shift(rcv, v, rcv.hood_z) + rcv.aperture.offset, 0.5 * hd.inner_side_of(rcv.aperture)
+
+
 def _axis_aligned(rcv: QADA) -> bool:
     return rcv.aperture.shape == "square" and rcv.aperture.rotation == 0 and rcv.diode.rotation == 0
 
@@ -87,6 +118,7 @@ def spot_polygons(rcv: QADA, v: np.ndarray) -> np.ndarray:
 
     Returns (B, K, 2) convex polygons [m] (padded, see :mod:`qadasim.sensor.area`).
     """
+    check_analytic(rcv)
     a = rcv.aperture
     hole = hole_vertices(rcv) + a.offset
     poly = hole[None] + _shift(rcv, v, +0.5 * a.thickness)[:, None, :]
@@ -98,6 +130,13 @@ def spot_polygons(rcv: QADA, v: np.ndarray) -> np.ndarray:
             e = q - p
             nrm = np.stack([e[:, 1], -e[:, 0]], axis=1)  # outward normal of a CCW edge
             poly = clip_halfplane(poly, nrm, np.einsum("bj,bj->b", nrm, p))
+    hood = _hood(rcv, v)
+    if hood is not None:  # the shadow of the hood's top opening: |x − c_x| ≤ s/2, |y − c_y| ≤ s/2
+        c, hh = hood
+        for k, sgn in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
+            nrm = np.zeros(2)
+            nrm[k] = sgn
+            poly = clip_halfplane(poly, nrm, sgn * c[:, k] + hh)
     if rcv.diode.rotation:  # body axes → quadrant axes
         c, s = np.cos(rcv.diode.rotation), np.sin(rcv.diode.rotation)
         poly = poly @ np.array([[c, -s], [s, c]])
@@ -112,6 +151,11 @@ def _quadrant_areas_rect(rcv: QADA, v: np.ndarray) -> np.ndarray:
     s_bot = _shift(rcv, v, -0.5 * a.thickness) + a.offset if a.thickness > 0 else s_top
     lo = np.maximum(s_top, s_bot) - hs
     hi = np.minimum(s_top, s_bot) + hs
+    hood = _hood(rcv, v)
+    if hood is not None:  # intersect with the top opening's shadow (a product of intervals too)
+        c, hh = hood
+        lo = np.maximum(lo, c - hh)
+        hi = np.minimum(hi, c + hh)
     x0, y0, x1, y1 = lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]
     big = 2 * r
     out = np.empty((v.shape[0], 4))
@@ -139,6 +183,7 @@ def quadrant_areas(rcv: QADA, v: np.ndarray, method: str = "auto") -> np.ndarray
 
     ``method``: ``"rect"`` (closed form, unrotated square holes), ``"polygon"`` (general), ``"auto"``.
     """
+    check_analytic(rcv)
     v = np.asarray(v, float).reshape(-1, 3)
     if method == "auto":
         method = "rect" if _axis_aligned(rcv) else "polygon"
@@ -159,6 +204,7 @@ def quadrant_powers(rcv: QADA, v: np.ndarray, e_plane: np.ndarray, method: str =
     returns       (..., 4) power on Q1..Q4 [W]
     ============  =========================================
     """
+    check_analytic(rcv)
     v = np.asarray(v, float)
     shape = v.shape[:-1]
     vf = v.reshape(-1, 3)

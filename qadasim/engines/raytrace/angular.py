@@ -47,11 +47,14 @@ __all__ = ["AngularTable", "PhotodiodeResponse", "build_table", "lookup_table", 
            "face_areas"]
 
 
-def face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M: int, g: int, a_ray, label: str):
+def face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M: int, g: int, a_ray, label: str, key=None, lift=None):
     """Effective area of each pad for light arriving along −ω, from the M points of a shifted
     rank-1 lattice (M, g) on the entry face (o_f + u e1_f + v e2_f) per lane, summed in registers.
 
-    ``a_ray`` is each ray's share of the face [any area unit]; returns (a0, a1, a2, a3, rays).
+    ``a_ray`` is each ray's share of the face [any area unit]; ``key`` (UInt32 per lane, hashed
+    from the caller's seed and replica) seeds a reflective hood's bounces; ``lift`` (Float per
+    lane, or None) is the face's :attr:`~.receiver_mesh.EntryFace.lift_mm` (faces facing +z);
+    returns (a0, a1, a2, a3, rays).
     """
 
     n = dr.width(omega)
@@ -61,7 +64,9 @@ def face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M: int, g: int, a_ray, label:
     def body(i, j, a0, a1, a2, a3, cnt):
         u, v = lattice_uv(i, j, inv_M, su, sv)
         y = mi.Point3f(o_f + u * e1_f + v * e2_f)
-        quad, wt, _, _, _, c = trace_receiver(rs, y + 1e-4 * omega, -omega, mi.Bool(True))
+        back = 1e-4 if lift is None else 1e-4 + lift / dr.maximum(omega.z, 1e-6)
+        quad, wt, _, _, _, c = trace_receiver(rs, y + back * omega, -omega, mi.Bool(True),
+                                              key=None if key is None else mix32(key, i))
         val = wt * a_ray
         a0 += dr.select(quad == 0, val, 0.0)
         a1 += dr.select(quad == 1, val, 0.0)
@@ -138,11 +143,13 @@ def table_range(assembly) -> tuple[tuple[float, float], tuple[float, float]]:
     """((θx_lo, θx_hi), (θy_lo, θy_hi)) [rad] outside which no pad is reachable.
 
     Without a window rays are straight: a ray entering at y along −ω lands at
-    y − H (tan θx, tan θy), so tan θx ∈ [(x_face_min − x_pad_max)/H, (x_face_max − x_pad_min)/H].
-    With a window, grazing light can refract onto the pads: the whole hemisphere.
+    y − H (tan θx, tan θy), so tan θx ∈ [(x_face_min − x_pad_max)/H, (x_face_max − x_pad_min)/H]
+    (a black hood raises the entry face to its top opening: H grows, the range shrinks). With a
+    window, grazing light can refract onto the pads, and a reflective hood's walls send light
+    from any direction into the hole: the whole hemisphere.
     """
     lim = 0.5 * math.pi * (1 - 1e-6)
-    if assembly.window_n is not None:
+    if assembly.window_n is not None or getattr(assembly, "hood_reflectance", 0.0) > 0:
         return (-lim, lim), (-lim, lim)
     f = assembly.entry[0]
     corners = np.array([f.origin, f.origin + f.e1, f.origin + f.e2, f.origin + f.e1 + f.e2])
@@ -182,7 +189,9 @@ def build_table(rs, *, step_rad: float = 5e-3, rays_per_node: int = 16, seed: in
     su, sv = shift2(mix32(idx, salt), salt)
     o_f, e1_f, e2_f = (mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in v]) for v in (f.origin, f.e1, f.e2))
     a0, a1, a2, a3, n_rays = face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, M, g,
-                                         dr.opaque(mi.Float, f.area_mm2 / M), "qadasim_angular_table")
+                                         dr.opaque(mi.Float, f.area_mm2 / M), "qadasim_angular_table",
+                                         key=mix32(idx, salt ^ 0x68E31DA4),
+                                         lift=dr.opaque(mi.Float, f.lift_mm) if f.lift_mm else None)
     values = dr.concat([a0, a1, a2, a3])
     dr.eval(values)
     return AngularTable(values, (x0, y0), (dx, dy), (nx, ny), n_rays)

@@ -55,7 +55,7 @@ from ...emission import led_intensities
 from .backend import is_cuda
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .receiver_trace import trace_receiver
-from .sampling import lattice_next, lattice_start, lattice_uv, rank1_lattice, shifts
+from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shifts
 
 __all__ = ["LOS", "los", "occlusion", "DirectResult", "trace_direct"]
 
@@ -187,6 +187,10 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
     g_w0 = f32(w0)
     g_led = u32(ll)
     g_id = (pp * L + ll) * 8 + fi                          # stable per (pose, LED, face): ≤ 8 faces
+    g_key = u32(g_id)                                      # seeds a reflective hood's bounces
+    lift = np.array([f.lift_mm for f in faces])[fi]
+    lifted = bool(np.any(lift > 0))                        # rays start above a black hood
+    g_lift = f32(lift)
     Mo = dr.opaque(mi.UInt32, M)
     Go = dr.opaque(mi.UInt32, gen)
 
@@ -211,12 +215,18 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
         grp = idx // So
         i0 = idx - grp * So
         su, sv = dr.gather(mi.Float, g_su, grp), dr.gather(mi.Float, g_sv, grp)
+        salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + int(r) * 0x85EBCA77 + 0x2C1B3C6D) & 0xFFFFFFFF)
+        k_grp = mix32(dr.gather(mi.UInt32, g_key, grp), salt)
         o_f, e1_f, e2_f = vec("o", grp), vec("e1", grp), vec("e2", grp)
         w0 = dr.gather(mi.Float, g_w0, grp)
         dir_g = vec("dir", grp)
+        if source == "point" or lifted:
+            n_f = vec("n", grp)
         if source == "point":
-            n_f, axis_f = vec("n", grp), vec("axis", grp)
+            axis_f = vec("axis", grp)
             led_g = dr.gather(mi.UInt32, g_led, grp)
+        if lifted:
+            lift_g = dr.gather(mi.Float, g_lift, grp)
 
         def body(i, j, a0, a1, a2, a3, cnt):
             u, v = lattice_uv(i, j, inv_M, su, sv)
@@ -230,7 +240,9 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
                 cos_t = dr.maximum(-dr.dot(d, n_f), 0.0)
                 I = lookup(table, TABLE_NODES, led_g, angle_between(d, axis_f))
                 w = w0 * I * cos_t / dr.square(rr * 1e-3)
-            quad, wt, _, _, _, c = trace_receiver(rs, y - 1e-4 * d, d, mi.Bool(True), pads=pads)   # just outside
+            back = 1e-4 + lift_g / dr.maximum(-dr.dot(d, n_f), 1e-6) if lifted else 1e-4   # just outside
+            quad, wt, _, _, _, c = trace_receiver(rs, y - back * d, d, mi.Bool(True), pads=pads,
+                                                  key=mix32(k_grp, i))
             val = w * wt
             a0 += dr.select(quad == 0, val, 0.0)
             a1 += dr.select(quad == 1, val, 0.0)

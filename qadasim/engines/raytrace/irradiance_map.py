@@ -94,7 +94,8 @@ def irradiance_map(scene, pose, resolution: int = 256, half_width_mm: float | No
             cos_t = dr.maximum(-dr.dot(d, mi.Vector3f(*map(float, face.normal))), 0.0)
             I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(d, mi.Vector3f(*[float(x) for x in g.axis_body[0, l]])))
             w = I * cos_t / dr.square(rr * 1e-3) * (face.area_mm2 * 1e-6 / M)
-            quad, wt, o, dd, esc, _ = trace_receiver(rs, y - 1e-4 * d, d, mi.Bool(True), pads="mesh")
+            back = 1e-4 + face.lift_mm / dr.maximum(cos_t, 1e-6) if face.lift_mm else 1e-4
+            quad, wt, o, dd, esc, _ = trace_receiver(rs, y - back * d, d, mi.Bool(True), pads="mesh")
             # rays through the gap or beside the disc: continue to the diode plane
             tz = (asm.diode_z - o.z) / dd.z
             land = esc & (dd.z < 0) & (tz > 0)

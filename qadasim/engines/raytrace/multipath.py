@@ -169,6 +169,8 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     fe1 = f32(np.array([f.e1 for f in faces]).T.ravel())
     fe2 = f32(np.array([f.e2 for f in faces]).T.ravel())
     fn = f32(np.array([f.normal for f in faces]).T.ravel())
+    lifted = any(f.lift_mm > 0 for f in faces)                # rays start above a black hood
+    flift = f32(np.array([f.lift_mm for f in faces]))
     fc_np = np.array([f.origin + 0.5 * (f.e1 + f.e2) for f in faces])
     fc = f32(fc_np.T.ravel())
     fcdf = f32(cdf)
@@ -223,7 +225,9 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
         su, sv = shift2(mix32(p * Npo + i, salt), salt)   # per path: independent receiver lattices
         o_f, e1_f, e2_f = vec3(fo, F, fi), vec3(fe1, F, fi), vec3(fe2, F, fi)
 
-        return face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, Ms, gs, a_s, "qadasim_mp_receiver")
+        lift = dr.gather(mi.Float, flift, fi) if lifted else None
+        return face_areas(rs, o_f, e1_f, e2_f, omega, su, sv, Ms, gs, a_s, "qadasim_mp_receiver",
+                          key=mix32(p * Npo + i, salt ^ 0x1B873593), lift=lift)
 
     def nee(si, nrm, rho, bsdf, ray, active, beta, length, k, omega):
         """Next-event estimation to every LED at vertex ``si``: path weights and delay bins."""

@@ -13,6 +13,10 @@ plate       opaque plate of side ``aperture.plate_side``, thickness T, mid-plane
             (thin plate T = 0: one sheet); or a PLY/OBJ file (``shape = "mesh"``) [mm]
 housing     four opaque walls, inner side ``housing.inner_side``, thickness ``housing.wall``,
             from the diode plane z = −h up to the plate's underside, centred on the diode
+hood        optional square tube on the plate's top face around the hole (``receiver.hood``):
+            four walls of inner side s, thickness ``hood.wall``, from z = T/2 up to
+            T/2 + ``hood.height``, centred on the hole, axes along the body's; black
+            (ROLE_ABSORBER) or Lambertian inside (ROLE_HOOD, reflectance ``hood.reflectance``)
 window      optional glass slab (index n) from z = −h to −h + t_w; its bottom face lies on the
             diode and is not meshed (the tracer applies that interface at the pads)
 pad1..pad4  the four quadrants Q1..Q4 at z = −h, facing +z: the disc of radius R minus the
@@ -24,9 +28,10 @@ The diode-frame ↔ body-frame relation matches :func:`qadasim.sensor.qada.spot_
 ``xy_diode = Rot(−rotation) · (xy_body + offset)``.
 
 Light enters the assembly only through its *entry faces* (:class:`EntryFace`): the hole's top
-opening, plus, when the housing is disabled, the four open sides under the plate. Every ray that
-reaches a pad crosses exactly one of them (the assembly's bounding box is convex), so sampling
-them is complete.
+opening (with a hood: the hood's top opening, which every ray into the hole crosses), plus, when
+the housing is disabled, the four open sides under the plate. Every ray that reaches a pad
+crosses exactly one of them (the assembly's bounding box is convex), so sampling them is
+complete.
 """
 from __future__ import annotations
 
@@ -38,12 +43,15 @@ import numpy as np
 import trimesh
 
 from ...config import QADA
+from ...config.scene import hole_extent_mm
 
 __all__ = ["parametric_plate", "HOLE_SEGMENTS", "EntryFace", "ReceiverAssembly", "build_receiver", "export", "plate_mesh", "pad_polygon",
-           "pad_mesh", "ring_triangles", "round_hole", "square_hole", "ROLE_ABSORBER", "ROLE_WINDOW", "ROLE_PAD"]
+           "pad_mesh", "ring_triangles", "round_hole", "square_hole", "ROLE_ABSORBER", "ROLE_WINDOW", "ROLE_PAD",
+           "ROLE_HOOD"]
 
-#: part roles for the tracer: pads are ROLE_PAD + j (j = 0..3 for Q1..Q4)
-ROLE_ABSORBER, ROLE_WINDOW, ROLE_PAD = 0, 1, 2
+#: part roles for the tracer: pads are ROLE_PAD + j (j = 0..3 for Q1..Q4); ROLE_HOOD a Lambertian
+#: reflector (the hood's inner walls, reflectance ``ReceiverAssembly.hood_reflectance``)
+ROLE_ABSORBER, ROLE_WINDOW, ROLE_PAD, ROLE_HOOD = 0, 1, 2, 6
 
 
 @dataclass(frozen=True)
@@ -54,6 +62,9 @@ class EntryFace:
     origin    (3,) corner [mm]
     e1, e2    (3,) edge vectors; the face is origin + u e1 + v e2, u, v ∈ [0, 1] [mm]
     normal    (3,) unit outward normal (towards the room) [-]
+    lift_mm   the tracers start a ray into the face where it crosses the plane ``lift_mm``
+              above it (along ``normal``), so that parts standing on the face (a black
+              hood) are traced too [mm]; 0: just outside the face
     ========  ======================================================
     """
 
@@ -61,6 +72,7 @@ class EntryFace:
     e1: np.ndarray
     e2: np.ndarray
     normal: np.ndarray
+    lift_mm: float = 0.0
 
     @property
     def area_mm2(self) -> float:
@@ -81,6 +93,7 @@ class ReceiverAssembly:
     pad_area_mm2    (4,) area of each pad mesh [mm²]
     diode           (radius [mm], gap [mm], rotation [rad], offset (2,) [mm]): the exact
                     pad outline, body = Rot(rotation)·diode − offset
+    hood_reflectance  Lambertian reflectance of the ROLE_HOOD parts [-] (0: none)
     ==============  ===============================================================
     """
 
@@ -92,6 +105,7 @@ class ReceiverAssembly:
     fresnel: bool = True
     pad_area_mm2: np.ndarray = field(default_factory=lambda: np.zeros(4))
     diode: tuple = (0.0, 0.0, 0.0, (0.0, 0.0))
+    hood_reflectance: float = 0.0
 
     def world_meshes(self, R: np.ndarray, t: np.ndarray) -> dict[str, trimesh.Trimesh]:
         """The parts placed at a pose, in metres: p_world = t + R · (p_body · 1e-3)."""
@@ -337,6 +351,31 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
         half_outer, plate_rot = 0.5 * a.plate_side_mm, a.rotation
     parts["plate"] = plate
     roles["plate"] = ROLE_ABSORBER
+
+    # ---- hood (a square tube on the plate's top face, centred on the hole, body axes)
+    hd = rcv.hood
+    if hd.enabled:
+        if a.shape == "mesh":
+            raise ValueError("hood: needs a parametric hole (aperture.shape = 'mesh')")
+        sh = hd.inner_side_mm if hd.inner_side_mm is not None else hole_extent_mm(a)
+        w, zb, zt = hd.wall_mm, z_top, z_top + hd.height_mm
+        parts["hood"] = trimesh.util.concatenate(
+            [_box([sh / 2, -sh / 2 - w, zb], [sh / 2 + w, sh / 2 + w, zt]),
+             _box([-sh / 2 - w, -sh / 2 - w, zb], [-sh / 2, sh / 2 + w, zt]),
+             _box([-sh / 2, sh / 2, zb], [sh / 2, sh / 2 + w, zt]),
+             _box([-sh / 2, -sh / 2 - w, zb], [sh / 2, -sh / 2, zt])])
+        if hd.reflectance > 0:
+            # light reflected by the walls enters the hole from anywhere in the tube: sample the
+            # hood's top opening, which every ray into the hole crosses
+            roles["hood"] = ROLE_HOOD
+            entry_top = EntryFace(np.array([-sh / 2, -sh / 2, zt]), np.array([sh, 0.0, 0.0]),
+                                  np.array([0.0, sh, 0.0]), np.array([0.0, 0, 1]))
+        else:
+            # black: straight rays only, so sample the hole and start each ray above the hood's
+            # top, where the walls can block it ((l/s)² fewer wasted samples than the opening)
+            roles["hood"] = ROLE_ABSORBER
+            entry_top = EntryFace(entry_top.origin, entry_top.e1, entry_top.e2, entry_top.normal,
+                                  lift_mm=hd.height_mm + 1e-3)
     entry = [entry_top]
 
     # ---- housing (centred on the diode, turned with it)
@@ -391,7 +430,8 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
 
     return ReceiverAssembly(parts=parts, roles=roles, entry=entry, diode_z=-h, window_n=window_n,
                             fresnel=bool(rcv.window.fresnel) if rcv.window is not None else True,
-                            pad_area_mm2=areas, diode=(R, g, dio.rotation, tuple(float(x) for x in off)))
+                            pad_area_mm2=areas, diode=(R, g, dio.rotation, tuple(float(x) for x in off)),
+                            hood_reflectance=float(hd.reflectance) if hd.enabled else 0.0)
 
 
 def export(assembly: ReceiverAssembly, out_dir: str | Path, fmt: str = "ply") -> list[Path]:

@@ -11,7 +11,12 @@ leaves (escaped):
   multiple internal reflections are not followed (≈ R² ≈ 0.2 %, as in the analytic model);
 * pads: a ray inside the glass also crosses the window's bottom interface there (that face is
   not meshed because it coincides with the diode), so its Fresnel transmittance is applied at
-  the pad; only rays arriving from above count (the pads face +z).
+  the pad; only rays arriving from above count (the pads face +z);
+* a reflective hood's inner walls (ROLE_HOOD): Lambertian reflection — a cosine-weighted new
+  direction about the wall's normal (towards the ray's side), the weight multiplied by the
+  reflectance ρ (unbiased; the orders beyond ``max_events`` interactions, weight ≤ ρ^max_events,
+  are dropped). Its random numbers come from ``key`` (one UInt32 per ray: callers hash their
+  seed, replica and sample index into it, so replicas are independent) and the event count.
 
 Two ways to find the pad (``pads``):
 
@@ -28,8 +33,10 @@ Two ways to find the pad (``pads``):
 rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene`
 o, d            ray origins [mm] and unit directions (body frame)
 active          lanes to trace
-max_events      bound on interactions per ray [-] (window: 2–4 needed)
+max_events      bound on interactions per ray [-] (window: 2–4 needed); default 8, 32 with a
+                reflective hood
 pads            ``"plane"`` (exact outline in the diode plane) or ``"mesh"``
+key             UInt32 per ray seeding the hood's reflections (default: the lane index)
 returns         quadrant (UInt32: 0..3, 4 = none), weight [-] (Fresnel
                 throughput, 0 if none), end point [mm], end direction,
                 escaped (Bool), rays cast (UInt32)
@@ -42,7 +49,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from .receiver_mesh import ROLE_PAD, ROLE_WINDOW
+from .receiver_mesh import ROLE_HOOD, ROLE_PAD, ROLE_WINDOW
 
 __all__ = ["trace_receiver", "NO_QUADRANT"]
 
@@ -63,10 +70,14 @@ def _fresnel(cos_i, n1, n2):
     return rs, rp, cos_t, tir
 
 
-def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
+def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = "plane", key=None):
     if pads not in ("plane", "mesh"):
         raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
     asm = rs.assembly
+    rho_hood = float(getattr(asm, "hood_reflectance", 0.0))
+    has_hood = rho_hood > 0
+    if max_events is None:
+        max_events = 32 if has_hood else 8
     plane = pads == "plane"
     scene, roles = (rs.occluders, rs.occ_roles) if plane else (rs.scene, rs.roles)
     R_d, g_d, rot_d, off_d = asm.diode
@@ -86,7 +97,7 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
                       dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
         return on, q
 
-    if plane and not has_window:
+    if plane and not has_window and not has_hood:
         # straight lines only: any occluder before the diode plane blocks the ray, so one
         # any-hit query decides it (no closest hit, no loop)
         o, d, active = mi.Point3f(o), mi.Vector3f(d), mi.Bool(active)
@@ -111,6 +122,10 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
     o = mi.Point3f(o)
     d = mi.Vector3f(d)
     active = mi.Bool(active)
+    if has_hood:
+        key = dr.arange(mi.UInt32, dr.width(active)) if key is None else mi.UInt32(key)
+        rho_o = dr.opaque(mi.Float, rho_hood)
+    max_events = dr.opaque(mi.UInt32, int(max_events))
 
     def cond(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
         return active & (count < max_events)
@@ -176,6 +191,20 @@ def trace_receiver(rs, o, d, active, max_events: int = 8, pads: str = "plane"):
             keep = win
         else:
             keep = mi.Bool(False)
+
+        # ---- reflective hood: Lambertian reflection, weight × ρ
+        if has_hood:
+            hood = valid & (role == ROLE_HOOD)
+            si_h = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, hood)
+            n_h = dr.select(dr.dot(d, si_h.n) < 0, si_h.n, -si_h.n)
+            a, b = mi.sample_tea_32(key, count, 6)
+            u = mi.Point2f(mi.Float(a >> 8) * (2.0**-24), mi.Float(b >> 8) * (2.0**-24))
+            d_h = mi.Frame3f(n_h).to_world(mi.warp.square_to_cosine_hemisphere(u))
+            ws[hood] = ws * rho_o
+            wp[hood] = wp * rho_o
+            o[hood] = si_h.spawn_ray(d_h).o
+            d[hood] = d_h
+            keep = keep | hood
         active &= keep
         return o, d, ws, wp, in_glass, quad, weight, escaped, count, active
 

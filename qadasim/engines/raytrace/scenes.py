@@ -237,7 +237,8 @@ def world_scene(scene: Scene, R: np.ndarray, t: np.ndarray, assembly: ReceiverAs
     ================  ==============================================================
     scene             the qadasim Scene (room, LEDs)
     R, t              receiver pose: body→world rotation, aperture centre [m]
-    assembly          receiver meshes (body frame, mm); black (absorbing) surfaces
+    assembly          receiver meshes (body frame, mm); black (absorbing) surfaces, but
+                      a reflective hood (two-sided diffuse: only its inner faces see the hole)
     led_radius_m      LEDs as one-sided discs of this radius facing their pointing
                       direction with an ``area`` emitter of radiance P/(πA): a
                       Lambertian (m = 1) source of power P [m]
@@ -269,6 +270,9 @@ def world_scene(scene: Scene, R: np.ndarray, t: np.ndarray, assembly: ReceiverAs
                               "face_normals": True}
         if name == "window":
             sd["bsdf"] = {"type": "dielectric", "int_ior": float(assembly.window_n or 1.5), "ext_ior": 1.0}
+        elif name == "hood" and assembly.hood_reflectance > 0:
+            sd["bsdf"] = {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": {
+                "type": "uniform", "value": float(assembly.hood_reflectance)}}}
         elif name.startswith("pad"):
             sd["bsdf"] = {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.0}}
             if pad_meters:
