@@ -38,7 +38,8 @@ def rect_disc_area(x0, x1, y0, y1, r: float) -> np.ndarray:
     y1 = np.maximum(y1, y0)
     area = np.array((x1 - x0) * (y1 - y0), float)
     # the usual case: the whole rectangle lies inside the disc; only the rest needs the primitive
-    far = np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1) > r * r
+    # (an empty rectangle stays exactly 0: the primitive's four terms would leave rounding dust)
+    far = (np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1) > r * r) & (x1 > x0) & (y1 > y0)
     if far.any():
         a, b, c, d = x0[far], x1[far], y0[far], y1[far]
         area[far] = _g(b, d, r) - _g(a, d, r) - _g(b, c, r) + _g(a, c, r)

@@ -103,7 +103,7 @@ def test_a_tall_hood_cuts_everything_beyond_its_cutoff(s_mm, h_mm):
     v, u = _dirs(4000, 1.5, seed=6)
     dark = np.max(np.abs(u), axis=1) >= cut
     a = quadrant_areas(rcv, v).sum(-1)
-    assert dark.sum() > 100 and np.all(a[dark] <= 1e-15 * L * L)            # 0 up to rounding slivers
+    assert dark.sum() > 100 and np.all(a[dark] == 0)
     near_axis = (np.max(np.abs(u), axis=1) < 0.95 * cut) & (np.min(np.abs(u), axis=1) < 0.2)   # (diagonals fall off the disc)
     assert near_axis.sum() > 100 and np.all(a[near_axis] > 0)
 
