@@ -15,6 +15,7 @@ from ...pipeline import estimate, locate
 from ...sensor.laws import last_light, straddle_limit
 from ...sensor.qada import quadrant_areas, ratios_from_direction, spot_polygons
 from ...signal import predict_ratio_std
+from .multipath import RoomContext, multipath_metrics
 from .options import UNITS, VARY_KEYS, DesignOptions
 
 __all__ = ["TABLE1_POINTS", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
@@ -36,7 +37,9 @@ def _flat(prefix: str, d: dict) -> dict[str, Any]:
 def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | None = None) -> Scene:
     """The scene with the varied receiver keys set (SI ``values``); eq. 3's l and h_ap follow the
     aperture; varying ``aperture.diameter`` makes a square hole round, ``aperture.chamfer`` makes
-    it chamfered (its diameter then defaults to the square's side); a window created by ``window.thickness`` has n = 1.5; ``signal_updates`` are nested
+    it chamfered (its diameter then defaults to the square's side); a window created by ``window.thickness`` has n = 1.5;
+    ``hood.height`` and ``hood.inner_side`` set the hood (black unless the scene's is reflective;
+    inner side by default flush with the hole), the plate grown to carry it; ``signal_updates`` are nested
     ``[signal]`` keys (``{"noise": {"ambient_w_m2": 1.0}}``). Raises SceneError."""
     rc = scene.receiver
     upd: dict[str, Any] = {}
@@ -69,6 +72,15 @@ def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | 
         if inner >= plate:
             plate = inner + 1.0
         upd["receiver.housing.inner_side_mm"] = inner
+    # a hood must stand on the plate: grow the plate under a wide hood
+    hd = rc.hood
+    if upd.get("receiver.hood.height_mm", hd.height_mm or 0.0):
+        inner = upd.get("receiver.hood.inner_side_mm", hd.inner_side_mm)
+        if inner is None:           # flush with the hole: its extent is at most the diagonal
+            a = rc.aperture
+            inner = math.sqrt(2) * max(side, upd.get("receiver.aperture.diameter_mm", a.diameter_mm or 0.0)
+                                       + 2 * abs(upd.get("receiver.aperture.chamfer_mm", a.chamfer_mm)))
+        plate = max(plate, inner + 2 * hd.wall_mm + 1.0)
     upd["receiver.aperture.plate_side_mm"] = plate
     if signal_updates:
         upd |= _flat("signal", signal_updates)
@@ -137,9 +149,11 @@ def rmse_with_stderr(e: np.ndarray) -> tuple[float, float]:
     return r, se
 
 
-def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions) -> dict[str, Any]:
+def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions,
+                    room: RoomContext | None = None) -> dict[str, Any]:
     """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``
-    (the Monte Carlo poses; those where every LED straddles are simulated).
+    (the Monte Carlo poses; those where every LED straddles are simulated); with ``room`` (a
+    :class:`~.multipath.RoomContext`) the multipath metrics at the covered grid poses too.
 
     To add a metric: compute it here into the returned dict and name it in
     :data:`qadasim.analysis.design.METRICS` (the charts and the CSV pick it up)."""
@@ -173,6 +187,8 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
         out.update({"crlb_median_mm": float(np.median(b)) / MM, "crlb_mean_mm": float(np.mean(b)) / MM,
                     "crlb_p90_mm": float(np.percentile(b, 90)) / MM, "crlb_max_mm": float(np.max(b)) / MM,
                     "image_sigma_median_um": float(np.median(sig)) * 1e6})
+    if room is not None and cov.any():
+        out.update(multipath_metrics(sd, room, poses[cov], opts))
     # at the Monte Carlo poses: the bound, the noise-free bias and the simulated error
     rm = render(sd, mc_poses)
     pmx, pmy = rm.ratios()

@@ -8,11 +8,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ...config import RaytraceOptions
+from ...config import HybridOptions, RaytraceOptions
 from ...estimate.pnp import ALGORITHMS
 from ...pipeline import INVERSES
 
-__all__ = ["VARY_KEYS", "UNITS", "Vary", "parse_vary", "DesignOptions", "Tolerances"]
+__all__ = ["VARY_KEYS", "ZERO_OK", "UNITS", "Vary", "parse_vary", "DesignOptions", "Tolerances"]
 
 #: varied key → (receiver sub-table, scene key, unit of the scene key)
 VARY_KEYS = {
@@ -24,7 +24,11 @@ VARY_KEYS = {
     "window.thickness": ("window", "thickness_mm", "mm"),
     "aperture.diameter": ("aperture", "diameter_mm", "mm"),
     "aperture.chamfer": ("aperture", "chamfer_mm", "mm"),
+    "hood.height": ("hood", "height_mm", "mm"),
+    "hood.inner_side": ("hood", "inner_side_mm", "mm"),
 }
+#: the varied keys whose range may start at 0 (0: no plate thickness, gap, chamfer or hood)
+ZERO_OK = ("aperture.thickness", "diode.gap", "aperture.chamfer", "hood.height")
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
 
 
@@ -40,7 +44,7 @@ class Vary(BaseModel):
     def _range(self) -> "Vary":
         if self.hi <= self.lo:
             raise ValueError(f"{self.key}: need LO < HI")
-        if self.lo == 0 and self.key not in ("aperture.thickness", "diode.gap", "aperture.chamfer"):
+        if self.lo == 0 and self.key not in ZERO_OK:
             raise ValueError(f"{self.key}: values must be > 0")
         return self
 
@@ -80,7 +84,7 @@ def parse_vary(spec: str) -> Vary:
         raise ValueError(f"{spec!r}: LO and HI must be numbers") from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         raise ValueError(f"{spec!r}: need LO < HI, got {a}..{b}")
-    if lo < 0 or (lo == 0 and key not in ("aperture.thickness", "diode.gap", "aperture.chamfer")):
+    if lo < 0 or (lo == 0 and key not in ZERO_OK):
         raise ValueError(f"{spec!r}: values must be > 0" + ("" if lo >= 0 else f" (got {a})"))
     return Vary(key=key, lo=lo, hi=hi)
 
@@ -120,6 +124,11 @@ class DesignOptions(BaseModel):
                         window and disc-edge nonlinearity that eq. 3 leaves as bias)
     ideal_adc           disable the ADC's quantization and clipping
     engine              the ray tracer's options for mesh apertures (:class:`RaytraceOptions`)
+    room                the scene (file or bundled name) whose room and LEDs judge each design's
+                        multipath (:mod:`.multipath`); None: the design scene's own room, if it
+                        has one; ``"none"``: no multipath panels
+    probes              the hybrid engine's options for that room's light probes
+                        (:class:`HybridOptions`: ``probe_step_m``, ``degree``, ``directions``, …)
     ==================  ==========================================================================
     """
 
@@ -142,6 +151,8 @@ class DesignOptions(BaseModel):
     ideal_adc: bool = False
     inverse: Literal[INVERSES] = "eq3"
     engine: RaytraceOptions = RaytraceOptions()
+    room: str | None = None
+    probes: HybridOptions = HybridOptions()
 
     @field_validator("gammas_deg")
     @classmethod

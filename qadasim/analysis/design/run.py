@@ -14,6 +14,7 @@ from ..common import grid_poses, jsonable
 from ...engines import render
 from ...estimate.calibrate import calibrate_scene
 from .metrics import design_scene, evaluate_design, mc_poses
+from .multipath import MULTIPATH_METRICS, room_context
 from .options import VARY_KEYS, DesignOptions, Vary
 from .tolerance import tolerance_study
 
@@ -38,7 +39,7 @@ class DesignResult:
 METRICS = ("fov_straddle_deg", "fov_any_deg", "linear_range_deg", "linear_range_axis_deg", "linear_range_diagonal_deg",
            "sensitivity_per_rad", "area_mm2", "disc_margin_um", "coverage",
            "crlb_median_mm", "crlb_p90_mm", "sim_crlb_mm", "noise_free_error_mm", "sim_rmse_mm", "sim_rmse_stderr_mm",
-           "sim_rmse_over_crlb", "sim_ok_rate", "crlb_centre_mm", "image_sigma_median_um")
+           "sim_rmse_over_crlb", "sim_ok_rate", "crlb_centre_mm", "image_sigma_median_um", *MULTIPATH_METRICS)
 
 #: trade-offs of the Pareto view: (name, (metric, +1 to maximise | −1 to minimise) × 2)
 PARETO = {"coverage_vs_rmse": (("coverage", 1), ("sim_rmse_mm", -1)),
@@ -78,6 +79,9 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
         sig_upd["noise"] = {"ambient_w_m2": opts.ambient_w_m2}
     if opts.ideal_adc:
         sig_upd["adc"] = {"enabled": False}
+    # the room the designs are judged in: its probes depend on the room and LEDs only, so they are
+    # built (or read from the cache) here, once, and every design reuses them
+    room = room_context(scene, opts, poses, log=say)
     shape = tuple(len(a) for a in axes)
     grids = {m: np.full(shape, np.nan) for m in METRICS}
     designs = []
@@ -94,7 +98,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
             designs.append(rec)
             tick(n_done + 1, n_steps, "design")
             continue
-        m = evaluate_design(sd, poses, mc, opts)
+        m = evaluate_design(sd, poses, mc, opts, room)
         rec.update(m)
         for k in METRICS:
             if isinstance(m.get(k), (int, float)) and m.get(k) is not None:
@@ -109,7 +113,15 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
                "nominal": {f"{k}_{VARY_KEYS[k][2]}": v for k, v in nominal.items()},
                "noise_model": _noise_text(scene, opts), "poses": len(poses), "mc_poses": mc.tolist(),
                "mc": opts.mc, "designs": designs, "best": _best(designs),
-               "pareto": {k: pareto_front(designs, obj) for k, obj in PARETO.items()}}
+               "pareto": {k: pareto_front(designs, obj) for k, obj in PARETO.items()},
+               "room": room.describe() if room is not None else None}
+    if room is not None:
+        say("the scene's own receiver in the room (reference)")
+        ref = evaluate_design(design_scene(scene, {}, sig_upd or None), poses, mc,
+                              opts.model_copy(update={"realizations": 0}), room)
+        summary["reference"] = {k: ref.get(k) for k in ("coverage", *MULTIPATH_METRICS, "mp_kappa_from_ratio",
+                                                        "noise_free_error_mm")}
+        summary["best_multipath"] = _best_multipath(designs, summary["reference"])
     best = summary["best"]
     if opts.tolerance_study and best is not None:
         say("tolerance study of the best design")
@@ -145,6 +157,21 @@ def _noise_text(scene: Scene, o: DesignOptions) -> str:
     return (f"physical: ratio noise from predict_ratio_std (shot noise of each quadrant's current incl. "
             f"{amb:g} W/m² ambient, {rf}: its thermal noise, amplifier noise), so it scales "
             f"with each design's collected power; image noise (l/2)·λ·σ_p; {adc}")
+
+
+def _best_multipath(designs: list[dict], reference: dict) -> dict | None:
+    """Among the designs with the highest coverage, the lowest position bias in the room without
+    the room-aware estimator (``mp_bias_mm``), and its reduction against the scene's own receiver."""
+    ok = [d for d in designs if d.get("mp_bias_mm") is not None]
+    if not ok:
+        return None
+    top = max(d["coverage"] for d in ok)
+    b = min((d for d in ok if d["coverage"] >= top - 1e-12), key=lambda d: d["mp_bias_mm"])
+    ref = reference.get("mp_bias_mm")
+    return {"criterion": f"lowest mp_bias_mm at coverage {top:.3g}", "design": designs.index(b), "values": b["values"],
+            "coverage": b["coverage"], **{k: b.get(k) for k in ("mp_bias_mm", "mp_bias_roomaware_mm", "mp_kappa",
+                                                                  "mp_ratio_median")},
+            "reference_bias_mm": ref, "bias_reduction": (1 - b["mp_bias_mm"] / ref) if ref else None}
 
 
 def _best(designs: list[dict]) -> dict | None:
