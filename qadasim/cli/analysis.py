@@ -8,12 +8,13 @@ from pydantic import ValidationError
 
 from ..analysis.design import VARY_KEYS, DesignOptions, compare_apertures, parse_vary, run_design
 from ..analysis.validate import ValidateOptions, run_validation
-from ..config import QADA, load_scene
+from ..config import QADA, RaytraceOptions, load_scene
 from ..estimate.pnp import ALGORITHMS
 from ..pipeline import INVERSES
 from ..report.design import write_apertures, write_design
 from ..report.validate import write_validation
-from .common import CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_from_args, stage_log
+from .common import (CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_flags_given,
+                     engine_from_args, options_from_flags, stage_log)
 
 __all__ = ["add_commands"]
 
@@ -67,17 +68,31 @@ def cmd_design(args) -> None:
             vary.append(parse_vary(spec))
         except ValueError as e:
             raise CLIError(f"--vary {e}") from None
-    engine = engine_from_args(args, "raytrace")
+    # the ray tracer's flags go to the mesh apertures, the hybrid engine's to the room's light probes
+    engine = options_from_flags(args, "raytrace")
+    probes = options_from_flags(args, "hybrid")
+    probe_only = [k for k in engine_flags_given(args) if k not in RaytraceOptions.model_fields]
     gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
     opts = _options(DesignOptions, vary=vary, steps=args.steps, gammas_deg=gammas, quick=args.quick,
                     noise=args.noise, snr_db=args.snr_db, ambient_w_m2=args.ambient_w_m2,
                     realizations=args.realizations, algorithm=args.algorithm, linearity=args.linearity,
                     seed=args.seed or 0, ideal_adc=args.ideal_adc, inverse=args.inverse, engine=engine, mc=args.mc,
-                    tolerance_study=not args.no_tolerance)
+                    tolerance_study=not args.no_tolerance, room=args.room, probes=probes)
     check_out_dir(args.out)
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
         raise CLIError(f"SCENE {args.scene}: design needs a QADA receiver")
+    no_room = args.room == "none" or (args.room is None and scene.room is None)
+    if probe_only and no_room:
+        raise CLIError(f"--{probe_only[0].replace('_', '-')}: a light-probe option, only meaningful with a room "
+                       "(--room SCENE, or a design scene with a room)")
+    if args.room not in (None, "none"):
+        try:
+            room = load_scene(args.room)
+        except Exception as e:  # noqa: BLE001 — a scene that does not load is a usage error here
+            raise CLIError(f"--room {args.room}: {str(e).splitlines()[-1].strip()}") from None
+        if room.room is None:
+            raise CLIError(f"--room {args.room}: the scene has no room")
     say = stage_log(args, "design")
     out = Path(args.out)
     if opts.vary:
@@ -113,6 +128,8 @@ def add_commands(sub) -> None:
     p = add_subcommand(sub, "design", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)",
                        ["qadasim design aparicio2021 --vary aperture.side=2..4mm --vary aperture.height=1.5..3.5mm "
                         "--out runs/design",
+                        "qadasim design aparicio2021-room --vary hood.height=0..10mm --vary hood.inner_side=3..15mm "
+                        "--realizations 0 --out runs/hood",
                         "qadasim design aparicio2021 --mesh assets/apertures/round_d2p75_thin.ply --out runs/apertures"])
     p.add_argument("scene", help="scene TOML or bundled name (a QADA receiver)")
     p.add_argument("--vary", action="append", metavar="KEY=LO..HIunit", default=[],
@@ -120,6 +137,11 @@ def add_commands(sub) -> None:
     p.add_argument("--mesh", action="append", metavar="FILE", default=[],
                    help="aperture plate mesh (PLY/OBJ, body frame, mm) to compare with the scene's square "
                         "hole through the ray tracer; repeatable (e.g. assets/apertures/round_d2p75_thin.ply)")
+    p.add_argument("--room", metavar="SCENE",
+                   help="scene (TOML or bundled name) whose room and LEDs judge every design's multipath from its "
+                        "light probes, built once (reflected/direct power, p scale κ, position bias with and without "
+                        "the room-aware estimator); default: the design scene's own room if it has one; 'none': off. "
+                        "Probe options: --probe-step-m, --degree, --directions, --probes, --replicas, …")
     p.add_argument("--steps", type=int, default=5, help="grid points per varied key, 2 … 41 (default 5)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (design.json, design.md, charts)")
     p.add_argument("--quick", action="store_true", help="0.5 m pose grid, first γ only, 3 MC poses")

@@ -23,7 +23,7 @@ from ..errors import InputError, OptionsError
 __all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict",
            "err_dict", "num", "dump", "plain",
            "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "Progress", "stage_log",
+           "engine_from_args", "engine_flags_given", "options_from_flags", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "Progress", "stage_log",
            "add_front_end_args", "front_end_from_args", "front_end_text"]
 
 EXIT_USAGE = 2
@@ -301,6 +301,23 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
     fixed = {k: v for k, v in fixed.items() if k in model.model_fields}
     try:
         return engine_options(engine, given | fixed)
+    except OptionsError as e:
+        name, _, rest = str(e).partition(": ")
+        raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None
+
+
+def engine_flags_given(args) -> dict[str, Any]:
+    """The engine-option flags given on the command line: option name → value."""
+    return _given(args)
+
+
+def options_from_flags(args, engine: str) -> EngineOptions:
+    """``engine``'s validated options from the flags its model has, the others ignored (for a
+    command that hands flags to two engines, e.g. ``design``: the ray tracer and the probes)."""
+    model = FLAG_ENGINES[engine]
+    given = {k: v for k, v in _given(args).items() if k in model.model_fields}
+    try:
+        return engine_options(engine, given)
     except OptionsError as e:
         name, _, rest = str(e).partition(": ")
         raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None

@@ -1,6 +1,7 @@
 """Figures of ``qadasim design`` (data from :mod:`qadasim.analysis.design`); no physics here.
 
-:func:`design_charts` draws one panel per metric: filled contours over a 2-D design grid (the
+:func:`design_charts` draws one panel per metric (the multipath panels when the designs were
+judged in a room): filled contours over a 2-D design grid (the
 scene's nominal design starred, the best design ringed), or curves for a 1-D grid. Grey cells are
 infeasible designs or metrics that are undefined there (e.g. no covered pose).
 """
@@ -12,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["PANELS", "aperture_curves", "close", "design_charts", "pareto_figure", "tolerance_figure"]
+__all__ = ["PANELS", "ROOM_PANELS", "aperture_curves", "close", "design_charts", "pareto_figure", "tolerance_figure"]
 
 #: metric → (title, colour-bar label)
 PANELS = {
@@ -26,10 +27,16 @@ PANELS = {
     "sim_rmse_mm": ("simulated RMSE, 3-D position", "[mm]"),
     "noise_free_error_mm": ("noise-free error (eq. 3 / inverse)", "[mm]"),
     "disc_margin_um": ("disc margin at the straddle limit", "[µm]"),
+    "mp_ratio_median": ("in the room: reflected / direct power (median)", "[-]"),
+    "mp_kappa": ("in the room: p scale κ (slope of p on p_direct)", "[-]"),
+    "mp_bias_mm": ("in the room: position bias, design's estimator", "[mm]"),
+    "mp_bias_roomaware_mm": ("in the room: position bias, room-aware", "[mm]"),
 }
 
+#: the panels of the multipath metrics (drawn when the summary names a room)
+ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_roomaware_mm")
 
-_LOG = {"sim_rmse_mm", "noise_free_error_mm"}
+_LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_roomaware_mm"}
 
 
 def _boundaries(ax, xs, ys, grids, top_coverage):
@@ -52,7 +59,7 @@ def close(fig) -> None:
 
 def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary: dict):
     vary = summary["vary"]
-    names = [k for k in PANELS if k in grids]
+    names = [k for k in PANELS if k in grids and (summary.get("room") or k not in ROOM_PANELS)]
     cols = 4
     rows = -(-len(names) // cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.3 * cols, 3.7 * rows), constrained_layout=True, squeeze=False)
@@ -60,6 +67,7 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
     xlab = f"{vary[0]['key']} [{vary[0]['unit']}]"
     nom = summary.get("nominal", {})
     best = (summary.get("best") or {}).get("values")
+    best_mp = (summary.get("best_multipath") or {}).get("values")
     for ax, k in zip(axs.ravel(), names):
         title, unit = PANELS[k]
         g = np.asarray(grids[k], float)
@@ -97,13 +105,18 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
                 ax.plot(nom[kx], nom[ky], "*", color="w", mec="k", ms=12, label="scene", clip_on=False)
             if best:
                 ax.plot(best[kx], best[ky], "o", mfc="none", mec="r", ms=12, mew=2, label="best", clip_on=False)
+            if best_mp:
+                ax.plot(best_mp[kx], best_mp[ky], "s", mfc="none", mec="c", ms=12, mew=2,
+                        label="least bias in the room", clip_on=False)
         ax.set_title(title, fontsize=10)
     for ax in axs.ravel()[len(names):]:
         ax.axis("off")
     if len(vary) == 2:
         h, lab = axs.ravel()[0].get_legend_handles_labels()
         fig.legend(h, lab, loc="lower center", ncol=len(lab), fontsize=8, bbox_to_anchor=(0.5, -0.04))
-    fig.suptitle(f"aperture design — {summary['scene']} — noise: {summary['noise_model'].split(':')[0]}")
+    room = (summary.get("room") or {}).get("scene")
+    fig.suptitle(f"aperture design — {summary['scene']} — noise: {summary['noise_model'].split(':')[0]}"
+                 + (f" — multipath in {room} (light probes)" if room else ""))
     return fig
 
 

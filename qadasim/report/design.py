@@ -15,7 +15,7 @@ from ..analysis.design import METRICS, ApertureComparison, DesignResult
 from ..plots import design as pd
 from .pages import Figure, Page, Section, Table, num, render_page, write_page
 
-__all__ = ["write_design", "design_markdown", "design_page", "design_conclusions", "write_design_csv",
+__all__ = ["ROOM_COLUMNS", "write_design", "design_markdown", "design_page", "design_conclusions", "write_design_csv",
            "write_apertures"]
 
 
@@ -84,6 +84,20 @@ def design_conclusions(s: dict) -> list[str]:
                        f"clips the spot, a bias no calibration removes where poses reach those angles; on this grid "
                        f"their noise-free error is {num(min(x.get('noise_free_error_mm') or np.inf for x in clipped), 3)}–"
                        f"{num(max(x.get('noise_free_error_mm') or 0 for x in clipped), 3)} mm.")
+    room, ref, bm = s.get("room"), s.get("reference") or {}, s.get("best_multipath")
+    if room and ref.get("mp_bias_mm") is not None:
+        out.append(f"In the room {room['scene']} (light probes {room['probes']}, built once for all designs) the scene's "
+                   f"own receiver gets {num(ref.get('mp_ratio_median'), 3)}× its direct power as reflected light (median), "
+                   f"which scales p by κ = {num(ref.get('mp_kappa'), 3)}; its estimator is then off by "
+                   f"{num(ref['mp_bias_mm'], 4)} mm RMS (room-aware estimator: "
+                   f"{num(ref.get('mp_bias_roomaware_mm'), 3)} mm), at coverage {num(ref.get('coverage'), 3)}.")
+    if bm:
+        d = designs[bm["design"]]
+        red = bm.get("bias_reduction")
+        out.append(f"Least bias in the room ({bm['criterion']}): {_vals(d, keys)} — {num(bm['mp_bias_mm'], 4)} mm "
+                   f"({'n/a' if red is None else f'{100 * red:.1f} %'} less than the scene's receiver), κ = "
+                   f"{num(bm.get('mp_kappa'), 3)}, reflected/direct {num(bm.get('mp_ratio_median'), 3)}, "
+                   f"room-aware {num(bm.get('mp_bias_roomaware_mm'), 3)} mm.")
     for name, label in (("coverage_vs_rmse", "coverage against simulated RMSE"), ("fov_vs_crlb", "FoV against CRLB")):
         front = s.get("pareto", {}).get(name, [])
         if front:
@@ -107,6 +121,11 @@ def design_conclusions(s: dict) -> list[str]:
     return out
 
 
+#: the multipath columns of the design table (with a room)
+ROOM_COLUMNS = {"mp_ratio_median": "reflected/direct (median)", "mp_kappa": "κ", "mp_bias_mm": "bias in room [mm]",
+                "mp_bias_roomaware_mm": "bias, room-aware [mm]"}
+
+
 def design_page(s: dict) -> Page:
     keys = [f"{v['key']}_{v['unit']}" for v in s["vary"]]
     o = s["options"]
@@ -119,24 +138,31 @@ def design_page(s: dict) -> Page:
                 ("ideal ADC", o["ideal_adc"]), ("seed", o["seed"]), ("quick", o["quick"]),
                 ("tolerances (±)", ", ".join(f"{k} {v:g}" for k, v in (o.get("tolerances") or {}).items())),
                 ("run time [s]", s.get("time_s"))]
+    room = s.get("room")
+    if room:
+        settings.insert(4, ("room (multipath)", f"{room['scene']}: light probes {room['probes']} (degree {room['degree']}, "
+                                               f"step {room['probe_step_m']:g} m, heights "
+                                               f"{', '.join(f'{z:g}' for z in room['heights_m'])} m), built once"))
     rows = []
     for d in s["designs"]:
         vals = [d["values"][k] for k in keys]
         if "infeasible" in d:
-            rows.append([*vals, f"infeasible: {d['infeasible']}", *[None] * 10])
+            rows.append([*vals, f"infeasible: {d['infeasible']}", *[None] * (10 + (len(ROOM_COLUMNS) if room else 0))])
             continue
         rows.append([*vals, "", d.get("fov_straddle_deg"), d.get("fov_any_deg"), d.get("linear_range_deg"),
                      d.get("sensitivity_per_rad"), d.get("area_mm2"), d.get("disc_margin_um"), d.get("coverage"),
                      d.get("crlb_median_mm"),
                      None if d.get("sim_rmse_mm") is None else f"{num(d['sim_rmse_mm'], 3)} ± {num(d.get('sim_rmse_stderr_mm'), 2)}",
-                     d.get("noise_free_error_mm")])
+                     d.get("noise_free_error_mm"), *([d.get(k) for k in ROOM_COLUMNS] if room else [])])
     table = Table([*(f"{k.rsplit('_', 1)[0]} [{k.rsplit('_', 1)[1]}]" for k in keys), "note", "FoV straddle [deg]",
                    "FoV any [deg]", "linear range [deg]", "dp/dθ [1/rad]", "area [mm²]", "disc margin [µm]", "coverage",
-                   "CRLB median [mm]", "sim. RMSE ± s.e. [mm]", "noise-free error [mm]"], rows,
+                   "CRLB median [mm]", "sim. RMSE ± s.e. [mm]", "noise-free error [mm]",
+                   *(ROOM_COLUMNS.values() if room else [])], rows,
                   "Every design (also in design.csv)", digits=4)
     fig = lambda n, c: [Figure(n, c)] if n in s.get("figures", []) else []
     sections = [Section("Charts", figures=fig("design_charts.png", "One panel per metric over the design grid: dots at the "
-                                               "computed designs, the scene's design starred, the best ringed, the constraint "
+                                               "computed designs, the scene's design starred, the best ringed (the least "
+                                               "bias in the room squared), the constraint "
                                                "boundaries (full coverage, disc clipping) on every panel.")),
                 Section("Trade-offs", figures=fig("pareto.png", "Coverage against the simulated RMSE (± standard error) and "
                                                    "FoV against the CRLB; the Pareto-optimal designs joined."))]

@@ -176,3 +176,127 @@ def test_round_holes_are_swept_and_judged_with_their_own_inverse():
     d0 = res.summary["designs"][0]
     dm, h, g = 2.5e-3, 2.55e-3, 42e-6
     assert d0["sensitivity_per_rad"] == pytest.approx(8 * h * (dm - g) / (np.pi * dm**2 - 8 * g * dm), rel=2e-3)
+
+
+# --------------------------------------------------------------------------- hoods and multipath
+#: coarse probes (seconds to build), as in tests/engines/test_probes.py
+TINY = dict(probe_step_m=0.5, directions=32, degree=8, replicas=2)
+ROOM = load_scene("aparicio2021-room")
+
+
+@pytest.fixture()
+def probe_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("QADASIM_PROBES_DIR", str(tmp_path / "probes"))
+    return tmp_path / "probes"
+
+
+def test_hood_keys_vary_from_zero_and_grow_the_plate():
+    v = D.parse_vary("hood.height=0..10mm")
+    assert (v.key, v.lo, v.hi) == ("hood.height", 0.0, pytest.approx(10e-3))
+    with pytest.raises(ValueError, match="must be > 0"):
+        D.parse_vary("hood.inner_side=0..4mm")
+    sd = D.design_scene(SCENE, {"hood.height": 5e-3, "hood.inner_side": 14e-3})
+    hd = sd.receiver.hood
+    assert (hd.height_mm, hd.inner_side_mm) == pytest.approx((5.0, 14.0))
+    assert sd.receiver.aperture.plate_side_mm >= 14.0 + 2 * hd.wall_mm
+    # a hood narrower than the hole is infeasible (reported as such by run_design)
+    from qadasim.config import SceneError
+
+    with pytest.raises(SceneError, match="hood.inner_side_mm"):
+        D.design_scene(SCENE, {"hood.height": 5e-3, "hood.inner_side": 2e-3})
+    # height 0: no hood, whatever its inner side (the design equals the bare one's optics)
+    bare, zero = D.optics_metrics(SCENE.receiver), D.optics_metrics(D.design_scene(SCENE, {"hood.height": 0.0}).receiver)
+    assert zero == bare
+
+
+def test_hood_optics_follow_the_closed_forms():
+    """A wide hood leaves the straddle FoV alone while its onset h·t = (s − l)/2 lies beyond it, and
+    puts the FoV's edge at its cutoff tan θ = (s + l)/(2h) when its last sliver, at h_ap·t + l/2
+    from the centre, still lands on the disc."""
+    l = 2.75e-3
+    for h, s in ((4e-3, 4.5e-3), (8e-3, 12e-3)):
+        assert 2.55e-3 * (s + l) / (2 * h) + l / 2 < R_
+        m = D.optics_metrics(D.design_scene(SCENE, {"hood.height": h, "hood.inner_side": s}).receiver)
+        assert m["fov_any_deg"] == pytest.approx(math.degrees(math.atan((s + l) / (2 * h))), rel=1e-9)
+    m0 = D.optics_metrics(SCENE.receiver)
+    m = D.optics_metrics(D.design_scene(SCENE, {"hood.height": 2e-3, "hood.inner_side": 8e-3}).receiver)
+    assert (8e-3 - l) / (2 * 2e-3) > math.tan(math.radians(m0["fov_straddle_deg"]))
+    assert m["fov_straddle_deg"] == pytest.approx(m0["fov_straddle_deg"], rel=1e-12)
+
+
+def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path):
+    """A hood sweep in the paper's room: the probes are built once for all designs (and the
+    reference), read from the cache on a second run; a hood that keeps the coverage cuts the
+    reflected light, raises κ and lowers the bias; the room-aware estimator removes the bias."""
+    import qadasim.engines.raytrace.probes as rp
+    from qadasim.config import HybridOptions
+
+    try:
+        from qadasim.engines.raytrace.backend import configure
+
+        configure()
+    except Exception as e:  # noqa: BLE001 — no usable Mitsuba/LLVM here
+        pytest.skip(f"ray tracer unavailable: {e}")
+    calls = []
+    real = rp.build_probes
+    monkeypatch.setattr(rp, "build_probes", lambda *a, **k: calls.append(1) or real(*a, **k))
+    opts = D.DesignOptions(vary=[D.parse_vary("hood.height=0..3mm")], steps=2, quick=True, realizations=0,
+                           tolerance_study=False, probes=HybridOptions(**TINY))
+    wide = ROOM.replace("receiver.hood.inner_side_mm", 8.0)       # onset 35°: every LED's light kept
+    res = D.run_design(wide, opts)
+    assert len(calls) == 1                                         # 2 designs + the reference, one build
+    s = res.summary
+    assert s["room"]["scene"] == "aparicio2021-room" and s["room"]["degree"] == 8
+    bare, hood = s["designs"]
+    assert bare["coverage"] == hood["coverage"] == 1.0
+    assert 0 < hood["mp_ratio_median"] < bare["mp_ratio_median"]
+    assert 0 < bare["mp_kappa"] < hood["mp_kappa"] < 1
+    assert hood["mp_bias_mm"] < bare["mp_bias_mm"]
+    assert bare["mp_bias_mm"] > 1000                               # reflected light ≈ 2.4× direct: metres
+    for d in (bare, hood):
+        assert d["mp_bias_roomaware_mm"] < 1e-3 * d["mp_bias_mm"]
+    assert s["reference"]["mp_bias_mm"] == pytest.approx(bare["mp_bias_mm"], rel=1e-12)   # h = 0 is the scene's
+    assert s["best_multipath"]["design"] == 1 and s["best_multipath"]["bias_reduction"] > 0
+    # the design in the room is the room scene with the design's receiver: the public engine agrees
+    from qadasim import render
+    from qadasim.analysis.common import grid_poses
+
+    poses, _, _ = grid_poses(wide, opts.effective().gammas_deg, quick=True)
+    sd = D.design_scene(wide, {"hood.height": 3e-3})
+    r = render(sd, poses, "hybrid", **TINY)
+    f = r.multipath_tail_w.sum(-1) / r.direct_w.sum(-1)
+    assert hood["mp_ratio_median"] == pytest.approx(float(np.median(f)), rel=1e-9)
+    D.run_design(wide, opts)
+    assert len(calls) == 1                                         # the cache serves the second run
+    paths = {p.name for p in write_design(res, tmp_path)}
+    assert "design_charts.png" in paths
+    md = (tmp_path / "design.md").read_text()
+    assert "bias in room [mm]" in md and "Least bias in the room" in md
+
+
+def test_room_option_none_and_mismatched_leds(tmp_path):
+    opts = D.DesignOptions(vary=[D.parse_vary("hood.height=0..3mm")], steps=2, quick=True, realizations=0,
+                           tolerance_study=False, room="none")
+    res = D.run_design(ROOM, opts)
+    assert res.summary["room"] is None and "mp_bias_mm" not in res.summary["designs"][0]
+    assert D.run_design(SCENE, opts.model_copy(update={"room": None})).summary["room"] is None   # free space
+    text = (REPO_ROOT / "scenes" / "aparicio2021-room.toml").read_text().replace("[0.6, 0.6, 3.4]", "[0.5, 0.6, 3.4]", 1)
+    f = tmp_path / "moved.toml"
+    f.write_text(text)
+    from qadasim.errors import OptionsError
+
+    with pytest.raises(OptionsError, match=r"^room: LED L1 is at \[0.5, 0.6, 3.4\] m in the assumed room"):
+        D.run_design(ROOM, opts.model_copy(update={"room": str(f)}))
+    with pytest.raises(OptionsError, match="^room: scene 'aparicio2021' has no room"):
+        D.run_design(ROOM, opts.model_copy(update={"room": "aparicio2021"}))
+
+
+@pytest.mark.parametrize("argv,name", [
+    (["--vary", "hood.height=0..3mm", "--probe-step-m", "0.5"], "--probe-step-m"),
+    (["--vary", "hood.height=0..3mm", "--room", "nope-room"], "--room nope-room"),
+    (["--vary", "hood.height=0..3mm", "--room", "aparicio2021"], "--room aparicio2021: the scene has no room"),
+])
+def test_cli_room_arguments(tmp_path, capsys, argv, name):
+    assert main(["design", "aparicio2021", "--out", str(tmp_path / "o"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert name in err and err.count("\n") == 1

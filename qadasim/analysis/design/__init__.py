@@ -24,6 +24,7 @@ sensitivity_per_rad    |dp_x/dθ| at normal incidence [1/rad]; thin plate 2h/(l 
 area_mm2               lit diode area at normal incidence [mm²] (power = E·area; (l − g)² for a
                        thin plate fully inside the disc)
 coverage               fraction of grid poses (× γ) with every LED straddling [-]
+coverage_seen          fraction of grid poses (× γ) with direct light from every LED [-]
 crlb_*_mm              Cramér–Rao bound of the 3-D position, sqrt(tr Σ_xyz), over the covered
                        poses: median, mean, p90, max [mm]
 disc_margin_um         r − the farthest spot vertex at the diagonal straddle limit [µm]; < 0: the
@@ -33,6 +34,15 @@ sim_rmse_mm            simulated RMS 3-D position error, :func:`qadasim.pipeline
                        (``mc = "grid"``) [mm], ± ``sim_rmse_stderr_mm``; with the noise-free
                        error ``noise_free_error_mm`` and the CRLB at the same poses ``sim_crlb_mm``
 =====================  ===========================================================================
+
+Multipath (:mod:`.multipath`): with a room (``--room SCENE``; by default the design scene's own
+room, if it has one) every design is also judged in it, from the room's light probes (built once
+for all designs): the reflected/direct power ratio ``mp_ratio_median``, the p scale ``mp_kappa``,
+the position bias of the design's estimator on the room's light ``mp_bias_mm`` and with the
+room-aware estimator ``mp_bias_roomaware_mm``. The hood (``--vary hood.height=…``,
+``hood.inner_side``) makes multipath a design variable: ``best_multipath`` is the design with the
+lowest ``mp_bias_mm`` at the highest coverage, with its bias reduction against the scene's own
+receiver (``reference``).
 
 Noise model of the CRLB (stated in the output): the ratio noise σ(p_x), σ(p_y) of each LED comes
 from the signal chain's linear prediction :func:`qadasim.signal.predict_ratio_std` for the scene's
@@ -55,11 +65,12 @@ their own exact analytic model, so ``--inverse exact`` judges them fairly. Files
 """
 from .apertures import ApertureComparison, compare_apertures
 from .metrics import TABLE1_POINTS, design_scene, evaluate_design, mc_poses, optics_metrics
+from .multipath import MULTIPATH_METRICS, RoomContext, multipath_metrics, room_context
 from .options import UNITS, VARY_KEYS, DesignOptions, Vary, parse_vary
 from .run import METRICS, PARETO, DesignResult, pareto_front, run_design
 from .tolerance import tolerance_study
 from .options import Tolerances
 
-__all__ = ["ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
+__all__ = ["MULTIPATH_METRICS", "RoomContext", "multipath_metrics", "room_context", "ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
            "Vary", "compare_apertures", "design_scene", "evaluate_design", "mc_poses", "optics_metrics",
            "parse_vary", "run_design"]

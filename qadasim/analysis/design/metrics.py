@@ -164,6 +164,7 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
     strad = resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12)
     cov = np.all(strad, axis=1)
     out["coverage"] = float(cov.mean())
+    out["coverage_seen"] = float(np.all(resp.ok, axis=1).mean())
     try:
         sd, f = calibrate_scene(sd, poses, px, py)
     except ValueError as e:

@@ -37,7 +37,7 @@ class DesignResult:
 
 #: the metrics gathered into grids, charts and the CSV (add a name here when evaluate_design gains one)
 METRICS = ("fov_straddle_deg", "fov_any_deg", "linear_range_deg", "linear_range_axis_deg", "linear_range_diagonal_deg",
-           "sensitivity_per_rad", "area_mm2", "disc_margin_um", "coverage",
+           "sensitivity_per_rad", "area_mm2", "disc_margin_um", "coverage", "coverage_seen",
            "crlb_median_mm", "crlb_p90_mm", "sim_crlb_mm", "noise_free_error_mm", "sim_rmse_mm", "sim_rmse_stderr_mm",
            "sim_rmse_over_crlb", "sim_ok_rate", "crlb_centre_mm", "image_sigma_median_um", *MULTIPATH_METRICS)
 

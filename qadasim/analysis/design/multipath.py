@@ -1,0 +1,140 @@
+"""Multipath as a design variable: each design judged in a room, from that room's light probes.
+
+The room (``DesignOptions.room``, default the design scene's own) is a scene of its own: its
+room, its LEDs (the same as the design scene's: ids, codes, positions) and, per design, the
+design's receiver and calibration. Its reflected light comes from light probes
+(:mod:`qadasim.engines.probes`), which depend on the room, the LEDs and the probe options only —
+never on the receiver — so they are built (or read from the probe cache) once, before the first
+design, and every design reuses them: a new design costs a projection of its angular response
+(:func:`qadasim.engines.hybrid.response_coeffs`) and a dot product per pose and LED.
+
+Per design, over the covered grid poses (every LED straddling in its direct light), noise-free:
+
+=========================  ==================================================================
+metric                     definition
+=========================  ==================================================================
+mp_ratio_median            median over (pose, LED) of the reflected / direct power, f = R/D [-]
+mp_kappa                   the p scale κ: the least-squares slope, through the origin, of the
+                           measured ratios on the direct light's, over every (pose, LED, axis):
+                           κ = Σ p·p_D / Σ p_D² [-]. Reflected light arriving evenly (p_R ≈ 0)
+                           gives p = p_D/(1 + f), κ ≈ 1/(1 + f); a hood that keeps the walls'
+                           light out raises κ towards 1
+mp_bias_mm                 RMS 3-D position error [mm] of the design's usual estimator (its
+                           ``inverse`` with its free-space calibration, its PnP ``algorithm``)
+                           on the room's response (direct + reflected light); ``mp_bias_p90_mm``
+                           its 90th percentile
+mp_bias_roomaware_mm       the same with the room-aware estimator
+                           (:mod:`qadasim.estimate.roomaware`, the room's own model: what is left
+                           is its fit's error); ``mp_roomaware_failed`` the poses it refused
+=========================  ==================================================================
+
+:func:`room_context` makes the room once; :func:`multipath_metrics` evaluates one design in it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ...config import HybridOptions, Scene, load_scene
+from ...engines.hybrid import render_hybrid
+from ...engines.probes import ProbeSet, get_probes
+from ...errors import InputError, OptionsError
+from ...estimate.roomaware import RoomModel, check_assumed
+from ...pipeline import locate
+from ...sensor.qada import ratios
+
+__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "MULTIPATH_METRICS"]
+
+#: the metrics of this module (in :data:`qadasim.analysis.design.METRICS` too)
+MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_roomaware_mm")
+
+
+@dataclass
+class RoomContext:
+    """The room the designs are judged in.
+
+    ==========  ==========================================================
+    scene       the room scene, its grid replaced by the design scene's (the probes cover it)
+    options     the hybrid engine's options (probe options)
+    probes      the room's probes at the poses' heights, built once
+    ==========  ==========================================================
+    """
+
+    scene: Scene
+    options: HybridOptions
+    probes: ProbeSet
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready: the room's name, its probes' key, degree, heights and options."""
+        ps = self.probes
+        return {"scene": self.scene.name, "probes": ps.key, "degree": ps.degree,
+                "heights_m": [float(z) for z in ps.zs], "replicas": int(ps.coeffs.shape[0]),
+                "probe_step_m": self.options.probe_step_m, "directions": self.options.directions,
+                "build_time_s": ps.meta.get("time_s")}
+
+
+def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], None] | None = None
+                 ) -> RoomContext | None:
+    """The room of ``opts.room`` (None: ``scene``'s own room; ``"none"``: no room) for the design
+    scene ``scene`` and its grid ``poses``, with its probes built or read once; None without a
+    room. Raises :class:`~qadasim.errors.InputError` naming ``room`` when it has no room or other
+    LEDs than the design scene."""
+    if opts.room == "none":
+        return None
+    if opts.room is None:
+        if scene.room is None:
+            return None
+        room = scene
+    else:
+        room = load_scene(opts.room)
+        if room.room is None:
+            raise OptionsError(f"room: scene {room.name!r} has no room (give one with a [room] table, or 'none')")
+        try:
+            room = check_assumed(scene, room)
+        except InputError as e:
+            raise OptionsError("room: " + str(e).removeprefix("room_model: ")) from None
+    base = room.replace({"grid": scene.grid.model_dump(mode="json")})
+    ps = get_probes(base, opts.probes, log=log, poses=poses)
+    return RoomContext(base, opts.probes, ps)
+
+
+def room_scene_for(ctx: RoomContext, design: Scene) -> Scene:
+    """The room scene with the design's receiver and calibration."""
+    return ctx.scene.replace({"receiver": design.receiver.model_dump(mode="json"),
+                              "calibration": design.calibration.model_dump(mode="json")})
+
+
+def _rms(e: np.ndarray) -> float | None:
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e**2))) if e.size else None
+
+
+def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) -> dict[str, Any]:
+    """The module's metrics for the calibrated design scene ``design`` at ``poses`` (its covered
+    grid poses), in the room ``ctx`` (module docstring)."""
+    if len(poses) == 0:
+        return {}
+    sc = room_scene_for(ctx, design)
+    resp = render_hybrid(sc, poses, ctx.options, probes=ctx.probes, stderr=False)
+    D, R = resp.direct_w, resp.multipath_tail_w
+    d = D.sum(-1)
+    ok = resp.ok & (d > 0)
+    f = R.sum(-1)[ok] / d[ok]
+    pd = np.stack(ratios(D), -1)[ok]
+    pt = np.stack(resp.ratios(), -1)[ok]
+    out: dict[str, Any] = {"mp_ratio_median": float(np.median(f)),
+                           "mp_kappa": float(np.sum(pt * pd) / np.sum(pd * pd)),
+                           "mp_kappa_from_ratio": float(np.median(1.0 / (1.0 + f)))}
+    loc = locate(sc, poses, algorithm=opts.algorithm, inverse=opts.inverse, response=resp)
+    e = np.where(loc.ok, loc.errors["position"], np.nan)[:, 0] * 1e3
+    out["mp_bias_mm"] = _rms(e)
+    out["mp_bias_p90_mm"] = float(np.nanpercentile(e, 90)) if np.isfinite(e).any() else None
+    out["mp_failed"] = int((~np.isfinite(e)).sum())
+    model = RoomModel(sc, ctx.options, ctx.probes)
+    ra = locate(sc, poses, response=resp, room_model=model)
+    er = np.where(ra.ok, ra.errors["position"], np.nan)[:, 0] * 1e3
+    out["mp_bias_roomaware_mm"] = _rms(er)
+    out["mp_roomaware_failed"] = int((~np.isfinite(er)).sum())
+    return out
