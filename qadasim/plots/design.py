@@ -30,13 +30,14 @@ PANELS = {
     "mp_ratio_median": ("in the room: reflected / direct power (median)", "[-]"),
     "mp_kappa": ("in the room: p scale κ (slope of p on p_direct)", "[-]"),
     "mp_bias_mm": ("in the room: position bias, design's estimator", "[mm]"),
+    "mp_bias_xy_mm": ("in the room: horizontal bias, design's estimator", "[mm]"),
     "mp_bias_roomaware_mm": ("in the room: position bias, room-aware", "[mm]"),
 }
 
 #: the panels of the multipath metrics (drawn when the summary names a room)
-ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_roomaware_mm")
+ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm")
 
-_LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_roomaware_mm"}
+_LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm"}
 
 
 def _boundaries(ax, xs, ys, grids, top_coverage):
@@ -71,7 +72,7 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
     for ax, k in zip(axs.ravel(), names):
         title, unit = PANELS[k]
         g = np.asarray(grids[k], float)
-        if k in _LOG and len(vary) == 2 and np.nanmin(g) > 0:
+        if k in _LOG and len(vary) == 2 and np.isfinite(g).any() and np.nanmin(g) > 0:
             g, unit = np.log10(g), f"log10 {unit}"   # errors span decades (disc clipping, bias)
         if len(vary) == 1:
             ax.plot(xs, g, "o-")

@@ -123,6 +123,7 @@ def design_conclusions(s: dict) -> list[str]:
 
 #: the multipath columns of the design table (with a room)
 ROOM_COLUMNS = {"mp_ratio_median": "reflected/direct (median)", "mp_kappa": "κ", "mp_bias_mm": "bias in room [mm]",
+                "mp_bias_xy_mm": "horizontal bias [mm]", "mp_bias_z_mm": "mean z error [mm]",
                 "mp_bias_roomaware_mm": "bias, room-aware [mm]"}
 
 

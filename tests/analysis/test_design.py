@@ -300,3 +300,23 @@ def test_cli_room_arguments(tmp_path, capsys, argv, name):
     assert main(["design", "aparicio2021", "--out", str(tmp_path / "o"), *argv]) == 2
     err = capsys.readouterr().err
     assert name in err and err.count("\n") == 1
+
+
+def test_cli_design_in_a_room_hands_the_probe_flags_to_the_probes(tmp_path, probe_dir, capsys):
+    try:
+        from qadasim.engines.raytrace.backend import configure
+
+        configure()
+    except Exception as e:  # noqa: BLE001 — no usable Mitsuba/LLVM here
+        pytest.skip(f"ray tracer unavailable: {e}")
+    out = tmp_path / "o"
+    argv = ["design", "aparicio2021-room", "--vary", "hood.height=0..3mm", "--vary", "hood.inner_side=7..9mm",
+            "--steps", "2", "--quick", "--realizations", "0", "--no-tolerance", "--probe-step-m", "0.5",
+            "--directions", "32", "--degree", "8", "--replicas", "2", "--out", str(out)]
+    assert main(argv) == 0
+    s = json.loads((out / "design.json").read_text())
+    assert (s["room"]["degree"], s["room"]["probe_step_m"], s["room"]["replicas"]) == (8, 0.5, 2)
+    assert len(list(probe_dir.glob("*.npz"))) == 1
+    assert all(d.get("mp_kappa") is not None for d in s["designs"])
+    header = (out / "design.csv").read_text().splitlines()[0]
+    assert "mp_bias_mm" in header and "mp_kappa" in header

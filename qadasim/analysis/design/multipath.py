@@ -22,10 +22,15 @@ mp_kappa                   the p scale κ: the least-squares slope, through the 
 mp_bias_mm                 RMS 3-D position error [mm] of the design's usual estimator (its
                            ``inverse`` with its free-space calibration, its PnP ``algorithm``)
                            on the room's response (direct + reflected light); ``mp_bias_p90_mm``
-                           its 90th percentile
+                           its 90th percentile, ``mp_bias_xy_mm`` the RMS horizontal error,
+                           ``mp_bias_z_mm`` the mean height error (signed); ``mp_failed`` the poses
+                           it found no pose for
 mp_bias_roomaware_mm       the same with the room-aware estimator
                            (:mod:`qadasim.estimate.roomaware`, the room's own model: what is left
-                           is its fit's error); ``mp_roomaware_failed`` the poses it refused
+                           is its fit's error); ``mp_roomaware_failed`` the poses it refused. Its
+                           start table holds the probe points at every 15° of yaw: where the grid
+                           poses are among them (a 0.1 m grid on 0.1 m probes, γ multiples of 15°)
+                           the fit starts at the truth and the bias is exactly 0
 =========================  ==================================================================
 
 :func:`room_context` makes the room once; :func:`multipath_metrics` evaluates one design in it.
@@ -48,7 +53,8 @@ from ...sensor.qada import ratios
 __all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "MULTIPATH_METRICS"]
 
 #: the metrics of this module (in :data:`qadasim.analysis.design.METRICS` too)
-MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_roomaware_mm")
+MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_xy_mm", "mp_bias_z_mm",
+                     "mp_bias_roomaware_mm")
 
 
 @dataclass
@@ -132,6 +138,10 @@ def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) 
     out["mp_bias_mm"] = _rms(e)
     out["mp_bias_p90_mm"] = float(np.nanpercentile(e, 90)) if np.isfinite(e).any() else None
     out["mp_failed"] = int((~np.isfinite(e)).sum())
+    fin = np.isfinite(e)
+    ex, ey, ez = (np.where(loc.ok, loc.errors[k], np.nan)[:, 0] * 1e3 for k in ("x", "y", "z"))
+    out["mp_bias_xy_mm"] = _rms(np.hypot(ex, ey))
+    out["mp_bias_z_mm"] = float(np.mean(ez[fin])) if fin.any() else None
     model = RoomModel(sc, ctx.options, ctx.probes)
     ra = locate(sc, poses, response=resp, room_model=model)
     er = np.where(ra.ok, ra.errors["position"], np.nan)[:, 0] * 1e3
