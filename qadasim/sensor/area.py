@@ -38,7 +38,8 @@ def rect_disc_area(x0, x1, y0, y1, r: float) -> np.ndarray:
     y1 = np.maximum(y1, y0)
     area = np.array((x1 - x0) * (y1 - y0), float)
     # the usual case: the whole rectangle lies inside the disc; only the rest needs the primitive
-    far = np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1) > r * r
+    # (an empty rectangle stays exactly 0: the primitive's four terms would leave rounding dust)
+    far = (np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1) > r * r) & (x1 > x0) & (y1 > y0)
     if far.any():
         a, b, c, d = x0[far], x1[far], y0[far], y1[far]
         area[far] = _g(b, d, r) - _g(a, d, r) - _g(b, c, r) + _g(a, c, r)
@@ -102,8 +103,11 @@ def polygon_disc_area(poly: np.ndarray, r: float) -> np.ndarray:
         t2 = np.where(ok, (-Bq + sq) / (2 * A), 0.0)
     t1 = np.clip(t1, 0.0, 1.0)[..., None]
     t2 = np.clip(t2, 0.0, 1.0)[..., None]
-    p1 = a + t1 * d
-    p2 = a + t2 * d
+    # the end points themselves where the edge does not leave the disc: a + 1·(b − a) is not b in
+    # floating point, and for a vertex at the disc's centre (a gap-free diode's quadrant corner)
+    # that rounding turns the zero sector between p2 and b into a spurious one of any angle
+    p1 = np.where(t1 > 0, a + t1 * d, a)
+    p2 = np.where(t2 < 1, a + t2 * d, b)
 
     def cross(u, v):
         return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
