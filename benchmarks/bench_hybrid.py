@@ -3,7 +3,7 @@ against the full ray tracer in the same run, the accuracy against it, and a room
 end. Numbers and commands: benchmarks/README_hybrid.md; results in benchmarks/hybrid.json.
 
     python benchmarks/bench_hybrid.py                      # everything (≈ 10 min on 2 cores)
-    python benchmarks/bench_hybrid.py --only build speed   # or: accuracy, study
+    python benchmarks/bench_hybrid.py --only build speed   # or: accuracy, hood, study
     python benchmarks/bench_hybrid.py --poses 500          # accuracy poses
 
 Probes go to a fresh temporary cache, so the build is timed from nothing. The machine is shared:
@@ -149,16 +149,47 @@ def bench_study(out: dict, raytrace: bool) -> None:
     out["study"] = rows | {"load": load()}
 
 
+def bench_hood(out: dict, n: int, paths: int, height_mm: float = 30.0, side_mm: float = 36.0) -> None:
+    """The hybrid engine with a black hood against the ray tracer (every order) tracing the hood's
+    walls: the design study's multipath numbers come from the hybrid's hooded response."""
+    sc = q.load_scene(SCENE).replace({"receiver.hood.height_mm": height_mm, "receiver.hood.inner_side_mm": side_mm})
+    poses = random_poses(n, 5, heights=(0.0,), wall_m=0.05)
+    h = render(sc, poses, "hybrid")
+    r = render(sc, poses, "raytrace", bounces="all", paths=paths)
+    ok = (r.status == 0) & (h.status == 0) & (r.direct_w.sum(-1) > 0)
+    se = np.sqrt(h.stderr_w ** 2 + r.stderr_w ** 2)
+    m = np.broadcast_to(ok[..., None], r.power_w.shape)
+    within = (np.abs(h.power_w - r.power_w) <= 0.01 * r.power_w + 3 * se)[m]
+    rel = np.abs(h.power_w / r.power_w - 1)[m]
+    hx, hy = h.ratios()
+    rx, ry = r.ratios()
+    dp = np.maximum(np.abs(hx - rx), np.abs(hy - ry))[ok]
+    f_h = ((h.power_w - h.direct_w).sum(-1) / h.direct_w.sum(-1))[ok]
+    f_r = ((r.power_w - r.direct_w).sum(-1) / r.direct_w.sum(-1))[ok]
+    out["hood"] = {"height_mm": height_mm, "inner_side_mm": side_mm, "poses": n, "pairs_seen": int(ok.sum()),
+                   "reference_paths": paths, "within_1pct_3sigma": float(within.mean()),
+                   "quadrant_rel_median": float(np.median(rel)), "quadrant_rel_max": float(rel.max()),
+                   "dp_median": float(np.median(dp)), "dp_max": float(dp.max()),
+                   "reflected_over_direct_median": {"hybrid": float(np.median(f_h)), "raytrace": float(np.median(f_r))},
+                   "load": load()}
+    a = out["hood"]
+    print(f"hood h = {height_mm:g} mm, s = {side_mm:g} mm ({a['pairs_seen']} pose × LED seen): "
+          f"{100 * a['within_1pct_3sigma']:.2f} % of quadrants within 1 % + 3σ (|rel| median "
+          f"{a['quadrant_rel_median']:.1e}, max {a['quadrant_rel_max']:.1e}); |Δp| median {a['dp_median']:.1e}, "
+          f"max {a['dp_max']:.1e}; reflected/direct median {np.median(f_h):.3f} (hybrid) vs {np.median(f_r):.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--only", nargs="+", choices=["build", "speed", "accuracy", "study"])
+    ap.add_argument("--only", nargs="+", choices=["build", "speed", "accuracy", "hood", "study"])
     ap.add_argument("--poses", type=int, default=500, help="accuracy poses (default 500)")
     ap.add_argument("--paths", type=int, default=8192, help="the reference ray tracer's paths (default 8192)")
     ap.add_argument("--no-raytrace-study", action="store_true", help="skip the ray-traced study (minutes)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "hybrid.json"))
     args = ap.parse_args()
-    todo = args.only or ["build", "speed", "accuracy", "study"]
-    out: dict = {"qadasim": q.__version__, "cores": os.cpu_count()}
+    todo = args.only or ["build", "speed", "accuracy", "hood", "study"]
+    prev = json.loads(Path(args.out).read_text()) if Path(args.out).is_file() else {}
+    out: dict = {**prev, "qadasim": q.__version__, "cores": os.cpu_count()}       # sections not run are kept
     with tempfile.TemporaryDirectory() as d:
         os.environ["QADASIM_PROBES_DIR"] = d
         if "build" in todo:
@@ -167,6 +198,8 @@ def main() -> None:
             bench_speed(out)
         if "accuracy" in todo:
             bench_accuracy(out, args.poses, args.paths)
+        if "hood" in todo:
+            bench_hood(out, 100, args.paths)
     if "study" in todo:
         bench_study(out, not args.no_raytrace_study)
     Path(args.out).write_text(json.dumps(out, indent=1))

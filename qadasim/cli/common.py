@@ -237,10 +237,8 @@ def _flag_type(annotation) -> tuple[type, tuple | None]:
         args = typing.get_args(annotation)
     if typing.get_origin(annotation) is typing.Literal:
         return str, args
-    if typing.get_origin(annotation) is tuple:
-        return args[0], None
-    if typing.get_origin(annotation) is typing.Annotated:
-        return args[0], None
+    if typing.get_origin(annotation) in (tuple, typing.Annotated):
+        return _flag_type(args[0])
     return annotation, None
 
 

@@ -48,7 +48,7 @@ def twin_markdown(res: TwinResult) -> str:
     for stat in ("mean", "median", "std"):
         L += ["", f"## Table 2, 'Total' row: {stat} of the absolute error (cm, deg), placement A", "",
               "| case | " + " | ".join(_Q) + " | ok % |", "|---|" + "---|" * 7,
-              f"| **paper** | " + " | ".join(f"{TABLE2[stat][q]:.2f}" for q in _Q) + " | – |"]
+              "| **paper** | " + " | ".join(f"{TABLE2[stat][q]:.2f}" for q in _Q) + " | – |"]
         for c in res.cases:
             t = c["table2"]["A"]
             L.append(f"| {c['case']} | " + " | ".join(_f(t["total"][q][stat]) for q in _Q)

@@ -128,7 +128,6 @@ def snr_psd(reference: str, snr_db: float, x: SNRInputs) -> tuple[np.ndarray, bo
     signals) or to the channels. The band is the pass band, except for ``measured`` (the whole
     sampled band). Definitions in the module docstring."""
     snr = 10.0 ** (snr_db / 10.0)
-    P = x.sum_power.shape[0]
     C = x.channel_ms.shape[1]
     if reference == "sum":
         return np.repeat(x.sum_power[:, None] / (snr * x.bandwidth_hz), C, axis=1), False
