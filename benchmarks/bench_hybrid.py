@@ -102,7 +102,7 @@ def bench_accuracy(out: dict, n: int, paths: int) -> None:
     # the reference's own spread: the same poses traced with another seed
     r2 = render(sc, poses, "raytrace", bounces="all", paths=paths, seed=99)
     r2x, r2y = r2.ratios()
-    dp_ref = np.maximum(np.abs(r2x - rx), np.abs(r2y - ry))[ok]
+    dp_ref = np.maximum(np.abs(r2x - rx), np.abs(r2y - ry))[ok & (r2.status == 0)]
     # against the mean of both references (half their variance), with the combined 3σ allowance
     mx, my = 0.5 * (rx + r2x), 0.5 * (ry + r2y)
     dp_mean = np.maximum(np.abs(hx - mx), np.abs(hy - my))[ok]
@@ -149,34 +149,47 @@ def bench_study(out: dict, raytrace: bool) -> None:
     out["study"] = rows | {"load": load()}
 
 
-def bench_hood(out: dict, n: int, paths: int, height_mm: float = 30.0, side_mm: float = 36.0) -> None:
+def bench_hood(out: dict, n: int, paths: int, degrees=(16, 24), height_mm: float = 30.0, side_mm: float = 36.0) -> None:
     """The hybrid engine with a black hood against the ray tracer (every order) tracing the hood's
-    walls: the design study's multipath numbers come from the hybrid's hooded response."""
-    sc = q.load_scene(SCENE).replace({"receiver.hood.height_mm": height_mm, "receiver.hood.inner_side_mm": side_mm})
+    walls, at each probe degree: the design study's multipath numbers come from the hybrid's
+    hooded response, whose sharp angular cut the harmonics must resolve."""
+    sc = q.load_scene(SCENE).replace({"receiver.hood.height_mm": height_mm, "receiver.hood.inner_side_mm": side_mm,
+                                      "receiver.aperture.plate_side_mm": side_mm + 2 * 0.3 + 1.0})   # as design grows it
     poses = random_poses(n, 5, heights=(0.0,), wall_m=0.05)
-    h = render(sc, poses, "hybrid")
     r = render(sc, poses, "raytrace", bounces="all", paths=paths)
-    ok = (r.status == 0) & (h.status == 0) & (r.direct_w.sum(-1) > 0)
-    se = np.sqrt(h.stderr_w ** 2 + r.stderr_w ** 2)
-    m = np.broadcast_to(ok[..., None], r.power_w.shape)
-    within = (np.abs(h.power_w - r.power_w) <= 0.01 * r.power_w + 3 * se)[m]
-    rel = np.abs(h.power_w / r.power_w - 1)[m]
-    hx, hy = h.ratios()
     rx, ry = r.ratios()
-    dp = np.maximum(np.abs(hx - rx), np.abs(hy - ry))[ok]
-    f_h = ((h.power_w - h.direct_w).sum(-1) / h.direct_w.sum(-1))[ok]
-    f_r = ((r.power_w - r.direct_w).sum(-1) / r.direct_w.sum(-1))[ok]
-    out["hood"] = {"height_mm": height_mm, "inner_side_mm": side_mm, "poses": n, "pairs_seen": int(ok.sum()),
-                   "reference_paths": paths, "within_1pct_3sigma": float(within.mean()),
-                   "quadrant_rel_median": float(np.median(rel)), "quadrant_rel_max": float(rel.max()),
-                   "dp_median": float(np.median(dp)), "dp_max": float(dp.max()),
-                   "reflected_over_direct_median": {"hybrid": float(np.median(f_h)), "raytrace": float(np.median(f_r))},
-                   "load": load()}
-    a = out["hood"]
-    print(f"hood h = {height_mm:g} mm, s = {side_mm:g} mm ({a['pairs_seen']} pose × LED seen): "
-          f"{100 * a['within_1pct_3sigma']:.2f} % of quadrants within 1 % + 3σ (|rel| median "
-          f"{a['quadrant_rel_median']:.1e}, max {a['quadrant_rel_max']:.1e}); |Δp| median {a['dp_median']:.1e}, "
-          f"max {a['dp_max']:.1e}; reflected/direct median {np.median(f_h):.3f} (hybrid) vs {np.median(f_r):.3f}")
+    r2 = render(sc, poses, "raytrace", bounces="all", paths=paths, seed=99)       # the reference's own spread
+    r2x, r2y = r2.ratios()
+    seen = (r.status == 0) & (r.direct_w.sum(-1) > 0)
+    dp_ref = np.maximum(np.abs(r2x - rx), np.abs(r2y - ry))[seen & (r2.status == 0) & (r2.direct_w.sum(-1) > 0)]
+    dp_ref = dp_ref[np.isfinite(dp_ref)]
+    f_r = (r.power_w - r.direct_w).sum(-1)[seen] / r.direct_w.sum(-1)[seen]
+    res = {"height_mm": height_mm, "inner_side_mm": side_mm, "poses": n, "pairs_seen": int(seen.sum()),
+           "reference_paths": paths, "reference_vs_itself_dp_median": float(np.median(dp_ref)),
+           "reference_vs_itself_dp_max": float(dp_ref.max()), "reflected_over_direct_median_raytrace":
+           float(np.median(f_r)), "degrees": {}, "load": load()}
+    print(f"hood h = {height_mm:g} mm, s = {side_mm:g} mm ({res['pairs_seen']} pose × LED seen); the reference "
+          f"against itself: |Δp| median {res['reference_vs_itself_dp_median']:.1e}, max "
+          f"{res['reference_vs_itself_dp_max']:.1e}; reflected/direct median {np.median(f_r):.3f}")
+    for deg in degrees:
+        h = render(sc, poses, "hybrid", degree=deg)
+        ok = seen & (h.status == 0)
+        se = np.sqrt(h.stderr_w ** 2 + r.stderr_w ** 2)
+        m = np.broadcast_to(ok[..., None], r.power_w.shape)
+        within = (np.abs(h.power_w - r.power_w) <= 0.01 * r.power_w + 3 * se)[m]
+        rel = np.abs(h.power_w / r.power_w - 1)[m]
+        hx, hy = h.ratios()
+        dp = np.maximum(np.abs(hx - rx), np.abs(hy - ry))[ok]
+        f_h = (h.power_w - h.direct_w).sum(-1)[ok] / h.direct_w.sum(-1)[ok]
+        a = res["degrees"][str(deg)] = {
+            "within_1pct_3sigma": float(within.mean()), "quadrant_rel_median": float(np.median(rel)),
+            "quadrant_rel_max": float(rel.max()), "dp_median": float(np.median(dp)), "dp_max": float(dp.max()),
+            "dp_within_2e-3": float(np.mean(dp <= 2e-3)), "reflected_over_direct_median": float(np.median(f_h))}
+        print(f"  degree {deg}: {100 * a['within_1pct_3sigma']:.2f} % of quadrants within 1 % + 3σ (|rel| median "
+              f"{a['quadrant_rel_median']:.1e}, max {a['quadrant_rel_max']:.1e}); |Δp| median {a['dp_median']:.1e}, "
+              f"max {a['dp_max']:.1e} ({100 * a['dp_within_2e-3']:.1f} % ≤ 2e-3); reflected/direct median "
+              f"{a['reflected_over_direct_median']:.3f}")
+    out["hood"] = res
 
 
 def main() -> None:
@@ -184,6 +197,7 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", choices=["build", "speed", "accuracy", "hood", "study"])
     ap.add_argument("--poses", type=int, default=500, help="accuracy poses (default 500)")
     ap.add_argument("--paths", type=int, default=8192, help="the reference ray tracer's paths (default 8192)")
+    ap.add_argument("--hood-degrees", type=int, nargs="+", default=[16, 24], help="probe degrees of the hood section")
     ap.add_argument("--no-raytrace-study", action="store_true", help="skip the ray-traced study (minutes)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "hybrid.json"))
     args = ap.parse_args()
@@ -199,7 +213,7 @@ def main() -> None:
         if "accuracy" in todo:
             bench_accuracy(out, args.poses, args.paths)
         if "hood" in todo:
-            bench_hood(out, 100, args.paths)
+            bench_hood(out, 100, args.paths, tuple(args.hood_degrees))
     if "study" in todo:
         bench_study(out, not args.no_raytrace_study)
     Path(args.out).write_text(json.dumps(out, indent=1))

@@ -10,8 +10,8 @@ response K_j(ω) = area_j(ω) cos θ [m²] in harmonics: from the analytic QADA 
 hole and window), or from the ray tracer's angular table with ``direct = "raytrace"``.
 
 The response's coefficients k_j are projected once per receiver (cached): a new aperture costs a
-projection, not new ray tracing. A pose costs one rotation of k and a dot product per LED, so
-~10⁵–10⁶ pose × LED evaluations per second on a laptop.
+projection, not new ray tracing. A pose costs one rotation of k and a dot product per LED
+(speed: ``benchmarks/README_hybrid.md``).
 
 Output: ``direct_w`` the direct light, ``multipath_tail_w`` the reflected light of every order
 (``multipath_w`` has no separate orders: shape (P, L, Q, 0)), ``stderr_w`` the replicas' standard

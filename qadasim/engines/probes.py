@@ -31,6 +31,7 @@ import hashlib
 import json
 import os
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -329,15 +330,27 @@ def reflected_power(ps: ProbeSet, poses: np.ndarray, k_body: np.ndarray, chunk: 
     P = len(poses)
     power = np.zeros((P, L, Q))
     rep = np.zeros((K, P, L, Q)) if stderr else None
-    for p0 in range(0, P, chunk):
+
+    def one(p0: int) -> None:
         sl = slice(p0, min(P, p0 + chunk))
         corners = _trilinear(ps, poses[sl, :3])
         kk = kw[inv[sl]]                                              # (p, S, Q)
-        c = sum(w[:, None, None].astype(np.float32) * mean[i] for i, w in corners)   # (p, L, S)
+        i0, w0 = corners[0]
+        c = w0.astype(np.float32)[:, None, None] * mean[i0]           # (p, L, S)
+        for i, w in corners[1:]:
+            c += w.astype(np.float32)[:, None, None] * mean[i]
         power[sl] = c @ kk
         if stderr:      # a slowly varying error: the replicas at the nearest probe point
             wts = np.stack([w for _, w in corners])                    # (8, p)
             idx = np.stack([i for i, _ in corners])[np.argmax(wts, axis=0), np.arange(wts.shape[1])]
-            cr = flat[:, idx].astype(np.float32)                          # (K, p, L, S)
-            rep[:, sl] = cr @ kk[None]
+            rep[:, sl] = flat[:, idx] @ kk[None]                          # (K, p, L, S) float32
+
+    starts = range(0, P, chunk)
+    nw = min(os.cpu_count() or 1, len(starts))
+    if nw > 1:          # numpy releases the GIL in the products: one thread per core
+        with ThreadPoolExecutor(nw) as pool:
+            list(pool.map(one, starts))
+    else:
+        for p0 in starts:
+            one(p0)
     return power, (rep.std(0, ddof=1) / np.sqrt(K) if stderr else None)

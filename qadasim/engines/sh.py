@@ -23,6 +23,8 @@ function         what it gives
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import numpy as np
@@ -164,10 +166,12 @@ def _band(x: np.ndarray, mats: tuple[np.ndarray, ...], n: int) -> np.ndarray:
     return out
 
 
-def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256, dtype=np.float64) -> np.ndarray:
+def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 512, dtype=np.float64,
+           workers: int | None = None) -> np.ndarray:
     """Coefficients of T_R f for each rotation: ``coef`` (S, Q), ``R`` (P, 3, 3) → (S, P, Q)
     (coefficient-major, so each band's fixed matrix is one matrix product over the batch; poses
-    in chunks that stay in the CPU's cache); ``dtype`` float32 halves the memory traffic
+    in chunks that stay in the CPU's cache, spread over ``workers`` threads, default one per
+    core: numpy releases the GIL in the products); ``dtype`` float32 halves the memory traffic
     (relative error ~1e-7)."""
     R = np.asarray(R, float)
     coef = np.asarray(coef, dtype)
@@ -177,7 +181,8 @@ def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256, dtype=np.f
     a, b, c = zyz_angles(R)
     P = R.shape[0]
     out = np.empty((coef.shape[0], P, coef.shape[1]), dtype)
-    for p0 in range(0, P, chunk):
+
+    def one(p0: int) -> None:
         sl = slice(p0, min(P, p0 + chunk))
         x = np.repeat(coef[:, None, :], sl.stop - sl.start, axis=1)   # (S, chunk, Q)
         x = _rz(x, c[sl], n)
@@ -185,4 +190,13 @@ def rotate(coef: np.ndarray, R: np.ndarray, n: int, chunk: int = 256, dtype=np.f
         x = _rz(x, b[sl], n)
         x = _band(x, minus, n)
         out[:, sl] = _rz(x, a[sl], n)
+
+    starts = range(0, P, chunk)
+    nw = min(workers or os.cpu_count() or 1, len(starts))
+    if nw > 1:
+        with ThreadPoolExecutor(nw) as pool:
+            list(pool.map(one, starts))
+    else:
+        for p0 in starts:
+            one(p0)
     return out

@@ -91,6 +91,11 @@ def design_conclusions(s: dict) -> list[str]:
                    f"which scales p by κ = {num(ref.get('mp_kappa'), 3)}; its estimator is then off by "
                    f"{num(ref['mp_bias_mm'], 4)} mm RMS (room-aware estimator: "
                    f"{num(ref.get('mp_bias_roomaware_mm'), 3)} mm), at coverage {num(ref.get('coverage'), 3)}.")
+        if (ref.get("mp_bias_roomaware_mm") or 0) < 1e-3:
+            out.append("The room-aware bias is zero because it is judged noise-free with the room's own model: an "
+                       "exact model leaves no bias. What limits that estimator is noise (its bound grows as the "
+                       "reflected light dilutes the ratios, κ) and a wrong room model (reflectances, furniture): "
+                       "docs/findings.md §10.")
     if bm:
         d = designs[bm["design"]]
         red = bm.get("bias_reduction")

@@ -50,7 +50,10 @@ from ...estimate.roomaware import RoomModel, check_assumed
 from ...pipeline import locate
 from ...sensor.qada import ratios
 
-__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "MULTIPATH_METRICS"]
+__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "MULTIPATH_METRICS", "HOOD_DEGREE"]
+
+#: the probes' harmonic degree when a design has a hood and none was given
+HOOD_DEGREE = 24
 
 #: the metrics of this module (in :data:`qadasim.analysis.design.METRICS` too)
 MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_xy_mm", "mp_bias_z_mm",
@@ -102,8 +105,16 @@ def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], Non
         except InputError as e:
             raise OptionsError("room: " + str(e).removeprefix("room_model: ")) from None
     base = room.replace({"grid": scene.grid.model_dump(mode="json")})
-    ps = get_probes(base, opts.probes, log=log, poses=poses)
-    return RoomContext(base, opts.probes, ps)
+    popts = opts.probes
+    hooded = scene.receiver.hood.enabled or any(v.key.startswith("hood.") for v in opts.vary)
+    if hooded and "degree" not in popts.model_fields_set and not popts.probes:
+        # a hood's sharp angular cut needs finer harmonics (benchmarks/README_hybrid.md: |Δp| median
+        # 1.8e-3 at degree 16, 6e-4 at 24 against the ray tracer)
+        popts = popts.model_copy(update={"degree": HOOD_DEGREE})
+        if log:
+            log(f"hoods: light probes of degree {HOOD_DEGREE} (give --degree to choose)")
+    ps = get_probes(base, popts, log=log, poses=poses)
+    return RoomContext(base, popts, ps)
 
 
 def room_scene_for(ctx: RoomContext, design: Scene) -> Scene:
