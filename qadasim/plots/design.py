@@ -32,10 +32,11 @@ PANELS = {
     "mp_bias_mm": ("in the room: position bias, design's estimator", "[mm]"),
     "mp_bias_xy_mm": ("in the room: horizontal bias, design's estimator", "[mm]"),
     "mp_bias_roomaware_mm": ("in the room: position bias, room-aware", "[mm]"),
+    "mp_crlb_ratio": ("in the room: room-aware CRLB / direct-light CRLB", "[-]"),
 }
 
 #: the panels of the multipath metrics (drawn when the summary names a room)
-ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm")
+ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm", "mp_crlb_ratio")
 
 _LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm"}
 

@@ -93,9 +93,15 @@ def design_conclusions(s: dict) -> list[str]:
                    f"{num(ref.get('mp_bias_roomaware_mm'), 3)} mm), at coverage {num(ref.get('coverage'), 3)}.")
         if (ref.get("mp_bias_roomaware_mm") or 0) < 1e-3:
             out.append("The room-aware bias is zero because it is judged noise-free with the room's own model: an "
-                       "exact model leaves no bias. What limits that estimator is noise (its bound grows as the "
-                       "reflected light dilutes the ratios, κ) and a wrong room model (reflectances, furniture): "
-                       "docs/findings.md §10.")
+                       "exact model leaves no bias. What limits that estimator is noise and a wrong room model "
+                       "(reflectances, furniture: docs/findings.md §10).")
+        if ref.get("mp_crlb_ratio") is not None:
+            r = ref["mp_crlb_ratio"]
+            out.append(f"Its noise: the room-aware Cramér–Rao bound of the scene's receiver is "
+                       f"{num(ref.get('mp_crlb_roomaware_mm'), 3)} mm (median), {num(r, 3)}× the bound with the "
+                       f"direct light alone ({num(ref.get('mp_crlb_direct_mm'), 3)} mm, same method) — the room's light "
+                       + ("adds more position information than noise" if r < 1 else "costs precision")
+                       + " under this noise model.")
     if bm:
         d = designs[bm["design"]]
         red = bm.get("bias_reduction")
@@ -129,7 +135,8 @@ def design_conclusions(s: dict) -> list[str]:
 #: the multipath columns of the design table (with a room)
 ROOM_COLUMNS = {"mp_ratio_median": "reflected/direct (median)", "mp_kappa": "κ", "mp_bias_mm": "bias in room [mm]",
                 "mp_bias_xy_mm": "horizontal bias [mm]", "mp_bias_z_mm": "mean z error [mm]",
-                "mp_bias_roomaware_mm": "bias, room-aware [mm]"}
+                "mp_bias_roomaware_mm": "bias, room-aware [mm]", "mp_crlb_roomaware_mm": "CRLB, room-aware [mm]",
+                "mp_crlb_ratio": "CRLB room / direct"}
 
 
 def design_page(s: dict) -> Page:

@@ -255,6 +255,9 @@ def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path
     assert bare["mp_bias_mm"] > 1000                               # reflected light ≈ 2.4× direct: metres
     for d in (bare, hood):
         assert d["mp_bias_roomaware_mm"] < 1e-3 * d["mp_bias_mm"]
+        # the direct-light bound by finite differences of the exact model ≈ the pinhole CRLB
+        assert d["mp_crlb_direct_mm"] == pytest.approx(d["crlb_median_mm"], rel=0.05)
+        assert 0 < d["mp_crlb_roomaware_mm"] < np.inf and d["mp_crlb_ratio"] > 0
     assert s["reference"]["mp_bias_mm"] == pytest.approx(bare["mp_bias_mm"], rel=1e-12)   # h = 0 is the scene's
     assert s["best_multipath"]["design"] == 1 and s["best_multipath"]["bias_reduction"] > 0
     # the design in the room is the room scene with the design's receiver: the public engine agrees
@@ -272,6 +275,29 @@ def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path
     assert "design_charts.png" in paths
     md = (tmp_path / "design.md").read_text()
     assert "bias in room [mm]" in md and "Least bias in the room" in md
+
+
+def test_position_bound_without_a_room_is_the_pinhole_crlb():
+    """The design's room-aware bound, with no room (direct light, the exact QADA model, central
+    differences), against the closed-form pinhole CRLB of :mod:`qadasim.estimate.crlb` at the
+    same ratio noise: eq. 3 is nearly linear for the thin plate, so they agree to a few %; and a
+    bound scales with the noise."""
+    from qadasim.config import HybridOptions
+    from qadasim.estimate.crlb import image_sigma_from_ratio, pose_std_bound
+    from qadasim.estimate.roomaware import RoomModel
+
+    sc = load_scene("aparicio2021")
+    poses = np.array([[x, y, 0.0, 0.0, 0.0, g] for x, y, g in
+                      [(0, 0, 0), (0.3, -0.2, 0.5), (-0.5, 0.4, 2.0), (0.6, 0.6, 4.0)]])
+    sigma = np.full((len(poses), len(sc.leds), 2), 1e-3)
+    b = D.position_bound(RoomModel(sc, HybridOptions(), None), poses, sigma)
+    cal = sc.calibration
+    ref = pose_std_bound(sc.led_positions, poses, cal.height,
+                         image_sigma_from_ratio(np.full((len(poses), len(sc.leds)), 1e-3), cal.side,
+                                                cal.focal_scale))["position"]
+    np.testing.assert_allclose(b, ref, rtol=0.03)          # measured: −1.5 % at every pose (eq. 3's scale)
+    np.testing.assert_allclose(D.position_bound(RoomModel(sc, HybridOptions(), None), poses, 2 * sigma), 2 * b,
+                               rtol=1e-9)
 
 
 def test_room_option_none_and_mismatched_leds(tmp_path):

@@ -65,12 +65,12 @@ their own exact analytic model, so ``--inverse exact`` judges them fairly. Files
 """
 from .apertures import ApertureComparison, compare_apertures
 from .metrics import TABLE1_POINTS, design_scene, evaluate_design, mc_poses, optics_metrics
-from .multipath import MULTIPATH_METRICS, RoomContext, multipath_metrics, room_context
+from .multipath import MULTIPATH_METRICS, RoomContext, multipath_metrics, position_bound, room_context
 from .options import UNITS, VARY_KEYS, DesignOptions, Vary, parse_vary
 from .run import METRICS, PARETO, DesignResult, pareto_front, run_design
 from .tolerance import tolerance_study
 from .options import Tolerances
 
-__all__ = ["MULTIPATH_METRICS", "RoomContext", "multipath_metrics", "room_context", "ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
+__all__ = ["MULTIPATH_METRICS", "RoomContext", "multipath_metrics", "position_bound", "room_context", "ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
            "Vary", "compare_apertures", "design_scene", "evaluate_design", "mc_poses", "optics_metrics",
            "parse_vary", "run_design"]

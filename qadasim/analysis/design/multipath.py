@@ -30,7 +30,17 @@ mp_bias_roomaware_mm       the same with the room-aware estimator
                            is its fit's error); ``mp_roomaware_failed`` the poses it refused. Its
                            start table holds the probe points at every 15° of yaw: where the grid
                            poses are among them (a 0.1 m grid on 0.1 m probes, γ multiples of 15°)
-                           the fit starts at the truth and the bias is exactly 0
+                           the fit starts at the truth and the bias is exactly 0: an exact room
+                           model leaves no bias; what limits that estimator is its noise, next
+mp_crlb_roomaware_mm       median over poses of the Cramér–Rao bound of the 3-D position [mm] for
+                           an estimator that knows the room (the room-aware one): the Jacobian of
+                           the room's ratios (direct + reflected light) in the six pose
+                           parameters, by central differences, and each ratio's noise from the
+                           design's noise model on the room's light (its shot noise, the front-end
+                           gain set for it), LEDs and axes independent
+mp_crlb_direct_mm          the same bound with the direct light only (no room), by the same method
+mp_crlb_ratio              median over poses of their ratio: what the room's light costs a
+                           room-aware estimator in precision (1: nothing)
 =========================  ==================================================================
 
 :func:`room_context` makes the room once; :func:`multipath_metrics` evaluates one design in it.
@@ -43,21 +53,23 @@ from typing import Any, Callable
 import numpy as np
 
 from ...config import HybridOptions, Scene, load_scene
+from ...engines import render
 from ...engines.hybrid import render_hybrid
 from ...engines.probes import ProbeSet, get_probes
 from ...errors import InputError, OptionsError
-from ...estimate.roomaware import RoomModel, check_assumed
+from ...estimate.roomaware import STEPS, RoomModel, check_assumed, forward
 from ...pipeline import locate
 from ...sensor.qada import ratios
+from ...signal import predict_ratio_std
 
-__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "MULTIPATH_METRICS", "HOOD_DEGREE"]
+__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "position_bound", "MULTIPATH_METRICS", "HOOD_DEGREE"]
 
 #: the probes' harmonic degree when a design has a hood and none was given
 HOOD_DEGREE = 24
 
 #: the metrics of this module (in :data:`qadasim.analysis.design.METRICS` too)
 MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_xy_mm", "mp_bias_z_mm",
-                     "mp_bias_roomaware_mm")
+                     "mp_bias_roomaware_mm", "mp_crlb_roomaware_mm", "mp_crlb_direct_mm", "mp_crlb_ratio")
 
 
 @dataclass
@@ -118,9 +130,32 @@ def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], Non
 
 
 def room_scene_for(ctx: RoomContext, design: Scene) -> Scene:
-    """The room scene with the design's receiver and calibration."""
+    """The room scene with the design's receiver, calibration and front end."""
     return ctx.scene.replace({"receiver": design.receiver.model_dump(mode="json"),
-                              "calibration": design.calibration.model_dump(mode="json")})
+                              "calibration": design.calibration.model_dump(mode="json"),
+                              "signal": design.signal.model_dump(mode="json")})
+
+
+def position_bound(model: RoomModel, poses: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Cramér–Rao bound of the 3-D position [m] per pose (P,) for the ratios of ``model`` with
+    independent noise ``sigma`` (P, L, 2); inf where the pose is not determined. The Jacobian is
+    by central differences (the reflected light is clamped at the probed volume's faces, so its
+    gradient there is one-sided)."""
+    P = len(poses)
+    J = np.empty(sigma.shape + (6,))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = STEPS[k]
+        J[..., k] = (forward(model, poses + d) - forward(model, poses - d)) / (2 * STEPS[k])
+    good = np.isfinite(sigma) & (sigma > 0) & np.all(np.isfinite(J), axis=-1)
+    Jw = np.where(good[..., None], J / np.where(good, sigma, 1.0)[..., None], 0.0).reshape(P, -1, 6)
+    F = np.einsum("pik,pil->pkl", Jw, Jw)
+    out = np.full(P, np.inf)
+    ok = np.linalg.cond(F) < 1e12
+    if ok.any():
+        C = np.linalg.inv(F[ok])
+        out[ok] = np.sqrt(np.trace(C[:, :3, :3], axis1=1, axis2=2))
+    return out
 
 
 def _rms(e: np.ndarray) -> float | None:
@@ -158,4 +193,17 @@ def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) 
     er = np.where(ra.ok, ra.errors["position"], np.nan)[:, 0] * 1e3
     out["mp_bias_roomaware_mm"] = _rms(er)
     out["mp_roomaware_failed"] = int((~np.isfinite(er)).sum())
+    # the room-aware estimator's precision: the bound with the room's light against the direct light's
+    kw = {"noise": opts.noise} | ({"snr_db": opts.snr_db} if opts.noise == "snr" and opts.snr_db is not None else {})
+    sub = resp.subset(ok.all(1))
+    if len(sub.poses):
+        ps = poses[ok.all(1)]
+        b_room = position_bound(model, ps, np.stack(predict_ratio_std(sub, sc, **kw), -1))
+        direct = RoomModel(sc, ctx.options, None)
+        b_dir = position_bound(direct, ps, np.stack(predict_ratio_std(render(sc, ps), sc, **kw), -1))
+        fin = np.isfinite(b_room) & np.isfinite(b_dir)
+        if fin.any():
+            out["mp_crlb_roomaware_mm"] = float(np.median(b_room[fin])) * 1e3
+            out["mp_crlb_direct_mm"] = float(np.median(b_dir[fin])) * 1e3
+            out["mp_crlb_ratio"] = float(np.median(b_room[fin] / b_dir[fin]))
     return out

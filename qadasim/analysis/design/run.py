@@ -170,7 +170,8 @@ def _best_multipath(designs: list[dict], reference: dict) -> dict | None:
     ref = reference.get("mp_bias_mm")
     return {"criterion": f"lowest mp_bias_mm at coverage {top:.3g}", "design": designs.index(b), "values": b["values"],
             "coverage": b["coverage"], **{k: b.get(k) for k in ("mp_bias_mm", "mp_bias_xy_mm", "mp_bias_z_mm",
-                                                                  "mp_bias_roomaware_mm", "mp_kappa", "mp_ratio_median")},
+                                                                  "mp_bias_roomaware_mm", "mp_kappa", "mp_ratio_median",
+                                                                  "mp_crlb_roomaware_mm", "mp_crlb_ratio")},
             "reference_bias_mm": ref, "bias_reduction": (1 - b["mp_bias_mm"] / ref) if ref else None}
 
 
