@@ -10,6 +10,9 @@ plain PnP (LM on eq. 3) in the room, at the same SNR. Medians carry a bootstrap 
 
     python scripts/roomaware_mismatch.py                         # grid step 0.2 m (≈ 15 min)
     python scripts/roomaware_mismatch.py --step 0.1 --only exact # the full paper grid, exact model
+    python scripts/roomaware_mismatch.py --hood 35 40 --only exact rho+0.1 rho-0.1 \
+        --out docs/roomaware_mismatch_hood.json                  # the same receiver with a black hood
+                                                                  # (h, s in mm; probes of degree 24)
 
 Writes a JSON (``--out``) and prints a Markdown table.
 """
@@ -68,15 +71,29 @@ def main() -> None:
     ap.add_argument("--realizations", type=int, default=5)
     ap.add_argument("--snr-db", type=float, default=30.0)
     ap.add_argument("--only", nargs="+", help="rows to run (exact, rho+0.1, …, cabinet)")
+    ap.add_argument("--hood", nargs=2, type=float, metavar=("H_MM", "S_MM"),
+                    help="a black hood of height H and inner side S on every receiver (true and assumed)")
+    ap.add_argument("--degree", type=int, default=None, help="probe degree (default 16; 24 with --hood)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "roomaware_mismatch.json"))
     args = ap.parse_args()
+    degree = args.degree or (24 if args.hood else 16)
+    popts = {"degree": degree}
+
+    def hooded(sc: q.Scene) -> q.Scene:
+        if not args.hood:
+            return sc
+        h, s_ = args.hood
+        return sc.replace({"receiver.hood.height_mm": h, "receiver.hood.inner_side_mm": s_,
+                           "receiver.aperture.plate_side_mm": max(sc.receiver.aperture.plate_side_mm, s_ + 1.6)})
+
     g = np.round(np.arange(-1.0, 1.0 + 1e-9, args.step), 10)
     poses = np.array([[x, y, 0.0, 0, 0, c] for c in np.radians([0.0, 120.0, 240.0]) for x in g for y in g])
     P, R = len(poses), args.realizations
     pid = np.repeat(np.arange(P), R)
     rng = np.random.default_rng(2021)
     kw = dict(realizations=R, snr_db=args.snr_db, seed=7)
-    out: dict = {"grid_step_m": args.step, "poses": P, "realizations": R, "snr_db": args.snr_db, "rows": {}}
+    out: dict = {"grid_step_m": args.step, "poses": P, "realizations": R, "snr_db": args.snr_db,
+                 "hood_mm": args.hood, "probe_degree": degree, "rows": {}}
 
     def row(name, est, note=""):
         err = est.errors["position"].reshape(-1)
@@ -87,10 +104,10 @@ def main() -> None:
               f"ok {100 * est.ok.mean():.1f} %  {note}", flush=True)
 
     t0 = time.perf_counter()
-    free = q.load_scene("aparicio2021")
+    free = hooded(q.load_scene("aparicio2021"))
     row("free space: LM on eq. 3", estimate(free, poses, algorithm="lm", **kw))
     row("free space: fit (direct light only)", estimate(free, poses, room_model=free, **kw))
-    room = q.load_scene("aparicio2021-room")
+    room = hooded(q.load_scene("aparicio2021-room"))
     base = room.model_dump(mode="json")
     truth = q.render(room, poses, "raytrace", bounces="all")
     row("room: LM on eq. 3 (no room model)", estimate(room, poses, algorithm="lm", response=truth, **kw))
@@ -100,7 +117,7 @@ def main() -> None:
         if args.only and name not in args.only:
             continue
         if name == "height +5 cm":
-            m = room_model(room, room, poses=poses + [0, 0, 0.05, 0, 0, 0])
+            m = room_model(room, room, poses=poses + [0, 0, 0.05, 0, 0, 0], options=popts)
             row(f"room-aware, {name}", estimate(room, poses, response=truth, room_model=m, **kw),
                 "model's probe plane 5 cm above the receiver")
         elif name == "cabinet missing":
@@ -108,7 +125,7 @@ def main() -> None:
             (x0, x1), (y0, y1) = CABINET_BOX
             keep = ~((poses[:, 0] >= x0) & (poses[:, 0] <= x1) & (poses[:, 1] >= y0) & (poses[:, 1] <= y1))
             t_c = q.render(true_sc, poses[keep], "raytrace", bounces="all")
-            e = estimate(true_sc, poses[keep], response=t_c, room_model=room, **kw)
+            e = estimate(true_sc, poses[keep], response=t_c, room_model=room_model(true_sc, room, poses, popts), **kw)
             sub = pid[np.repeat(keep, R)]
             err = e.errors["position"].reshape(-1)
             med, se = median_se(err, sub, rng)
@@ -120,7 +137,8 @@ def main() -> None:
                   f"{out['rows']['room-aware, ' + name]['p90_m']:.4f} m   ok {100 * e.ok.mean():.1f} %", flush=True)
         else:
             assumed = variant(base, **v, name=f"aparicio2021-room-{name}") if v else room
-            row(f"room-aware, {name}", estimate(room, poses, response=truth, room_model=assumed, **kw))
+            row(f"room-aware, {name}", estimate(room, poses, response=truth,
+                                                room_model=room_model(room, assumed, poses, popts), **kw))
     fs = out["rows"]["free space: fit (direct light only)"]["median_m"]
     for r in out["rows"].values():
         r["vs_free_space_fit"] = r["median_m"] / fs
