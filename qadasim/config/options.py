@@ -42,7 +42,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 from ..errors import OptionsError
 
@@ -139,6 +139,14 @@ class HybridOptions(EngineOptions):
     samples: Count = Field(98304, ge=2, le=MAX_SAMPLES, description="direct='raytrace': direct-light samples "
                            "per pose and LED [-]")
     progress: bool | None = Field(None, description="progress bar on stderr (default: on a terminal)")
+
+    @field_validator("directions")
+    @classmethod
+    def _resolves_degree(cls, v: int, info: ValidationInfo) -> int:
+        n = info.data.get("degree")
+        if n is not None and v <= n:     # the quadrature is exact up to degree directions − 1
+            raise ValueError(f"must exceed the degree ({n}) to resolve its harmonics")
+        return v
 
     def probe_spec(self) -> dict:
         """The options that make a set of probes (their identity; the heights are in its grid)."""

@@ -72,6 +72,17 @@ def test_hybrid_flags_reach_the_hybrid_options_and_are_refused_elsewhere():
         engine_from_args(_cli("render", "s", "--pose", *"000000", "--samples", "9"))
 
 
+def test_probe_directions_must_resolve_the_degree():
+    """n Gauss-Legendre rings and 2n azimuths project harmonics up to degree n − 1 exactly: fewer
+    directions than the degree is refused naming the option, before any tracing."""
+
+    assert engine_options("hybrid", degree=32, directions=33).degree == 32
+    with pytest.raises(OptionsError, match=r"^directions: must exceed the degree \(32\)"):
+        engine_options("hybrid", degree=32, directions=32)
+    with pytest.raises(OptionsError, match=r"^directions: must exceed the degree \(16\)"):
+        engine_options("hybrid", directions=16)
+
+
 @pytest.mark.parametrize("kw, name", [({"bogus": 1}, "bogus"), ({"samples": 1}, "samples"),
                                       ({"bounces": -1}, "bounces"), ({"cir_bin_s": 0.0}, "cir_bin_s"),
                                       ({"samples": 2.5}, "samples"), ({"source": "laser"}, "source")])
