@@ -74,8 +74,8 @@ def test_hybrid_flags_reach_the_hybrid_options_and_are_refused_elsewhere():
 
 def test_probe_directions_must_resolve_the_degree():
     """n Gauss-Legendre rings and 2n azimuths project harmonics up to degree n − 1 exactly: fewer
-    directions than the degree is refused naming the option, before any tracing."""
-
+    directions than degree + 1 is refused naming the option, before any tracing (it was a
+    ValueError deep in the projection)."""
     assert engine_options("hybrid", degree=32, directions=33).degree == 32
     with pytest.raises(OptionsError, match=r"^directions: must exceed the degree \(32\)"):
         engine_options("hybrid", degree=32, directions=32)
