@@ -38,25 +38,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 VENV = HERE / ".venv-vlcrm"
-SCENE = """
-name = "peer-room"
-[[leds]]
-id = "A"
-position_m = [0.0, 0.0, 3.39]
-code = 0
-power_w = 1.0
-pattern = {type = "lambertian", half_angle_deg = 60.0}
-[receiver]
-type = "photodiode"
-area_mm2 = 50.0
-fov_deg = 90.0
-[room]
-size_m = [2.0, 2.0, 3.4]
-[room.materials]
-walls = {reflectance = 0.8}
-ceiling = {reflectance = 0.8}
-floor = {reflectance = 0.3}
-"""
+SCENE = "photodiode-room"          # scenes/photodiode-room.toml
 POSITIONS = {"centre": (0.0, 0.0), "0.2 m from a wall": (0.8, 0.0)}
 RESOLUTIONS = (0.2, 0.1, 0.05)
 
@@ -140,9 +122,7 @@ def main() -> int:
 
     configure()
     py = ensure_venv()
-    scene_file = Path(tempfile.mkdtemp()) / "peer.toml"
-    scene_file.write_text(SCENE)
-    scene = q.load_scene(scene_file)
+    scene = q.load_scene(SCENE)
     resolutions = RESOLUTIONS[:2] if a.quick else RESOLUTIONS
     spp, reps = (1 << 21, 4) if a.quick else (1 << 23, 6)
     report: dict = {"room": "2 x 2 x 3.4 m, rho 0.8 walls/ceiling, 0.3 floor; LED 1 W, m = 1, at 3.39 m; "
@@ -157,7 +137,7 @@ def main() -> int:
             rec["vlcrm"].append(v)
         # orders 0–3 (what vlc-rm computes), at growing path counts
         for paths in [1 << k for k in range(10, 21)]:
-            out, wall, rss = timed([sys.executable, __file__, "--worker", str(scene_file), str(pos[0]), str(pos[1]),
+            out, wall, rss = timed([sys.executable, __file__, "--worker", SCENE, str(pos[0]), str(pos[1]),
                                     str(paths), "3"])
             d = json.loads(out.strip().splitlines()[-1])
             h = np.array(d["h"])
@@ -165,7 +145,7 @@ def main() -> int:
                   "rel_stderr": (np.r_[0.0, d["se"]] / href).tolist()}
             rec["qadasim"].append(d)
         # every order (qadasim only): the converged total
-        out, wall, rss = timed([sys.executable, __file__, "--worker", str(scene_file), str(pos[0]), str(pos[1]),
+        out, wall, rss = timed([sys.executable, __file__, "--worker", SCENE, str(pos[0]), str(pos[1]),
                                 str(1 << 18), "all"])
         d = json.loads(out.strip().splitlines()[-1])
         tot = sum(d["h"][1:]) + d["tail"]

@@ -12,28 +12,12 @@ from qadasim.cli import main
 
 pytestmark = pytest.mark.raytrace
 
-PD_TOML = """
-name = "pd-room"
-[[leds]]
-id = "A"
-position_m = [0.0, 0.0, 3.39]
-code = 0
-power_w = 1.0
-pattern = {type = "lambertian", half_angle_deg = 60.0}
-[receiver]
-type = "photodiode"
-area_mm2 = 50.0
-fov_deg = 90.0
-[room]
-size_m = [2.0, 2.0, 3.4]
-"""
+PD_SCENE = "photodiode-room"      # bundled: the peer benchmark's room
 
 
 @pytest.fixture(scope="module")
-def pd_scene(tmp_path_factory):
-    p = tmp_path_factory.mktemp("pd") / "pd.toml"
-    p.write_text(PD_TOML)
-    return q.load_scene(p)
+def pd_scene():
+    return q.load_scene(PD_SCENE)
 
 
 def uniform_room(rho: float):
@@ -179,9 +163,7 @@ def test_photodiode_orders_match_mitsuba(backend, pd_scene, mitsuba_pd_reference
 def test_photodiode_gives_no_image_points_and_says_so(pd_scene, capsys, tmp_path):
     with pytest.raises(q.InputError, match="photodiode gives one signal per LED and no image points"):
         q.locate(pd_scene, [[0, 0, 0, 0, 0, 0]])
-    p = tmp_path / "pd.toml"
-    p.write_text(PD_TOML)
-    assert main(["locate", str(p), "--pose", *"000000"]) == 2
+    assert main(["locate", PD_SCENE, "--pose", *"000000"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "photodiode" in err
 
@@ -202,9 +184,7 @@ def test_delay_statistics_of_a_hand_made_cir():
 
 
 def test_channel_command_and_exports(backend, pd_scene, tmp_path):
-    p = tmp_path / "pd.toml"
-    p.write_text(PD_TOML)
-    assert main(["channel", str(p), "--engine", "raytrace", "--step", "0.5", "--paths", "64", "--bounces", "2",
+    assert main(["channel", PD_SCENE, "--engine", "raytrace", "--step", "0.5", "--paths", "64", "--bounces", "2",
                  "--out", str(tmp_path / "ch")]) == 0
     import json
 
@@ -216,7 +196,7 @@ def test_channel_command_and_exports(backend, pd_scene, tmp_path):
     assert (tmp_path / "ch" / "dc_gain_map.png").read_bytes()[:4] == b"\x89PNG"
     for suffix in (".npz", ".csv"):
         f = tmp_path / f"r{suffix}"
-        assert main(["render", str(p), "--engine", "raytrace", "--pose", "0", "0", "0", "0", "0", "0", "--paths", "64",
+        assert main(["render", PD_SCENE, "--engine", "raytrace", "--pose", "0", "0", "0", "0", "0", "0", "--paths", "64",
                      "--bounces", "1", "--out", str(f)]) == 0
         assert f.stat().st_size > 0
     z = np.load(tmp_path / "r.npz")
