@@ -10,7 +10,6 @@ that figures from a noisy shared machine can be compared as ratios.
 import argparse
 import json
 import os
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -20,15 +19,8 @@ import numpy as np  # noqa: E402
 import qadasim as q  # noqa: E402
 from qadasim.estimate.pnp import ALGORITHMS, solve_pnp  # noqa: E402
 from qadasim.geometry import project  # noqa: E402
+from timing import best  # noqa: E402
 
-
-def best(f, n=5):
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t)
-    return min(ts)
 
 
 def main():
@@ -42,9 +34,9 @@ def main():
     P = np.c_[rng.uniform(-1, 1, (a.poses, 2)), np.zeros(a.poses), np.radians(rng.uniform(-5, 5, (a.poses, 2))),
               rng.uniform(0, 2 * np.pi, a.poses)]
     q.render(sc, P[:100])
-    t_render = best(lambda: q.render(sc, P))
+    t_render = best(lambda: q.render(sc, P), 5)
     x = rng.uniform(size=a.poses * 4)
-    t_sin = best(lambda: np.sin(x))
+    t_sin = best(lambda: np.sin(x), 5)
     evals = a.poses * len(sc.leds)
     out = {"render_analytic": {"pose_led_evals_per_s": evals / t_render, "seconds": t_render,
                                "poses": a.poses, "baseline_sin_per_s": x.size / t_sin,

@@ -10,22 +10,14 @@ measured in the same run.
 import argparse
 import json
 import os
-import time
 
 import numpy as np
 
 import qadasim as q
 from qadasim.pipeline import estimate
 from qadasim.signal import measure
+from timing import best
 
-
-def best(f, n=3):
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t)
-    return min(ts)
 
 
 def main():

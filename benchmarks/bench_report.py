@@ -13,17 +13,9 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
+from timing import best
 
-
-def best(f, n):
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t)
-    return min(ts)
 
 
 def main():
