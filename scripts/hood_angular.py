@@ -30,6 +30,7 @@ from qadasim.config import HybridOptions  # noqa: E402
 from qadasim.emission import led_intensities  # noqa: E402
 from qadasim.engines import sh  # noqa: E402
 from qadasim.engines.probes import get_probes  # noqa: E402
+from qadasim.errors import InputError  # noqa: E402
 
 POINTS = {"centre": (0.0, 0.0), "mid-edge": (0.5, 0.0), "diagonal": (0.5, 0.5), "corner": (0.9, 0.9)}
 
@@ -93,4 +94,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as e:                     # a bad scene or a room the probes cannot represent
+        sys.exit(f"hood_angular: {e}")

@@ -119,12 +119,15 @@ def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], Non
     base = room.replace({"grid": scene.grid.model_dump(mode="json")})
     popts = opts.probes
     hooded = scene.receiver.hood.enabled or any(v.key.startswith("hood.") for v in opts.vary)
-    if hooded and "degree" not in popts.model_fields_set and not popts.probes and popts.directions > HOOD_DEGREE:
+    if hooded and "degree" not in popts.model_fields_set and not popts.probes:
         # a hood's sharp angular cut needs finer harmonics (benchmarks/README_hybrid.md: |Δp| median
         # 1.8e-3 at degree 16, 6e-4 at 24 against the ray tracer)
-        popts = HybridOptions.model_validate(popts.given() | {"degree": HOOD_DEGREE})
+        if popts.directions > HOOD_DEGREE:
+            popts = HybridOptions.model_validate(popts.given() | {"degree": HOOD_DEGREE})
         if log:
-            log(f"hoods: light probes of degree {HOOD_DEGREE} (give --degree to choose)")
+            log(f"hoods: light probes of degree {popts.degree}"
+                + (" (give --degree to choose)" if popts.degree == HOOD_DEGREE else
+                   f"; {HOOD_DEGREE} would resolve a hood better, but needs --directions above {HOOD_DEGREE}"))
     ps = get_probes(base, popts, log=log, poses=poses)
     return RoomContext(base, popts, ps)
 
