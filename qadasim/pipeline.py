@@ -283,7 +283,7 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     est, conv, rms = fit(model, pm, v, starts(model, pm, v))
     # a fit left well above the batch's typical residual sat in a local minimum: try the next starts
     for rank in (1, 2):
-        again = np.flatnonzero(rms > 3 * np.nanmedian(rms) + 1e-9)
+        again = np.flatnonzero(~(rms <= 3 * np.nanmedian(rms) + 1e-9))          # NaN: retry too
         if not len(again):
             break
         e2, c2, r2 = fit(model, pm[again], v[again], starts(model, pm[again], v[again], rank))

@@ -214,7 +214,10 @@ def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarr
     N, L, _ = p_meas.shape
     w = np.repeat(valid, 2, axis=1).astype(float)                         # (N, 2L)
     y = np.nan_to_num(p_meas.reshape(N, 2 * L))
-    res = lambda x, i: (forward(model, x).reshape(-1, 2 * L) - y[i]) * w[i]
+
+    def res(x, i):      # an LED the model sees no light from at x: far off (as in the start table)
+        f = np.nan_to_num(forward(model, x).reshape(-1, 2 * L), nan=9.0)
+        return np.where(w[i] > 0, f - y[i], 0.0)
     x = np.array(start, float, copy=True)
     r = res(x, slice(None))
     cost = (r ** 2).sum(1)
@@ -227,7 +230,7 @@ def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarr
             break
         xa = x[act]
         pert = np.repeat(xa[:, None], 6, axis=1) + eye[None] * STEPS      # (n, 6, 6)
-        rp = (forward(model, pert.reshape(-1, 6)).reshape(len(act), 6, 2 * L) - y[act, None]) * w[act, None]
+        rp = res(pert.reshape(-1, 6), np.repeat(act, 6)).reshape(len(act), 6, 2 * L)
         J = (rp - r[act, None]) / STEPS[None, :, None]                     # (n, 6, 2L): dr/dθ_k
         A = np.einsum("nki,nli->nkl", J, J)
         g = np.einsum("nki,ni->nk", J, r[act])
@@ -246,4 +249,5 @@ def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarr
         worse = act[~better]
         lam[worse] *= 4
         done[worse[lam[worse] > 1e8]] = True                                # no way down: at a minimum
+    done &= np.isfinite(cost)
     return x, done, np.sqrt(cost / np.maximum(w.sum(1), 1))
