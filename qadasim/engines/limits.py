@@ -13,7 +13,7 @@ rays ≤ 10¹²         the estimated rays of the call (direct: P·L·samples; m
                     order, times L + 1 for the next-event rays; photons: L·photons per order);
                     10¹² rays are about 14 h at 20 Mrays/s
 memory              the response (P·L·Q·(B + 3) floats) and the CIR histogram (P·L·Q·T bins,
-                    T = (B + 1)·room diagonal / c / cir_bin_s, three 8-byte copies) against the
+                    T = :func:`cir_bins`, three 8-byte copies) against the
                     memory available (:mod:`qadasim.config.resources`)
 ==================  ============================================================================
 
@@ -31,11 +31,20 @@ from ..config.options import MAX_BOUNCES
 from ..config.resources import check_memory
 from ..errors import ResourceError
 
-__all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "raytrace_cost", "check_render"]
+__all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost", "check_render"]
 
 
 MAX_RAYS = 1e12
-SPEED_OF_LIGHT = 299_792_458.0
+SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
+
+#: delay bins of a converged tail reach this many room diagonals beyond the last traced order
+TAIL_EXTENTS = 4
+
+
+def cir_bins(orders: int, extent_m: float, bin_s: float, tail: bool) -> int:
+    """Delay bins of a CIR with ``orders`` traced reflection orders (and, with ``tail``, the
+    converged rest), every segment at most ``extent_m`` long (the ray tracer allocates this)."""
+    return int(math.ceil((orders + 1 + (TAIL_EXTENTS if tail else 0)) * extent_m / SPEED_OF_LIGHT / bin_s)) + 1
 
 
 def _extent(scene: Scene, poses: np.ndarray) -> float:
@@ -47,23 +56,24 @@ def _extent(scene: Scene, poses: np.ndarray) -> float:
     return float(d.max()) if d.size else 0.0
 
 
-def _orders(o: RaytraceOptions, scene: Scene) -> int:
-    """Reflection orders traced one by one: ``bounces``, or for a converged ``"all"`` its ``orders``
-    plus one pass for the tail."""
+def _orders(o: RaytraceOptions, scene: Scene) -> tuple[int, bool]:
+    """Reflection orders traced one by one and whether a converged tail follows: ``bounces``, or
+    for ``"all"`` its ``orders`` and the tail."""
     B = o.resolved_bounces(scene.room is not None)
     if isinstance(B, (int, np.integer)) and not isinstance(B, bool):
-        return int(B)
-    return int(getattr(o, "orders", 3)) + 1
+        return int(B), False
+    return int(getattr(o, "orders", 3)), True
 
 
 def raytrace_cost(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> dict[str, float]:
     """Estimated ``rays``, ``cir_bins`` and ``memory_bytes`` of a ray-traced render (table above)."""
     P, L, Q = len(poses), len(scene.leds), scene.receiver.quadrants
-    B = _orders(o, scene)
+    traced, tail = _orders(o, scene)
+    B = traced + tail                                     # passes: the orders, and one for the tail
     rays = P * L * o.samples
     if B > 0:
         rays += B * (4.0 * P * o.paths * (L + 1) + L * o.photons)
-    T = math.ceil((B + 1) * _extent(scene, poses) / SPEED_OF_LIGHT / o.cir_bin_s) + 1
+    T = cir_bins(traced, _extent(scene, poses), o.cir_bin_s, tail)
     mem = 8.0 * P * L * Q * (B + 3) + 3 * 8.0 * P * L * Q * T
     return {"rays": float(rays), "cir_bins": float(T), "memory_bytes": mem, "bounces": B}
 

@@ -41,6 +41,7 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
+from ..limits import SPEED_OF_LIGHT
 from ...emission import intensity
 from .angular import lookup_table
 from .leds import TABLE_NODES
@@ -48,7 +49,6 @@ from .sampling import rank1_lattice, shifts
 
 __all__ = ["Photons", "emit_photons", "connect", "emission_sampler", "sample_emission", "pdf_table", "emission_pdf"]
 
-SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
 
 
 @dataclass

@@ -84,6 +84,7 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
+from ..limits import SPEED_OF_LIGHT, cir_bins
 from .angular import PhotodiodeResponse, applies as table_applies, build_table, face_areas, lookup_table
 from .backend import is_cuda
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
@@ -93,7 +94,6 @@ from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
 
 __all__ = ["MultipathResult", "trace_multipath", "SPEED_OF_LIGHT"]
 
-SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
 
 
 @dataclass
@@ -135,8 +135,6 @@ def room_extent(room) -> float:
     return float(np.linalg.norm(np.asarray(bb.max, float) - np.asarray(bb.min, float)))
 
 
-#: delay bins of the tail reach this many room diagonals beyond the last traced order
-TAIL_EXTENTS = 4
 
 
 def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int = 4096, bounces: int = 3,
@@ -152,7 +150,7 @@ def trace_multipath(rs, room, scene, R: np.ndarray, t: np.ndarray, *, paths: int
     S = max(int(spot_samples), 1)
     Q = response.quadrants if response is not None else 4
     extent = room_extent(room)
-    T = int(np.ceil((B + 1 + (TAIL_EXTENTS if tail else 0)) * extent / SPEED_OF_LIGHT / cir_bin_s)) + 1
+    T = cir_bins(B, extent, cir_bin_s, tail)
     faces = response.entry if response is not None else rs.assembly.entry
     F = len(faces)
     areas = np.array([f.area_mm2 for f in faces])

@@ -52,6 +52,7 @@ import numpy as np
 import drjit as dr
 import mitsuba as mi
 
+from ..limits import SPEED_OF_LIGHT
 from ...emission import led_intensities
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shift2
@@ -59,7 +60,6 @@ from .scenes import box_faces
 
 __all__ = ["RadianceCache", "build_cache", "usable"]
 
-SPEED_OF_LIGHT = 299_792_458.0
 
 
 @dataclass
