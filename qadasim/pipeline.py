@@ -20,7 +20,7 @@ from .engines import render
 from .errors import InputError, OptionsError
 from .estimate.imagepoints import eq3, exact_inverse
 from .estimate.pnp import ALGORITHMS, solve_pnp
-from .estimate.roomaware import RoomModel, fit, room_model, starts
+from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .signal import measure
 from .signal.chain import REASONS
@@ -291,9 +291,11 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
         i = again[better]
         est[i], conv[i], rms[i] = e2[better], c2[better], r2[better]
     few = v.sum(1) < MIN_FIT_LEDS
-    ok = conv & ~few & np.all(np.isfinite(est), axis=1)
+    unexplained = ~(rms < RESIDUAL_LIMIT)                 # NaN too
+    ok = conv & ~few & ~unexplained & np.all(np.isfinite(est), axis=1)
     reason = np.where(few, f"fewer than {MIN_FIT_LEDS} LEDs detected",
-                      np.where(ok, "ok", "room-aware fit did not converge")).astype(object)
+                      np.where(ok, "ok", np.where(conv & unexplained, "the room model explains none of the ratios",
+                                                  "room-aware fit did not converge"))).astype(object)
     est = np.where(ok[:, None], est, np.nan)
     err = pose_errors(est, np.repeat(truth, R, axis=0))
     return dict(poses=est.reshape(P, R, 6), ok=ok.reshape(P, R), reason=reason.reshape(P, R),

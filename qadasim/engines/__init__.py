@@ -78,14 +78,14 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
 
 
 def _hybrid(scene: Scene, poses: np.ndarray, opts, log) -> ChannelResponse:
-    try:
+    try:   # Mitsuba builds the probes and, with direct = "raytrace", traces the direct light
         ps = get_probes(scene, opts, log, poses=poses)
+        check_inside(ps, poses)                       # before any direct light is traced
+        return render_hybrid(scene, poses, opts, probes=ps)
     except ImportError as e:
         if (e.name or "").split(".")[0] not in ("mitsuba", "drjit"):
             raise
-        raise BackendError(f"engine hybrid: building probes needs Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
-    check_inside(ps, poses)
-    return render_hybrid(scene, poses, opts, probes=ps)
+        raise BackendError(f"engine hybrid: needs Mitsuba/Dr.Jit here ({e}); pip install mitsuba") from None
 
 
 def flag_outside_room(scene: Scene, resp: ChannelResponse) -> ChannelResponse:

@@ -187,7 +187,7 @@ def fit_eq3_pose(points: np.ndarray, poses: np.ndarray, px: np.ndarray, py: np.n
     use = np.all(np.isfinite(px) & np.isfinite(py) & (np.abs(px) < p_max) & (np.abs(py) < p_max), axis=1)
     n = int(use.sum())
     if n < 2:
-        raise ValueError(f"calibration: only {n} usable poses (need ≥ 2 with every LED unsaturated)")
+        raise InputError(f"calibration: only {n} usable poses (need ≥ 2 with every LED unsaturated)")
     t, qx, qy = poses[use], px[use], py[use]
     dl = float(start.skew_rad if start is not None else cal.skew_rad)
     # parameters (λ, c_x [mm], c_y [mm]): comparable scales, so one finite-difference step fits all

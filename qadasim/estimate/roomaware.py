@@ -48,11 +48,15 @@ from ..errors import InputError
 from ..sensor.qada import ratios
 
 __all__ = ["RoomModel", "room_model", "check_assumed", "forward", "fit", "starts", "start_table", "predict", "correct", "ITERATIONS",
-           "TOLERANCE", "STEPS", "YAW_STEP_DEG"]
+           "TOLERANCE", "STEPS", "YAW_STEP_DEG", "RESIDUAL_LIMIT"]
 
 #: Levenberg–Marquardt iterations at most, and the relative cost change that ends them [-]
 ITERATIONS = 60
 TOLERANCE = 1e-6
+
+#: RMS ratio residual of a fit at which the model explains nothing: ratios lie in [−1, 1], so a
+#: residual of 1 is what any pose achieves (e.g. a detected LED the model sees no light from)
+RESIDUAL_LIMIT = 1.0
 
 
 @dataclass

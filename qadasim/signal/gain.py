@@ -51,6 +51,7 @@ import numpy as np
 
 from ..config import QADA, Scene, SignalSettings, engine_options
 from ..engines import render
+from ..errors import InputError
 from . import channel as chan
 from .frontend import combination_matrix
 from .noise import quadrant_noise_psd
@@ -149,10 +150,10 @@ def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, fl
     s0 = slice(0, 1)
     lo, hi = 1e-6, 1e15
     if top(lo, s0).max() >= target:
-        raise ValueError("signal.gain: even R_f = 1e-6 V/A leaves no room in the ADC for this scene's "
+        raise InputError("signal.gain: even R_f = 1e-6 V/A leaves no room in the ADC for this scene's "
                          "noise; raise adc.full_scale_v or set gain = 'fixed'")
     if top(hi, s0).max() <= target:
-        raise ValueError("signal.gain: 'auto' finds no light on the scene's grid; set gain = 'fixed'")
+        raise InputError("signal.gain: 'auto' finds no light on the scene's grid; set gain = 'fixed'")
     for _ in range(200):                                     # bisection in log g
         mid = np.sqrt(lo * hi)
         if top(mid, s0).max() <= target:

@@ -41,6 +41,7 @@ import numpy as np
 from ...channel import ChannelResponse
 from ...config import DEG, MM, Scene, engine_options, load_scene
 from ...engines import render
+from ...errors import OptionsError
 from ...estimate.calibrate import fit_eq3, fit_eq3_pose
 from ...geometry import project
 from ...pipeline import estimate
@@ -216,7 +217,7 @@ def run_twin(scene: Scene | str = "aparicio2021-experiment-room", opts: TwinOpti
     t0 = time.perf_counter()
     base = load_scene(scene).replace({"signal.noise.mode": "physical", "signal.noise.ambient_w_m2": opts.ambient_w_m2})
     if base.room is None:
-        raise ValueError("twin: the scene needs a room (e.g. aparicio2021-experiment-room)")
+        raise OptionsError("scene: the twin needs a room (e.g. aparicio2021-experiment-room)")
     cal_xy = _grid(opts.calibration_step_m)
     free = base.replace("room", None)
     cases = [_case("free space", free, "analytic", opts, cal_xy, None, say)]

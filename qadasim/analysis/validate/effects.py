@@ -82,7 +82,8 @@ def pose_effects(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
                "centre": {k: finite(sh[ic, i] * (1e3 if i < 3 else 1 / DEG)) for i, k in
                           enumerate(("x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"))},
                "saturated_leds_on_linear_poses": int(sat[lin].sum()),
-               "max_ratio_change": finite(np.nanmax(np.abs(np.stack([px, py], -1) - p_ideal)[lin]))}
+               "max_ratio_change": finite(np.nanmax(np.abs(np.stack([px, py], -1) - p_ideal)[lin])) if lin.any()
+               else None}
         try:   # what an eq.-3 calibration of this very receiver leaves
             sc_v, _ = calibrate_scene(sc, truth[lin], px[lin], py[lin])
             est_c, _ = solve_ratios(sc_v, px, py, resp.ok, opts.algorithm)
