@@ -56,6 +56,7 @@ from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_rec
 __all__ = [
     "REASONS",
     "REASON_CODE",
+    "reason_codes",
     "Measurement",
     "Plan",
     "Trace",
@@ -359,6 +360,17 @@ def _workers(workers: int | None) -> int:
 
 
 # ============================================================================ public API
+
+def reason_codes(detect: np.ndarray, clipped, rendered: np.ndarray) -> np.ndarray:
+    """Why an LED's ratios of a record are not kept (``REASON_CODE``; 0: kept): ``detect`` (…, L),
+    ``clipped`` one flag per record (…), ``rendered`` broadcastable to ``detect``."""
+    detect, rendered = np.broadcast_arrays(np.asarray(detect, bool), np.asarray(rendered, bool))
+    reason = np.zeros(detect.shape, np.int8)
+    reason[np.asarray(clipped, bool)[..., None] & detect & rendered] = REASON_CODE["clipped"]
+    reason[~detect] = REASON_CODE["undetected"]
+    reason[~rendered] = REASON_CODE["not_rendered"]
+    return reason
+
 def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed: int = 0,
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
             ratio_rule: str | None = None, workers: int | None = None,
@@ -417,10 +429,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
             pool.shutdown()
     rendered = (response.status == 0)[:, None, :]
     detected = o["detect"] & rendered
-    reason = np.zeros((P, R, L), np.int8)
-    reason[o["clipped"][:, :, None] & detected] = REASON_CODE["clipped"]
-    reason[~o["detect"]] = REASON_CODE["undetected"]
-    reason[~np.broadcast_to(rendered, reason.shape)] = REASON_CODE["not_rendered"]
+    reason = reason_codes(o["detect"], o["clipped"], rendered)
     bad = reason != 0
     px = np.where(bad, np.nan, o["px"])
     py = np.where(bad, np.nan, o["py"])
@@ -482,7 +491,7 @@ def trace(response: ChannelResponse, scene: Scene, pose: int = 0, realization: i
     rendered = response.status[pose] == 0
     det = pick("detect") & rendered
     ch = CHANNELS[:H.shape[0]]
-    bad = ~det
+    bad = reason_codes(pick("detect"), pick("clipped"), rendered) != 0        # as measure: clipped too
     px = np.where(bad, np.nan, pick("px"))
     py = np.where(bad, np.nan, pick("py"))
     rec = np.asarray(pick("record_v"), float)
