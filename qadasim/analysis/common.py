@@ -18,7 +18,7 @@ from ..geometry import POSE_COLUMNS, pose_errors
 from ..pipeline import image_points, solve
 from ..sensor.qada import ratios
 
-__all__ = ["grid_poses", "sweep_poses", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
+__all__ = ["grid_poses", "sweep_poses", "odd_slope_fit", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
            "solve_ratios", "with_calibration", "cal_dict", "finite", "jsonable", "unavailable", "SAT"]
 
 SAT = 1.0 - 1e-12       # |p| at or above this: the spot no longer straddles the gap
@@ -54,6 +54,17 @@ def sweep_poses(t: np.ndarray, azimuth_deg: float = 0.0) -> np.ndarray:
     alpha = np.arctan2(v[:, 1], v[:, 2])
     return np.column_stack([np.zeros((len(t), 3)), alpha, beta, np.zeros(len(t))])
 
+
+
+def odd_slope_fit(t: np.ndarray, p: np.ndarray, sp: np.ndarray) -> tuple[float, float] | None:
+    """Weighted fit p = a·t + b·t³ (an odd law: a point source bends it slightly) of a sweep:
+    (a, its standard error), or None with fewer than 3 points to fit (``sp`` the ratios' errors)."""
+    if len(t) < 3:
+        return None
+    w = 1 / sp ** 2
+    A = np.c_[t, t ** 3]
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    return float((cov @ (A.T @ (w * p)))[0]), float(math.sqrt(cov[0, 0]))
 
 
 def pose_shift(est: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -177,7 +177,8 @@ def validation_page(s: dict) -> Page:
             rows.append([f"{k} ({v['source']})", v["max_abs_diff"], v["max_sigma_p"], v["z_rms"],
                          v.get("z_rms_vs_point_law"),
                          (f"{sl['measured']:.6f} ± {sl['stderr']:.6f} vs {sl['law']} = {sl['closed_form']:.6f} "
-                          f"(z = {sl['z']:+.2f})") if sl else "",
+                          f"(z = {sl['z']:+.2f})") if sl and sl.get("measured") is not None else
+                         (f"fewer than 3 straddling points ({sl['points']})" if sl else ""),
                          "DISAGREES" if z is not None and z > Z_LIMIT else "agrees"])
         sweeps = [Table(["receiver (rays)", "max |Δp| vs analytic", "max σ_p", "RMS z vs analytic",
                          "RMS z vs point-source law", "slope (± s.e.) vs law", f"verdict (z ≤ {Z_LIMIT:g})"], rows,

@@ -44,7 +44,7 @@ from ...estimate.calibrate import calibrate_scene
 from ...estimate.crlb import image_sigma_from_ratio, pose_std_bound
 from ...pipeline import estimate
 from ...signal import predict_ratio_std
-from ..common import grid_poses, jsonable, ratio_stderr, sweep_poses, unavailable
+from ..common import grid_poses, jsonable, odd_slope_fit, ratio_stderr, sweep_poses, unavailable
 from .metrics import mc_poses
 from .options import DesignOptions
 
@@ -89,19 +89,17 @@ def _sweep_metrics(sd: Scene, opts: DesignOptions, n: int) -> dict[str, Any]:
     sp, _ = ratio_stderr(r.direct_w, r.stderr_w)
     sp = sp[:, 0]
     sel = np.isfinite(px) & (np.abs(px) < 0.5) & (t > 0) & (sp > 0)
-    if sel.sum() < 3:
+    f = odd_slope_fit(t[sel], px[sel], sp[sel])
+    if f is None:
         raise ValueError(f"aperture sweep: only {int(sel.sum())} points with |p| < 0.5; raise the sweep size")
-    w = 1 / sp[sel] ** 2
-    A = np.c_[t[sel], t[sel] ** 3]
-    cov = np.linalg.inv(A.T @ (A * w[:, None]))
-    a, _b = cov @ (A.T @ (w * px[sel]))
+    a = f[0]
     # a deviation counts once it exceeds the tolerance by more than 3 Monte Carlo standard errors
     ok = np.abs(px - a * t) <= opts.linearity * np.abs(a * t) + 3 * sp
     bad = np.flatnonzero((t > 0) & ~ok)
     lin = t[bad[0] - 1] if bad.size and bad[0] > 0 else (t[-1] if not bad.size else 0.0)
     E = float(los_geometry(ss, sweep_poses(t[:1]))[1][0, 0])     # aperture-plane irradiance at θ = 0 [W/m²]
     return {"sweep_t": t, "sweep_px": px, "sweep_sigma_p": sp, "sweep_power_w": pw.sum(-1),
-            "sensitivity_per_rad": float(abs(a)), "sensitivity_stderr": float(math.sqrt(cov[0, 0])),
+            "sensitivity_per_rad": float(abs(a)), "sensitivity_stderr": f[1],
             "fov_straddle_deg": _first(np.min(pw, axis=1) <= 0, t),
             "fov_any_deg": _first(pw.sum(-1) <= 0, t), "linear_range_deg": math.degrees(math.atan(lin)),
             "sweep_step_deg": math.degrees(math.atan(t[-1]) - math.atan(t[-2])),

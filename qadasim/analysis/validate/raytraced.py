@@ -12,7 +12,6 @@ part as unavailable with the reason.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -26,7 +25,7 @@ from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
 from ...sensor.qada import ratios
-from ..common import finite, mean_se, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses, unavailable
+from ..common import finite, mean_se, odd_slope_fit, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses, unavailable
 from .options import ValidateOptions
 from .variants import free_space, law_receiver, narrow_leds
 
@@ -156,13 +155,11 @@ def raytrace_sweeps(scene: Scene, opts: ValidateOptions, tan_max: float, n: int)
             else:
                 cf = closed_forms(rl)["slope_abs"]
                 law_name = "2h/(l − g)"
-            w = 1 / sp[sel] ** 2
-            A = np.c_[t[sel], t[sel] ** 3]     # odd polynomial: the point-source law bends slightly
-            cov = np.linalg.inv(A.T @ (A * w[:, None]))
-            coef = cov @ (A.T @ (w * pr[sel, 0]))
-            rec["slope"] = {"measured": float(-coef[0]), "stderr": float(math.sqrt(cov[0, 0])),
-                            "closed_form": float(cf), "law": law_name,
-                            "z": float((-coef[0] - cf) / math.sqrt(cov[0, 0])), "points": int(sel.sum())}
+            f = odd_slope_fit(t[sel], pr[sel, 0], sp[sel])
+            rec["slope"] = {"measured": None, "stderr": None, "closed_form": float(cf), "law": law_name,
+                            "z": None, "points": int(sel.sum())}
+            if f is not None:     # fewer than 3 straddling points: no slope to measure
+                rec["slope"] |= {"measured": -f[0], "stderr": f[1], "z": (-f[0] - cf) / f[1]}
         out["variants"][name] = rec
     return SweepsResult(summary=out, t=t, curves=curves)
 
