@@ -182,21 +182,28 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
         sx, sy = predict_ratio_std(response, sd, **kw)
         return image_sigma_from_ratio(np.sqrt(0.5 * (sx**2 + sy**2)), cal.side, cal.focal_scale)
 
+    b_grid = None
     if cov.any():
         sig = sigma_x(resp.subset(cov))
-        b = pose_std_bound(sd.led_positions, poses[cov], cal.height, sig)["position"]
+        b = b_grid = pose_std_bound(sd.led_positions, poses[cov], cal.height, sig)["position"]
         out.update({"crlb_median_mm": float(np.median(b)) / MM, "crlb_mean_mm": float(np.mean(b)) / MM,
                     "crlb_p90_mm": float(np.percentile(b, 90)) / MM, "crlb_max_mm": float(np.max(b)) / MM,
                     "image_sigma_median_um": float(np.median(sig)) * 1e6})
     if room is not None and cov.any():
         out.update(multipath_metrics(sd, room, poses[cov], opts))
-    # at the Monte Carlo poses: the bound, the noise-free bias and the simulated error
-    rm = render(sd, mc_poses)
-    pmx, pmy = rm.ratios()
-    mc_ok = np.all(rm.ok & (np.abs(pmx) < 1 - 1e-12) & (np.abs(pmy) < 1 - 1e-12), axis=1)
+    # at the Monte Carlo poses: the bound, the noise-free bias and the simulated error (the grid's
+    # render, coverage and bound again when the Monte Carlo poses are the grid)
+    same = mc_poses is poses
+    rm = resp if same else render(sd, mc_poses)
+    if same:
+        mc_ok = cov
+    else:
+        pmx, pmy = rm.ratios()
+        mc_ok = np.all(rm.ok & (np.abs(pmx) < 1 - 1e-12) & (np.abs(pmy) < 1 - 1e-12), axis=1)
     out["mc_poses_covered"] = int(mc_ok.sum())
     if mc_ok.any():
-        b = pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height, sigma_x(rm.subset(mc_ok)))["position"]
+        b = b_grid if same else pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height,
+                                               sigma_x(rm.subset(mc_ok)))["position"]
         out["sim_crlb_mm"] = float(np.sqrt(np.mean(b**2))) / MM
         r_xy = np.linalg.norm(mc_poses[mc_ok, :2], axis=1)      # the bound at the pose under the LED centre
         out["crlb_centre_mm"] = float(b[int(np.argmin(r_xy))]) / MM if r_xy.min() < 1e-9 else None

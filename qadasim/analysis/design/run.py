@@ -111,7 +111,8 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
                "vary": [{"key": v.key, "unit": v.unit, "values": v.to_scene_unit(a).tolist()}
                         for v, a in zip(opts.vary, axes)],
                "nominal": {f"{k}_{VARY_KEYS[k][2]}": v for k, v in nominal.items()},
-               "noise_model": _noise_text(scene, opts), "poses": len(poses), "mc_poses": mc.tolist(),
+               "noise_model": _noise_text(scene, opts), "poses": len(poses),
+               "mc_poses": None if opts.mc == "grid" else mc.tolist(),          # grid: the grid itself
                "mc": opts.mc, "designs": designs, "best": _best(designs),
                "pareto": {k: pareto_front(designs, obj) for k, obj in PARETO.items()},
                "room": room.describe() if room is not None else None}
