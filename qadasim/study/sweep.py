@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..config import Scene, engine_options, parse_scene, scene_to_si
+from ..config import Scene, engine_options, load_scene, parse_scene, scene_to_si
 from ..config.args import count
 from ..config.resources import check_memory
 from ..engines import render
@@ -59,6 +59,23 @@ def _believed_leds(study: Study, scene: Scene, pose_ids: np.ndarray, R: int) -> 
     return base
 
 
+#: the room models of this process, by (assumed room, scene, poses): a worker builds each once
+_ROOM_MODELS: dict[tuple[str, ...], object] = {}
+
+
+def _room_model(study: Study, scene: Scene, allp: np.ndarray):
+    """The study's room model, built once per process (its start table is cached on the model)."""
+    assumed = load_scene(study.room_model)             # cheap; keys on its content, not its path
+    key = tuple(json.dumps(x, sort_keys=True) for x in (assumed.model_dump(mode="json"),
+                                                        scene.model_dump(mode="json"),
+                                                        study.poses.model_dump(mode="json")))
+    if key not in _ROOM_MODELS:
+        if len(_ROOM_MODELS) >= 4:
+            _ROOM_MODELS.clear()
+        _ROOM_MODELS[key] = room_model(scene, assumed, poses=allp)
+    return _ROOM_MODELS[key]
+
+
 def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     """Compute one chunk: its table columns (see :mod:`qadasim.study.store`)."""
     allp = study.all_poses()
@@ -73,7 +90,7 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     resp = render(scene, truth, engine=study.engine.name, options=opts)
     R = study.realizations
     believed = _believed_leds(study, scene, pose_ids, R)
-    rm = None if study.room_model is None else room_model(scene, study.room_model, poses=study.all_poses())
+    rm = None if study.room_model is None else _room_model(study, scene, allp)
     cols: dict[str, list] = {}
     for lvl_i, snr in enumerate(study.noise.levels()):
         res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R, room_model=rm,
@@ -224,7 +241,7 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
                               progress=progress)
         get_probes(scene, opts, poses=study.all_poses())
     if study.room_model is not None and todo:
-        room_model(scene, study.room_model, poses=study.all_poses())   # its probes, once
+        _room_model(study, scene, study.all_poses())                    # its probes, once
     try:
         if client is None and workers == 1:
             for i in todo:
