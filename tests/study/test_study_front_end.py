@@ -50,3 +50,27 @@ def test_snr_reference_and_front_end_columns(tmp_path):
     f.write_text(TINY.format(extra='snr_reference = "peak"'))
     with pytest.raises(Exception, match="snr_reference"):
         load_study(f)
+
+
+def test_a_room_model_study_builds_its_model_once_and_matches_the_pipeline(tmp_path, monkeypatch):
+    """A study with ``room_model`` (here free space: the fit on the direct light alone) builds the
+    model once for all its chunks, and its rows are the pipeline's room-aware estimates."""
+    import qadasim.study.sweep as sw
+    from qadasim import load_scene
+    from qadasim.pipeline import estimate
+
+    calls = []
+    real = sw.room_model
+    monkeypatch.setattr(sw, "room_model", lambda *a, **k: calls.append(1) or real(*a, **k))
+    sw._ROOM_MODELS.clear()
+    f = tmp_path / "rm.toml"
+    f.write_text(TINY.format(extra="").replace('seed = 3', 'seed = 3\nroom_model = "aparicio2021"')
+                 .replace("chunk_poses = 10", "chunk_poses = 3"))
+    t = pq.read_table(run_study(f, tmp_path / "rm")).to_pydict()
+    assert len(calls) == 1                                  # 9 poses in 3 chunks, one model
+    st, sc, _, _ = load_study(f)
+    assert st.n_chunks() == 3
+    ref = estimate(sc, st.all_poses(), algorithm="ippe", realizations=3, room_model="aparicio2021",
+                   seed=sw._seed(3, 2, 0), snr_db=10.0, noise="snr", pose_ids=np.arange(9))
+    np.testing.assert_array_equal(np.asarray(t["ok"]), ref.ok.ravel())
+    np.testing.assert_allclose(np.asarray(t["x_m"], float), ref.poses[..., 0].ravel(), equal_nan=True)
