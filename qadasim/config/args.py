@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError, OptionsError
 
-__all__ = ["count", "finite", "choice", "no_extra"]
+__all__ = ["count", "finite", "choice"]
 
 
 def count(name: str, v: Any, lo: int = 0, hi: int | None = None) -> int:
@@ -49,7 +49,3 @@ def choice(name: str, v: Any, choices: Iterable[str], optional: bool = False) ->
     return v
 
 
-def no_extra(func: str, kw: dict[str, Any]) -> None:
-    """Refuse keyword arguments a function does not take (OptionsError naming the first)."""
-    if kw:
-        raise OptionsError(f"{next(iter(kw))}: not an argument of {func}()")

@@ -130,7 +130,7 @@ def snr_psd(reference: str, snr_db: float, x: SNRInputs) -> tuple[np.ndarray, bo
     snr = 10.0 ** (snr_db / 10.0)
     C = x.channel_ms.shape[1]
     if reference == "sum":
-        return np.repeat(x.sum_power[:, None] / (snr * x.bandwidth_hz), C, axis=1), False
+        return np.repeat(snr_noise_psd(x.sum_power, snr_db, x.bandwidth_hz)[:, None], C, axis=1), False
     if reference == "measured":
         return x.channel_ms / (snr * x.full_band_hz), False
     if reference == "quadrant":

@@ -83,7 +83,6 @@ class Plan:
     b: np.ndarray
     wave_spec: np.ndarray
     ref_spec: np.ndarray
-    ref_t32: np.ndarray
     windows: np.ndarray
     band: tuple[int, int]
     band_record: tuple[int, int]
@@ -130,13 +129,13 @@ def make_plan(s: SignalSettings, codes: tuple[int, ...]) -> Plan:
     ref32 = ref_t.astype(np.float32)
     rho = correlation_table(wave_spec, ref_spec, n_p)
     plan = Plan(s=s, codes=tuple(codes), n_period=n_p, n_record=n, b=b, wave_spec=wave_spec,
-                ref_spec=ref_spec, ref_t32=ref32,
+                ref_spec=ref_spec,
                 windows=lag_windows(ref32), band=band, band_record=band_rec,
                 noise_band=full if wide else sig, noise_band_record=full_rec if wide else sig_rec,
                 signal_band=sig, signal_band_record=sig_rec, full_band=full,
                 rho=rho, rho_windows=lag_windows(rho.astype(np.float32)),
                 ref_conj32=np.conj(ref_spec).astype(np.complex64))
-    for a in (plan.b, plan.wave_spec, plan.ref_spec, plan.ref_conj32, plan.ref_t32, plan.rho):
+    for a in (plan.b, plan.wave_spec, plan.ref_spec, plan.ref_conj32, plan.rho):
         a.setflags(write=False)
     return plan
 
