@@ -14,6 +14,7 @@ import numpy as np
 
 from ..channel import ChannelResponse
 from ..config import DEG, Calibration, Scene
+from ..config.jsonready import finite, jsonable
 from ..geometry import POSE_COLUMNS, pose_errors
 from ..pipeline import image_points, solve
 from ..sensor.qada import ratios
@@ -135,31 +136,6 @@ def cal_dict(c: Calibration) -> dict:
     return {"side_mm": c.side_mm, "focal_scale": c.focal_scale, "skew_rad": c.skew_rad,
             "center_mm": list(c.center_mm), "height_mm": c.height_mm}
 
-
-def finite(v) -> float | None:
-    """``v`` as a float, None when it is not a finite number (JSON has no NaN)."""
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return None if not math.isfinite(v) else v
-
-
-def jsonable(obj: Any) -> Any:
-    """Nested dicts/lists/arrays/numpy scalars → JSON-ready values (NaN and inf → None)."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return finite(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
 
 
 def unavailable(e: BaseException) -> dict:

@@ -25,6 +25,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ...config import load_scene
+from ...config.jsonready import jsonable
 from ...config.signal import PAPER_SNR_REFERENCE, SNR_REFERENCES
 from ...engines import render
 from ...signal import measure
@@ -102,26 +103,11 @@ class ReproduceResult:
     paths: dict[str, str]
 
     def to_json(self) -> dict[str, Any]:
-        return _jsonable({"options": self.options, "preset": {"paper": PAPER_SNR_REFERENCE},
+        return jsonable({"options": self.options, "preset": {"paper": PAPER_SNR_REFERENCE},
                          "stats": self.stats, "claims": self.claims, "verdict": self.verdict,
                          "qualitative": self.qualitative, "equivalent_snr_db": self.equivalent_snr_db,
                          "timing_s": self.timing_s, "paths": self.paths})
 
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.floating, float)):
-        return None if not np.isfinite(v) else float(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
 
 
 # ============================================================================ statistics
