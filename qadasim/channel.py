@@ -347,8 +347,7 @@ class ChannelResponse:
                 meta[name.removeprefix("meta.")] = a
             else:
                 kw[name] = a
-        codes = {v: k for k, v in STATUS.items()}
-        status = np.vectorize(codes.get)(df["status"].to_numpy().reshape(P, L, Q)[:, :, 0]).astype(np.int8)
+        status = np.vectorize(STATUS_CODE.get)(df["status"].to_numpy().reshape(P, L, Q)[:, :, 0]).astype(np.int8)
         return cls(poses=poses, led_ids=leds, status=status, meta=meta, cir_bin_s=df.attrs.get("cir_bin_s"),
                    engine=df.attrs.get("engine", "analytic"), rays_traced=int(df.attrs.get("rays_traced", 0)), **kw)
 

@@ -20,6 +20,7 @@ from ..channel import STATUS, STATUS_CODE, ChannelResponse
 from ..config import ENGINES, QADA, EngineOptions, Scene, engine_options, load_scene
 from ..errors import BackendError, InputError, SceneError
 from ..geometry import as_poses
+from ..sensor.qada import check_analytic
 from .analytic import render_analytic
 from .hybrid import render_hybrid
 from .limits import check_render
@@ -61,6 +62,8 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     if analytic_rcv and isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh":
         raise SceneError("receiver.aperture.shape: 'mesh' is modelled by the ray tracer only; the analytic "
                          "model knows the parametric holes (square, round, chamfer): use engine 'raytrace'")
+    if analytic_rcv and isinstance(scene.receiver, QADA):
+        check_analytic(scene.receiver)      # a reflective hood: before any probes are built
     check_render(scene, poses, engine, opts)
     if engine == "analytic":
         resp = render_analytic(scene, poses, opts)

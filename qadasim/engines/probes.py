@@ -81,10 +81,11 @@ class ProbeSet:
         return self.identity["key"]
 
     def mean(self) -> np.ndarray:
-        """The replicas' mean coefficients, (Nz·Ny·Nx, L, S) float64 (computed once)."""
+        """The replicas' mean coefficients, (Nz·Ny·Nx, L, S), averaged in float64 and kept in float32
+        (what the evaluation reads: half the memory traffic; computed once)."""
         if getattr(self, "_mean", None) is None:
             K, Nz, Ny, Nx, L, S = self.coeffs.shape
-            self._mean = self.coeffs.reshape(K, Nz * Ny * Nx, L, S).astype(np.float64).mean(0)
+            self._mean = self.coeffs.reshape(K, Nz * Ny * Nx, L, S).astype(np.float64).mean(0).astype(np.float32)
         return self._mean
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -321,7 +322,7 @@ def reflected_power(ps: ProbeSet, poses: np.ndarray, k_body: np.ndarray, chunk: 
     K, Nz, Ny, Nx, L, S = ps.coeffs.shape
     Q = k_body.shape[1]
     flat = ps.coeffs.reshape(K, Nz * Ny * Nx, L, S)
-    mean = ps.mean().astype(np.float32)                              # float32: half the memory traffic
+    mean = ps.mean()
     ang = np.round(poses[:, 3:6], 12)
     uniq, inv = np.unique(ang, axis=0, return_inverse=True)
     inv = inv.reshape(-1)

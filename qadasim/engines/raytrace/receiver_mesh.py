@@ -354,9 +354,7 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
 
     # ---- hood (a square tube on the plate's top face, centred on the hole, body axes)
     hd = rcv.hood
-    if hd.enabled:
-        if a.shape == "mesh":
-            raise ValueError("hood: needs a parametric hole (aperture.shape = 'mesh')")
+    if hd.enabled:                          # (the scene refuses a hood over a mesh hole)
         sh = hd.inner_side_mm if hd.inner_side_mm is not None else hole_extent_mm(a)
         w, zb, zt = hd.wall_mm, z_top, z_top + hd.height_mm
         parts["hood"] = trimesh.util.concatenate(

@@ -148,7 +148,8 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
         m = trace_multipath(rs, room, scene, g.R, t_room, paths=4 * paths, bounces=B, replicas=k_mp,
                             seed=seed, cir_bin_s=cir_bin_s, convex=convex, diffuse=diffuse,
                             cache=cache_opts if use_cache else None, angular={} if use_table and not pd else None,
-                            photons=-(-photons // k_mp) if lt else None, tail=all_orders, response=response,
+                            photons=-(-photons // k_mp) if lt else None, tail=all_orders, max_orders=MAX_ORDERS,
+                            response=response,
                             step=step)
         t_mp = time.perf_counter() - t0
         multipath, mp_se, mp_tse, cir = m.power_w, m.stderr_w, m.total_se_w, m.cir_w
