@@ -14,7 +14,7 @@ from ..pipeline import INVERSES
 from ..report.design import write_apertures, write_design
 from ..report.validate import write_validation
 from .common import (CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_flags_given,
-                     engine_from_args, options_from_flags, stage_log)
+                     engine_from_args, finite_float, options_from_flags, stage_log)
 
 __all__ = ["add_commands"]
 
@@ -118,7 +118,7 @@ def add_commands(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (summary.json, summary.md, PNGs)")
     p.add_argument("--quick", action="store_true",
                    help="0.5 m grid, coarser sweeps, ray tracer at 4096 samples / 512 paths unless given")
-    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=finite_float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
@@ -147,8 +147,8 @@ def add_commands(sub) -> None:
     p.add_argument("--quick", action="store_true", help="0.5 m pose grid, first γ only, 3 MC poses")
     p.add_argument("--noise", choices=["physical", "snr"], default="physical",
                    help="noise model of the CRLB and the Monte Carlo (default physical)")
-    p.add_argument("--snr-db", dest="snr_db", type=float, help="with --noise snr: the SNR [dB]")
-    p.add_argument("--ambient-w-m2", dest="ambient_w_m2", type=float, help="ambient irradiance [W/m²] (physical)")
+    p.add_argument("--snr-db", dest="snr_db", type=finite_float, help="with --noise snr: the SNR [dB]")
+    p.add_argument("--ambient-w-m2", dest="ambient_w_m2", type=finite_float, help="ambient irradiance [W/m²] (physical)")
     p.add_argument("--realizations", type=int, default=5,
                    help="Monte Carlo realizations per pose (0: skip the simulated error; default 5)")
     p.add_argument("--mc", choices=["grid", "table1"], default="grid",
@@ -156,10 +156,10 @@ def add_commands(sub) -> None:
                         "Table 1 points at the first γ (default grid)")
     p.add_argument("--no-tolerance", dest="no_tolerance", action="store_true",
                    help="skip the tolerance study of the best design")
-    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=finite_float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
-    p.add_argument("--linearity", type=float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
+    p.add_argument("--linearity", type=finite_float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points for the simulated error (default eq3)")
     p.add_argument("--ideal-adc", dest="ideal_adc", action="store_true",

@@ -14,7 +14,7 @@ from ..report.twin import write_twin
 from ..study.reproduce import ReproduceOptions, run_reproduce
 from ..config.signal import SNR_REFERENCES
 from ..report.reproduce import write_reproduce
-from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args
+from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args, finite_float
 
 __all__ = ["add_commands"]
 
@@ -88,10 +88,10 @@ def add_commands(sub) -> None:
                         "qadasim twin aparicio2021-experiment-room --out results/twin-q --quick"])
     p.add_argument("scene", help="a room scene with the experiment's receiver (aparicio2021-experiment-room)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (twin.md, twin.json)")
-    p.add_argument("--reflectance", type=float, action="append", metavar="RHO",
+    p.add_argument("--reflectance", type=finite_float, action="append", metavar="RHO",
                    help="room reflectance [-] of a multipath case; repeatable (default 0.1 0.3 0.5 0.7 0.9)")
     p.add_argument("--realizations", type=int, help="noise realizations per evaluation pose (default 50)")
-    p.add_argument("--ambient-w-m2", type=float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
+    p.add_argument("--ambient-w-m2", type=finite_float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
     p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 10 realizations")
     add_engine_args(p, engine_choice=False)   # --bounces: N orders (+ geometric tail) or all (the twin's default)
     p.set_defaults(func=cmd_twin)

@@ -329,8 +329,8 @@ def add_commands(sub) -> None:
     p.add_argument("scene", help="scene TOML or bundled name (QADA or bare photodiode receiver)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (channel.json, channel.npz, "
                    "dc_gain_map.png)")
-    p.add_argument("--step", type=float, metavar="M", help="grid step [m] (default: the scene's grid)")
-    p.add_argument("--height", type=float, metavar="M", help="receiver height z [m] (default: the scene's grid)")
+    p.add_argument("--step", type=finite_float, metavar="M", help="grid step [m] (default: the scene's grid)")
+    p.add_argument("--height", type=finite_float, metavar="M", help="receiver height z [m] (default: the scene's grid)")
     add_engine_args(p)
     p.set_defaults(func=cmd_channel)
 

@@ -6,8 +6,9 @@ import re
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ...config.types import Finite
 from ...config import HybridOptions, RaytraceOptions
 from ...estimate.pnp import ALGORITHMS
 from ...pipeline import INVERSES
@@ -136,7 +137,7 @@ class DesignOptions(BaseModel):
 
     vary: list[Vary] = Field(default_factory=list, max_length=2)
     steps: int = Field(5, ge=2, le=41)
-    gammas_deg: tuple[float, ...] = Field((0.0, 120.0, 240.0), min_length=1)
+    gammas_deg: tuple[Finite, ...] = Field((0.0, 120.0, 240.0), min_length=1)
     quick: bool = False
     noise: Literal["physical", "snr"] = "physical"
     snr_db: float | None = Field(None, allow_inf_nan=False)
@@ -153,13 +154,6 @@ class DesignOptions(BaseModel):
     engine: RaytraceOptions = RaytraceOptions()
     room: str | None = None
     probes: HybridOptions = HybridOptions()
-
-    @field_validator("gammas_deg")
-    @classmethod
-    def _finite(cls, v):
-        if not all(math.isfinite(g) for g in v):
-            raise ValueError("must be finite numbers")
-        return v
 
     @model_validator(mode="after")
     def _check(self) -> "DesignOptions":

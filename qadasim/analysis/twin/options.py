@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ...config import RaytraceOptions
+from ...config.types import Finite
 
 __all__ = ["TwinOptions", "PLACEMENTS"]
 
@@ -47,10 +48,10 @@ class TwinOptions(BaseModel):
     reflectances: tuple[float, ...] = (0.1, 0.3, 0.5, 0.7, 0.9)
     bounces: Annotated[int, Field(ge=1, le=40)] | Literal["all"] = "all"
     tail: bool = True
-    gammas_deg: tuple[float, ...] = (0.0, 120.0, 210.0, 300.0)
+    gammas_deg: tuple[Finite, ...] = Field((0.0, 120.0, 210.0, 300.0), min_length=1)
     realizations: int = Field(50, ge=2, le=1000)
     calibration_step_m: float = Field(0.3, gt=0.05, le=1.0, allow_inf_nan=False)
-    calibration_gammas: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
+    calibration_gammas: tuple[Finite, ...] = Field((0.0, 90.0, 180.0, 270.0), min_length=1)
     ambient_w_m2: float = Field(1.0, ge=0, allow_inf_nan=False)
     led_sigma_m: float = Field(0.01, ge=0, allow_inf_nan=False)
     geometry_in_room: bool = True

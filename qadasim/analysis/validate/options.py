@@ -1,11 +1,11 @@
 """Options of :func:`~qadasim.analysis.validate.run_validation` (validated where they are built)."""
 from __future__ import annotations
 
-import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 
+from ...config.types import Finite
 from ...config import RaytraceOptions, engine_options
 from ...estimate.pnp import ALGORITHMS
 
@@ -39,7 +39,7 @@ class ValidateOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     quick: bool = False
-    gammas_deg: tuple[float, ...] = Field((0.0, 120.0, 240.0), min_length=1)
+    gammas_deg: tuple[Finite, ...] = Field((0.0, 120.0, 240.0), min_length=1)
     algorithm: Literal[ALGORITHMS] = "lm"
     raytrace: bool = True
     engine: RaytraceOptions = RaytraceOptions()
@@ -49,13 +49,6 @@ class ValidateOptions(BaseModel):
     small_diode_mm: float = Field(6.0, gt=0, allow_inf_nan=False)
     pattern_half_deg: float = Field(30.0, gt=0, lt=90)
     sweep_points: int = Field(1601, ge=11, le=100_001)
-
-    @field_validator("gammas_deg")
-    @classmethod
-    def _finite(cls, v):
-        if not all(math.isfinite(g) for g in v):
-            raise ValueError("must be finite numbers")
-        return v
 
     def raytrace_options(self, **kw) -> RaytraceOptions:
         """The ray tracer's options for one call: the quick preset where unset, then ``kw``."""
