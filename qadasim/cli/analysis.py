@@ -118,7 +118,7 @@ def add_commands(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (summary.json, summary.md, PNGs)")
     p.add_argument("--quick", action="store_true",
                    help="0.5 m grid, coarser sweeps, ray tracer at 4096 samples / 512 paths unless given")
-    p.add_argument("--gamma-deg", dest="gamma_deg", type=finite_float, action="append", metavar="DEG",
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
@@ -156,7 +156,7 @@ def add_commands(sub) -> None:
                         "Table 1 points at the first γ (default grid)")
     p.add_argument("--no-tolerance", dest="no_tolerance", action="store_true",
                    help="skip the tolerance study of the best design")
-    p.add_argument("--gamma-deg", dest="gamma_deg", type=finite_float, action="append", metavar="DEG",
+    p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--linearity", type=finite_float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
