@@ -122,7 +122,7 @@ def add_commands(sub) -> None:
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
-    add_engine_args(p, engine_choice=False)
+    add_engine_args(p, engine_choice=False, engines=("raytrace",))
     p.set_defaults(func=cmd_validate)
 
     p = add_subcommand(sub, "design", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)",

@@ -242,12 +242,14 @@ def _flag_type(annotation) -> tuple[type, tuple | None]:
     return annotation, None
 
 
-def engine_flags() -> dict[str, dict[str, Any]]:
-    """Flag name → argparse keywords for every engine option, generated from the models (an option
-    of both engines has one flag, its help naming each engine's meaning)."""
+def engine_flags(engines: tuple[str, ...] = tuple(FLAG_ENGINES)) -> dict[str, dict[str, Any]]:
+    """Flag name → argparse keywords for every option of ``engines``, generated from the models (an
+    option of both engines has one flag, its help naming each engine's meaning)."""
     out = {}
     for name in ENGINE_FLAG_FIELDS:
-        owners = {e: m.model_fields[name] for e, m in FLAG_ENGINES.items() if name in m.model_fields}
+        owners = {e: m.model_fields[name] for e, m in FLAG_ENGINES.items() if e in engines and name in m.model_fields}
+        if not owners:
+            continue
         f = next(iter(owners.values()))
         typ, choices = _flag_type(f.annotation)
         helps = []
@@ -266,15 +268,19 @@ def engine_flags() -> dict[str, dict[str, Any]]:
     return out
 
 
-def add_engine_args(p, engine_choice: bool = True) -> None:
-    """``--engine`` (optional) and one flag per ray-tracer option."""
+def add_engine_args(p, engine_choice: bool = True, engines: tuple[str, ...] = tuple(FLAG_ENGINES)) -> None:
+    """``--engine`` (optional) and one flag per option of ``engines`` (a command that only ray traces
+    offers the ray tracer's)."""
     if engine_choice:
         p.add_argument("--engine", choices=ENGINES, default="analytic",
                        help="analytic: exact closed-form LOS model; raytrace: Mitsuba 3 with the receiver's "
                             "geometry and the room; hybrid: direct light exact, reflected light from light "
                             "probes built once per room (default analytic)")
-    for flag, kw in engine_flags().items():
+    flags = engine_flags(engines)
+    for flag, kw in flags.items():
         p.add_argument(flag, **kw)
+    # the options not offered are still in the namespace, unset, as for every other command
+    p.set_defaults(**{k: None for k in ENGINE_FLAG_FIELDS if "--" + k.replace("_", "-") not in flags})
 
 
 def _given(args) -> dict[str, Any]:
@@ -290,7 +296,9 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
     if model is None:
         given.pop("seed", None)   # --seed also seeds the signal noise
         if given:
-            raise CLIError(f"--{next(iter(given)).replace('_', '-')}: only meaningful with --engine raytrace or hybrid")
+            name = next(iter(given))
+            owners = [e for e, m in FLAG_ENGINES.items() if name in m.model_fields]
+            raise CLIError(f"--{name.replace('_', '-')}: only meaningful with --engine {' or '.join(owners)}")
         return engine_options(engine)
     other = [k for k in given if k not in model.model_fields]
     if other:

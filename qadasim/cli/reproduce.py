@@ -93,5 +93,5 @@ def add_commands(sub) -> None:
     p.add_argument("--realizations", type=int, help="noise realizations per evaluation pose (default 50)")
     p.add_argument("--ambient-w-m2", type=finite_float, help="ambient infrared on the aperture plane [W/m²] (default 1)")
     p.add_argument("--quick", action="store_true", help="one reflectance (0.5), coarse calibration grid, 10 realizations")
-    add_engine_args(p, engine_choice=False)   # --bounces: N orders (+ geometric tail) or all (the twin's default)
+    add_engine_args(p, engine_choice=False, engines=("raytrace",))   # --bounces: N orders (+ geometric tail) or all (the twin's default)
     p.set_defaults(func=cmd_twin)
