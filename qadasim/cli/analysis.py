@@ -9,6 +9,7 @@ from pydantic import ValidationError
 from ..analysis.design import VARY_KEYS, DesignOptions, compare_apertures, parse_vary, run_design
 from ..analysis.validate import ValidateOptions, run_validation
 from ..config import QADA, RaytraceOptions, load_scene
+from ..errors import InputError
 from ..estimate.pnp import ALGORITHMS
 from ..pipeline import INVERSES
 from ..report.design import write_apertures, write_design
@@ -89,7 +90,7 @@ def cmd_design(args) -> None:
     if args.room not in (None, "none"):
         try:
             room = load_scene(args.room)
-        except Exception as e:  # noqa: BLE001 — a scene that does not load is a usage error here
+        except InputError as e:          # its last line names the key and the reason
             raise CLIError(f"--room {args.room}: {str(e).splitlines()[-1].strip()}") from None
         if room.room is None:
             raise CLIError(f"--room {args.room}: the scene has no room")
