@@ -24,6 +24,7 @@ import numpy as np
 
 from ...config import DEG, MM, Scene
 from ...engines import render
+from ...errors import InputError
 from ...pipeline import image_points, solve
 from .options import DesignOptions
 
@@ -62,7 +63,7 @@ def tolerance_study(nominal: Scene, poses: np.ndarray, opts: DesignOptions) -> d
         for sgn in (-1, 1):
             try:
                 built = nominal.replace(upd(sgn))
-            except Exception as e:  # noqa: BLE001 — an impossible perturbation is reported, not fatal
+            except InputError as e:          # an impossible perturbation is reported, not fatal
                 rows.append({"parameter": name, "label": label, "change": sgn * amount, "unit": unit,
                              "error": str(e).splitlines()[-1]})
                 continue

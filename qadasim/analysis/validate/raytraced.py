@@ -21,6 +21,7 @@ import numpy as np
 from ...channel import ChannelResponse
 from ...config import Scene
 from ...engines import render
+from ...errors import BackendError, OptionsError
 from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
@@ -216,7 +217,7 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
             "p_scale_first_order": finite(np.mean(point_scale(scene, truth))),
             "dz_mean_mm": finite(zm * 1e3), "dz_mean_stderr_mm": finite(zse * 1e3),
             "shift_vs_parallel": pose_stats(dd)}
-    except Exception as e:  # noqa: BLE001 — the ray tracer is optional: report why a part is missing
+    except (BackendError, OptionsError) as e:     # the ray tracer is optional: report why a part is missing
         out["parallel_vs_analytic"] = unavailable(e)
     mpo = multipath_orders(scene, truth, rt, opts) if has_room else None
     return RaytracedGrid(summary=out, response=rt, direct=d_resp, multipath=mpo)
