@@ -17,7 +17,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import qadasim as q  # noqa: E402
-from qadasim.estimate.pnp import ALGORITHMS, solve_pnp  # noqa: E402
+from qadasim.estimate.pnp import solve_pnp
+from qadasim.estimate.solvers import solver_names  # noqa: E402
 from qadasim.geometry import project  # noqa: E402
 from timing import best  # noqa: E402
 
@@ -52,7 +53,7 @@ def main():
     Pp[:, 5] = rng.uniform(0, 2 * np.pi, a.pnp)
     img = project(sc.led_positions, Pp, 2.55e-3) + rng.normal(0, 1e-6, (a.pnp, 4, 2))
     out["pnp_us_per_problem"] = {}
-    for alg in ALGORITHMS:
+    for alg in solver_names():
         solve_pnp(sc.led_positions, img[:10], 2.55e-3, alg)
         t = best(lambda: solve_pnp(sc.led_positions, img, 2.55e-3, alg), 3)
         out["pnp_us_per_problem"][alg] = 1e6 * t / a.pnp
@@ -65,7 +66,7 @@ def main():
     ia = project(sc.led_positions, Pa, 2.55e-3)
     noisy = ia + rng.normal(0, 1e-6, ia.shape)
     out["pnp_accuracy"] = {}
-    for alg in ALGORITHMS:
+    for alg in solver_names():
         e0 = pose_errors(solve_pnp(sc.led_positions, ia, 2.55e-3, alg).poses, Pa)
         e1 = pose_errors(solve_pnp(sc.led_positions, noisy, 2.55e-3, alg).poses, Pa)["position"]
         out["pnp_accuracy"][alg] = {"noise_free_max_position_m": float(np.nanmax(e0["position"])),

@@ -88,7 +88,7 @@ def bench_direct(args) -> dict:
         bare = max(bare, bare_ray_test(rs.occluders, o, d, maxt=maxt, repeat=1))
     bare_mesh = bare_ray_test(rs.scene, o, d, repeat=1)              # with the pad meshes, for scale
     engine_rate = r.rays_traced / t
-    return {"case": "direct", "poses": args.poses, "leds": 4, "samples": r.meta["samples"],
+    return {"case": "direct", "poses": args.poses, "leds": 4, "samples": r.diagnostics.samples,
             "time_s": round(t, 3), "rays": int(r.rays_traced), "engine_Mrays_s": round(engine_rate / 1e6, 2),
             "bare_ray_test_Mrays_s": round(bare / 1e6, 2), "ratio": round(engine_rate / bare, 3),
             "bare_ray_test_with_pad_meshes_Mrays_s": round(bare_mesh / 1e6, 2),
@@ -121,12 +121,12 @@ def bench_multipath(args) -> dict:
         kw["photons"] = args.photons
     t, r = best_of(lambda: render(sc, poses, **kw), args.repeat)
     mp = r.multipath_w.sum(-1)
-    se = r.meta["multipath_total_stderr_w"]
+    se = r.reflected_stderr_w
     rel = se / mp
     rel_sum = np.sqrt((se**2).sum(1)) / mp.sum(1)          # summed over the 4 LEDs, per quadrant
-    t_mp = r.meta["time_s"]["multipath"]
+    t_mp = r.diagnostics.time_s["multipath"]
     # bare ray_test loops over the same two scenes; the time for as many rays as the engine cast in each
-    nrx, nroom = r.meta["rays_by_scene"]["receiver"], r.meta["rays_by_scene"]["room"]
+    nrx, nroom = r.diagnostics.rays_by_scene["receiver"], r.diagnostics.rays_by_scene["room"]
     room = room_scene(sc)
     rng = np.random.default_rng(0)
     nroom_b = min(nroom, BARE_MAX)
@@ -139,8 +139,8 @@ def bench_multipath(args) -> dict:
     bare_rx = bare_ray_test(rs.occluders, o, d, maxt=(rs.assembly.diode_z - o[:, 2]) / d[:, 2])
     t_bare = nroom / bare_room + nrx / bare_rx
     rate = r.rays_traced / t
-    return {"case": "multipath", "poses": args.poses, "bounces": 3, "paths_per_pose": r.meta["paths_per_pose"],
-            "photons_per_led": r.meta["photons_per_led"], "angular": r.meta["angular"],
+    return {"case": "multipath", "poses": args.poses, "bounces": 3, "paths_per_pose": r.diagnostics.paths_per_pose,
+            "photons_per_led": r.diagnostics.photons_per_led, "angular": r.diagnostics.angular,
             "time_s": round(t, 2), "multipath_time_s": round(t_mp, 2), "rays": int(r.rays_traced),
             "rays_receiver": int(nrx), "rays_room": int(nroom),
             "engine_Mrays_s": round(rate / 1e6, 2), "bare_ray_test_room_Mrays_s": round(bare_room / 1e6, 2),
@@ -205,7 +205,7 @@ def bench_reference(args) -> dict:
         t0 = time.perf_counter()
         r = render(sc, pose, engine="raytrace", bounces=3, paths=16384, seed=5, multipath=mode, progress=False)
         got = r.multipath_w[0].sum(0).T
-        se = np.sqrt((r.meta["multipath_stderr_w"][0] ** 2).sum(0)).T
+        se = np.sqrt((r.multipath_stderr_w[0] ** 2).sum(0)).T
         out[mode] = {"time_s": round(time.perf_counter() - t0, 2),
                      "rel_diff_bounce_pad": np.round((got - ref_mean) / ref_mean, 4).tolist(),
                      "z_bounce_pad": np.round((got - ref_mean) / np.hypot(se, ref_se), 2).tolist(),
@@ -236,12 +236,12 @@ def _all_orders_child(bounces: str, n: int, paths: int) -> None:
     r = render(sc, poses, engine="raytrace", bounces=b, paths=paths, progress=False)
     t = time.perf_counter() - t0
     refl = r.power_w - r.direct_w
-    rel = r.meta["multipath_total_stderr_w"] / refl
-    print(json.dumps({"bounces": bounces, "time_s": t, "time_parts_s": r.meta["time_s"],
+    rel = r.reflected_stderr_w / refl
+    print(json.dumps({"bounces": bounces, "time_s": t, "time_parts_s": r.diagnostics.time_s,
                       "reflected_over_direct": float(refl.sum() / r.direct_w.sum()),
                       "rel_stderr_reflected_median": float(np.median(rel)), "rel_stderr_reflected_max": float(rel.max()),
                       "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
-                      "truncation": r.meta["truncation"]}))
+                      "truncation": r.diagnostics.truncation.to_json()}))
 
 
 def bench_all_orders(args) -> dict:
@@ -282,7 +282,7 @@ def bench_reference_all(args) -> dict:
             r = render(sc, np.repeat(pose[None], 16 if mode == "cache" else 1, axis=0), engine="raytrace",
                        bounces="all", paths=16384, seed=5, multipath=mode, progress=False)
             got = (r.power_w - r.direct_w)[0].sum(0)                     # all LEDs, per pad
-            se = np.sqrt((r.meta["multipath_total_stderr_w"][0] ** 2).sum(0))
+            se = np.sqrt((r.reflected_stderr_w[0] ** 2).sum(0))
             row[mode] = {"rel_diff_pad": np.round(got / ref[0] - 1, 4).tolist(),
                          "z_pad": np.round((got - ref[0]) / np.hypot(se, ref_se[0]), 2).tolist(),
                          "rel_se_engine": np.round(se / got, 4).tolist(),

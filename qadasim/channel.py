@@ -1,17 +1,21 @@
-"""The hand-off type between engines and the signal chain: optical power per pose, LED and quadrant."""
+"""The hand-off type between engines and the signal chain: optical power per pose, LED and quadrant,
+with the engine's resolved options and its typed diagnostics (how the response was computed)."""
 from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from .config import EngineOptions
 from .geometry import POSE_COLUMNS, as_poses
 from .sensor.qada import ratios
 
-__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name", "delay_statistics", "DIMS", "UNITS"]
+__all__ = ["ChannelResponse", "STATUS", "STATUS_CODE", "status_name", "delay_statistics", "DIMS", "UNITS",
+           "Diagnostics", "Truncation", "RaytraceDiagnostics", "ProbeUse", "HybridDiagnostics"]
 
 #: per (pose, LED) status codes; anything but ``ok`` means the LED gives no usable measurement
 STATUS = {
@@ -31,7 +35,10 @@ DIMS = {"power_w": ("pose", "led", "quadrant"), "current_a": ("pose", "led", "qu
         "status": ("pose", "led"), "direct_w": ("pose", "led", "quadrant"),
         "multipath_w": ("pose", "led", "quadrant", "order"), "multipath_tail_w": ("pose", "led", "quadrant"),
         "stderr_w": ("pose", "led", "quadrant"), "cir_w": ("pose", "led", "quadrant", "delay"),
-        "led_power_w": ("led",)}
+        "led_power_w": ("led",), "direct_stderr_w": ("pose", "led", "quadrant"),
+        "multipath_stderr_w": ("pose", "led", "quadrant", "order"),
+        "multipath_tail_stderr_w": ("pose", "led", "quadrant"),
+        "reflected_stderr_w": ("pose", "led", "quadrant")}
 #: unit of a name by its suffix
 UNITS = {"_w": "W", "_a": "A", "_s": "s", "_m": "m", "_rad": "rad", "_deg": "deg"}
 _ORDER = ("pose", "led", "quadrant")
@@ -67,6 +74,144 @@ def delay_statistics(cir: np.ndarray, bin_s: float) -> dict[str, np.ndarray]:
     return {"first": first, "mean": np.where(empty, np.nan, mean), "mean_excess": np.where(empty, np.nan, mean - first),
             "rms_spread": np.where(empty, np.nan, np.sqrt(np.maximum(var, 0.0)))}
 
+# --------------------------------------------------------------------------- diagnostics
+@dataclass(frozen=True)
+class Diagnostics:
+    """How an engine computed a response. The base holds what every engine reports; an engine's
+    subclass (its class attribute ``engine`` names it) adds typed fields. ``extra`` keeps the fields
+    of a subclass that is not loaded when a response is read back (:meth:`restore`).
+
+    ======  ==========================================================
+    time_s  wall time of the stages [s], e.g. ``{"direct": …, "total": …}``
+    ======  ==========================================================
+    """
+
+    engine: ClassVar[str] = ""
+    _types: ClassVar[dict[str, type["Diagnostics"]]] = {}
+    time_s: dict[str, float] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if cls.engine:
+            Diagnostics._types[cls.engine] = cls
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready fields (nested diagnostics as dicts, arrays as lists); ``extra`` merged in."""
+        out = {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "extra"}
+        return out | _jsonable(self.extra)
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "Diagnostics":
+        """The inverse of :meth:`to_json` (nested diagnostics rebuilt from their type hints)."""
+        hints = typing.get_type_hints(cls)
+        names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        kw: dict[str, Any] = {}
+        for k in names & set(d):
+            v = d[k]
+            for t in (hints[k], *typing.get_args(hints[k])):
+                if isinstance(t, type) and issubclass(t, Diagnostics) and isinstance(v, dict):
+                    v = t.from_json(v)
+                    break
+            kw[k] = v
+        return cls(**kw, extra={k: v for k, v in d.items() if k not in names})
+
+    @staticmethod
+    def restore(engine: str, d: dict[str, Any]) -> "Diagnostics":
+        """Diagnostics of ``engine`` from their JSON: typed when its class is loaded, else the base."""
+        return Diagnostics._types.get(engine, Diagnostics).from_json(d)
+
+
+@dataclass(frozen=True)
+class Truncation(Diagnostics):
+    """What an all-orders result leaves out, and how sure that is.
+
+    =====================  ================================================================
+    method                 how the orders beyond the traced ones were summed
+    orders                 orders iterated (radiance cache) or the longest path (roulette) [-]
+    tolerance              the stated bound, relative to the reflected power [-], or None
+    converged              whether the bound was met
+    ratio_per_order        order-to-order ratio of the reflected power per LED [-], or None
+    extrapolated_fraction  fraction of the reflected power from the geometric tail per LED [-]
+    error_fraction         the truncation-error bound per LED [-] (0 for unbiased roulette)
+    =====================  ================================================================
+    """
+
+    method: str = ""
+    orders: int = 0
+    tolerance: float | None = None
+    converged: bool = True
+    ratio_per_order: list | None = None
+    extrapolated_fraction: list | None = None
+    error_fraction: list | float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out = super().to_json()
+        out.pop("time_s")
+        return out
+
+
+@dataclass(frozen=True)
+class RaytraceDiagnostics(Diagnostics):
+    """The ray tracer's run (:mod:`qadasim.engines.raytrace`): the Mitsuba variant and threads, the
+    receiver type, the source model, the seed, direct samples and replicas, reflection orders (the
+    resolved ``bounces``, the orders traced one by one), multipath paths per pose, photons per LED,
+    replicas and estimator (``"cache"`` | ``"path"``), the angular response used (``"table"`` |
+    ``"rays"`` | ``"exact"``), the rays per scene, and the truncation of an all-orders result."""
+
+    engine: ClassVar[str] = "raytrace"
+    variant: str = ""
+    threads: int = 0
+    receiver: str = ""
+    source: str | None = None
+    seed: int = 0
+    samples: int = 0
+    direct_replicas: int = 0
+    bounces: int | str = 0
+    orders_traced: int = 0
+    paths_per_pose: int = 0
+    photons_per_led: int = 0
+    multipath_replicas: int = 0
+    multipath_mode: str | None = None
+    angular: str | None = None
+    rays_by_scene: dict[str, int] = field(default_factory=dict)
+    truncation: Truncation | None = None
+
+
+@dataclass(frozen=True)
+class ProbeUse(Diagnostics):
+    """The light probes a hybrid response used: their key, degree, replicas, grid step [m] and
+    planes [m], and how they were built (time [s], cache orders, truncation-error bounds)."""
+
+    key: str = ""
+    degree: int = 0
+    replicas: int = 0
+    step_m: float = 0.0
+    heights_m: list = field(default_factory=list)
+    build_time_s: float | None = None
+    cache_orders: list | None = None
+    truncation_error: list | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out = super().to_json()
+        out.pop("time_s")
+        return out
+
+
+@dataclass(frozen=True)
+class HybridDiagnostics(Diagnostics):
+    """The hybrid engine's run (:mod:`qadasim.engines.hybrid`): the direct light's model
+    (``"analytic"`` | ``"raytrace"``, with the ray tracer's run for the latter), the probes used;
+    reflected light of every order (``bounces = "all"``, none traced one by one)."""
+
+    engine: ClassVar[str] = "hybrid"
+    direct: str = "analytic"
+    bounces: str = "all"
+    orders_traced: int = 0
+    multipath_mode: str = "probes"
+    probes: ProbeUse | None = None
+    direct_raytrace: RaytraceDiagnostics | None = None
+
 
 @dataclass
 class ChannelResponse:
@@ -84,9 +229,16 @@ class ChannelResponse:
     stderr_w         (P, L, Q) Monte Carlo standard error of ``power_w`` [W]; zeros if exact
     cir_w            (P, L, Q, T) power per delay bin [W], or None
     cir_bin_s        delay-bin width [s]; bin k spans [k, k+1)·cir_bin_s of path delay
-    engine           ``"analytic"`` or ``"raytrace"``
+    engine           the engine's name (:mod:`qadasim.engines.plugins`)
     rays_traced      rays launched (ray tracer) [-]
     led_power_w      (L,) optical power of each LED [W] (for the DC gains), or None
+    direct_stderr_w  (P, L, Q) standard error of ``direct_w`` [W], or None (exact)
+    multipath_stderr_w  (P, L, Q, B) standard error of each order of ``multipath_w`` [W], or None
+    multipath_tail_stderr_w  (P, L, Q) standard error of ``multipath_tail_w`` [W], or None
+    reflected_stderr_w  (P, L, Q) standard error of all reflected light (orders and tail) [W],
+                     or None
+    options          the engine's resolved options (:class:`~qadasim.config.EngineOptions`)
+    diagnostics      how the engine computed it (:class:`Diagnostics`, typed per engine)
     ===============  ===================================================================
 
     VLC channel quantities: :meth:`dc_gain` (H(0) = P_rx / P_t by order and in total) and
@@ -106,8 +258,13 @@ class ChannelResponse:
     cir_bin_s: float | None = None
     engine: str = "analytic"
     rays_traced: int = 0
-    meta: dict[str, Any] = field(default_factory=dict)
     led_power_w: np.ndarray | None = None
+    direct_stderr_w: np.ndarray | None = None
+    multipath_stderr_w: np.ndarray | None = None
+    multipath_tail_stderr_w: np.ndarray | None = None
+    reflected_stderr_w: np.ndarray | None = None
+    options: EngineOptions | None = None
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
 
     def __post_init__(self):
         self.poses = as_poses(self.poses)
@@ -137,11 +294,9 @@ class ChannelResponse:
 
     def subset(self, idx) -> "ChannelResponse":
         """The response for a subset of poses (index or mask on the pose axis)."""
-        pick = lambda a: None if a is None else a[idx]
-        return replace(self, poses=self.poses[idx], led_ids=list(self.led_ids), power_w=self.power_w[idx],
-                       current_a=self.current_a[idx], status=self.status[idx], direct_w=self.direct_w[idx],
-                       multipath_w=pick(self.multipath_w), multipath_tail_w=pick(self.multipath_tail_w),
-                       stderr_w=pick(self.stderr_w), cir_w=pick(self.cir_w), meta=dict(self.meta))
+        per_pose = {k: getattr(self, k)[idx] for k, d in DIMS.items()
+                    if d[0] == "pose" and getattr(self, k, None) is not None}
+        return replace(self, poses=self.poses[idx], led_ids=list(self.led_ids), **per_pose)
 
     # ------------------------------------------------------------------ VLC channel quantities
     def dc_gain(self) -> dict[str, np.ndarray]:
@@ -198,27 +353,46 @@ class ChannelResponse:
             out.append(rec)
         return out
 
+    def document(self, scene: str, cir: bool = False) -> dict[str, Any]:
+        """The render's JSON document (README, "render JSON"): the scene's name, the engine, units
+        and elements, the rays, one record per pose (:meth:`to_json`) with each LED's DC gains,
+        the CIR's bin width, and the engine's diagnostics under its name."""
+        out: dict[str, Any] = {"scene": scene, "engine": self.engine, "units": "W, A; pose in m and degrees",
+                               "quadrants": _elements(self.n_quadrants), "rays_traced": int(self.rays_traced),
+                               "poses": self.to_json(cir=cir)}
+        if self.led_power_w is not None:
+            h = self.dc_gain()
+            for p, rec in enumerate(out["poses"]):
+                for k, led in enumerate(rec["leds"]):
+                    led["dc_gain"] = {"los": h["los"][p, k].tolist(), "orders": h["orders"][p, k].T.tolist(),
+                                      "tail": h["tail"][p, k].tolist(), "total": h["total"][p, k].tolist()}
+        if self.cir_bin_s is not None:
+            out["cir_bin_s"] = self.cir_bin_s
+        diag = self.diagnostics.to_json()
+        if set(diag) - {"time_s"}:            # how the engine computed it (the ray tracer's orders, samples …)
+            out[self.engine] = diag | {"time_s": {k: round(v, 3) for k, v in diag["time_s"].items()}}
+        return out
+
     # ----------------------------------------------------------------- tables out
     def _arrays(self) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
-        """Every array-valued field (and (P, L, …) arrays in ``meta``) with its named dims."""
+        """Every array-valued field with its named dims (:data:`DIMS`; a field not listed gets pose,
+        led, quadrant and then ``<field>_index`` for its further axes)."""
         P, L = self.status.shape
         out = {}
-        fields = [(f.name, getattr(self, f.name)) for f in dataclasses.fields(self) if f.name not in ("poses", "meta")]
-        fields += [(f"meta.{k}", v) for k, v in self.meta.items()
-                   if isinstance(v, np.ndarray) and v.shape[:2] == (P, L)]
-        for name, v in fields:
-            if isinstance(v, np.ndarray) and v.shape == (L,):       # per LED (e.g. its power)
-                out[name] = (("led",), v)
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "poses" or not isinstance(v, np.ndarray):
                 continue
-            if not isinstance(v, np.ndarray) or v.ndim < 2 or v.shape[:2] != (P, L):
+            if v.shape == (L,) and f.name not in DIMS or DIMS.get(f.name) == ("led",):   # per LED (its power)
+                out[f.name] = (("led",), v)
                 continue
-            base = name.removeprefix("meta.")
-            dims = DIMS.get(base) if not name.startswith("meta.") or base.endswith("_w") else None
+            if v.ndim < 2 or v.shape[:2] != (P, L):
+                continue
+            dims = DIMS.get(f.name)
             if dims is None or len(dims) != v.ndim:
-                dims = _ORDER[: min(v.ndim, 3)] + tuple(f"{base}_index{'' if k == 3 else k - 2}" for k in range(3, v.ndim))
-                if base.startswith("multipath") and v.ndim == 4:
-                    dims = DIMS["multipath_w"]
-            out[name] = (dims, v)
+                dims = _ORDER[: min(v.ndim, 3)] + tuple(f"{f.name}_index{'' if k == 3 else k - 2}"
+                                                        for k in range(3, v.ndim))
+            out[f.name] = (dims, v)
         return out
 
     def to_xarray(self):
@@ -226,7 +400,8 @@ class ChannelResponse:
         present, ``order`` (reflection order 1…B) and ``delay`` (CIR bin start [s]); the pose as
         coordinates ``x``, ``y``, ``z`` [m], ``alpha``, ``beta``, ``gamma`` [rad]; ``status`` as codes
         (names in the attribute ``status_names``); units in each variable's ``units``; the
-        scalar metadata as JSON in the attribute ``meta``. :meth:`from_xarray` inverts it."""
+        options and diagnostics as JSON in the attributes ``options`` and ``diagnostics``. :meth:`from_xarray`
+        inverts it."""
         import xarray as xr
 
         P, L = self.status.shape
@@ -235,7 +410,7 @@ class ChannelResponse:
             coords[c] = ("pose", self.poses[:, i], {"units": "m" if i < 3 else "rad"})
         data = {}
         for name, (dims, v) in self._arrays().items():
-            attrs = {"units": _unit(name.removeprefix("meta."))}
+            attrs = {"units": _unit(name)}
             if name == "status":
                 attrs = {"units": "1", "status_names": json.dumps(STATUS)}
             data[name] = (dims, v, attrs)
@@ -250,28 +425,33 @@ class ChannelResponse:
                     coords[d] = ("delay", np.arange(v.shape[k]) * self.cir_bin_s, {"units": "s"})
                 else:
                     coords[d] = np.arange(v.shape[k])
-        scalar = {k: v for k, v in self.meta.items() if not (isinstance(v, np.ndarray) and v.shape[:2] == (P, L))}
         attrs = {"engine": self.engine, "rays_traced": int(self.rays_traced),
                  "cir_bin_s": float("nan") if self.cir_bin_s is None else float(self.cir_bin_s),
-                 "meta": json.dumps(_jsonable(scalar)), "quadrant_signs": "Q1 (+x,+y), Q2 (−x,+y), Q3 (−x,−y), Q4 (+x,−y)"}
+                 **self._json_attrs(), "quadrant_signs": "Q1 (+x,+y), Q2 (−x,+y), Q3 (−x,−y), Q4 (+x,−y)"}
         return xr.Dataset(data, coords=coords, attrs=attrs)
+
+    def _json_attrs(self) -> dict[str, str]:
+        """The options and diagnostics as JSON attributes (what :meth:`_from_json_attrs` reads)."""
+        opts = None if self.options is None else self.options.model_dump(mode="json")
+        return {"options": json.dumps(opts), "diagnostics": json.dumps(self.diagnostics.to_json())}
+
+    @staticmethod
+    def _from_json_attrs(attrs, engine: str) -> dict[str, Any]:
+        """Diagnostics (typed where the engine's class is loaded) from the JSON attributes; the
+        options are left unset (their model belongs to the engine: ``engine_options(engine,
+        json.loads(attrs["options"]))`` rebuilds them)."""
+        return {"diagnostics": Diagnostics.restore(engine, json.loads(attrs.get("diagnostics") or "{}"))}
 
     @classmethod
     def from_xarray(cls, ds) -> "ChannelResponse":
-        """The response back from :meth:`to_xarray` (arrays bit for bit; JSON metadata as JSON)."""
+        """The response back from :meth:`to_xarray` (arrays bit for bit; the diagnostics from JSON)."""
         poses = np.stack([np.asarray(ds[c].values, float) for c in POSE_COLUMNS], axis=1)
-        kw: dict[str, Any] = {}
-        meta = json.loads(ds.attrs.get("meta", "{}"))
-        for name in ds.data_vars:
-            v = np.asarray(ds[name].values)
-            if name.startswith("meta."):
-                meta[name.removeprefix("meta.")] = v
-            else:
-                kw[name] = v
+        kw: dict[str, Any] = {name: np.asarray(ds[name].values) for name in ds.data_vars}
         bin_s = float(ds.attrs.get("cir_bin_s", float("nan")))
-        return cls(poses=poses, led_ids=[str(x) for x in ds["led"].values], meta=meta,
-                   cir_bin_s=None if np.isnan(bin_s) else bin_s, engine=str(ds.attrs.get("engine", "analytic")),
-                   rays_traced=int(ds.attrs.get("rays_traced", 0)), **kw)
+        engine = str(ds.attrs.get("engine", "analytic"))
+        return cls(poses=poses, led_ids=[str(x) for x in ds["led"].values],
+                   cir_bin_s=None if np.isnan(bin_s) else bin_s, engine=engine,
+                   rays_traced=int(ds.attrs.get("rays_traced", 0)), **cls._from_json_attrs(ds.attrs, engine), **kw)
 
     def to_dataframe(self):
         """One row per (pose, led, quadrant) (a :class:`pandas.DataFrame` with that MultiIndex):
@@ -312,13 +492,12 @@ class ChannelResponse:
         df = pd.DataFrame(cols, index=idx)
         df["status"] = np.repeat(status_name(self.status).reshape(P * L), Q)
         df.attrs = {"units": units, "engine": self.engine, "rays_traced": int(self.rays_traced),
-                    "cir_bin_s": self.cir_bin_s, "meta": json.dumps(_jsonable(
-                        {k: v for k, v in self.meta.items() if not isinstance(v, np.ndarray)}))}
+                    "cir_bin_s": self.cir_bin_s, **self._json_attrs()}
         return df
 
     @classmethod
     def from_dataframe(cls, df) -> "ChannelResponse":
-        """The response back from :meth:`to_dataframe` (every array field; scalar metadata)."""
+        """The response back from :meth:`to_dataframe` (every array field; the diagnostics)."""
         P = df.index.get_level_values("pose").nunique()
         leds = list(dict.fromkeys(df.index.get_level_values("led")))
         L, Q = len(leds), df.index.get_level_values("quadrant").nunique()
@@ -326,13 +505,13 @@ class ChannelResponse:
         first = df.xs(leds[0], level="led").xs(df.index.get_level_values("quadrant")[0], level="quadrant")
         poses = np.stack([first[c].to_numpy() for c in POSE_COLUMNS], axis=1)
         kw: dict[str, Any] = {}
-        meta = json.loads(df.attrs.get("meta", "{}"))
         groups: dict[str, list[tuple[int, str]]] = {}
+        wide = [k for k, d in DIMS.items() if len(d) == 4]
         for c in df.columns:
             if c in POSE_COLUMNS or c == "status":
                 continue
             head, _, tail = c.rpartition("_")
-            if tail.isdigit() and head in ("multipath_w", "cir_w") or (tail.isdigit() and head.startswith("meta.")):
+            if tail.isdigit() and head in wide:
                 groups.setdefault(head, []).append((int(tail), c))
             else:
                 groups.setdefault(c, []).append((-1, c))
@@ -343,16 +522,16 @@ class ChannelResponse:
                 a = a[0, :, 0] if name in per_led else a
             else:
                 a = np.stack([df[c].to_numpy() for _, c in sorted(parts)], axis=-1).reshape(P, L, Q, -1)
-            if name.startswith("meta."):
-                meta[name.removeprefix("meta.")] = a
-            else:
-                kw[name] = a
+            kw[name] = a
         status = np.vectorize(STATUS_CODE.get)(df["status"].to_numpy().reshape(P, L, Q)[:, :, 0]).astype(np.int8)
-        return cls(poses=poses, led_ids=leds, status=status, meta=meta, cir_bin_s=df.attrs.get("cir_bin_s"),
-                   engine=df.attrs.get("engine", "analytic"), rays_traced=int(df.attrs.get("rays_traced", 0)), **kw)
+        engine = df.attrs.get("engine", "analytic")
+        return cls(poses=poses, led_ids=leds, status=status, cir_bin_s=df.attrs.get("cir_bin_s"), engine=engine,
+                   rays_traced=int(df.attrs.get("rays_traced", 0)), **cls._from_json_attrs(df.attrs, engine), **kw)
 
 
 def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Diagnostics):
+        return obj.to_json()
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -7,7 +7,7 @@ with code 2. Anything else that escapes is a bug.
 """
 from __future__ import annotations
 
-__all__ = ["InputError", "SceneError", "StudyError", "OptionsError", "ResourceError", "BackendError"]
+__all__ = ["one_line", "InputError", "SceneError", "StudyError", "OptionsError", "ResourceError", "ProbeError", "BackendError"]
 
 
 class InputError(ValueError):
@@ -26,6 +26,11 @@ class OptionsError(InputError, TypeError):
     """An engine or analysis option is unknown, inapplicable or out of range."""
 
 
+class ProbeError(InputError):
+    """Light probes that are missing, stale, unreadable or cannot be built for a room, or a pose
+    outside the probed volume."""
+
+
 class BackendError(RuntimeError):
     """Mitsuba / Dr.Jit cannot run here; the message says why and how to fix it."""
 
@@ -33,3 +38,13 @@ class BackendError(RuntimeError):
 class ResourceError(InputError):
     """A run would exceed this machine's memory or a stated bound; the message gives the estimate
     and the option to change."""
+
+
+def one_line(message: str) -> str:
+    """A multi-line error (``source: invalid scene`` and one line per problem) as one line: the
+    first problem and how many more there are."""
+    lines = [l.strip() for l in str(message).splitlines() if l.strip()]
+    if len(lines) <= 1:
+        return lines[0] if lines else ""
+    more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
+    return f"{lines[0]}: {lines[1]}{more}"

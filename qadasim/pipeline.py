@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,18 +19,19 @@ from .config.args import choice, count, finite
 from .config.resources import check_memory
 from .engines import render
 from .errors import InputError, OptionsError
-from .estimate.imagepoints import eq3, exact_inverse
-from .estimate.pnp import ALGORITHMS, solve_pnp
+from .estimate.imagepoints import INVERSES, eq3, exact_inverse
+from .estimate.pnp import solve_pnp
+from .estimate.solvers import solver_names
 from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .signal import measure
-from .signal.chain import REASONS
+from .signal.chain import REASONS, Measurement
 from .signal.noise import BLOCK
 
-__all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "summarize", "INVERSES", "pnp_limits",
+__all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "Estimates", "RoomAwareFit", "summarize", "pose_json",
+           "INVERSES", "pnp_limits",
            "RMS_SIGMAS", "RMS_FLOOR", "VOLUME_MARGIN", "MAX_REALIZATIONS"]
 
-INVERSES = ("eq3", "exact")
 NOISE_MODES = ("snr", "physical", "none")
 RATIO_RULES = ("peak-lag", "paper-max")
 
@@ -67,7 +69,7 @@ def pnp_limits(scene: Scene, image_points: np.ndarray | None = None) -> dict[str
     rcv = scene.receiver
     if isinstance(rcv, QADA):
         a = rcv.aperture
-        reach = rcv.diode.radius + a.side / np.sqrt(2) + float(np.hypot(*a.offset))
+        reach = rcv.diode.radius + a.reach + float(np.hypot(*a.offset))
         out["max_image"] = max(cal.height / a.height * reach, eq3_range)
     floor = RMS_FLOOR * half
     if image_points is not None:
@@ -107,9 +109,12 @@ def _no_options_with_response(response, render_options: dict) -> None:
 
 def _algorithms(algorithm) -> list[str]:
     algs = [algorithm] if isinstance(algorithm, str) else algorithm
+    names = solver_names()
     if not isinstance(algs, (list, tuple)) or not algs:
-        raise OptionsError(f"algorithm: must be one of {', '.join(ALGORITHMS)} or a list of them, got {algorithm!r}")
-    return [choice("algorithm", a, ALGORITHMS) for a in algs]
+        raise OptionsError(f"algorithm: must be one of {', '.join(names)} or a list of them, got {algorithm!r}")
+    if len(set(algs)) != len(algs):
+        raise InputError(f"algorithm: {list(algs)} names an algorithm twice")
+    return [choice("algorithm", a, names) for a in algs]
 
 
 def _signal_bytes(scene: Scene, P: int, R: int, L: int) -> float:
@@ -136,19 +141,41 @@ def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "e
     raise ValueError(f"inverse: unknown {inverse!r}; choose one of {INVERSES}")
 
 
+@dataclass(frozen=True)
+class RoomAwareFit:
+    """How the room-aware fit went over a batch: the assumed room, the fits that did not converge
+    and those with too few LEDs; ``reprojection_rms`` then holds the RMS ratio residual [-]."""
+
+    room: str
+    not_converged: int
+    too_few_leds: int
+
+    def to_json(self) -> dict[str, Any]:
+        return {"room": self.room, "not_converged": self.not_converged, "too_few_leds": self.too_few_leds,
+                "residual": "RMS ratio residual [-]"}
+
+
 @dataclass
 class Estimate:
-    """Pose estimates for P poses × R realizations.
+    """Pose estimates of one algorithm for P poses × R realizations.
 
-    ============  ===============================================================
-    truth         (P, 6) true poses [m, rad]
-    poses         (P, R, 6) estimates [m, rad], NaN where not ok
-    ok            (P, R) bool
-    reason        (P, R) str, ``"ok"`` or why no pose was produced
-    errors        dict of (P, R) arrays from :func:`qadasim.geometry.pose_errors`
-    detected      (P, R, L) LEDs detected (signal chain) or rendered ok (noise-free)
-    image_points  (P, R, L, 2) [m]
-    ============  ===============================================================
+    ================  ===============================================================
+    truth             (P, 6) true poses [m, rad]
+    poses             (P, R, 6) estimates [m, rad], NaN where not ok
+    ok                (P, R) bool
+    reason            (P, R) str, ``"ok"`` or why no pose was produced
+    errors            dict of (P, R) arrays from :func:`qadasim.geometry.pose_errors`
+    detected          (P, R, L) LEDs detected (signal chain) or rendered ok (noise-free)
+    image_points      (P, R, L, 2) [m]
+    reprojection_rms  (P, R) RMS reprojection residual on the sensor [m] (room-aware fit:
+                      the RMS ratio residual [-])
+    algorithm         the solver's name (:func:`~qadasim.estimate.solvers.solver_names`)
+    led_ids           the L LED ids
+    engine            the engine that rendered the light
+    inverse           ratios → image points: ``"eq3"`` or ``"exact"``
+    noise             the noise mode (``"none"``: noise-free, the rendered ratios)
+    room_aware        the room-aware fit that replaced PnP, or None
+    ================  ===============================================================
     """
 
     truth: np.ndarray
@@ -160,19 +187,46 @@ class Estimate:
     image_points: np.ndarray
     reprojection_rms: np.ndarray
     algorithm: str
-    response: ChannelResponse | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
+    led_ids: list[str] = field(default_factory=list)
+    engine: str = "analytic"
+    inverse: str = "eq3"
+    noise: str = "none"
+    room_aware: RoomAwareFit | None = None
+
+    @property
+    def fit(self) -> str:
+        """What produced the poses: ``"room-aware fit"`` or the PnP solver's name."""
+        return "room-aware fit" if self.room_aware is not None else self.algorithm
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready (README, "estimate JSON"): the algorithm, engine and inverse, and per pose its
+        truth and per realization ``ok``, ``reason``, the estimate and its error (None when not
+        ok), the reprojection residual and the LEDs detected; positions in m, angles in degrees."""
+        P, R = self.ok.shape
+        ids = self.led_ids or [str(k) for k in range(self.detected.shape[-1])]
+        det = np.broadcast_to(self.detected, (P, R, len(ids)))
+        poses = []
+        for i in range(P):
+            reals = []
+            for j in range(R):
+                ok = bool(self.ok[i, j])
+                reals.append({"ok": ok, "reason": str(self.reason[i, j]),
+                              "estimate": pose_json(self.poses[i, j]) if ok else None,
+                              "error": _error_json(self.errors, i, j) if ok else None,
+                              "reprojection_rms_m": _num(self.reprojection_rms[i, j]),
+                              "leds_detected": [ids[k] for k in np.flatnonzero(det[i, j])]})
+            poses.append({"truth": pose_json(self.truth[i]), "realizations": reals})
+        return {"algorithm": self.algorithm, "engine": self.engine, "inverse": self.inverse, "poses": poses}
 
     def to_xarray(self):
         """The estimates as an :class:`xarray.Dataset` with dims ``pose``, ``realization``, ``led``,
         ``axis`` (x_r, y_r) and ``component`` (x … gamma): ``truth``, ``estimate`` [m, rad], the
         errors ``error_<x|…|position|rotation>``, ``ok``, ``reason``, ``detected``,
-        ``image_points`` [m], ``reprojection_rms`` [normalized image units]; units in attributes."""
+        ``image_points`` [m], ``reprojection_rms`` [m]; units in attributes."""
         import xarray as xr
 
         P, R = self.ok.shape
         L = self.detected.shape[-1]
-        comp = list(POSE_COLUMNS)
         units = lambda k: "m" if k in ("x", "y", "z", "position") else "rad"
         data = {"truth": (("pose", "component"), self.truth, {"units": "m (x, y, z), rad (alpha, beta, gamma)"}),
                 "estimate": (("pose", "realization", "component"), self.poses,
@@ -181,14 +235,15 @@ class Estimate:
                 "detected": (("pose", "realization", "led"), np.broadcast_to(self.detected, (P, R, L))),
                 "image_points": (("pose", "realization", "led", "axis"), np.broadcast_to(self.image_points, (P, R, L, 2)),
                                  {"units": "m"}),
-                "reprojection_rms": (("pose", "realization"), self.reprojection_rms, {"units": "1 (normalized image)"})}
+                "reprojection_rms": (("pose", "realization"), self.reprojection_rms,
+                                     {"units": "1 (RMS ratio residual)" if self.room_aware else "m"})}
         for k, v in self.errors.items():
             data[f"error_{k}"] = (("pose", "realization"), v, {"units": units(k), "definition": "estimate − truth"})
-        led = list(self.response.led_ids) if self.response is not None else list(range(L))
+        led = list(self.led_ids) if len(self.led_ids) == L else list(range(L))
+        attrs = {"algorithm": self.algorithm, "fit": self.fit, "engine": self.engine, "inverse": self.inverse,
+                 "noise": self.noise}
         return xr.Dataset(data, coords={"pose": np.arange(P), "realization": np.arange(R), "led": led,
-                                        "axis": ["x_r", "y_r"], "component": comp},
-                          attrs={"algorithm": self.algorithm,
-                                 "meta": str({k: v for k, v in self.meta.items() if k != "measurement"})})
+                                        "axis": ["x_r", "y_r"], "component": list(POSE_COLUMNS)}, attrs=attrs)
 
     def to_dataframe(self):
         """One row per (pose, realization) (a :class:`pandas.DataFrame`): the truth ``<c>_true``, the
@@ -217,15 +272,121 @@ class Estimate:
         return df
 
 
+def pose_json(p) -> dict[str, float]:
+    """A pose (6,) [m, rad] as JSON: x, y, z [m] and the angles in degrees."""
+    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "alpha_deg": float(np.degrees(p[3])),
+            "beta_deg": float(np.degrees(p[4])), "gamma_deg": float(np.degrees(p[5]))}
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return None if np.isnan(v) else v
+
+
+def _error_json(errs: dict, i: int, j: int) -> dict[str, float | None]:
+    d = {f"{k}_m": _num(errs[k][i, j]) for k in ("x", "y", "z", "position")}
+    return d | {f"{k}_deg": _num(np.degrees(errs[k][i, j])) for k in ("alpha", "beta", "gamma", "rotation")}
+
+
+def _one(name: str):
+    """A field of the set's one estimate (an AttributeError naming the algorithms if it holds several)."""
+    def get(self: "Estimates"):
+        return getattr(self.only(), name)
+    get.__doc__ = f"``{name}`` of the one estimate (:meth:`Estimates.only`)."
+    return property(get)
+
+
+@dataclass(frozen=True)
+class Estimates(Mapping):
+    """What :func:`estimate` and :func:`locate` return: one :class:`Estimate` per algorithm (a
+    mapping algorithm → Estimate, in the order asked for), from one measurement of one render.
+
+    ===========  ====================================================================
+    estimates    algorithm → :class:`Estimate`
+    truth        (P, 6) true poses [m, rad]
+    response     the rendered :class:`~qadasim.channel.ChannelResponse`
+    measurement  the signal chain's :class:`~qadasim.signal.chain.Measurement`; None for
+                 :func:`locate` (noise-free: the rendered ratios)
+    ===========  ====================================================================
+
+    With one algorithm, the set's ``poses``, ``ok``, ``reason``, ``errors``, ``detected``,
+    ``image_points``, ``reprojection_rms`` and ``algorithm`` are that estimate's
+    (``estimate(scene, poses).errors``); with several, index it: ``est["lm"].errors``.
+    """
+
+    estimates: dict[str, Estimate]
+    truth: np.ndarray
+    response: ChannelResponse
+    measurement: Measurement | None = None
+
+    def __getitem__(self, algorithm: str) -> Estimate:
+        try:
+            return self.estimates[algorithm]
+        except KeyError:
+            raise KeyError(f"{algorithm!r}: not estimated here (algorithms: {', '.join(self.estimates)})") from None
+
+    def __iter__(self):
+        return iter(self.estimates)
+
+    def __len__(self) -> int:
+        return len(self.estimates)
+
+    @property
+    def algorithms(self) -> list[str]:
+        return list(self.estimates)
+
+    def only(self) -> Estimate:
+        """The one estimate of a single-algorithm set."""
+        if len(self.estimates) != 1:
+            raise AttributeError(f"this set holds the algorithms {', '.join(self.estimates)}: index it, "
+                                 "e.g. est['lm'].errors")
+        return next(iter(self.estimates.values()))
+
+    poses = _one("poses")
+    ok = _one("ok")
+    reason = _one("reason")
+    errors = _one("errors")
+    detected = _one("detected")
+    image_points = _one("image_points")
+    reprojection_rms = _one("reprojection_rms")
+    algorithm = _one("algorithm")
+    engine = _one("engine")
+    inverse = _one("inverse")
+    noise = _one("noise")
+    room_aware = _one("room_aware")
+
+    def to_dataframe(self):
+        """The estimates of every algorithm as one table (:meth:`Estimate.to_dataframe`, an
+        ``algorithm`` level first in the index)."""
+        import pandas as pd
+
+        df = pd.concat({a: e.to_dataframe() for a, e in self.estimates.items()}, names=["algorithm"])
+        df.attrs = {"units": next(iter(self.estimates.values())).to_dataframe().attrs["units"],
+                    "algorithms": self.algorithms}
+        return df
+
+    def to_xarray(self):
+        """The estimates of every algorithm as one :class:`xarray.Dataset` (:meth:`Estimate.to_xarray`,
+        an ``algorithm`` dim first)."""
+        import pandas as pd
+        import xarray as xr
+
+        parts = [e.to_xarray() for e in self.estimates.values()]
+        shared = ("truth", "detected", "image_points")         # one measurement feeds every algorithm
+        own = [k for k in parts[0].data_vars if k not in shared]
+        return xr.concat(parts, dim=pd.Index(self.algorithms, name="algorithm", dtype=object), data_vars=own,
+                         coords="minimal", compat="equals", combine_attrs="drop")
+
+
 def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, algorithm: str,
-           reasons_in: np.ndarray | None = None, led_positions: np.ndarray | None = None) -> dict:
+           reasons_in: np.ndarray | None = None, led_positions: np.ndarray | None = None, refine: bool = False) -> dict:
     P, R, L = xr.shape[:3]
     pts = scene.led_positions if led_positions is None else led_positions
     pts = np.broadcast_to(pts, (P, R, L, 3)).reshape(P * R, L, 3)
     lim = pnp_limits(scene, xr)
     lim["max_rms"] = np.asarray(lim["max_rms"]).reshape(P * R)
     res = solve_pnp(pts, xr.reshape(P * R, L, 2), scene.calibration.height, algorithm,
-                    mask=valid.reshape(P * R, L), **lim)
+                    mask=valid.reshape(P * R, L), refine=refine, **lim)
     est = res.poses.reshape(P, R, 6)
     err = pose_errors(est.reshape(-1, 6), np.repeat(truth, R, axis=0))
     reason = res.reason.reshape(P, R).astype(object)
@@ -238,28 +399,29 @@ def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, a
 
 
 def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: str = "ippe",
-          truth: np.ndarray | None = None, led_positions: np.ndarray | None = None) -> Estimate:
+          truth: np.ndarray | None = None, led_positions: np.ndarray | None = None, refine: bool = False) -> Estimate:
     """PnP on image points with the scene's LEDs and calibration (h_ap).
 
     ==============  ==================================================================
     image_points    (P, L, 2) or (P, R, L, 2) image points, eq. (4) convention [m]
     valid           (P, L) or (P, R, L) bool: the points to use
-    algorithm       a PnP algorithm (:data:`qadasim.estimate.pnp.ALGORITHMS`)
+    algorithm       a solver's name (:func:`~qadasim.estimate.solvers.solver_names`)
     truth           (P, 6) true poses for the errors [m, rad] (default: none, errors NaN)
     led_positions   (P, R, L, 3) LED positions the solver believes [m] (default: the scene's)
+    refine          polish every solver's pose by Levenberg–Marquardt
     returns         :class:`Estimate` with R = 1 for (P, L, 2) input
     ==============  ==================================================================
     """
     scene = load_scene(scene)
-    algorithm = choice("algorithm", algorithm, ALGORITHMS)
+    algorithm = choice("algorithm", algorithm, solver_names())
     xr = np.asarray(image_points, float)
     valid = np.asarray(valid, bool)
     if xr.ndim == 3:
         xr, valid = xr[:, None], valid[:, None]
     P = xr.shape[0]
     truth = np.full((P, 6), np.nan) if truth is None else as_poses(truth)
-    out = _solve(scene, truth, xr, valid, algorithm, None, led_positions)
-    return Estimate(truth=truth, detected=valid, image_points=xr, algorithm=algorithm, **out)
+    out = _solve(scene, truth, xr, valid, algorithm, None, led_positions, refine)
+    return Estimate(truth=truth, detected=valid, image_points=xr, algorithm=algorithm, led_ids=scene.led_ids, **out)
 
 
 def _room(scene: Scene, model, truth: np.ndarray) -> RoomModel | None:
@@ -273,7 +435,7 @@ MIN_FIT_LEDS = 3
 
 
 def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray, valid: np.ndarray,
-                model: RoomModel) -> dict:
+                model: RoomModel) -> tuple[dict, RoomAwareFit]:
     """The pose that makes the assumed room's forward model (direct and reflected light) give
     the measured ratios (:func:`qadasim.estimate.roomaware.fit`), from the nearest pose of its
     start table. A fit that does not converge, or with too few LEDs, is reported, not a pose."""
@@ -298,10 +460,9 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
                                                   "room-aware fit did not converge"))).astype(object)
     est = np.where(ok[:, None], est, np.nan)
     err = pose_errors(est, np.repeat(truth, R, axis=0))
-    return dict(poses=est.reshape(P, R, 6), ok=ok.reshape(P, R), reason=reason.reshape(P, R),
-                errors={k: e.reshape(P, R) for k, e in err.items()}, reprojection_rms=rms.reshape(P, R),
-                room_aware={"room": model.name, "not_converged": int((~conv & ~few).sum()),
-                            "too_few_leds": int(few.sum()), "residual": "RMS ratio residual [-]"})
+    sol = dict(poses=est.reshape(P, R, 6), ok=ok.reshape(P, R), reason=reason.reshape(P, R),
+               errors={k: e.reshape(P, R) for k, e in err.items()}, reprojection_rms=rms.reshape(P, R))
+    return sol, RoomAwareFit(room=model.name, not_converged=int((~conv & ~few).sum()), too_few_leds=int(few.sum()))
 
 
 def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.ndarray:
@@ -313,45 +474,60 @@ def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.n
     return out.reshape(codes.shape[:-1])
 
 
-def locate(scene, poses, engine: str = "analytic", algorithm: str = "ippe", inverse: str = "eq3",
-           response: ChannelResponse | None = None, room_model=None, **render_options) -> Estimate:
-    """Noise-free end-to-end estimate for each pose (R = 1); ``render_options`` go to
+def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: list[str], inverse: str,
+               px: np.ndarray, py: np.ndarray, detected: np.ndarray, why: np.ndarray, noise: str,
+               room_model=None, led_positions: np.ndarray | None = None,
+               measurement: Measurement | None = None) -> Estimates:
+    """Ratios (P, R, L) → image points → every algorithm's poses (or the one room-aware fit)."""
+    xr, valid = image_points(scene, px, py, inverse)
+    valid &= detected
+    model = _room(scene, room_model, truth)
+    common = dict(truth=truth, detected=detected, led_ids=scene.led_ids, engine=resp.engine, inverse=inverse,
+                  noise=noise)
+    out: dict[str, Estimate] = {}
+    if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
+        sol, info = _solve_room(scene, truth, px, py, detected, model)
+        for alg in algs:
+            out[alg] = Estimate(image_points=xr, algorithm=alg, room_aware=info, **common,
+                                **dict(sol, errors=dict(sol["errors"])))
+    else:
+        for alg in algs:
+            out[alg] = Estimate(image_points=xr, algorithm=alg, **common,
+                                **_solve(scene, truth, xr, valid, alg, why, led_positions))
+    return Estimates(estimates=out, truth=truth, response=resp, measurement=measurement)
+
+
+def locate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = "ippe", inverse: str = "eq3",
+           response: ChannelResponse | None = None, room_model=None, **render_options) -> Estimates:
+    """Noise-free end-to-end estimate for each pose: :func:`estimate` with the rendered ratios
+    instead of the signal chain (R = 1, ``measurement`` None). ``render_options`` go to
     :func:`~qadasim.engines.render` (engine options, checked there); ``room_model`` (an assumed
-    room scene, or a :class:`~qadasim.estimate.roomaware.RoomModel`): remove its predicted
-    reflected light (room-aware estimation)."""
+    room scene, or a :class:`~qadasim.estimate.roomaware.RoomModel`): fit the pose with its
+    forward model (room-aware estimation)."""
     scene = load_scene(scene)
     _need_qada(scene, "locate")
-    algorithm = choice("algorithm", algorithm, ALGORITHMS)
+    algs = _algorithms(algorithm)
     choice("inverse", inverse, INVERSES)
     truth = as_poses(poses)
     _no_options_with_response(response, render_options)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     px, py = resp.ratios()
-    xr, valid = image_points(scene, px, py, inverse)
-    valid &= resp.ok
     why = _led_reasons(scene, resp.status, STATUS)[:, None]
-    model = _room(scene, room_model, truth)
-    meta = {"engine": resp.engine, "inverse": inverse, "noise": "none"}
-    if model is not None:
-        out = _solve_room(scene, truth, px[:, None], py[:, None], resp.ok[:, None], model)
-        meta["room_aware"] = out.pop("room_aware")
-    else:
-        out = _solve(scene, truth, xr[:, None], valid[:, None], algorithm, why)
-    return Estimate(truth=truth, detected=resp.ok[:, None], image_points=xr[:, None], algorithm=algorithm,
-                    response=resp, meta=meta, **out)
+    return _estimates(scene, truth, resp, algs, inverse, px[:, None], py[:, None], resp.ok[:, None], why, "none",
+                      room_model=room_model)
 
 
 def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = "ippe", inverse: str = "eq3",
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
              led_positions: np.ndarray | None = None, snr_reference: str | None = None, room_model=None,
-             **render_options):
+             **render_options) -> Estimates:
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
     scene          Scene or path
     poses          (P, 6) true poses [m, rad]
-    algorithm      a PnP algorithm, or a list of them (one measurement feeds all)
+    algorithm      a solver's name, or a list of them (one measurement feeds all)
     inverse        ``"eq3"`` or ``"exact"`` (ratios → image points)
     realizations   noise realizations per pose
     seed           noise seed; with ``pose_ids`` (global pose indices) results do not depend
@@ -363,7 +539,8 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     room_model     an assumed room (scene, path, bundled name or
                    :class:`~qadasim.estimate.roomaware.RoomModel`): its predicted reflected
                    light is removed from the measured ratios (room-aware estimation)
-    returns        :class:`Estimate`, or a dict algorithm → Estimate for a list
+    returns        :class:`Estimates`: one :class:`Estimate` per algorithm, the response and
+                   the measurement
     ============== ==================================================================
     """
     scene = load_scene(scene)
@@ -383,34 +560,19 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
-    xr, valid = image_points(scene, m.px, m.py, inverse)
-    valid &= m.detected
     why = _led_reasons(scene, np.asarray(m.reason_code), REASONS)
-    model = _room(scene, room_model, truth)
-    out = {}
-    for alg in algs:
-        meta = {"engine": resp.engine, "inverse": inverse, "measurement": m}
-        if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
-            if "room" not in out:
-                out["room"] = _solve_room(scene, truth, m.px, m.py, m.detected, model)
-            sol = dict(out["room"])
-            sol["errors"] = dict(sol["errors"])
-            meta["room_aware"] = sol.pop("room_aware")
-            meta["algorithm_used"] = "room-aware fit"
-            pts = xr
-        else:
-            sol, pts = _solve(scene, truth, xr, valid, alg, why, led_positions), xr
-        out[alg] = Estimate(truth=truth, detected=m.detected, image_points=pts, algorithm=alg, response=resp,
-                            meta=meta, **sol)
-    out.pop("room", None)
-    return out[algs[0]] if isinstance(algorithm, str) else out
+    return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
+                      room_model=room_model, led_positions=led_positions, measurement=m)
 
 
-def summarize(est: Estimate) -> dict[str, Any]:
-    """Absolute-error statistics over all poses and realizations (JSON-ready).
+def summarize(est: Estimate | Estimates) -> dict[str, Any]:
+    """Absolute-error statistics over all poses and realizations (JSON-ready) of an
+    :class:`Estimate` (or a one-algorithm :class:`Estimates`).
 
     Positions in m, angles in degrees; ``rate`` is the fraction of realizations with a pose.
     """
+    if isinstance(est, Estimates):
+        est = est.only()
     if not isinstance(est, Estimate):
         raise OptionsError(f"est: summarize() needs an Estimate (from locate, estimate or solve), "
                            f"got {type(est).__name__}")

@@ -26,7 +26,7 @@ def main() -> None:
         ideal = estimate(s.replace("signal.adc.enabled", False), poses, **kw)
         good = ideal.ok[:, 0] & (ideal.errors["position"][:, 0] < 1e-6)
         e = estimate(s, poses, **kw)
-        m = e.meta["measurement"]
+        m = e.measurement
         use = good & e.ok[:, 0]
         d = np.linalg.norm(e.poses[use, 0, :3] - ideal.poses[use, 0, :3], axis=-1) * 1e3
         p = np.percentile(d, [50, 90, 99, 100])

@@ -7,8 +7,10 @@ Rules (the layers are listed in :data:`LAYERS`, lowest first):
 1. a module imports only from its own layer's package or from lower layers;
 2. the module-level import graph has no cycle;
 3. no module imports a ``_private`` name from another module;
-4. function-level imports of qadasim modules only for the Mitsuba engine (``qadasim.engines.raytrace``),
-   which ``import qadasim`` must not load.
+4. function-level imports of qadasim modules only where loading on first use is the point: the
+   Mitsuba engine (``qadasim.engines.raytrace``, which ``import qadasim`` must not load), the figures
+   (``qadasim.plots``: matplotlib only when a figure is drawn) and the command line (``qadasim.cli``
+   imports a command's code when that command runs); rule 1 holds for them too.
 
 ``tests/test_layers.py`` runs it.
 """
@@ -22,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent / "qadasim"
 
 #: top-level modules/packages of qadasim, lowest layer first; names on one line share a layer
 LAYERS = [
-    ("errors", "version"),
+    ("errors", "version", "seeds"),
     ("config",),
     ("geometry",),
     ("emission",),
@@ -38,7 +40,9 @@ LAYERS = [
     ("cli",),
 ]
 RANK = {name: i for i, names in enumerate(LAYERS) for name in names}
-LAZY_OK = ("qadasim.engines.raytrace",)
+#: modules that may be imported inside a function, and modules that may import anything lazily
+LAZY_OK = ("qadasim.engines.raytrace", "qadasim.plots")
+LAZY_IMPORTERS = ("qadasim.cli",)
 
 
 def module_name(path: Path) -> str:
@@ -105,8 +109,9 @@ def check() -> list[str]:
                     bad.append(f"{where}: {mod} imports the private name {n} from {target}")
             if toplevel:
                 graph[mod].add(target)
-            elif not target.startswith(LAZY_OK):
-                bad.append(f"{where}: function-level import of {target} (only {', '.join(LAZY_OK)} may be lazy)")
+            elif not (target.startswith(LAZY_OK) or mod.startswith(LAZY_IMPORTERS)):
+                bad.append(f"{where}: function-level import of {target} (only {', '.join(LAZY_OK)} may be lazy, "
+                           f"and anything in {', '.join(LAZY_IMPORTERS)})")
     bad += [f"import cycle: {' → '.join(c)}" for c in cycles(graph)]
     return bad
 

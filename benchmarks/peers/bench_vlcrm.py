@@ -87,8 +87,8 @@ def qadasim_worker(scene_path: str, x: float, y: float, paths: int, bounces: str
     tail = r.multipath_tail_w
     print(json.dumps({"h": [float(r.direct_w[0, 0, 0]), *map(float, r.multipath_w[0, 0, 0])],
                       "tail": None if tail is None else float(tail[0, 0, 0]),
-                      "se": list(map(float, r.meta["multipath_stderr_w"][0, 0, 0])),
-                      "total_se": float(r.meta["multipath_total_stderr_w"][0, 0, 0]), "seconds": dt}))
+                      "se": list(map(float, r.multipath_stderr_w[0, 0, 0])),
+                      "total_se": float(r.reflected_stderr_w[0, 0, 0]), "seconds": dt}))
 
 
 def reference(scene, pos, spp: int, reps: int) -> dict:

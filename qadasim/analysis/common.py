@@ -20,7 +20,7 @@ from ..pipeline import image_points, solve
 from ..sensor.qada import ratios
 
 __all__ = ["grid_poses", "sweep_poses", "odd_slope_fit", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
-           "solve_ratios", "with_calibration", "cal_dict", "finite", "jsonable", "unavailable", "SAT"]
+           "solve_ratios", "with_calibration", "cal_dict", "finite", "jsonable", "unavailable", "truncation_json", "SAT"]
 
 SAT = 1.0 - 1e-12       # |p| at or above this: the spot no longer straddles the gap
 
@@ -136,6 +136,13 @@ def cal_dict(c: Calibration) -> dict:
     return {"side_mm": c.side_mm, "focal_scale": c.focal_scale, "skew_rad": c.skew_rad,
             "center_mm": list(c.center_mm), "height_mm": c.height_mm}
 
+
+
+def truncation_json(resp: ChannelResponse) -> dict | None:
+    """What an all-orders response leaves out (the ray tracer's truncation), JSON-ready; None where
+    its engine reports none."""
+    tr = getattr(resp.diagnostics, "truncation", None)
+    return None if tr is None else tr.to_json()
 
 
 def unavailable(e: BaseException) -> dict:

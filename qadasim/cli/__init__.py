@@ -5,14 +5,20 @@ says ``_deg``. Every subcommand validates its inputs before doing any work. An e
 (:class:`~qadasim.errors.InputError`, :class:`~qadasim.errors.BackendError`) ends with one line
 ``qadasim <cmd>: error: …`` and exit code 2; only a bug shows a traceback.
 
+A command's module is imported only when that command runs (``qadasim --help`` imports none), and
+a handler imports what it computes with when it runs: each handler parses its arguments, calls one
+library function and prints.
+
 ============  ======================================================================
 module        commands
 ============  ======================================================================
-scene         scene, render, solve, locate, estimate, calibrate
+scene         scene
+render        render, channel
+estimate      solve, locate, estimate, calibrate
 study         study, report
 analysis      validate, design
 probes        probes build, probes info
-reproduce     reproduce (a paper's simulated figures)
+reproduce     reproduce (a paper's simulated figures), twin (its experiment)
 tools         doctor, preview
 common        shared readers, flags (generated from the options models), checks
 ============  ======================================================================
@@ -22,14 +28,39 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from importlib import import_module
 
-from ..config import one_line
-from ..errors import BackendError, InputError
+from ..errors import BackendError, InputError, one_line
 from ..version import __version__
-from . import analysis, probes, reproduce, scene, study, tools
-from .common import EXIT_USAGE, CLIError
 
-__all__ = ["main", "build_parser", "CLIError"]
+__all__ = ["main", "build_parser", "COMMANDS", "EXIT_USAGE"]
+
+EXIT_USAGE = 2
+
+#: every command: its module and its one-line help (the module's parser uses the same line)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "scene": ("scene", "validate a scene and print it (resolved, SI)"),
+    "render": ("render", "optical power per LED and quadrant for poses"),
+    "channel": ("render", "VLC channel over the scene's floor grid: DC gains by order, delays, a map"),
+    "solve": ("estimate", "PnP on image points from a CSV (pose_id,led,x_r,y_r)"),
+    "locate": ("estimate", "noise-free end to end: render → ratios → image points → PnP"),
+    "estimate": ("estimate", "end to end with the CDMA signal chain and noise realizations"),
+    "calibrate": ("estimate", "fit eq. (3)'s λ, δ, x_c, y_c from known poses and ratios"),
+    "study": ("study", "run a study file (grids × orientations × noise × algorithms)"),
+    "report": ("study", "figures, tables and an HTML page for a finished study"),
+    "validate": ("analysis", "validate the QADA/pinhole approximation (laws, (a)–(e), effects)"),
+    "design": ("analysis", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)"),
+    "probes": ("probes", "light probes: the reflected light of a room, built once per room"),
+    "reproduce": ("reproduce", "a paper's simulated figures in one command, its numbers beside ours"),
+    "twin": ("reproduce", "the paper's experiment (Table 2) simulated under the hypotheses for its errors"),
+    "doctor": ("tools", "check Mitsuba/Dr.Jit/LLVM and run a tiny self-test"),
+    "preview": ("tools", "labelled room render and diode map (direct and reflected light), one pair of PNGs "
+                         "per pose"),
+}
+
+#: commands that report their elapsed time on stderr when done (unless --quiet)
+TIMED = ("probes", "render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate",
+         "channel")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,22 +71,35 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _wanted(argv: list[str]) -> str | None:
+    """The command named on the command line (the first word that is not an option)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser: every command's full parser when ``argv`` is None, else only the named command's
+    (the others are listed with their help line, their modules not imported)."""
     ap = _Parser(prog="qadasim", description="Physics-based simulator of infrared indoor "
                                  "positioning with a QADA receiver.")
     ap.add_argument("--version", action="version", version=f"qadasim {__version__}")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    for group in (scene, study, analysis, probes, reproduce, tools):
-        group.add_commands(sub)
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    modules = {m for m, _ in COMMANDS.values()}
+    if argv is not None:
+        want = _wanted(argv)
+        modules = {COMMANDS[want][0]} if want in COMMANDS else set()
+    built: set[str] = set()
+    for name, (m, line) in COMMANDS.items():       # the table's order (a module's commands are adjacent)
+        if m not in modules:
+            sub.add_parser(name, help=line, add_help=False)
+        elif m not in built:
+            import_module(f".{m}", __name__).add_commands(sub)
+            built.add(m)
     return ap
 
 
-#: commands that report their elapsed time on stderr when done (unless --quiet)
-TIMED = ("probes", "render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate", "channel")
-
-
 def main(argv=None) -> int:
-    ap = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = build_parser(argv)
     args, extra = ap.parse_known_args(argv)
     if extra:   # named by the subcommand, not by the top-level parser
         ap.exit(EXIT_USAGE, f"qadasim {args.cmd}: error: unrecognized arguments: {' '.join(extra)} "

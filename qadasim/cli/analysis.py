@@ -4,18 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import ValidationError
-
-from ..analysis.design import VARY_KEYS, DesignOptions, compare_apertures, parse_vary, run_design
-from ..analysis.validate import ValidateOptions, run_validation
-from ..config import QADA, RaytraceOptions, load_scene
-from ..errors import InputError
-from ..estimate.pnp import ALGORITHMS
-from ..pipeline import INVERSES
-from ..report.design import write_apertures, write_design
-from ..report.validate import write_validation
+from ..estimate.imagepoints import INVERSES
 from .common import (CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_flags_given,
-                     engine_from_args, finite_float, options_from_flags, stage_log)
+                     engine_from_args, finite_float, options_from_flags, solver_choices, stage_log)
 
 __all__ = ["add_commands"]
 
@@ -24,6 +15,8 @@ _FLAGS = {"gammas_deg": "--gamma-deg", "vary": "--vary"}
 
 def _options(model, **kw):
     """Build an options model; its first validation error becomes a CLIError naming the flag."""
+    from pydantic import ValidationError
+
     try:
         return model(**kw)
     except ValidationError as e:
@@ -38,6 +31,10 @@ def _options(model, **kw):
 
 
 def cmd_validate(args) -> None:
+    from ..analysis.validate import ValidateOptions, run_validation
+    from ..config import QADA, load_scene
+    from ..report.validate import write_validation
+
     engine = engine_from_args(args, "raytrace")
     gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
     opts = _options(ValidateOptions, quick=args.quick, gammas_deg=gammas, algorithm=args.algorithm,
@@ -56,6 +53,11 @@ def cmd_validate(args) -> None:
 
 
 def cmd_design(args) -> None:
+    from ..analysis.design import DesignOptions, compare_apertures, parse_vary, run_design
+    from ..config import QADA, RaytraceOptions, load_scene
+    from ..errors import InputError
+    from ..report.design import write_apertures, write_design
+
     if not args.vary and not args.mesh:
         raise CLIError("--vary: give one or two --vary KEY=LO..HIunit (and/or --mesh FILE)")
     for m in args.mesh:
@@ -112,8 +114,9 @@ def cmd_design(args) -> None:
 
 def add_commands(sub) -> None:
     """Register ``validate`` and ``design``."""
-    p = add_subcommand(sub, "validate", "validate the QADA/pinhole approximation (laws, (a)–(e), effects)",
-                       ["qadasim validate aparicio2021 --out runs/validate --quick",
+    from ..analysis.design.options import VARY_KEYS
+
+    p = add_subcommand(sub, "validate", ["qadasim validate aparicio2021 --out runs/validate --quick",
                         "qadasim validate aparicio2021-room --out runs/validate-room --bounces 5"])
     p.add_argument("scene", help="scene TOML or bundled name (a QADA receiver)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (summary.json, summary.md, PNGs)")
@@ -121,13 +124,12 @@ def add_commands(sub) -> None:
                    help="0.5 m grid, coarser sweeps, ray tracer at 4096 samples / 512 paths unless given")
     p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
+    p.add_argument("--algorithm", choices=solver_choices(), default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
     add_engine_args(p, engine_choice=False, engines=("raytrace",))
     p.set_defaults(func=cmd_validate)
 
-    p = add_subcommand(sub, "design", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)",
-                       ["qadasim design aparicio2021 --vary aperture.side=2..4mm --vary aperture.height=1.5..3.5mm "
+    p = add_subcommand(sub, "design", ["qadasim design aparicio2021 --vary aperture.side=2..4mm --vary aperture.height=1.5..3.5mm "
                         "--out runs/design",
                         "qadasim design aparicio2021-room --vary hood.height=0..10mm --vary hood.inner_side=3..15mm "
                         "--realizations 0 --out runs/hood",
@@ -159,7 +161,7 @@ def add_commands(sub) -> None:
                    help="skip the tolerance study of the best design")
     p.add_argument("--gamma-deg", dest="gamma_deg", type=float, action="append", metavar="DEG",
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default="lm", help="PnP algorithm (default lm)")
+    p.add_argument("--algorithm", choices=solver_choices(), default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--linearity", type=finite_float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
     p.add_argument("--inverse", choices=INVERSES, default="eq3",
                    help="ratios → image points for the simulated error (default eq3)")

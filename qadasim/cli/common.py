@@ -16,17 +16,18 @@ from typing import Any
 
 import numpy as np
 
-from ..config import ENGINES, HybridOptions, RaytraceOptions, engine_options
-from ..config.options import EngineOptions
 from ..errors import InputError, OptionsError
+from . import COMMANDS, EXIT_USAGE
 
-__all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "pose_dict",
-           "err_dict", "num", "dump", "plain",
+if typing.TYPE_CHECKING:
+    from ..config.options import EngineOptions
+
+__all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "dump", "plain",
            "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "engine_flags_given", "options_from_flags", "ENGINE_FLAG_FIELDS", "progress_default", "add_subcommand", "Progress", "stage_log",
+           "engine_from_args", "engine_flags_given", "options_from_flags", "flag_models", "flag_fields", "solver_choices",
+           "progress_default", "add_subcommand", "Progress", "stage_log",
            "add_front_end_args", "front_end_from_args", "front_end_text"]
 
-EXIT_USAGE = 2
 
 
 class CLIError(InputError):
@@ -121,20 +122,6 @@ def poses_from_args(args) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- outputs
-def pose_dict(p) -> dict:
-    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2]), "alpha_deg": float(np.degrees(p[3])),
-            "beta_deg": float(np.degrees(p[4])), "gamma_deg": float(np.degrees(p[5]))}
-
-
-def err_dict(errs: dict, i, j=0) -> dict:
-    d = {}
-    for k in ("x", "y", "z", "position"):
-        d[f"{k}_m"] = num(errs[k][i, j])
-    for k in ("alpha", "beta", "gamma", "rotation"):
-        d[f"{k}_deg"] = num(np.degrees(errs[k][i, j]))
-    return d
-
-
 def plain(v, digits: int = 6) -> str:
     """A number as a person writes it: ``0.3``, ``30`` (not ``np.float64(0.3)``, ``29.999999999999996``)."""
     v = float(v)
@@ -142,11 +129,6 @@ def plain(v, digits: int = 6) -> str:
         return "0"
     s = format(v, f".{digits}g")
     return s if "e" not in s else f"{s.split('e')[0]}e{int(s.split('e')[1])}"
-
-
-def num(v) -> float | None:
-    v = float(v)
-    return None if math.isnan(v) else v
 
 
 def dump(obj, out=None) -> None:
@@ -206,10 +188,24 @@ def add_pose_args(p) -> None:
     p.add_argument("--poses", metavar="FILE.csv", help="CSV with columns x,y,z,alpha_deg,beta_deg,gamma_deg")
 
 
-#: the engines whose options have command-line flags, and their models
-FLAG_ENGINES = {"raytrace": RaytraceOptions, "hybrid": HybridOptions}
-#: the options that have a command-line flag (``progress`` follows the terminal)
-ENGINE_FLAG_FIELDS = tuple(dict.fromkeys(k for m in FLAG_ENGINES.values() for k in m.model_fields if k != "progress"))
+def solver_choices() -> tuple[str, ...]:
+    """The PnP solvers ``--algorithm`` accepts (the table of :mod:`qadasim.estimate.solvers`)."""
+    from ..estimate.solvers import solver_names
+
+    return solver_names()
+
+
+def flag_models() -> dict[str, type[EngineOptions]]:
+    """The engines whose options have command-line flags (every engine with options), and their models."""
+    from ..engines.plugins import engine_names, get_engine
+
+    models = {n: get_engine(n).options for n in engine_names()}
+    return {n: m for n, m in models.items() if m.model_fields}
+
+
+def flag_fields() -> tuple[str, ...]:
+    """The options that have a command-line flag (``progress`` follows the terminal)."""
+    return tuple(dict.fromkeys(k for m in flag_models().values() for k in m.model_fields if k != "progress"))
 
 
 def _int_or(words: tuple[str, ...]):
@@ -242,12 +238,14 @@ def _flag_type(annotation) -> tuple[type, tuple | None]:
     return annotation, None
 
 
-def engine_flags(engines: tuple[str, ...] = tuple(FLAG_ENGINES)) -> dict[str, dict[str, Any]]:
-    """Flag name → argparse keywords for every option of ``engines``, generated from the models (an
-    option of both engines has one flag, its help naming each engine's meaning)."""
+def engine_flags(engines: tuple[str, ...] | None = None) -> dict[str, dict[str, Any]]:
+    """Flag name → argparse keywords for every option of ``engines`` (default: all), generated from
+    the models (an option of several engines has one flag, its help naming each engine's meaning)."""
+    models = flag_models()
+    engines = tuple(models) if engines is None else engines
     out = {}
-    for name in ENGINE_FLAG_FIELDS:
-        owners = {e: m.model_fields[name] for e, m in FLAG_ENGINES.items() if e in engines and name in m.model_fields}
+    for name in flag_fields():
+        owners = {e: m.model_fields[name] for e, m in models.items() if e in engines and name in m.model_fields}
         if not owners:
             continue
         f = next(iter(owners.values()))
@@ -268,41 +266,45 @@ def engine_flags(engines: tuple[str, ...] = tuple(FLAG_ENGINES)) -> dict[str, di
     return out
 
 
-def add_engine_args(p, engine_choice: bool = True, engines: tuple[str, ...] = tuple(FLAG_ENGINES)) -> None:
-    """``--engine`` (optional) and one flag per option of ``engines`` (a command that only ray traces
-    offers the ray tracer's)."""
+def add_engine_args(p, engine_choice: bool = True, engines: tuple[str, ...] | None = None) -> None:
+    """``--engine`` (optional) and one flag per option of ``engines`` (default: every engine; a
+    command that only ray traces offers the ray tracer's)."""
     if engine_choice:
-        p.add_argument("--engine", choices=ENGINES, default="analytic",
-                       help="analytic: exact closed-form LOS model; raytrace: Mitsuba 3 with the receiver's "
-                            "geometry and the room; hybrid: direct light exact, reflected light from light "
-                            "probes built once per room (default analytic)")
+        from ..engines.plugins import engine_names, get_engine
+
+        names = engine_names()
+        p.add_argument("--engine", choices=names, default="analytic",
+                       help="; ".join(f"{n}: {get_engine(n).summary}" for n in names) + " (default analytic)")
     flags = engine_flags(engines)
     for flag, kw in flags.items():
         p.add_argument(flag, **kw)
     # the options not offered are still in the namespace, unset, as for every other command
-    p.set_defaults(**{k: None for k in ENGINE_FLAG_FIELDS if "--" + k.replace("_", "-") not in flags})
+    p.set_defaults(**{k: None for k in flag_fields() if "--" + k.replace("_", "-") not in flags})
 
 
 def _given(args) -> dict[str, Any]:
-    return {k: getattr(args, k) for k in ENGINE_FLAG_FIELDS if getattr(args, k, None) is not None}
+    return {k: getattr(args, k) for k in flag_fields() if getattr(args, k, None) is not None}
 
 
 def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
     """The validated engine options from the parsed flags (``fixed`` wins); flags of the ray tracer
     with another engine are an error naming the flag."""
+    from ..engines.plugins import engine_options
+
     engine = engine or getattr(args, "engine", "raytrace")
     given = _given(args)
-    model = FLAG_ENGINES.get(engine)
+    models = flag_models()
+    model = models.get(engine)
     if model is None:
         given.pop("seed", None)   # --seed also seeds the signal noise
         if given:
             name = next(iter(given))
-            owners = [e for e, m in FLAG_ENGINES.items() if name in m.model_fields]
+            owners = [e for e, m in models.items() if name in m.model_fields]
             raise CLIError(f"--{name.replace('_', '-')}: only meaningful with --engine {' or '.join(owners)}")
         return engine_options(engine)
     other = [k for k in given if k not in model.model_fields]
     if other:
-        owners = [e for e, m in FLAG_ENGINES.items() if other[0] in m.model_fields]
+        owners = [e for e, m in models.items() if other[0] in m.model_fields]
         raise CLIError(f"--{other[0].replace('_', '-')}: only meaningful with --engine {' or '.join(owners)}")
     fixed = {k: v for k, v in fixed.items() if k in model.model_fields}
     try:
@@ -320,7 +322,9 @@ def engine_flags_given(args) -> dict[str, Any]:
 def options_from_flags(args, engine: str) -> EngineOptions:
     """``engine``'s validated options from the flags its model has, the others ignored (for a
     command that hands flags to two engines, e.g. ``design``: the ray tracer and the probes)."""
-    model = FLAG_ENGINES[engine]
+    from ..engines.plugins import engine_options, get_engine
+
+    model = get_engine(engine).options
     given = {k: v for k, v in _given(args).items() if k in model.model_fields}
     try:
         return engine_options(engine, given)
@@ -373,8 +377,10 @@ def stage_log(args, cmd: str):
     return lambda m: print(f"{cmd}: {m}", file=sys.stderr)
 
 
-def add_subcommand(sub, name: str, help: str, examples: list[str] | None = None) -> argparse.ArgumentParser:
-    """A subcommand parser with its examples in the epilog and ``--quiet``."""
+def add_subcommand(sub, name: str, examples: list[str] | None = None) -> argparse.ArgumentParser:
+    """A subcommand parser (its help line from :data:`qadasim.cli.COMMANDS`) with its examples in the
+    epilog and ``--quiet``."""
+    help = COMMANDS[name][1]
     epilog = None
     if examples:
         epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples)

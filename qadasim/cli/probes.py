@@ -4,11 +4,6 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
-
-from ..config import engine_options, load_scene
-from ..errors import OptionsError
-from ..engines.probes import cache_dir, get_probes, load_probes, probe_heights, probe_identity
 from .common import CLIError, add_subcommand, check_out_file, dump, engine_flags, progress_default
 
 __all__ = ["add_commands", "PROBE_FLAGS"]
@@ -18,6 +13,9 @@ PROBE_FLAGS = ("probe_step_m", "probe_heights_m", "degree", "directions", "repli
 
 
 def _options(args):
+    from ..engines import engine_options
+    from ..errors import OptionsError
+
     given = {k: getattr(args, k) for k in PROBE_FLAGS if getattr(args, k, None) is not None}
     try:
         return engine_options("hybrid", given | {"progress": progress_default(args)})
@@ -27,6 +25,8 @@ def _options(args):
 
 
 def _summary(ps, path) -> dict:
+    import numpy as np
+
     K, Nz, Ny, Nx, L, S = ps.coeffs.shape
     lo, hi = ps.bounds()
     return {"file": str(path), "key": ps.key, "scene": ps.meta.get("scene"), "leds": ps.led_ids,
@@ -39,6 +39,9 @@ def _summary(ps, path) -> dict:
 
 
 def cmd_build(args):
+    from ..config import load_scene
+    from ..engines.probes import build, cache_dir, get_probes, probe_heights, probe_identity
+
     sc = load_scene(args.scene)
     opts = _options(args)
     if args.out:
@@ -46,8 +49,7 @@ def cmd_build(args):
     ident = probe_identity(sc, opts)                       # ProbeError (no room …) before any work
     t0 = time.perf_counter()
     if args.out:
-        from ..engines.raytrace.probes import build_probes
-        ps = build_probes(sc, opts, ident, probe_heights(sc, opts))
+        ps = build(sc, opts, probe_heights(sc, opts), ident)
         path = ps.save(args.out)
     else:
         ps = get_probes(sc, opts, log=None if not args.quiet else (lambda m: None))
@@ -64,6 +66,8 @@ def cmd_build(args):
 
 
 def cmd_info(args):
+    from ..engines.probes import load_probes
+
     ps = load_probes(args.file)
     out = _summary(ps, args.file)
     if args.json:
@@ -74,8 +78,7 @@ def cmd_info(args):
 
 
 def add_commands(sub) -> None:
-    p = add_subcommand(sub, "probes", "light probes: the reflected light of a room, built once per room",
-                       ["qadasim probes build aparicio2021-room",
+    p = add_subcommand(sub, "probes", ["qadasim probes build aparicio2021-room",
                         "qadasim probes build aparicio2021-room --probe-heights-m 0 0.8 --out room.npz",
                         "qadasim probes info room.npz --json"])
     ps = p.add_subparsers(dest="probes_cmd", required=True, help="build: trace and store; info: describe a file")

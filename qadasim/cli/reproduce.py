@@ -6,14 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from pydantic import ValidationError
-
-from ..analysis.twin import TwinOptions, run_twin
-from ..config import engine_options, load_scene
-from ..report.twin import write_twin
-from ..study.reproduce import ReproduceOptions, run_reproduce
 from ..config.signal import SNR_REFERENCES
-from ..report.reproduce import write_reproduce
 from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args, finite_float
 
 __all__ = ["add_commands"]
@@ -22,6 +15,11 @@ PAPERS = ("aparicio2021",)
 
 
 def cmd_reproduce(args) -> None:
+    from pydantic import ValidationError
+
+    from ..report.reproduce import write_reproduce
+    from ..study.reproduce import ReproduceOptions, run_reproduce
+
     refs = tuple(r.strip() for r in args.references.split(",") if r.strip())
     try:
         opts = ReproduceOptions(references=refs, realizations=args.realizations, workers=args.workers,
@@ -38,7 +36,7 @@ def cmd_reproduce(args) -> None:
     print(f"reproduce: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
 
 
-def _validation_error(e: ValidationError, flags: dict[str, str] | None = None) -> CLIError:
+def _validation_error(e, flags: dict[str, str] | None = None) -> CLIError:
     err = e.errors()[0]
     name = str(err["loc"][0]) if err["loc"] else ""
     flag = (flags or {}).get(name, "--" + name.replace("_", "-")) if name else "options"
@@ -46,6 +44,13 @@ def _validation_error(e: ValidationError, flags: dict[str, str] | None = None) -
 
 
 def cmd_twin(args) -> None:
+    from pydantic import ValidationError
+
+    from ..analysis.twin import TwinOptions, run_twin
+    from ..config import load_scene
+    from ..engines import engine_options
+    from ..report.twin import write_twin
+
     engine = engine_from_args(args, "raytrace")
     kw = {k: v for k, v in {"bounces": engine.bounces, "realizations": args.realizations,
                             "ambient_w_m2": args.ambient_w_m2, "seed": args.seed}.items() if v is not None}
@@ -68,8 +73,7 @@ def cmd_twin(args) -> None:
 
 def add_commands(sub) -> None:
     """Register ``reproduce`` and ``twin``."""
-    p = add_subcommand(sub, "reproduce", "a paper's simulated figures in one command, its numbers beside ours",
-                       ["qadasim reproduce aparicio2021 --out results/paper",
+    p = add_subcommand(sub, "reproduce", ["qadasim reproduce aparicio2021 --out results/paper",
                         "qadasim reproduce aparicio2021 --out results/paper-all --references all --workers 2"])
     p.add_argument("paper", choices=PAPERS, help="the paper: aparicio2021 (Sensors 2021, Figs. 3–10 and §5)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (studies and report/index.html)")
@@ -83,8 +87,7 @@ def add_commands(sub) -> None:
                                                         "≤ 5 realizations (not the paper's statistics)")
     p.set_defaults(func=cmd_reproduce)
 
-    p = add_subcommand(sub, "twin", "the paper's experiment (Table 2) simulated under the hypotheses for its errors",
-                       ["qadasim twin aparicio2021-experiment-room --out results/twin",
+    p = add_subcommand(sub, "twin", ["qadasim twin aparicio2021-experiment-room --out results/twin",
                         "qadasim twin aparicio2021-experiment-room --out results/twin-q --quick"])
     p.add_argument("scene", help="a room scene with the experiment's receiver (aparicio2021-experiment-room)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (twin.md, twin.json)")

@@ -4,17 +4,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from ..report.study import write_report
-from ..study import load_study, run_study
-from ..study.store import check_results
 from .common import CLIError, add_subcommand, check_out_dir, finite_float, progress_default
 
 __all__ = ["add_commands"]
 
 
 def cmd_study(args):
+    from ..study import load_study, run_study
+
     st, scene, text, path = load_study(args.study)      # validates study and scene before any work
     if args.workers < 1:
         raise CLIError(f"--workers: must be ≥ 1, got {args.workers}")
@@ -28,11 +25,18 @@ def cmd_study(args):
         raise SystemExit(130)
     print(res)
     if args.report:
+        from ..report.study import write_report
+
         for f in write_report(Path(args.out)):
             print(f)
 
 
 def cmd_report(args):
+    import numpy as np
+
+    from ..report.study import write_report
+    from ..study.store import check_results
+
     have = check_results(Path(args.dir))                # a readable qadasim table, before any work
     if args.gamma_deg is not None and not np.any(np.isclose(have["gamma_deg"], args.gamma_deg)):
         g = have["gamma_deg"]
@@ -44,8 +48,7 @@ def cmd_report(args):
 
 def add_commands(sub) -> None:
     """Register ``study`` and ``report``."""
-    p = add_subcommand(sub, "study", "run a study file (grids × orientations × noise × algorithms)",
-                       ["qadasim study quick --out results/quick --report",
+    p = add_subcommand(sub, "study", ["qadasim study quick --out results/quick --report",
                         "qadasim study paper-fig3-6 --out runs/f36 --workers 2 --resume"])
     p.add_argument("study", help="study TOML, or a bundled name (scenes/studies: quick, paper-fig3-6, …)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (chunks, results.parquet)")
@@ -55,8 +58,7 @@ def add_commands(sub) -> None:
     p.add_argument("--report", action="store_true", help="write the report when done")
     p.set_defaults(func=cmd_study)
 
-    p = add_subcommand(sub, "report", "figures, tables and an HTML page for a finished study",
-                       ["qadasim report results/quick"])
+    p = add_subcommand(sub, "report", ["qadasim report results/quick"])
     p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
     p.add_argument("--gamma-deg", type=finite_float, help="orientation for the heatmaps [deg] (default 120 if present)")
     p.set_defaults(func=cmd_report)

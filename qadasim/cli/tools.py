@@ -1,10 +1,6 @@
 """Tool commands: ``doctor`` (the ray tracer's backend) and ``preview`` (pictures of a pose)."""
 from __future__ import annotations
 
-import numpy as np
-
-from ..config import QADA, load_scene
-from ..report.preview import write_preview
 from .common import CLIError, add_pose_args, add_subcommand, check_out_dir, dump, poses_from_args, stage_log
 
 __all__ = ["add_commands"]
@@ -27,6 +23,11 @@ def cmd_doctor(args):
 
 
 def cmd_preview(args):
+    import numpy as np
+
+    from ..config import QADA, load_scene
+    from ..report.preview import write_preview
+
     check_out_dir(args.out)
     sc = load_scene(args.scene)
     if not isinstance(sc.receiver, QADA):
@@ -42,13 +43,11 @@ def cmd_preview(args):
 
 def add_commands(sub) -> None:
     """Register ``doctor`` and ``preview``."""
-    p = add_subcommand(sub, "doctor", "check Mitsuba/Dr.Jit/LLVM and run a tiny self-test", ["qadasim doctor --json"])
+    p = add_subcommand(sub, "doctor", ["qadasim doctor --json"])
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_doctor)
 
-    p = add_subcommand(sub, "preview", "labelled room render and diode map (direct and reflected light), one "
-                       "pair of PNGs per pose",
-                       ["qadasim preview aparicio2021-room --pose 0.5 0.5 0.01 0 0 30 --out runs/preview",
+    p = add_subcommand(sub, "preview", ["qadasim preview aparicio2021-room --pose 0.5 0.5 0.01 0 0 30 --out runs/preview",
                         "qadasim preview aparicio2021-room --poses scenes/table1.csv --bounces 2 --out runs/preview"])
     p.add_argument("scene", help="scene TOML or bundled name")
     add_pose_args(p)

@@ -4,12 +4,13 @@ The bottom layer of qadasim: it imports nothing from the package but :mod:`qadas
 """
 from ..errors import OptionsError, SceneError
 from .load import bundled, load_scene, parse_scene, read_toml, scene_to_si
-from .options import ENGINES, AnalyticOptions, EngineOptions, HybridOptions, RaytraceOptions, engine_options
+from .options import AnalyticOptions, EngineOptions, HybridOptions, RaytraceOptions
+from .aperture import (APERTURE_SHAPES, Aperture, ChamferHole, MeshHole, PolygonHole, RoundHole, SquareHole,
+                       register_shape)
 from .paths import REPO_ROOT, resolve_file
 from .scene import (
     LED,
     QADA,
-    Aperture,
     Calibration,
     Diode,
     Grid,
@@ -31,11 +32,12 @@ from .units import DEG, MM, NM, UM
 from .validation import format_error, one_line
 
 __all__ = [
-    "ADCSettings", "AnalyticOptions", "Aperture", "Calibration", "CodeSettings", "DEG", "Diode", "ENGINES",
+    "ADCSettings", "AnalyticOptions", "Aperture", "APERTURE_SHAPES", "SquareHole", "RoundHole", "ChamferHole",
+    "PolygonHole", "MeshHole", "register_shape", "Calibration", "CodeSettings", "DEG", "Diode",
     "EngineOptions", "HybridOptions", "Grid", "Hood", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
-    "arange_inclusive", "bundled", "engine_options", "format_error", "load_scene", "one_line", "parse_scene",
+    "arange_inclusive", "bundled", "format_error", "load_scene", "one_line", "parse_scene",
     "read_toml",
     "resolve_file", "scene_to_si",
 ]

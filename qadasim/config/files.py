@@ -79,7 +79,7 @@ def scene_files(scene) -> list[str]:
     it names) and the room's meshes, as absolute paths [str]."""
     out = [getattr(l.pattern, "file", None) for l in scene.leds]
     if scene.receiver.type == "qada":
-        out.append(scene.receiver.aperture.mesh)
+        out.append(getattr(scene.receiver.aperture, "mesh", None))
     if scene.room is not None:
         if scene.room.xml:
             out += [scene.room.xml, *xml_references(scene.room.xml)]

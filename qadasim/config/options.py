@@ -2,7 +2,8 @@
 
 The command line (``--samples`` …), the Python API (``render(..., samples=…)``), study files
 (``[engine]``), ``validate`` and ``design`` all build their engine options through
-:func:`engine_options`, so the defaults below are the only ones and unknown options are errors.
+:func:`qadasim.engines.engine_options` (which finds the model of an engine by its name), so the
+defaults below are the only ones and unknown options are errors.
 
 Ray tracer (:class:`RaytraceOptions`):
 
@@ -42,14 +43,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-from ..errors import OptionsError
-
-__all__ = ["ENGINES", "EngineOptions", "AnalyticOptions", "RaytraceOptions", "HybridOptions", "engine_options",
-           "RUN_OPTIONS"]
-
-ENGINES = ("analytic", "raytrace", "hybrid")
+__all__ = ["EngineOptions", "AnalyticOptions", "RaytraceOptions", "HybridOptions", "RUN_OPTIONS"]
 
 Count = Annotated[int, Field(strict=True)]
 
@@ -152,34 +148,3 @@ class HybridOptions(EngineOptions):
         """The options that make a set of probes (their identity; the heights are in its grid)."""
         return {k: getattr(self, k) for k in ("probe_step_m", "degree", "directions", "replicas", "tolerance",
                                               "seed")}
-
-
-_MODELS: dict[str, type[EngineOptions]] = {"analytic": AnalyticOptions, "raytrace": RaytraceOptions,
-                                           "hybrid": HybridOptions}
-
-
-def engine_options(engine: str, options: EngineOptions | dict | None = None, **kw) -> EngineOptions:
-    """Validated options of ``engine`` from a model, a dict and/or keywords (keywords win).
-
-    Raises :class:`~qadasim.errors.OptionsError` naming the option: unknown engine, an option the
-    engine does not have, or a value out of range."""
-    if engine not in _MODELS:
-        raise OptionsError(f"engine: unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
-    model = _MODELS[engine]
-    if isinstance(options, EngineOptions):
-        if not isinstance(options, model):
-            raise OptionsError(f"options: {type(options).__name__} given for engine {engine!r}")
-        data = options.given()
-    else:
-        data = dict(options or {})
-    data.update(kw)
-    unknown = sorted(set(data) - set(model.model_fields))
-    if unknown:
-        has = ", ".join(model.model_fields) or "none"
-        raise OptionsError(f"{unknown[0]}: not an option of the {engine} engine (its options: {has})")
-    try:
-        return model(**data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        name = str(err["loc"][0]) if err["loc"] else "options"    # the field, not pydantic's union branch
-        raise OptionsError(f"{name}: {err['msg'].removeprefix('Value error, ')} (got {err.get('input')!r})") from None

@@ -21,35 +21,34 @@ from __future__ import annotations
 import copy
 import math
 import re
-from functools import cached_property
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import Field, SerializeAsAny, ValidationError, ValidationInfo, WrapValidator, field_validator, model_validator
 
 from ..errors import SceneError
+from .aperture import APERTURE_SHAPES, ROUND_SEGMENTS, Aperture, SquareHole, parse_aperture
+from .base import Strict
 from .paths import resolve_file
 from .files import check_mesh_file, check_room_xml
 from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .types import Count, Finite, Flag, Vec2, Vec3
 from .units import DEG, MM, UM
-from .validation import format_error
+from .validation import error_key, format_error
 
 __all__ = [
     "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
     "Housing", "Hood", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
-    "ROUND_SEGMENTS", "hole_extent_mm",
+    "ROUND_SEGMENTS", "AnyAperture",
 ]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, ignored_types=(cached_property,))
 
 
 
 # --------------------------------------------------------------------------- LEDs
-class LambertianPattern(_Strict):
+class LambertianPattern(Strict):
     """Generalized Lambertian: I(φ) = P_t (m+1)/(2π) cos^m φ, m = −ln2 / ln cos Φ½."""
 
     type: Literal["lambertian"] = "lambertian"
@@ -60,7 +59,7 @@ class LambertianPattern(_Strict):
         return -math.log(2.0) / math.log(math.cos(self.half_angle_deg * DEG))
 
 
-class TablePattern(_Strict):
+class TablePattern(Strict):
     """Tabulated relative intensity f(C, γ) from a file (:mod:`qadasim.config.photometry`): a CSV
     (``angle_deg,relative`` or ``relative_percent``, a symmetric −γ…+γ datasheet profile, or
     C-plane columns), an IES LM-63 or a EULUMDAT (LDT) file. The file is read and checked when the
@@ -104,8 +103,11 @@ class TablePattern(_Strict):
 
 Pattern = Annotated[Union[LambertianPattern, TablePattern], Field(discriminator="type")]
 
+#: an aperture of any registered shape (:mod:`.aperture`), chosen by its ``shape`` key (default square)
+AnyAperture = Annotated[SerializeAsAny[Aperture], WrapValidator(parse_aperture)]
 
-class LED(_Strict):
+
+class LED(Strict):
     id: str
     position_m: Vec3
     pointing: Vec3 = (0.0, 0.0, -1.0)
@@ -140,7 +142,7 @@ class LED(_Strict):
 
 
 # --------------------------------------------------------------------------- receivers
-class Diode(_Strict):
+class Diode(Strict):
     diameter_mm: Finite = Field(7.8, gt=0)
     gap_um: Finite = Field(42.0, ge=0)
     responsivity_a_per_w: Finite = Field(0.6, gt=0)
@@ -159,102 +161,7 @@ class Diode(_Strict):
         return self.gap_um * UM
 
 
-#: polygon vertices of a round hole in the analytic model (area-preserving; the spot area is then
-#: exact and its outline within 0.05 % of the circle's radius)
-ROUND_SEGMENTS = 64
-
-
-class Aperture(_Strict):
-    """The hole in the aperture plate.
-
-    ``shape``: ``square`` (side ``side_mm``, turned by ``rotation_deg``); ``round`` (a circular hole
-    of ``diameter_mm`` through a plate of ``thickness_mm``); ``chamfer`` (a conical hole: ``diameter_mm``
-    on top, ``diameter_mm + 2·chamfer_mm`` at the bottom, over ``thickness_mm``; a negative chamfer
-    narrows towards the diode); ``mesh`` (a PLY/OBJ plate, ray tracer only). Round and chamfered
-    holes are parametric, so they can be swept; the analytic model draws them as
-    :data:`ROUND_SEGMENTS`-gons and the ray tracer meshes them. ``side_mm`` stays the nominal size
-    that eq. 3's calibration defaults use."""
-
-    shape: Literal["square", "mesh", "round", "chamfer"] = "square"
-    side_mm: Finite = Field(2.75, gt=0)
-    diameter_mm: Finite | None = Field(None, gt=0, description="round/chamfer: hole diameter on top [mm]")
-    chamfer_mm: Finite = Field(0.0, description="chamfer: radial widening from top to bottom [mm]")
-    height_mm: Finite = Field(2.55, gt=0, description="diode plane to the plate's mid-plane")
-    thickness_mm: Finite = Field(0.0, ge=0)
-    rotation_deg: Finite = 0.0
-    offset_mm: Vec2 = (0.0, 0.0)
-    plate_side_mm: Finite = Field(12.0, gt=0, description="outer size of the plate (ray tracer)")
-    mesh: str | None = Field(None, description="PLY/OBJ of the plate in body frame [mm] (shape='mesh')")
-
-    @field_validator("mesh")
-    @classmethod
-    def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
-        if v is None:
-            return None
-        path = resolve_file(v, info.context, "aperture mesh")
-        check_mesh_file(path, "aperture mesh")
-        return path
-
-    @model_validator(mode="after")
-    def _check(self) -> "Aperture":
-        if self.thickness_mm >= 2 * self.height_mm:
-            raise ValueError("thickness_mm: the plate would reach the diode (needs thickness < 2·height)")
-        if self.shape == "mesh" and not self.mesh:
-            raise ValueError("mesh: required when shape = 'mesh'")
-        if self.plate_side_mm <= self.side_mm * math.sqrt(2):
-            raise ValueError("plate_side_mm: must exceed the hole's diagonal")
-        if self.shape in ("round", "chamfer"):
-            if self.diameter_mm is None:
-                raise ValueError(f"diameter_mm: required when shape = {self.shape!r}")
-            if self.shape == "chamfer" and self.thickness_mm <= 0:
-                raise ValueError("thickness_mm: a chamfered hole needs a plate thickness > 0")
-            if self.diameter_mm + 2 * self.chamfer_mm <= 0:
-                raise ValueError("chamfer_mm: the bottom diameter diameter_mm + 2·chamfer_mm must be > 0")
-            if max(self.diameter_mm, self.diameter_mm + 2 * self.chamfer_mm) >= self.plate_side_mm:
-                raise ValueError("diameter_mm: the hole must fit in the plate (plate_side_mm)")
-        elif self.chamfer_mm != 0:
-            raise ValueError("chamfer_mm: only with shape = 'chamfer'")
-        r = math.radians(self.rotation_deg)
-        half = 0.5 * self.side_mm * (abs(math.cos(r)) + abs(math.sin(r)))   # rotated hole's half extent
-        if self.shape in ("round", "chamfer"):
-            half = 0.5 * max(self.diameter_mm, self.diameter_mm + 2 * self.chamfer_mm)
-        if max(abs(self.offset_mm[0]), abs(self.offset_mm[1])) + half >= 0.5 * self.plate_side_mm:
-            raise ValueError(f"offset_mm: the hole offset by {list(self.offset_mm)} mm reaches beyond the "
-                             f"plate (plate_side_mm = {self.plate_side_mm})")
-        return self
-
-    @property
-    def diameter(self) -> float:
-        """Hole diameter on top [m] (round and chamfered holes)."""
-        return (self.diameter_mm or 0.0) * MM
-
-    @property
-    def bottom_diameter(self) -> float:
-        """Hole diameter at the bottom of the plate [m] (chamfer: diameter + 2·chamfer)."""
-        return ((self.diameter_mm or 0.0) + (2 * self.chamfer_mm if self.shape == "chamfer" else 0.0)) * MM
-
-    @property
-    def side(self) -> float:
-        return self.side_mm * MM
-
-    @property
-    def height(self) -> float:
-        return self.height_mm * MM
-
-    @property
-    def thickness(self) -> float:
-        return self.thickness_mm * MM
-
-    @property
-    def rotation(self) -> float:
-        return self.rotation_deg * DEG
-
-    @property
-    def offset(self) -> np.ndarray:
-        return np.asarray(self.offset_mm, float) * MM
-
-
-class Window(_Strict):
+class Window(Strict):
     """Glass slab between aperture and diode, resting on the diode side."""
 
     thickness_mm: Finite = Field(gt=0)
@@ -266,13 +173,13 @@ class Window(_Strict):
         return self.thickness_mm * MM
 
 
-class Housing(_Strict):
+class Housing(Strict):
     enabled: Flag = True
     inner_side_mm: Finite = Field(11.0, gt=0)
     wall_mm: Finite = Field(0.5, gt=0)
 
 
-class Hood(_Strict):
+class Hood(Strict):
     """A square tube (baffle) standing on the aperture plate around the hole, to keep out light
     that arrives at large angles (reflected light from the walls).
 
@@ -306,22 +213,13 @@ class Hood(_Strict):
 
     def inner_side_of(self, aperture: "Aperture") -> float:
         """The inner side [m]: ``inner_side_mm``, or the hole's extent along the body axes."""
-        return (self.inner_side_mm if self.inner_side_mm is not None else hole_extent_mm(aperture)) * MM
+        return (self.inner_side_mm if self.inner_side_mm is not None else aperture.extent_mm) * MM
 
 
-def hole_extent_mm(a: Aperture) -> float:
-    """Width of the hole's outline along the body axes [mm] (a turned square: side·(|cos| + |sin|);
-    round and chamfered holes: the larger of the two diameters)."""
-    if a.shape in ("round", "chamfer"):
-        return max(a.diameter_mm, a.diameter_mm + 2 * a.chamfer_mm)
-    r = math.radians(a.rotation_deg)
-    return a.side_mm * (abs(math.cos(r)) + abs(math.sin(r)))
-
-
-class QADA(_Strict):
+class QADA(Strict):
     type: Literal["qada"] = "qada"
     diode: Diode = Diode()
-    aperture: Aperture = Aperture()
+    aperture: AnyAperture = SquareHole()
     window: Window | None = None
     housing: Housing = Housing()
     hood: Hood = Hood()
@@ -336,21 +234,22 @@ class QADA(_Strict):
         if self.housing.enabled and self.housing.inner_side_mm <= self.diode.diameter_mm:
             raise ValueError("housing.inner_side_mm: must exceed diode.diameter_mm")
         d = self.diode
-        if a.side_mm >= d.diameter_mm:
-            raise ValueError(f"aperture.side_mm: the hole ({a.side_mm} mm) must be smaller than the diode "
+        l_mm, key = a.side / MM, f"aperture.{a.size_key}"
+        if l_mm >= d.diameter_mm:
+            raise ValueError(f"{key}: the hole ({l_mm:g} mm) must be smaller than the diode "
                              f"(diode.diameter_mm = {d.diameter_mm}); its spot would cover the whole diode")
-        if d.gap_um * 1e-3 >= a.side_mm:
+        if d.gap_um * 1e-3 >= l_mm:
             raise ValueError(f"diode.gap_um: the dead gap ({d.gap_um} µm) must be narrower than the hole "
-                             f"(aperture.side_mm = {a.side_mm}); a centred spot would fall into it")
+                             f"({key} = {l_mm:g}); a centred spot would fall into it")
         if math.hypot(*a.offset_mm) >= 0.5 * d.diameter_mm:
             raise ValueError(f"aperture.offset_mm: the hole's centre {list(a.offset_mm)} mm lies beyond the "
                              f"diode's edge (radius {0.5 * d.diameter_mm} mm)")
         hd = self.hood
         if hd.enabled:
-            if a.shape == "mesh":
-                raise ValueError("hood.height_mm: a hood needs a parametric hole (aperture.shape = 'mesh' has no "
-                                 "known outline; put the hood into the mesh)")
-            ext = hole_extent_mm(a)
+            if not a.analytic:
+                raise ValueError(f"hood.height_mm: a hood needs a hole of known outline (aperture.shape = "
+                                 f"{a.shape!r} has none; put the hood into the mesh)")
+            ext = a.extent_mm
             side = hd.inner_side_mm if hd.inner_side_mm is not None else ext
             if side < ext - 1e-9:
                 raise ValueError(f"hood.inner_side_mm: the hood ({side} mm inside) must be at least the hole's "
@@ -371,7 +270,7 @@ class QADA(_Strict):
         return 4
 
 
-class Photodiode(_Strict):
+class Photodiode(Strict):
     """Bare single photodiode: the classic VLC receiver."""
 
     type: Literal["photodiode"] = "photodiode"
@@ -388,19 +287,19 @@ Receiver = Annotated[Union[QADA, Photodiode], Field(discriminator="type")]
 
 
 # --------------------------------------------------------------------------- room
-class Material(_Strict):
+class Material(Strict):
     bsdf: Literal["diffuse", "roughplastic", "roughconductor", "conductor", "black"] = "diffuse"
     reflectance: Finite = Field(0.8, ge=0, le=1)
     roughness: Finite = Field(0.1, gt=0, le=1)
 
 
-class RoomMaterials(_Strict):
+class RoomMaterials(Strict):
     walls: Material = Material(reflectance=0.8)
     ceiling: Material = Material(reflectance=0.8)
     floor: Material = Material(reflectance=0.3)
 
 
-class MeshObject(_Strict):
+class MeshObject(Strict):
     file: str
     material: Material = Material()
     scale: Finite = Field(1.0, gt=0)
@@ -414,7 +313,7 @@ class MeshObject(_Strict):
         return path
 
 
-class Room(_Strict):
+class Room(Strict):
     kind: Literal["box", "xml"] = "box"
     size_m: Vec3 = (2.0, 2.0, 3.4)
     center_m: Vec2 = (0.0, 0.0)
@@ -453,7 +352,7 @@ class Room(_Strict):
 
 
 # --------------------------------------------------------------------------- calibration, grid
-class Calibration(_Strict):
+class Calibration(Strict):
     """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap."""
 
     side_mm: Finite = Field(2.75, gt=0, description="l")
@@ -479,7 +378,7 @@ class Calibration(_Strict):
 MAX_GRID_POINTS = 1_000_000
 
 
-class Grid(_Strict):
+class Grid(Strict):
     """A pose grid on a horizontal plane (the scene's ``[grid]``, used by validate/design, and a
     study's ``poses.grid``): x and y from the first to the second value every ``step_m``."""
 
@@ -521,7 +420,7 @@ def arange_inclusive(a: float, b: float, step: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- scene
-class Scene(_Strict):
+class Scene(Strict):
     name: str = "scene"
     description: str = ""
     room: Room | None = None
@@ -572,12 +471,20 @@ class Scene(_Strict):
         table; a dict replaces a whole table. Raises :class:`~qadasim.errors.SceneError` naming
         the key when it does not exist or the variant is invalid."""
         updates = key if isinstance(key, dict) else {key: value}
+        bad = next((k for k in updates if not isinstance(k, str)), None)
+        if bad is not None:
+            raise SceneError(f"replace: a key is a dotted path string such as 'receiver.aperture.side_mm', got {bad!r}")
         d = self.model_dump(mode="json")
-        for k, v in updates.items():
-            _set_key(d, k, _plain(v))
+        added = [k for k, v in updates.items() if _set_key(d, k, _plain(v))]
+        _drop_stale(d, updates)
         try:
             return type(self).model_validate(d)
         except ValidationError as e:
+            for err in e.errors():
+                k = error_key(err["loc"])
+                if err["type"] == "extra_forbidden" and k in added:
+                    raise SceneError(f"{k}: no key {k.rsplit('.', 1)[-1]!r} in this scene (check its spelling and "
+                                     "unit suffix)") from None
             raise SceneError(format_error(e, f"<{self.name} with {', '.join(updates)}>")) from None
 
 
@@ -597,8 +504,38 @@ def _plain(v: Any) -> Any:
 _PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 
 
-def _set_key(d: dict, key: str, value: Any) -> None:
-    """Set ``d[a][b][i]… = value`` for the dotted key ``a.b[i]…`` (SceneError if it does not exist)."""
+#: the discriminator of each kind of table, and its variants' models (a changed shape or type drops
+#: the keys the new variant does not have)
+def _variants() -> dict[str, dict[str, type]]:
+    return {"shape": APERTURE_SHAPES, "type": {"qada": QADA, "photodiode": Photodiode,
+                                              "lambertian": LambertianPattern, "table": TablePattern}}
+
+
+def _drop_stale(d: dict, updates: dict[str, Any]) -> None:
+    """Where an update changed a table's ``shape`` (or ``type``), drop the keys of the old variant
+    that the new one does not have, unless they were given too."""
+    given = set(updates)
+    for key, value in updates.items():
+        head, _, disc = key.rpartition(".")
+        models = _variants().get(disc)
+        if not head or models is None or not isinstance(value, str) or value not in models:
+            continue
+        node: Any = d
+        for tok in head.split("."):
+            m = _PART.match(tok)
+            node = node.get(m.group(1)) if isinstance(node, dict) else None
+            for i in re.findall(r"\[(\d+)\]", m.group(2)):
+                node = node[int(i)] if isinstance(node, list) and int(i) < len(node) else None
+        if isinstance(node, dict):
+            keep = set(models[value].model_fields)
+            for k in [k for k in node if k not in keep and f"{head}.{k}" not in given]:
+                del node[k]
+
+
+def _set_key(d: dict, key: str, value: Any) -> bool:
+    """Set ``d[a][b][i]… = value`` for the dotted key ``a.b[i]…`` (SceneError if its table does not
+    exist); returns True when the last key was new to the table (validation then says whether the
+    table has it: e.g. ``diameter_mm`` once ``shape`` is ``"round"``)."""
     parts: list[str | int] = []
     for tok in key.split("."):
         m = _PART.match(tok)
@@ -624,8 +561,10 @@ def _set_key(d: dict, key: str, value: Any) -> None:
     if isinstance(last, int):
         if not isinstance(node, list) or last >= len(node):
             raise SceneError(f"{key}: index [{last}] is out of range")
-    elif not isinstance(node, dict) or last not in node:
+    elif not isinstance(node, dict):
         raise SceneError(f"{key}: no key {last!r} in this scene (check its spelling and unit suffix)")
+    new = not isinstance(last, int) and last not in node
     node[last] = copy.deepcopy(value)
+    return new
 
 

@@ -5,7 +5,9 @@ import re
 
 from pydantic import ValidationError
 
-__all__ = ["format_error", "one_line"]
+from ..errors import one_line
+
+__all__ = ["format_error", "one_line", "error_key"]
 
 _KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*)*")
 
@@ -13,18 +15,22 @@ _KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[
 _TAGS = ("lambertian", "table", "qada", "photodiode")
 
 
+def error_key(loc) -> str:
+    """A pydantic error location as the dotted key the user wrote (``leds[0].pattern.file``)."""
+    key = ""
+    for part in loc:
+        if isinstance(part, int):
+            key += f"[{part}]"
+        elif part not in _TAGS:
+            key += ("." if key else "") + str(part)
+    return key
+
+
 def format_error(err: ValidationError, source: str, what: str = "scene") -> str:
     """``source: invalid <what>`` followed by one ``  key.path: reason`` line per error."""
     lines = [f"{source}: invalid {what}"]
     for e in err.errors():
-        loc = ""
-        for part in e["loc"]:
-            if isinstance(part, int):
-                loc += f"[{part}]"
-            elif part in _TAGS:
-                continue
-            else:
-                loc += ("." if loc else "") + str(part)
+        loc = error_key(e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check its spelling and unit suffix)"
@@ -37,13 +43,3 @@ def format_error(err: ValidationError, source: str, what: str = "scene") -> str:
             loc, msg = (f"{loc}.{head}" if loc else head), rest
         lines.append(f"  {loc or '<root>'}: {msg}")
     return "\n".join(lines)
-
-
-def one_line(message: str) -> str:
-    """A multi-line error (``source: invalid scene`` and one line per problem) as one line: the
-    first problem and how many more there are."""
-    lines = [l.strip() for l in str(message).splitlines() if l.strip()]
-    if len(lines) <= 1:
-        return lines[0] if lines else ""
-    more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
-    return f"{lines[0]}: {lines[1]}{more}"

@@ -15,11 +15,41 @@ import numpy as np
 from ..channel import STATUS_CODE, ChannelResponse
 from ..config import QADA, AnalyticOptions, Scene
 from ..emission import led_intensities
+from ..errors import SceneError
 from ..geometry import as_poses, rotation_matrix
 from ..sensor.photodiode import photodiode_power
-from ..sensor.qada import quadrant_powers
+from ..sensor.qada import check_analytic, quadrant_powers
+from .base import Engine
 
-__all__ = ["render_analytic", "los_geometry"]
+__all__ = ["AnalyticEngine", "render_analytic", "los_geometry", "check_receiver"]
+
+
+def check_receiver(scene: Scene) -> None:
+    """Refuse a receiver the analytic model does not draw exactly (SceneError / OptionsError naming
+    the key): a mesh aperture, a hood with reflective walls."""
+    rcv = scene.receiver
+    if not isinstance(rcv, QADA):
+        return
+    if not rcv.aperture.analytic:
+        raise SceneError(f"receiver.aperture.shape: {rcv.aperture.shape!r} is modelled by the ray tracer only; the "
+                         "analytic model knows the holes of known outline (square, round, chamfer, polygon): use "
+                         "engine 'raytrace'")
+    check_analytic(rcv)
+
+
+class AnalyticEngine(Engine):
+    """The exact closed-form line-of-sight model (module docstring); no options, no Monte Carlo."""
+
+    name = "analytic"
+    options = AnalyticOptions
+    summary = "exact closed-form line-of-sight model (free space: no reflections, no occlusion)"
+
+    def check(self, scene: Scene, poses: np.ndarray, opts: AnalyticOptions) -> None:
+        check_receiver(scene)
+        super().check(scene, poses, opts)
+
+    def render(self, scene: Scene, poses: np.ndarray, opts: AnalyticOptions, log=None) -> ChannelResponse:
+        return render_analytic(scene, poses, opts)
 
 
 def los_geometry(scene: Scene, poses: np.ndarray):
@@ -55,4 +85,5 @@ def render_analytic(scene: Scene, poses, options: AnalyticOptions | None = None)
     status[v[..., 2] <= 0] = STATUS_CODE["behind"]
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp * power,
                            status=status, direct_w=power.copy(), engine="analytic",
-                           led_power_w=np.array([led.power_w for led in scene.leds]))
+                           led_power_w=np.array([led.power_w for led in scene.leds]),
+                           options=options if options is not None else AnalyticOptions())

@@ -16,7 +16,11 @@ projection, not new ray tracing. A pose costs one rotation of k and a dot produc
 Output: ``direct_w`` the direct light, ``multipath_tail_w`` the reflected light of every order
 (``multipath_w`` has no separate orders: shape (P, L, Q, 0)), ``stderr_w`` the replicas' standard
 error (probes) combined with the ray-traced direct light's; no delay profile (``cir_w`` None: the
-probes keep power, not delay). ``meta["probes"]`` names the probes used.
+probes keep power, not delay). ``diagnostics`` (:class:`~qadasim.channel.HybridDiagnostics`) names
+the probes used.
+
+Studies: every chunk shares one set of probes (its seed comes from the study's seed alone, and
+:meth:`HybridEngine.prepare` builds them once before the chunks).
 """
 from __future__ import annotations
 
@@ -25,17 +29,62 @@ from typing import Callable
 
 import numpy as np
 
-from ..channel import ChannelResponse
+from ..channel import ChannelResponse, HybridDiagnostics, ProbeUse
 from ..config import QADA, HybridOptions, Photodiode, RaytraceOptions, Scene
-from ..errors import BackendError
 from ..geometry import as_poses
+from ..seeds import derive_seed
 from ..sensor.photodiode import photodiode_power
 from ..sensor.qada import quadrant_powers
 from . import sh
-from .analytic import render_analytic
-from .probes import ProbeSet, get_probes, reflected_power
+from .analytic import check_receiver, render_analytic
+from .base import MITSUBA, Engine, backend_errors
+from .probes import ProbeSet, check_inside, get_probes, reflected_power
 
-__all__ = ["render_hybrid", "response_coeffs", "RESPONSE_RINGS"]
+__all__ = ["HybridEngine", "render_hybrid", "response_coeffs", "RESPONSE_RINGS"]
+
+
+class HybridEngine(Engine):
+    """Direct light exact, reflected light of every order from light probes (module docstring)."""
+
+    name = "hybrid"
+    options = HybridOptions
+    requires = MITSUBA
+    install = "pip install mitsuba (the light probes are traced with it)"
+    summary = "direct light exact, reflected light from light probes built once per room"
+    reflections = True
+    gain_coverage = "grid"          # cheap per pose: the gain's whole grid
+
+    def check(self, scene: Scene, poses: np.ndarray, opts: HybridOptions) -> None:
+        if opts.direct == "analytic":
+            check_receiver(scene)       # a reflective hood: before any probes are built
+        super().check(scene, poses, opts)
+
+    def render(self, scene: Scene, poses: np.ndarray, opts: HybridOptions, log=None) -> ChannelResponse:
+        ps = get_probes(scene, opts, log, poses=poses)
+        check_inside(ps, poses)                       # before any direct light is traced
+        return render_hybrid(scene, poses, opts, probes=ps)
+
+    def chunk_options(self, opts: HybridOptions, seed: int, chunk: int) -> HybridOptions:
+        """One set of probes for every chunk: the seed from the study's alone."""
+        return self.with_options(opts, seed=derive_seed(seed, 1) % 2**31, progress=False)
+
+    def prepare(self, scene: Scene, opts: HybridOptions, poses: np.ndarray, log=None) -> None:
+        get_probes(scene, opts, log, poses=poses)
+
+    def gain_options(self, response: ChannelResponse) -> HybridOptions:
+        """The response's options, the probes found in the cache (not a given file), no bar."""
+        given = {k: v for k, v in response.options.given().items() if k != "probes"}
+        return self.with_options(given, progress=False)
+
+    def gain_poses(self, poses: np.ndarray, response: ChannelResponse) -> np.ndarray:
+        """At the response's probe planes (the nearest one): no plane is built for the gain alone."""
+        probes = response.diagnostics.probes if isinstance(response.diagnostics, HybridDiagnostics) else None
+        if probes is None or not probes.heights_m:
+            return poses
+        at = poses.copy()
+        hz = np.asarray(probes.heights_m, float)
+        at[:, 2] = hz[np.argmin(np.abs(at[:, 2:3] - hz[None]), axis=1)]
+        return at
 
 #: Gauss–Legendre rings of the quadrature on which the receiver's response is projected (its
 #: kinks, where the aperture's shadow crosses a gap, make it converge as 1/rings²)
@@ -62,10 +111,8 @@ def response_coeffs(scene: Scene, degree: int, mode: str = "analytic", seed: int
         # e_plane = cos θ gives area × cos θ [m²]
         K[up] = quadrant_powers(rcv, v[up], cos) if isinstance(rcv, QADA) else photodiode_power(rcv, v[up], cos)
     else:
-        try:
+        with backend_errors("direct 'raytrace'"):
             from .raytrace.probes import angular_response   # Mitsuba
-        except ImportError as e:
-            raise BackendError(f"direct 'raytrace': cannot import Mitsuba/Dr.Jit ({e}); pip install mitsuba") from None
         K[up] = angular_response(scene, v[up], seed=seed)
     k = sh.project_grid(K.T.reshape(Q, nt, 2 * nt), degree).T      # (S, Q)
     if len(_CACHE) >= 16:
@@ -90,13 +137,13 @@ def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,
     t_probe = time.perf_counter() - t0
     if o.direct == "analytic":
         d = render_analytic(scene, poses)
-        direct, direct_se, rays, dmeta = d.direct_w, np.zeros_like(d.direct_w), 0, {}
+        direct, direct_se, rays, d_diag = d.direct_w, np.zeros_like(d.direct_w), 0, None
     else:
-        from .raytrace import render_raytrace
+        with backend_errors("direct 'raytrace'"):
+            from .raytrace import render_raytrace
         d = render_raytrace(scene, poses, RaytraceOptions(bounces=0, samples=o.samples, seed=o.seed,
                                                           progress=o.progress))
-        direct, direct_se, rays = d.direct_w, d.stderr_w, d.rays_traced
-        dmeta = {k: d.meta[k] for k in ("variant", "threads", "samples", "direct_replicas")}
+        direct, direct_se, rays, d_diag = d.direct_w, d.stderr_w, d.rays_traced, d.diagnostics
     t1 = time.perf_counter()
     k = response_coeffs(scene, ps.degree, o.direct, o.seed)
     refl, refl_se = reflected_power(ps, poses, k, stderr=stderr)
@@ -107,19 +154,16 @@ def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,
     rcv = scene.receiver
     resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
     P, L, Q = power.shape
-    meta = dmeta | {
-        "options": {k: v for k, v in o.given().items() if k not in ("progress",)},
-        "direct": o.direct, "bounces": "all", "orders_traced": 0, "multipath_mode": "probes",
-        "probes": {"key": ps.key, "degree": ps.degree, "replicas": int(ps.coeffs.shape[0]),
-                   "step_m": o.probe_step_m, "heights_m": [float(z) for z in ps.zs],
-                   "build_time_s": ps.meta.get("time_s"), "cache_orders": ps.meta.get("cache_orders"),
-                   "truncation_error": ps.meta.get("truncation_error")},
-        "direct_stderr_w": direct_se, "multipath_tail_stderr_w": refl_se, "multipath_total_stderr_w": refl_se,
-        "time_s": {"probes": t_probe, "direct": t1 - t0 - t_probe, "multipath": t_refl,
-                   "total": time.perf_counter() - t0},
-    }
+    use = ProbeUse(key=ps.key, degree=ps.degree, replicas=int(ps.coeffs.shape[0]), step_m=o.probe_step_m,
+                   heights_m=[float(z) for z in ps.zs], build_time_s=ps.meta.get("time_s"),
+                   cache_orders=ps.meta.get("cache_orders"), truncation_error=ps.meta.get("truncation_error"))
+    diag = HybridDiagnostics(direct=o.direct, probes=use, direct_raytrace=d_diag,
+                             time_s={"probes": t_probe, "direct": t1 - t0 - t_probe, "multipath": t_refl,
+                                     "total": time.perf_counter() - t0})
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp_a_w * power,
                            status=d.status, direct_w=direct, multipath_w=np.zeros((P, L, Q, 0)),
                            multipath_tail_w=refl, stderr_w=np.sqrt(direct_se**2 + refl_se**2),
-                           engine="hybrid", rays_traced=int(rays), meta=meta,
-                           led_power_w=np.array([led.power_w for led in scene.leds]))
+                           engine="hybrid", rays_traced=int(rays),
+                           led_power_w=np.array([led.power_w for led in scene.leds]),
+                           direct_stderr_w=direct_se, multipath_tail_stderr_w=refl_se, reflected_stderr_w=refl_se,
+                           options=o, diagnostics=diag)

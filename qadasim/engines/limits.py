@@ -2,7 +2,7 @@
 
 The ray tracer's work is split into lanes of fixed size, so its memory does not grow with the
 sample counts; what grows is its time, and the delay histogram of the channel impulse response.
-:func:`check_render` refuses, with :class:`~qadasim.errors.ResourceError` naming the option:
+:func:`check_raytrace` refuses, with :class:`~qadasim.errors.ResourceError` naming the option:
 
 ==================  ============================================================================
 bound               why
@@ -26,12 +26,12 @@ import math
 
 import numpy as np
 
-from ..config import EngineOptions, RaytraceOptions, Scene
+from ..config import RaytraceOptions, Scene
 from ..config.options import MAX_BOUNCES
 from ..config.resources import check_memory
 from ..errors import ResourceError
 
-__all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost", "check_render"]
+__all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost", "check_raytrace"]
 
 
 MAX_RAYS = 1e12
@@ -78,12 +78,8 @@ def raytrace_cost(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> dict[s
     return {"rays": float(rays), "cir_bins": float(T), "memory_bytes": mem, "bounces": B}
 
 
-def check_render(scene: Scene, poses: np.ndarray, engine: str, o: EngineOptions) -> None:
-    """Refuse a render whose cost is beyond the bounds (module docstring)."""
-    if engine != "raytrace":
-        check_memory(8.0 * 4 * len(poses) * len(scene.leds) * scene.receiver.quadrants,
-                     f"render ({len(poses)} poses)", "render fewer poses per call")
-        return
+def check_raytrace(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> None:
+    """Refuse a ray-traced render whose cost is beyond the bounds (module docstring)."""
     B = o.resolved_bounces(scene.room is not None)
     if isinstance(B, (int, np.integer)) and B > MAX_BOUNCES:
         raise ResourceError(f"bounces: {B} reflection orders is beyond the bound of {MAX_BOUNCES} "

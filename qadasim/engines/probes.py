@@ -40,17 +40,14 @@ import numpy as np
 
 from ..config import HybridOptions, Scene
 from ..config.files import file_hash
-from ..errors import InputError
+from ..errors import ProbeError
 from ..geometry import rotation_matrix
 from ..version import __version__
 from . import sh
+from .base import backend_errors
 
-__all__ = ["ProbeSet", "ProbeError", "probe_identity", "probe_grid", "probe_heights", "cache_dir", "plane_path",
+__all__ = ["ProbeSet", "ProbeError", "build", "probe_identity", "probe_grid", "probe_heights", "cache_dir", "plane_path",
            "load_probes", "get_probes", "stack", "check_inside", "reflected_power", "MAX_PLANES"]
-
-
-class ProbeError(InputError):
-    """Probes missing, stale, or asked for outside the volume they cover."""
 
 
 @dataclass
@@ -253,8 +250,6 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
         else:
             missing.append(float(z))
     if missing:
-        from .raytrace.probes import build_probes   # Mitsuba: only to build
-
         d = cache_dir()
         same = d.is_dir() and any(d.glob(f"{scene.name}-{ident['key']}-z*.npz"))
         other = d.is_dir() and any(d.glob(f"{scene.name}-*.npz"))
@@ -263,10 +258,21 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
         say(f"building light probes for {scene.name} at z = {', '.join(f'{z:g}' for z in missing)} m ({why}; "
             f"cached in {cache_dir()})")
         for z in missing:
-            ps = build_probes(scene, opts, ident, [z])
+            ps = build(scene, opts, [z], ident)
             ps.save(plane_path(scene, ident, z))
             planes.append(ps)
     return stack(planes)
+
+
+def build(scene: Scene, opts: HybridOptions, heights, identity: dict | None = None) -> ProbeSet:
+    """Trace the probes of ``scene`` on planes at ``heights`` [m] (Mitsuba; BackendError when it
+    cannot run here, ProbeError for a room the probes cannot represent)."""
+    with backend_errors("light probes"):
+        from .raytrace.probes import build_probes   # Mitsuba: only to build
+    xs, ys = probe_grid(scene, opts)
+    coeffs, zs, meta = build_probes(scene, opts, xs, ys, heights)
+    return ProbeSet(xs=xs, ys=ys, zs=zs, degree=opts.degree, coeffs=coeffs, led_ids=scene.led_ids,
+                    identity=identity if identity is not None else probe_identity(scene, opts), meta=meta)
 
 
 # --------------------------------------------------------------------------- evaluation

@@ -18,7 +18,10 @@ import numpy as np
 from ..config import QADA, Calibration
 from ..sensor.qada import ratios_from_direction
 
-__all__ = ["eq3", "eq3_inverse", "exact_inverse"]
+__all__ = ["eq3", "eq3_inverse", "exact_inverse", "INVERSES"]
+
+#: the ways ratios become image points: eq. (3), or the exact inverse of the analytic sensor model
+INVERSES = ("eq3", "exact")
 
 
 def eq3(px, py, cal: Calibration) -> np.ndarray:

@@ -1,17 +1,10 @@
 """PnP: receiver pose from LED positions and image points, behind one function.
 
-=============  ==================================================================================
-algorithm      method
-=============  ==================================================================================
-``ippe``       IPPE (Collins & Bartoli 2014), planar only (:mod:`.ippe`, batched; agrees with
-               OpenCV's ``SOLVEPNP_IPPE`` to 1e-13 on noisy data and, unlike it, is exact on
-               exact data); both solutions kept, the one with the lower reprojection error is
-               returned, the other in ``alternative``
-``epnp``       EPnP (Lepetit et al. 2009) with its planar branch (:mod:`.epnp`; OpenCV has none)
-``rpnp``       RPnP (Li, Xu & Xie 2012), written from the paper (:mod:`.rpnp`)
-``sqpnp``      OpenCV SQPnP (Terzakis & Lourakis 2020)
-``lm``         maximum-likelihood pose: the best of IPPE/SQPnP refined by Levenberg–Marquardt
-=============  ==================================================================================
+:func:`solve_pnp` runs any solver of the table in :mod:`.solvers` (``ippe``, ``epnp``, ``rpnp``,
+``sqpnp``, ``lm``, or one added with :func:`~qadasim.estimate.solvers.register_solver`) and
+judges every outcome the same way (its docstring). IPPE (:mod:`.ippe`, batched) agrees with
+OpenCV's ``SOLVEPNP_IPPE`` to 1e-13 on noisy data and, unlike it, is exact on exact data; both
+its solutions are kept, the other one in ``alternative``.
 
 Traps handled here (docs/conventions.md §4, measured on OpenCV 5): flags by name, never by number; the
 solvers run in a frame where a coplanar LED set lies on z = 0 (OpenCV IPPE silently returns a
@@ -23,22 +16,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from ..errors import InputError
 from ..geometry import euler_from_matrix
-from .batch import solve_batch
-from .epnp import epnp
-from .ippe import ippe
-from .rpnp import rpnp
+from .lm import normalized_rms, refine_lm
+from .opencv import opencv_ippe
+from .solvers import get_solver, solver_names
 
-__all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "ALGORITHMS",
-           "MIN_POINTS", "COLLINEAR_TOL", "COINCIDE_TOL"]
+__all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "solver_names",
+           "COLLINEAR_TOL", "COINCIDE_TOL", "FLAT_TOL", "check_planar"]
 
-ALGORITHMS = ("ippe", "epnp", "rpnp", "sqpnp", "lm")
-MIN_POINTS = {"ippe": 4, "epnp": 4, "rpnp": 4, "sqpnp": 3, "lm": 4}
-_FLAT_TOL = 0.02  # out-of-plane / in-plane spread below which IPPE and EPnP solve on the best-fit plane
+FLAT_TOL = 0.02  # out-of-plane / in-plane spread below which IPPE and EPnP solve on the best-fit plane
 #: second / first singular value of the centred points below which they are collinear [-]
 COLLINEAR_TOL = 1e-6
 #: closest pair of image points, relative to their spread, below which two coincide [-]
@@ -73,7 +62,7 @@ class PnPResult:
 # --------------------------------------------------------------------------- frames
 def plane_frame(obj: np.ndarray):
     """Per problem: centroid c (N, 3), rotation E (N, 3, 3) world→frame rows, and whether the set
-    is (nearly) planar (N,): out-of-plane spread ≤ ``_FLAT_TOL`` of the in-plane spread.
+    is (nearly) planar (N,): out-of-plane spread ≤ ``FLAT_TOL`` of the in-plane spread.
 
     A slightly non-planar set (e.g. a believed LED map with a 1 cm error, Fig. 10 of the paper) is
     projected onto its best-fit plane for the planar solvers (IPPE, EPnP's planar branch, which is
@@ -81,7 +70,7 @@ def plane_frame(obj: np.ndarray):
     """
     c = obj.mean(axis=1)
     _, s, Vt = np.linalg.svd(obj - c[:, None], full_matrices=True)
-    planar = s[:, -1] <= _FLAT_TOL * np.maximum(s[:, 0], 1e-300)
+    planar = s[:, -1] <= FLAT_TOL * np.maximum(s[:, 0], 1e-300)
     E = Vt.copy()
     E[np.linalg.det(E) < 0, 2] *= -1  # right-handed
     return c, E, planar
@@ -101,161 +90,11 @@ def _pose6(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.concatenate([t, np.stack([a, b, g], axis=-1)], axis=-1)
 
 
-def _project(R: np.ndarray, t: np.ndarray, X: np.ndarray) -> np.ndarray:
-    Xc = np.einsum("nij,nkj->nki", R, X) + t[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return Xc[..., :2] / Xc[..., 2:3]
-
-
-def normalized_rms(R, t, X, u) -> np.ndarray:
-    """(N,) RMS reprojection residual in normalized image coordinates of poses X_c = R X + t [-]."""
-    r = _project(R, t, X) - u
-    return np.sqrt(np.mean(np.sum(r * r, axis=-1), axis=-1))
-
-
-# --------------------------------------------------------------------------- OpenCV solvers
-def _rodrigues(rvec) -> np.ndarray:
-    return cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
-
-
-def opencv_ippe(X: np.ndarray, u: np.ndarray):
-    """OpenCV's ``SOLVEPNP_IPPE`` per problem: both solutions (N, 2, 3, 3), (N, 2, 3) (NaN if none).
-
-    ``X`` (N, n, 3) on z = 0 of the plane frame, ``u`` (N, n, 2) normalized image points; the
-    independent reference of :mod:`.ippe`."""
-    X, u = np.ascontiguousarray(X), np.ascontiguousarray(u)  # OpenCV misreads strided views
-    N = X.shape[0]
-    R = np.full((N, 2, 3, 3), np.nan)
-    t = np.full((N, 2, 3), np.nan)
-    for i in range(N):
-        try:
-            n, rv, tv, _ = cv2.solvePnPGeneric(X[i], u[i], np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
-        except cv2.error:
-            continue
-        for k in range(min(n, 2)):
-            R[i, k] = _rodrigues(rv[k])
-            t[i, k] = np.asarray(tv[k], float).ravel()
-    return R, t
-
-
-def _cv_sqpnp(X: np.ndarray, u: np.ndarray):
-    X, u = np.ascontiguousarray(X), np.ascontiguousarray(u)
-    N = X.shape[0]
-    R = np.full((N, 3, 3), np.nan)
-    t = np.full((N, 3), np.nan)
-    for i in range(N):
-        try:
-            ok, rv, tv = cv2.solvePnP(X[i], u[i], np.eye(3), None, flags=cv2.SOLVEPNP_SQPNP)
-        except cv2.error:
-            continue
-        if ok:
-            R[i], t[i] = _rodrigues(rv), np.asarray(tv, float).ravel()
-    return R, t
-
-
-# --------------------------------------------------------------------------- LM refinement
-def _skew(w: np.ndarray) -> np.ndarray:
-    Z = np.zeros(w.shape[:-1] + (3, 3))
-    Z[..., 0, 1], Z[..., 0, 2], Z[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    return Z - np.swapaxes(Z, -1, -2)
-
-
-def _expm_so3(w: np.ndarray) -> np.ndarray:
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = _skew(w)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(th > 1e-12, np.sin(th) / th, 1.0)
-        b = np.where(th > 1e-12, (1 - np.cos(th)) / th**2, 0.5)
-    return np.eye(3) + a * K + b * (K @ K)
-
-
-def refine_lm(R: np.ndarray, t: np.ndarray, X: np.ndarray, u: np.ndarray, iters: int = 30):
-    """Batched Levenberg–Marquardt on the normalized reprojection error (maximum likelihood for
-    isotropic Gaussian image noise).
-
-    ============  ===================================================
-    R, t          (N, 3, 3), (N, 3) initial camera-from-object pose
-    X             (N, n, 3) object points [m]
-    u             (N, n, 2) normalized image points [-]
-    returns       refined R, t
-    ============  ===================================================
-    """
-    R, t = R.copy(), t.copy()
-    N, n = X.shape[:2]
-    mu = np.full(N, 1e-3)
-
-    def cost(R, t):
-        r = _project(R, t, X) - u
-        return np.sum(r * r, axis=(1, 2)), r
-
-    c0, r = cost(R, t)
-    for _ in range(iters):
-        Xr = np.einsum("nij,nkj->nki", R, X)
-        Xc = Xr + t[:, None]
-        z = Xc[..., 2]
-        dpi = np.zeros((N, n, 2, 3))
-        dpi[..., 0, 0] = dpi[..., 1, 1] = 1 / z
-        dpi[..., 0, 2] = -Xc[..., 0] / z**2
-        dpi[..., 1, 2] = -Xc[..., 1] / z**2
-        J = np.concatenate([-dpi @ _skew(Xr), dpi], axis=-1).reshape(N, 2 * n, 6)
-        rf = r.reshape(N, 2 * n)
-        H = np.einsum("nki,nkj->nij", J, J)
-        g = np.einsum("nki,nk->ni", J, rf)
-        Hd = H + mu[:, None, None] * (np.eye(6) * np.maximum(np.diagonal(H, axis1=1, axis2=2), 1e-12)[:, None])
-        d = -solve_batch(Hd, g[..., None])[..., 0]      # NaN for a singular problem: its step is refused
-        Rn = _expm_so3(d[:, :3]) @ R
-        tn = t + d[:, 3:]
-        c1, r1 = cost(Rn, tn)
-        better = c1 < c0
-        R[better], t[better], r[better], c0[better] = Rn[better], tn[better], r1[better], c1[better]
-        mu = np.where(better, mu * 0.3, mu * 10)
-        if np.all(np.abs(d) < 1e-15):
-            break
-    return R, t
-
-
-# --------------------------------------------------------------------------- dispatch
-def _solve_group(alg: str, X: np.ndarray, u: np.ndarray, planar: np.ndarray):
-    """Solve one group of problems with the same visible-point count. Returns R, t (plane frame),
-    the IPPE alternative and a per-problem failure reason ('' if fine)."""
-    N = X.shape[0]
-    Xflat = X.copy()
-    Xflat[planar, :, 2] = 0.0  # exactly z = 0 for IPPE: OpenCV mirrors the pose otherwise
-    alt_R = np.full((N, 3, 3), np.nan)
-    alt_t = np.full((N, 3), np.nan)
-    reason = np.full(N, "", dtype=object)
-    if alg in ("ippe", "lm"):
-        Rs, ts = ippe(Xflat[planar], u[planar]) if planar.any() else (np.zeros((0, 2, 3, 3)), np.zeros((0, 2, 3)))
-        R = np.full((N, 3, 3), np.nan)
-        t = np.full((N, 3), np.nan)
-        if planar.any():
-            e = np.stack([normalized_rms(Rs[:, k], ts[:, k], Xflat[planar], u[planar]) for k in range(2)], axis=1)
-            e = np.where(np.isfinite(e), e, np.inf)
-            best = np.argmin(e, axis=1)
-            ii = np.arange(len(best))
-            idx = np.flatnonzero(planar)
-            R[idx], t[idx] = Rs[ii, best], ts[ii, best]
-            alt_R[idx], alt_t[idx] = Rs[ii, 1 - best], ts[ii, 1 - best]
-        if alg == "ippe":
-            reason[~planar] = "ippe needs coplanar LEDs (use epnp, rpnp, sqpnp or lm)"
-        else:
-            # SQPnP starts the non-planar problems, and those where IPPE found nothing (it does
-            # at a few symmetric poses on exact data, e.g. (1, 0, 0) m at γ = 120°)
-            redo = ~planar | ~np.all(np.isfinite(t), axis=1)
-            if redo.any():
-                R[redo], t[redo] = _cv_sqpnp(X[redo], u[redo])
-            ok = np.all(np.isfinite(t), axis=1)
-            R[ok], t[ok] = refine_lm(R[ok], t[ok], X[ok], u[ok])
-        return R, t, alt_R, alt_t, reason
-    if alg == "sqpnp":
-        R, t = _cv_sqpnp(X, u)
-    elif alg == "epnp":
-        R, t, _ = epnp(np.where(planar[:, None, None], Xflat, X), u)
-    elif alg == "rpnp":
-        R, t, _ = rpnp(X, u)
-    else:
-        raise InputError(f"algorithm: unknown {alg!r}; choose one of {', '.join(ALGORITHMS)}")
-    return R, t, alt_R, alt_t, reason
+def check_planar(algorithm: str, points: np.ndarray) -> None:
+    """InputError when ``algorithm`` needs coplanar LEDs and the (L, 3) set ``points`` [m] is not."""
+    if get_solver(algorithm).planar == "required" and len(points) >= 4 and not plane_frame(np.asarray(points, float)[None])[2][0]:
+        raise InputError(f"algorithm: {algorithm!r} needs coplanar LEDs (within {FLAT_TOL:.0%} of their spread); "
+                         f"use one of {', '.join(n for n in solver_names() if get_solver(n).planar != 'required')}")
 
 
 def _degenerate(X: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -285,7 +124,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     points        (L, 3) or (N, L, 3) LED positions, world frame [m]
     image_points  (N, L, 2) image points, eq. (4) convention (virtual, non-inverted) [m]
     h_ap          focal length of eq. (6) [m]
-    algorithm     one of :data:`ALGORITHMS`
+    algorithm     a solver's name (:func:`~qadasim.estimate.solvers.solver_names`)
     mask          (N, L) bool, LEDs to use (default: all with finite image points)
     refine        polish any solver's result with :func:`refine_lm`
     max_rms       largest accepted RMS reprojection residual on the sensor [m], scalar or (N,)
@@ -298,7 +137,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     A pose is ``ok`` only when all of these hold; otherwise ``ok = False``, the pose is NaN and
     ``reason`` says which failed, in this order:
 
-    1. enough points (:data:`MIN_POINTS`): ``too few points (k < n for alg)``;
+    1. enough points (the solver's ``min_points``): ``too few points (k < n for alg)``;
     2. every image point within ``max_image``: ``image points outside the sensor's field of view``;
     3. points in general position (:func:`_degenerate`): ``collinear LEDs``, ``collinear image
        points``, ``degenerate image points (two coincide | all coincide)``;
@@ -307,8 +146,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     6. the RMS reprojection residual ≤ ``max_rms``: ``reprojection error … above …``;
     7. the position inside ``bounds``: ``position outside the plausible volume``.
     """
-    if algorithm not in ALGORITHMS:
-        raise InputError(f"algorithm: unknown {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+    solver = get_solver(algorithm)
     img = np.asarray(image_points, float)
     if img.ndim == 2:
         img = img[None]
@@ -322,13 +160,10 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     alt = np.full((N, 6), np.nan)
     rms = np.full(N, np.nan)
     reason = np.full(N, "", dtype=object)
-    need = MIN_POINTS[algorithm]
+    need = solver.min_points
     lim = np.broadcast_to(np.inf if max_rms is None else np.asarray(max_rms, float), (N,))
-    if algorithm == "ippe" and np.asarray(points).ndim == 2 and len(points) >= 4:
-        _, _, planar = plane_frame(np.asarray(points, float)[None])
-        if not planar[0]:
-            raise InputError("algorithm: 'ippe' needs coplanar LEDs (within 2 % of their spread); "
-                             "use epnp, rpnp, sqpnp or lm")
+    if np.asarray(points).ndim == 2:
+        check_planar(algorithm, points)
     for pattern in np.unique(m, axis=0):
         sel = np.flatnonzero(np.all(m == pattern, axis=1))
         k = int(pattern.sum())
@@ -352,9 +187,9 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
         c, E, planar = plane_frame(X)
         Xf = np.einsum("nij,nkj->nki", E, X - c[:, None])
         with np.errstate(all="ignore"):   # degenerate problems give NaN, caught below
-            R, t, aR, at, why = _solve_group(algorithm, Xf, uu, planar)
+            R, t, aR, at, why = solver.solve(Xf, uu, planar)
             fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
-            if refine and algorithm != "lm" and fin.any():
+            if refine and not solver.refined and fin.any():
                 R[fin], t[fin] = refine_lm(R[fin], t[fin], Xf[fin], uu[fin])
                 fin = np.all(np.isfinite(t), axis=1) & np.all(np.isfinite(R), axis=(1, 2))
             Xc = np.einsum("nij,nkj->nki", np.nan_to_num(R), Xf) + np.nan_to_num(t)[:, None]

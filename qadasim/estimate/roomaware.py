@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import QADA, HybridOptions, Scene, engine_options, load_scene
+from ..config import QADA, HybridOptions, Scene, load_scene
+from ..engines import engine_options
 from ..engines.analytic import render_analytic
 from ..engines.hybrid import render_hybrid, response_coeffs
 from ..engines.probes import ProbeSet, get_probes, reflected_power

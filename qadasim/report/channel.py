@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from ..channel import STATUS, ChannelResponse, delay_statistics
-from ..plots.channel import dc_gain_map
+from ..config import Scene
+from ..engines import render
 
-__all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map"]
+__all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map", "channel_map"]
 
 EXPORT_SUFFIXES = (".npz", ".csv")     # .mat and .h5: qadasim.report.export
 
@@ -114,7 +115,23 @@ def write_channel_map(resp: ChannelResponse, xs: np.ndarray, ys: np.ndarray, out
     shape = (len(ys), len(xs))
     maps = {"LOS": h["los"].sum((1, 2)).reshape(shape), "reflected": h["reflected"].sum((1, 2)).reshape(shape),
             "total": h["total"].sum((1, 2)).reshape(shape)}
+    from ..plots.channel import dc_gain_map     # matplotlib: only for the map
+
     fig = dc_gain_map(xs, ys, maps, f"{scene_name}: DC gain H(0), all LEDs, summed over the elements")
     fig.savefig(out / "dc_gain_map.png", dpi=120)
     files.append(out / "dc_gain_map.png")
     return files
+
+
+def channel_map(scene: Scene, out_dir: str | Path, step_m: float | None = None, height_m: float | None = None,
+                engine: str = "analytic", options=None) -> list[Path]:
+    """The VLC channel over the scene's floor grid (its step, or ``step_m`` [m]; its height, or
+    ``height_m`` [m]), receivers level and unturned, rendered by ``engine`` and written by
+    :func:`write_channel_map`."""
+    g = scene.grid if step_m is None else scene.grid.model_copy(update={"step_m": step_m})
+    z = g.z_m if height_m is None else height_m
+    pts = g.points()
+    xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
+    poses = np.column_stack([pts[:, :2], np.full(len(pts), z), np.zeros((len(pts), 3))])
+    resp = render(scene, poses, engine=engine, options=options)
+    return write_channel_map(resp, xs, ys, out_dir, scene.name)

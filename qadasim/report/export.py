@@ -7,7 +7,7 @@ the coordinates (``x`` … ``gamma`` per pose [m, rad], ``led`` ids, ``quadrant`
 ``delay`` [s]); per array its ``dims`` ("pose,led,quadrant") and ``units``. In ``.mat`` files the
 dims and units are structs ``dims`` and ``units`` keyed by the array's name, the run attributes a
 struct ``attrs``; in HDF5 they are attributes of each dataset and of the root. A name with a dot
-(``meta.direct_stderr_w``) is written with ``__`` (``meta__direct_stderr_w``), MATLAB's rules.
+(``dc_gain.total``) is written with ``__`` (``dc_gain__total``), MATLAB's rules.
 When the response knows its LED powers, the DC gains H(0) of
 :meth:`~qadasim.channel.ChannelResponse.dc_gain` are added as ``dc_gain.los``, ``dc_gain.orders``, … (``dc_gain__los`` … in the files)
 [-]. :func:`read_response` reads either file back into a ChannelResponse (arrays bit for bit; the

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from ..config import Scene, load_scene
 from ..engines import render
+from ..engines.base import backend_errors
 from ..geometry import Pose, as_poses
 from ..plots.render import diode_figure, room_figure
 
@@ -18,8 +19,9 @@ def write_preview(scene: Scene | str, poses, out_dir, bounces: int | None = None
     several). ``poses``: (6,) or (P, 6) [m, rad] or a Pose. ``bounces``: reflection orders of the
     reflected-light panel (default: 3 in a room, none in free space); ``samples`` its direct samples;
     ``size`` and ``spp`` of the room picture [pixels], [-]; ``map_samples`` rays per LED of the diode map."""
-    from ..engines.raytrace.irradiance_map import irradiance_map   # Mitsuba: only when asked for
-    from ..engines.raytrace.preview import room_image
+    with backend_errors("preview"):
+        from ..engines.raytrace.irradiance_map import irradiance_map   # Mitsuba: only when asked for
+        from ..engines.raytrace.preview import room_image
 
     scene = load_scene(scene)
     if isinstance(poses, Pose):

@@ -35,7 +35,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import QADA
-from ..config.scene import ROUND_SEGMENTS
 from ..errors import OptionsError
 from .area import clip_halfplane, polygon_disc_area, rect_disc_area
 
@@ -46,25 +45,10 @@ __all__ = ["quadrant_powers", "spot_polygons", "ratios", "ratios_from_direction"
 QUADRANT_SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
 
 
-def _disc_polygon(diameter: float, n: int = ROUND_SEGMENTS) -> np.ndarray:
-    """(n, 2) CCW n-gon with the area of a disc of ``diameter`` [m]."""
-    d = 2 * np.pi / n
-    r = 0.5 * diameter * np.sqrt(d / np.sin(d))
-    a = np.arange(n) * d
-    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
-
-
 def hole_vertices(rcv: QADA, bottom: bool = False) -> np.ndarray:
     """(K, 2) CCW outline of the hole in the body frame [m], on top of the plate (or at its
-    ``bottom``): the square's 4 corners, rotated by the aperture rotation, or a round/chamfered
-    hole as an area-preserving polygon."""
-    a = rcv.aperture
-    if a.shape in ("round", "chamfer"):
-        return _disc_polygon(a.bottom_diameter if bottom else a.diameter)
-    h = 0.5 * a.side
-    sq = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
-    c, s = np.cos(a.rotation), np.sin(a.rotation)
-    return sq @ np.array([[c, s], [-s, c]])
+    ``bottom``): the shape's own (:meth:`qadasim.config.Aperture.outline`)."""
+    return rcv.aperture.outline(bottom)
 
 
 def _shift(rcv: QADA, v: np.ndarray, z0: float) -> np.ndarray:
@@ -110,7 +94,7 @@ def _hood(rcv: QADA, v: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 
 def _axis_aligned(rcv: QADA) -> bool:
-    return rcv.aperture.shape == "square" and rcv.aperture.rotation == 0 and rcv.diode.rotation == 0
+    return rcv.aperture.axis_aligned and rcv.diode.rotation == 0
 
 
 def spot_polygons(rcv: QADA, v: np.ndarray) -> np.ndarray:

@@ -20,8 +20,9 @@ ratios by the same order. ``auto`` therefore uses the CIR when the largest power
 delay spread of any quadrant's CIR exceeds ``cir_spread_chips`` chips (default 10⁻³: the DC
 model's ratio error stays ≲ 10⁻³), and the DC gain otherwise or when no CIR was rendered.
 
-Ambient light: ``ambient_w_m2`` is the irradiance on the aperture plane; the power E·l² through
-the square hole (E·area for a bare photodiode) is split evenly over the quadrants (diffuse light
+Ambient light: ``ambient_w_m2`` is the irradiance on the aperture plane; the power E·A through
+the hole's open area A (:attr:`qadasim.config.Aperture.open_area`: l² for a square, πd²/4 for a
+round hole; E·area for a bare photodiode) is split evenly over the quadrants (diffuse light
 spreads over the diode). It is DC: it matters through shot noise and, without band-pass, the ADC
 range.
 
@@ -60,7 +61,7 @@ def responsivity(scene: Scene) -> float:
 def ambient_current_a(scene: Scene, s: SignalSettings, n_quadrants: int) -> float:
     """Ambient photocurrent per quadrant [A] (module docstring)."""
     rcv = scene.receiver
-    area = rcv.aperture.side ** 2 if isinstance(rcv, QADA) else rcv.area_mm2 * 1e-6
+    area = rcv.aperture.open_area if isinstance(rcv, QADA) else rcv.area_mm2 * 1e-6
     return responsivity(scene) * s.noise.ambient_w_m2 * area / n_quadrants
 
 

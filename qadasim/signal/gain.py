@@ -22,35 +22,36 @@ left side increases with R_f and bisection finds the gain.
   chunk of a study gets the same R_f. Whether the ADC is enabled does not change it, so
   ``adc.enabled = false`` isolates the quantization.
 * Light: the analytic engine (line of sight); a mesh aperture (ray tracer only) is replaced by the
-  square hole of its side for this, which passes at least as much light. For a room scene whose
-  response comes from the ray
-  tracer, the brightest grid pose, the one nearest the grid's centre and the grid's four corners
-  are rendered again by the ray tracer with that response's bounces, direct samples, source and
-  multipath estimator (seed 0), since reflected
-  light adds to V_sum (2–3 × the direct light in the paper's room), and the peak is taken over
-  both renders; a response of the hybrid engine has the whole grid rendered by it (its probes).
-  V_lr and V_bt keep the gain set on the line-of-sight grid: reflected light from
-  near walls can take them above the fill (0.90 of FS/2 at the corners of the twin's room,
-  ρ = 0.5), still inside the range.
+  square hole of its side for this, which passes at least as much light. In a room, the response's
+  engine adds its reflected light (2–3 × the direct light in the paper's room) as its
+  ``gain_coverage`` says (:class:`~qadasim.engines.base.Engine`), with its ``gain_options``:
+  ``"extremes"`` (the ray tracer: the brightest grid pose, the one nearest the grid's centre and
+  the grid's four corners are rendered again with the response's bounces, direct samples, source
+  and multipath estimator, seed 0, and the peak is taken over both renders) or ``"grid"`` (the
+  hybrid engine: the whole grid, at its probe planes). V_lr and V_bt keep the gain set on the
+  line-of-sight grid: reflected light from near walls can take them above the fill (0.90 of FS/2
+  at the corners of the twin's room, ρ = 0.5), still inside the range.
 
 =================  ===============================================================
 scene              :class:`~qadasim.config.Scene` (LEDs, receiver, room, grid)
 s                  the resolved :class:`~qadasim.config.SignalSettings` of the call
 engine             engine of the response the chain will process
-raytrace           its ray-tracer settings (bounces, samples, source) for the renders of a room
+options            the options the engine renders the gain's poses with (in a room)
 returns            :class:`GainChoice`
 =================  ===============================================================
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..config import QADA, Scene, SignalSettings, engine_options
-from ..engines import render
+from ..channel import ChannelResponse
+from ..config import QADA, Scene, SignalSettings
+from ..engines import get_engine, render
 from ..errors import InputError
 from . import channel as chan
 from .frontend import combination_matrix
@@ -76,7 +77,8 @@ class GainChoice:
     peak_v          largest noise-free sample of V_sum over the grid at R_f [V]
     noise_std_v     σ of V_sum at that pose [V]
     pose            (6,) the pose that sets R_f [m, rad]
-    engine          the light it was chosen on (``"analytic"`` or ``"raytrace"``)
+    engine          the light it was chosen on (``"analytic"``, ``"analytic (square hole)"`` or the
+                    engine whose reflected light was added)
     ==============  ===============================================================
     """
 
@@ -169,68 +171,46 @@ def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, fl
     return lo, float(target / d.max()), p_sum, int(np.argmax(d))
 
 
-def _raytrace_settings(meta: dict) -> dict[str, Any]:
-    """The response's ray-tracer settings the gain's own renders reuse (reflection orders, direct
-    samples, source model, multipath estimator)."""
-    out: dict[str, Any] = {}
-    for k in ("bounces_used", "bounces"):
-        if meta.get(k) is not None:
-            out["bounces"] = meta[k]
-            break
-    for k in ("samples", "source"):
-        if meta.get(k) is not None:
-            out[k] = meta[k]
-    if meta.get("multipath_mode") in ("cache", "path"):      # the same estimator of the reflected light
-        out["multipath"] = meta["multipath_mode"]
-    return out
-
-
-def auto_gain(scene: Scene, s: SignalSettings, engine: str = "analytic", raytrace: dict | None = None) -> GainChoice:
+def auto_gain(scene: Scene, s: SignalSettings, response: ChannelResponse | None = None) -> GainChoice:
     """The automatic TIA gain of ``scene`` under settings ``s`` (module docstring; cached).
-    ``raytrace``: ray-tracer options of the response (``bounces``, ``samples``, ``source``), or the
-    hybrid engine's options with ``engine = "hybrid"`` (the whole grid is then rendered with it)."""
-    room_rt = engine == "raytrace" and scene.room is not None
-    room_hy = engine == "hybrid" and scene.room is not None
-    raytrace = dict(raytrace or {}) if (room_rt or room_hy) else {}
-    key = json.dumps([scene.model_dump(mode="json"),
-                      s.model_dump(mode="json", exclude={"gain", "gain_v_per_a", "difference_gain"}),
-                      room_rt, room_hy, raytrace], sort_keys=True, default=str)
-    if key in _CACHE:
-        return _CACHE[key]
+    ``response``: the response the chain will process; in a room, its engine's reflected light is
+    added as the engine's ``gain_coverage`` says (None: the line of sight alone)."""
+    eng = get_engine(response.engine if response is not None else "analytic")
+    cover = eng.gain_coverage if scene.room is not None else None
+    options = eng.gain_options(response) if cover is not None else None
     flat, yawed = _grid_poses(scene)
     poses = np.concatenate([flat, yawed])
-    mesh = isinstance(scene.receiver, QADA) and scene.receiver.aperture.shape == "mesh"
+    at = eng.gain_poses(poses, response) if cover == "grid" else poses
+    key = json.dumps([scene.model_dump(mode="json"),
+                      s.model_dump(mode="json", exclude={"gain", "gain_v_per_a", "difference_gain"}), eng.name, cover,
+                      None if cover is None else options.model_dump(mode="json"),
+                      hashlib.sha256(at.tobytes()).hexdigest()], sort_keys=True, default=str)
+    if key in _CACHE:
+        return _CACHE[key]
+    mesh = isinstance(scene.receiver, QADA) and not scene.receiver.aperture.analytic
     # a mesh hole is ray-traced only: its grid is rendered with the square hole of its side, which
     # lets at least as much light through as the round or chamfered holes it stands for
-    square = scene.replace({"receiver.aperture.shape": "square", "receiver.aperture.mesh": None}) if mesh else scene
-    if room_hy:     # the probes give every grid pose its reflected light at once, at their height
-        hy = dict(raytrace)
-        heights = hy.pop("heights_m", None)
-        opts = engine_options("hybrid", {k: v for k, v in hy.items() if k != "probes"} | {"progress": False})
-        at = poses.copy()
-        if heights:       # the response's probe planes: no plane built for the gain alone
-            hz = np.asarray(heights, float)
-            at[:, 2] = hz[np.argmin(np.abs(at[:, 2:3] - hz[None]), axis=1)]
-        resp = render(square, at, engine="hybrid", options=opts)
+    square = scene.replace("receiver.aperture", scene.receiver.aperture.as_square().model_dump(mode="json")) if mesh else scene
+    if cover == "grid":     # every grid pose with the engine's reflected light at once
+        resp = render(square, at, engine=eng.name, options=options)
     else:
         resp = render(square, poses)
     peak, coef = _levels(scene, s, resp)
     peak[len(flat):, 0] = 0.0                 # V_sum from the unrotated grid (yaw does not change it)
     used = "analytic (square hole)" if mesh else "analytic"
-    if room_hy:
-        used = "hybrid"
-    if room_rt:
+    if cover == "grid":
+        used = eng.name
+    if cover == "extremes":
         tot = resp.power_w[:len(flat)].sum((1, 2))
         xs, ys = flat[:, 0], flat[:, 1]
         centre = np.argmin(np.hypot(xs - np.mean(scene.grid.x_m), ys - np.mean(scene.grid.y_m)))
         corners = [int(np.argmin(np.hypot(xs - x, ys - y))) for x in scene.grid.x_m for y in scene.grid.y_m]
         pick = sorted({int(np.argmax(tot)), int(centre), *corners})
-        opts = engine_options("raytrace", raytrace, progress=False, seed=0)
-        rt = render(scene, flat[pick], engine="raytrace", options=opts)
+        rt = render(scene, flat[pick], engine=eng.name, options=options)
         p2, c2 = _levels(scene, s, rt)
         poses = np.concatenate([poses, flat[pick]])
         peak, coef = np.concatenate([peak, p2]), np.concatenate([coef, c2], axis=1)
-        used = "raytrace"
+        used = eng.name
     target = s.gain_fill * 0.5 * s.adc.full_scale_v
     g, gd, p, _ = _solve(peak, coef, target)
     sd = float(np.sqrt(max(coef[0, p, 0] * g * g + coef[1, p, 0] * g + coef[2, p, 0], 0.0)))
@@ -248,10 +228,7 @@ def choose_gain(scene: Scene, s: SignalSettings, response) -> tuple[SignalSettin
     (None when the gain was fixed already)."""
     if s.gain != "auto":
         return s, None
-    extra = (_raytrace_settings(response.meta) if response.engine == "raytrace" else
-             dict(response.meta.get("options") or {}) | {"heights_m": response.meta["probes"]["heights_m"]}
-             if response.engine == "hybrid" else None)
-    ch = auto_gain(scene, s, response.engine, extra)
+    ch = auto_gain(scene, s, response)
     d = s.model_dump()
     d.update(gain="fixed", gain_v_per_a=ch.gain_v_per_a, difference_gain=ch.difference_gain)
     return SignalSettings.model_validate(d), ch

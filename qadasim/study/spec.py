@@ -16,13 +16,15 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..config import QADA, Grid, Scene, bundled, engine_options, format_error, load_scene, read_toml
+from ..config import QADA, Grid, Scene, bundled, format_error, load_scene, read_toml
 from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
 from ..config.signal import SNR_REFERENCES
 from ..config.types import Count, Finite, Vec3
+from ..engines import engine_names, engine_options
 from ..errors import InputError, SceneError, StudyError
-from ..estimate.pnp import ALGORITHMS, plane_frame
+from ..estimate.pnp import check_planar
+from ..estimate.solvers import Algorithm
 from ..estimate.roomaware import check_assumed
 from ..version import __version__
 
@@ -124,12 +126,22 @@ class Noise(_Strict):
 
 
 class Engine(BaseModel):
-    """``[engine]``: ``name`` and that engine's options (:mod:`qadasim.config.options`, one default
-    each). The ray tracer's seed comes from the study's ``seed`` and the chunk index; the hybrid
-    engine's (its probes) from the study's ``seed`` alone, so every chunk shares one set of probes."""
+    """``[engine]``: ``name`` (any engine of :func:`qadasim.engines.engine_names`) and that engine's
+    options (its options model, one default each). The engine's seed comes from the study's ``seed``
+    as the engine's :meth:`~qadasim.engines.base.Engine.chunk_options` says: the ray tracer's from
+    the study's seed and the chunk index, the hybrid engine's (its probes) from the study's seed
+    alone, so every chunk shares one set of probes."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
-    name: Literal["analytic", "raytrace", "hybrid"] = "analytic"
+    name: str = "analytic"
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        names = engine_names()
+        if v not in names:
+            raise ValueError(f"unknown engine {v!r}; choose one of {', '.join(names)}")
+        return v
 
     @model_validator(mode="after")
     def _check(self) -> "Engine":
@@ -170,7 +182,7 @@ class Study(_Strict):
     poses: PoseSet
     realizations: Count = Field(50, ge=1, le=1_000_000)
     noise: Noise = Noise()
-    algorithms: list[Literal[ALGORITHMS]] = ["ippe"]
+    algorithms: list[Algorithm] = ["ippe"]
     inverse: Literal["eq3", "exact"] = "eq3"
     engine: Engine = Engine()
     perturbations: list[LEDPerturbation] = []
@@ -288,9 +300,11 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
         if p.led not in ids:
             raise StudyError(f"{source}: invalid study\n  perturbations[{i}].led: {p.led!r} is not an LED of "
                              f"scene {scene.name!r} ({ids})")
-    if "ippe" in st.algorithms:
-        if not plane_frame(scene.led_positions[None])[2][0]:
-            raise StudyError(f"{source}: invalid study\n  algorithms: 'ippe' needs coplanar LEDs")
+    for alg in st.algorithms:
+        try:
+            check_planar(alg, scene.led_positions)
+        except InputError as e:
+            raise StudyError(f"{source}: invalid study\n  algorithms: {str(e).removeprefix('algorithm: ')}") from None
     if st.room_model is not None:
         try:
             check_assumed(scene, st.resolve_room_model(base))

@@ -12,9 +12,9 @@ progress         a tqdm bar on a terminal
 ===============  ==========================================================================
 
 Reproducibility: a chunk's numbers depend only on the study and the chunk's pose ids — the render
-seed comes from (study seed, chunk index), the noise from (study seed, noise level, pose id) and
-the perturbations from (study seed, pose id) — so any worker count or completion order gives a
-bitwise-identical table.
+seed comes from the study seed as the engine's ``chunk_options`` says (the ray tracer: study seed
+and chunk index), the noise from (study seed, noise level, pose id) and the perturbations from
+(study seed, pose id) — so any worker count or completion order gives a bitwise-identical table.
 """
 from __future__ import annotations
 
@@ -26,24 +26,20 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..config import Scene, engine_options, load_scene, parse_scene, scene_to_si
+from ..config import Scene, load_scene, parse_scene, scene_to_si
 from ..config.args import count
 from ..config.resources import check_memory
-from ..engines import render
-from ..engines.probes import get_probes
+from ..engines import get_engine, prepare, render
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
 from ..estimate.roomaware import room_model
 from ..pipeline import estimate
+from ..seeds import derive_seed
 from ..version import __version__
 from . import store
 from .spec import Study, identity, load_study, what_changed
 
 __all__ = ["run_study", "run_chunk", "chunk_rows"]
-
-
-def _seed(*parts: int) -> int:
-    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
 def _believed_leds(study: Study, scene: Scene, pose_ids: np.ndarray, R: int) -> np.ndarray | None:
@@ -82,11 +78,7 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     i0, i1 = idx * study.chunk_poses, min((idx + 1) * study.chunk_poses, len(allp))
     truth = allp[i0:i1]
     pose_ids = np.arange(i0, i1)
-    opts = study.engine.options()
-    if study.engine.name == "raytrace":
-        opts = engine_options("raytrace", opts, seed=_seed(study.seed, 1, idx), progress=False)
-    elif study.engine.name == "hybrid":      # one set of probes for every chunk
-        opts = engine_options("hybrid", opts, seed=_seed(study.seed, 1) % 2**31, progress=False)
+    opts = get_engine(study.engine.name).chunk_options(study.engine.options(), study.seed, idx)
     resp = render(scene, truth, engine=study.engine.name, options=opts)
     R = study.realizations
     believed = _believed_leds(study, scene, pose_ids, R)
@@ -94,12 +86,12 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
     cols: dict[str, list] = {}
     for lvl_i, snr in enumerate(study.noise.levels()):
         res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R, room_model=rm,
-                       seed=_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
+                       seed=derive_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
                        ratio_rule=study.noise.ratio_rule, pose_ids=pose_ids, response=resp,
                        led_positions=believed, snr_reference=study.noise.snr_reference)
         for alg in study.algorithms:
             e = res[alg]
-            m = e.meta["measurement"]
+            m = res.measurement
             n = len(truth) * R
             rep = lambda a: np.repeat(a, R)
             block = {
@@ -236,10 +228,10 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
     sd, cd = study.model_dump(mode="json"), scene.model_dump(mode="json")
     bdir = str(Path(base_dir).resolve()) if base_dir else str(Path.cwd())
     t0 = time.perf_counter()
-    if study.engine.name == "hybrid" and todo:   # build the probes once, before the workers need them
-        opts = engine_options("hybrid", study.engine.options(), seed=_seed(study.seed, 1) % 2**31,
-                              progress=progress)
-        get_probes(scene, opts, poses=study.all_poses())
+    if todo:          # what every chunk shares (the hybrid engine's probes), before the workers need it
+        eng = get_engine(study.engine.name)
+        opts = eng.chunk_options(study.engine.options(), study.seed, 0)
+        prepare(scene, eng.name, eng.with_options(opts, progress=progress), study.all_poses())
     if study.room_model is not None and todo:
         _room_model(study, scene, study.all_poses())                    # its probes, once
     try:

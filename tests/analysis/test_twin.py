@@ -19,7 +19,7 @@ def test_geometric_tail_sums_the_missing_orders():
     resp = ChannelResponse(poses=np.zeros((P, 6)), led_ids=["a", "b", "c"], power_w=direct + mp.sum(-1),
                            current_a=0.6 * (direct + mp.sum(-1)), status=np.zeros((P, L), np.int8),
                            direct_w=direct, multipath_w=mp)
-    out, tail = with_tail(resp, 0.6)
+    out, tail, _ = with_tail(resp, 0.6)
     exact = first * r ** B / (1 - r)                          # Σ_{k ≥ B} first · r^k
     assert np.allclose(tail, exact, rtol=1e-12)
     assert np.allclose(out.power_w, direct + first / (1 - r), rtol=1e-12)

@@ -7,8 +7,9 @@ import qadasim as q
 from qadasim.analysis.design import DesignOptions
 from qadasim.analysis.validate import QUICK_RAYTRACE, ValidateOptions
 from qadasim.cli import build_parser
-from qadasim.cli.common import ENGINE_FLAG_FIELDS, CLIError, engine_from_args
-from qadasim.config import HybridOptions, RaytraceOptions, engine_options
+from qadasim.cli.common import CLIError, engine_from_args, flag_fields
+from qadasim.config import HybridOptions, RaytraceOptions
+from qadasim.engines import engine_options
 from qadasim.errors import OptionsError, StudyError
 from qadasim.study.spec import parse_study
 
@@ -55,8 +56,8 @@ def test_every_option_has_one_flag_in_every_command():
     for cmd in (["render", "s"], ["locate", "s"], ["estimate", "s"], ["validate", "s", "--out", "o"],
                 ["design", "s", "--out", "o"]):
         args = _cli(*cmd)
-        assert all(hasattr(args, k) and getattr(args, k) is None for k in ENGINE_FLAG_FIELDS), cmd
-    assert set(ENGINE_FLAG_FIELDS) == set(PHYSICS) | set(HYBRID)
+        assert all(hasattr(args, k) and getattr(args, k) is None for k in flag_fields()), cmd
+    assert set(flag_fields()) == set(PHYSICS) | set(HYBRID)
 
 
 def test_hybrid_flags_reach_the_hybrid_options_and_are_refused_elsewhere():

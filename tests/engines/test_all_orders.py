@@ -66,23 +66,23 @@ def test_all_orders_equal_a_long_fixed_series(backend, random_poses, mode):
     ra, rb = a.power_w - a.direct_w, b.power_w - b.direct_w
     assert np.array_equal(a.direct_w, b.direct_w)
     assert np.allclose(a.multipath_w, b.multipath_w[..., :3])          # the traced orders are the same numbers
-    se = np.sqrt(a.meta["multipath_total_stderr_w"] ** 2 + b.meta["multipath_total_stderr_w"] ** 2)
+    se = np.sqrt(a.reflected_stderr_w ** 2 + b.reflected_stderr_w ** 2)
     pooled = abs(ra.sum() - rb.sum()) / np.sqrt((se**2).sum())
     assert pooled < 4, pooled
     if mode == "cache":
         # cache vs cache: the same random numbers up to order 3, the rest within 0.5 % + 4σ
         assert abs(ra.sum() / rb.sum() - 1) < 5e-3
-        t = a.meta["truncation"]
-        assert t["converged"] and t["orders"] >= 5 and max(t["error_fraction"]) <= 1e-4
+        t = a.diagnostics.truncation
+        assert t.converged and t.orders >= 5 and max(t.error_fraction) <= 1e-4
 
 
 def test_bounces_all_is_the_default_in_a_room(backend, random_poses):
     r = q.render("aparicio2021-room", random_poses(2, seed=1, z=0.3), engine="raytrace", samples=2048, paths=64)
-    assert r.meta["bounces"] == "all" and r.multipath_tail_w is not None and r.multipath_w.shape[-1] == 3
+    assert r.diagnostics.bounces == "all" and r.multipath_tail_w is not None and r.multipath_w.shape[-1] == 3
     assert np.allclose(r.power_w, r.direct_w + r.multipath_w.sum(-1) + r.multipath_tail_w)
     assert np.all(r.multipath_tail_w > 0)
     free = q.render("aparicio2021", random_poses(2, seed=1), engine="raytrace", samples=2048)
-    assert free.meta["bounces"] == 0 and free.multipath_tail_w is None
+    assert free.diagnostics.bounces == 0 and free.multipath_tail_w is None
 
 
 # --------------------------------------------------------------------------- the bare photodiode
@@ -141,7 +141,7 @@ def test_photodiode_first_bounce_matches_a_wall_quadrature(backend, pd_scene):
         dA = 4 * a * b / len(X)
         ref += np.sum(rho / np.pi * E * dA * cos_x * cos_r / rr**2) * sc.receiver.area_mm2 * 1e-6
     r = q.render(sc, pose, engine="raytrace", bounces=1, paths=1 << 14, multipath="path")
-    got, se = r.multipath_w[0, 0, 0, 0], r.meta["multipath_stderr_w"][0, 0, 0, 0]
+    got, se = r.multipath_w[0, 0, 0, 0], r.multipath_stderr_w[0, 0, 0, 0]
     assert abs(got / ref - 1) < 3e-3 + 3 * se / ref, (got, ref, se)
 
 
@@ -152,9 +152,9 @@ def test_photodiode_orders_match_mitsuba(backend, pd_scene, mitsuba_pd_reference
     depths, ref, ref_se = mitsuba_pd_reference(pd_scene, (*position, 1e-4), spp=1 << 20, reps=4)
     r = q.render(pd_scene, [[*position, 0.0, 0, 0, 0]], engine="raytrace", paths=1 << 17, multipath="path")
     cum = np.cumsum(r.multipath_w[0, 0, 0])
-    se_cum = np.sqrt(np.cumsum(r.meta["multipath_stderr_w"][0, 0, 0] ** 2))
+    se_cum = np.sqrt(np.cumsum(r.multipath_stderr_w[0, 0, 0] ** 2))
     got = np.r_[cum, cum[-1] + r.multipath_tail_w[0, 0, 0]]
-    se = np.r_[se_cum, r.meta["multipath_total_stderr_w"][0, 0, 0]]
+    se = np.r_[se_cum, r.reflected_stderr_w[0, 0, 0]]
     for k in range(4):
         tol = max(3e-3, 3 * np.hypot(se[k], ref_se[k]) / ref[k])
         assert abs(got[k] / ref[k] - 1) < tol, (depths[k], got[k], ref[k], se[k], ref_se[k])

@@ -147,7 +147,7 @@ def test_hybrid_result_is_a_channel_response_with_standard_errors(backend, probe
     assert np.all(r.stderr_w > 0) and np.all(r.stderr_w < 0.05 * r.multipath_tail_w)
     assert np.allclose(r.power_w, r.direct_w + r.multipath_tail_w)
     assert np.allclose(r.direct_w, render("aparicio2021-room", r.poses).direct_w, rtol=1e-12)
-    assert r.meta["probes"]["degree"] == 8 and r.meta["bounces"] == "all"
+    assert r.diagnostics.probes.degree == 8 and r.diagnostics.bounces == "all"
 
 
 @pytest.mark.slow

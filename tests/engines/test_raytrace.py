@@ -347,7 +347,7 @@ def test_first_bounce_matches_the_wall_quadrature(room_run, wall_sum):
     for p, pose in enumerate(poses):
         ref = wall_sum(sc, pose)
         got = r.multipath_w[p, :, :, 0]
-        se = r.meta["multipath_stderr_w"][p, :, :, 0]
+        se = r.multipath_stderr_w[p, :, :, 0]
         assert np.max(np.abs(got - ref) / ref) < 0.02
         assert np.sqrt(np.mean(((got - ref) / se) ** 2)) < 2.5      # consistent with the stated stderr
 
@@ -360,12 +360,12 @@ def test_radiance_cache_agrees_with_path_tracing(backend, random_poses):
     b = render(sc, poses, engine="raytrace", bounces=3, paths=8192, samples=1024, multipath="cache", seed=3)
     for k in (1, 2):                                    # all poses, LEDs, pads together
         pa, pb = a.multipath_w[..., k].sum(), b.multipath_w[..., k].sum()
-        se = np.hypot(np.sqrt((a.meta["multipath_stderr_w"][..., k] ** 2).sum()),
-                      np.sqrt((b.meta["multipath_stderr_w"][..., k] ** 2).sum()))
+        se = np.hypot(np.sqrt((a.multipath_stderr_w[..., k] ** 2).sum()),
+                      np.sqrt((b.multipath_stderr_w[..., k] ** 2).sum()))
         assert abs(pa - pb) < max(4 * se, 5e-3 * pa), (k, pa, pb, se)
     # the cache cuts the variance of the higher bounces
-    ra = a.meta["multipath_stderr_w"][..., 2] / a.multipath_w[..., 2]
-    rb = b.meta["multipath_stderr_w"][..., 2] / b.multipath_w[..., 2]
+    ra = a.multipath_stderr_w[..., 2] / a.multipath_w[..., 2]
+    rb = b.multipath_stderr_w[..., 2] / b.multipath_w[..., 2]
     assert np.median(rb) < 0.5 * np.median(ra)
 
 
@@ -387,9 +387,9 @@ def test_multipath_matches_mitsuba_path_integrator(backend, mitsuba_reference):
     sc, pose, ref_mean, ref_se = mitsuba_reference(spp=1 << 19, reps=3)
     for mode in ("path", "cache"):
         r = render(sc, pose, engine="raytrace", bounces=3, paths=16384, seed=5, multipath=mode)
-        assert r.meta["multipath_mode"] == mode
+        assert r.diagnostics.multipath_mode == mode
         got = r.multipath_w[0].sum(0).T                 # (bounce, pad), summed over LEDs
-        se = np.sqrt((r.meta["multipath_stderr_w"][0] ** 2).sum(0)).T
+        se = np.sqrt((r.multipath_stderr_w[0] ** 2).sum(0)).T
         rel = np.abs(got - ref_mean) / ref_mean
         tol = np.maximum(0.02, 3 * np.hypot(se, ref_se) / ref_mean)
         assert np.all(rel < tol), (mode, rel, tol)

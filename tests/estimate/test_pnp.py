@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 import qadasim as q
-from qadasim.estimate.pnp import ALGORITHMS, solve_pnp
+from qadasim.estimate.pnp import solve_pnp
+from qadasim.estimate.solvers import solver_names
 from qadasim.geometry import pose_errors, project
 
 H = 2.55e-3
@@ -16,7 +17,7 @@ def _poses(n, seed=0, tilt_deg=5.0, span=1.5):
                  np.radians(rng.uniform(-tilt_deg, tilt_deg, (n, 2))), rng.uniform(0, 2 * np.pi, n)]
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", solver_names())
 def test_noise_free_round_trip(alg):
     P = _poses(1000, seed=11)
     res = solve_pnp(LEDS, project(LEDS, P, H), H, alg)

@@ -44,7 +44,7 @@ def test_room_fit_recovers_poses_of_its_own_model(backend, probe_dir):
     assert np.nanmedian(plain.errors["position"]) > 1.0                      # reflected light: metres
     err = e.errors["position"][:, 0]
     assert e.ok.mean() >= 0.95 and np.mean(err < 1e-4) >= 0.9, np.sort(err)[-5:]
-    assert e.meta["room_aware"]["room"] == "aparicio2021-room"
+    assert e.room_aware.room == "aparicio2021-room"
 
 
 def test_the_leds_power_cancels(backend, probe_dir):

@@ -61,14 +61,14 @@ def test_render_round_trips_with_orders_and_cir(traced, tmp_path):
     ds = r.to_xarray()
     assert ds["multipath_w"].dims == ("pose", "led", "quadrant", "order") and list(ds["order"].values) == [1, 2]
     assert ds["cir_w"].dims[-1] == "delay" and ds["delay"].values[1] == pytest.approx(r.cir_bin_s)
-    assert "meta.direct_stderr_w" in ds
+    assert "direct_stderr_w" in ds
     for back in (ChannelResponse.from_xarray(ds), ChannelResponse.from_dataframe(r.to_dataframe())):
         _same(r, back)
     for f in ("r.mat", "r.h5"):
         write_response(r, tmp_path / f)
         b = read_response(tmp_path / f)
         _same(r, b)
-        np.testing.assert_array_equal(b.meta["direct_stderr_w"], r.meta["direct_stderr_w"])
+        np.testing.assert_array_equal(b.direct_stderr_w, r.direct_stderr_w)
 
 
 def test_render_cli_writes_mat_and_hdf5(tmp_path, capsys):
@@ -83,12 +83,14 @@ def test_render_cli_writes_mat_and_hdf5(tmp_path, capsys):
 def test_estimate_as_tables():
     est = estimate(q.load_scene("aparicio2021"), POSES[:2], realizations=3, snr_db=20, algorithm="lm", seed=0)
     df = est.to_dataframe()
-    assert df.index.names == ["pose", "realization"] and len(df) == 6
+    assert df.index.names == ["algorithm", "pose", "realization"] and len(df) == 6
     np.testing.assert_array_equal(df["err_position"].to_numpy(), est.errors["position"].reshape(-1))
     np.testing.assert_array_equal(df["x_true"].to_numpy(), np.repeat(POSES[:2, 0], 3))
+    assert est["lm"].to_dataframe().index.names == ["pose", "realization"]
     ds = est.to_xarray()
-    assert ds["image_points"].dims == ("pose", "realization", "led", "axis")
-    np.testing.assert_array_equal(ds["estimate"].values, est.poses)
+    assert ds["image_points"].dims == ("pose", "realization", "led", "axis")       # one measurement for all
+    assert ds["estimate"].dims == ("algorithm", "pose", "realization", "component")
+    np.testing.assert_array_equal(ds["estimate"].sel(algorithm="lm").values, est.poses)
 
 
 def test_study_table_round_trips(tmp_path):

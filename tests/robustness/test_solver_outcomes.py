@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import qadasim as q
-from qadasim.estimate.pnp import ALGORITHMS, solve_pnp
+from qadasim.estimate.pnp import solve_pnp
+from qadasim.estimate.solvers import solver_names
 from qadasim.geometry import project
 from qadasim.pipeline import RMS_FLOOR, pnp_limits
 
@@ -31,7 +32,7 @@ def _batch():
     return img, [r.strip() for r in bad]
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", solver_names())
 def test_degenerate_poses_fail_alone(alg):
     img, reasons = _batch()
     res = solve_pnp(X, img, H, alg, **pnp_limits(SC))
@@ -97,7 +98,7 @@ def test_solve_cli_writes_every_pose(tmp_path, cli):
         for i, pts in enumerate(img):
             for k, lid in enumerate(SC.led_ids):
                 w.writerow([f"p{i}", lid, repr(float(pts[k, 0])), repr(float(pts[k, 1]))])
-    for alg in ALGORITHMS:
+    for alg in solver_names():
         out = tmp_path / f"{alg}.csv"
         assert cli("solve", "aparicio2021", "--image-points", f, "--algorithm", alg, "--out", out)[0] == 0
         rows = list(csv.DictReader(out.open()))
@@ -114,7 +115,7 @@ def test_locate_and_study_with_saturated_poses(tmp_path):
                   [0.2, 0.1, 0.0, 0.0, 0.0, 0.5], [0.0, 0.0, 3.4, 0.0, 0.0, 0.0]])
     px, _ = q.render(SC, P).ratios()
     assert np.all(px[0] == 1.0)                                    # saturated: a fact of eq. (1), not of PnP
-    for alg in ALGORITHMS:
+    for alg in solver_names():
         e = q.locate(SC, P, algorithm=alg, inverse="eq3")
         assert e.reason[0, 0] == "collinear image points", (alg, e.reason[0, 0])
         assert e.reason[1, 0] == "degenerate image points (two coincide)", (alg, e.reason[1, 0])

@@ -162,7 +162,8 @@ def test_round_hole_under_a_hood_is_a_circular_segment():
     region is the disc cut by the chord at distance e = d/2 − h·t from its centre (closed form
     r²·acos(−e/r) + e·√(r² − e²))."""
     d, h = 2.75e-3, 2e-3
-    rcv = _scene(hood={"height_mm": 2.0}, **(BIG | {"aperture": BIG["aperture"] | {"shape": "round", "diameter_mm": 2.75}})).receiver
+    rcv = _scene(hood={"height_mm": 2.0}, **BIG).replace({"receiver.aperture.shape": "round",
+                                                          "receiver.aperture.diameter_mm": 2.75}).receiver
     t = np.linspace(0.0, 1.45, 30)                                             # cutoff d/h = 1.375
     v = np.c_[t, 0 * t, np.ones_like(t)]
     v /= np.linalg.norm(v, axis=1, keepdims=True)

@@ -1,5 +1,7 @@
 """Studies carry the SNR reference and report the front end: gain, difference gain, ADC utilisation."""
 import numpy as np
+
+from qadasim.seeds import derive_seed
 import pyarrow.parquet as pq
 import pytest
 
@@ -71,6 +73,6 @@ def test_a_room_model_study_builds_its_model_once_and_matches_the_pipeline(tmp_p
     st, sc, _, _ = load_study(f)
     assert st.n_chunks() == 3
     ref = estimate(sc, st.all_poses(), algorithm="ippe", realizations=3, room_model="aparicio2021",
-                   seed=sw._seed(3, 2, 0), snr_db=10.0, noise="snr", pose_ids=np.arange(9))
+                   seed=derive_seed(3, 2, 0), snr_db=10.0, noise="snr", pose_ids=np.arange(9))
     np.testing.assert_array_equal(np.asarray(t["ok"]), ref.ok.ravel())
     np.testing.assert_allclose(np.asarray(t["x_m"], float), ref.poses[..., 0].ravel(), equal_nan=True)

@@ -36,7 +36,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ...config import Scene, engine_options
+from ...config import Scene
+from ...engines import engine_options
 from ...engines import render
 from ...engines.analytic import los_geometry
 from ...errors import BackendError

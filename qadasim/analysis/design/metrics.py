@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from ...config import DEG, MM, QADA, Scene
+from ...config import APERTURE_SHAPES, DEG, MM, QADA, Scene
+from ...errors import SceneError
 from ...engines import render
 from ...estimate.calibrate import calibrate_scene
 from ...estimate.crlb import image_sigma_from_ratio, pose_std_bound
@@ -49,15 +50,21 @@ def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | 
             upd["receiver.window"] = {"refractive_index": 1.5, "fresnel": True, name: float(v) / UNITS[unit]}
         else:
             upd[f"receiver.{table}.{name}"] = float(v) / UNITS[unit]
-    if "receiver.aperture.diameter_mm" in upd:   # a round hole's nominal size follows its diameter
-        upd["receiver.aperture.side_mm"] = upd["receiver.aperture.diameter_mm"]
-        if rc.aperture.shape == "square":          # varying a diameter makes the square hole round
-            upd["receiver.aperture.shape"] = "round"
-    if "receiver.aperture.chamfer_mm" in upd and rc.aperture.shape != "chamfer":
-        upd["receiver.aperture.shape"] = "chamfer"
-        if rc.aperture.diameter_mm is None:
-            upd.setdefault("receiver.aperture.diameter_mm", rc.aperture.side_mm)
-    side = upd.get("receiver.aperture.side_mm", rc.aperture.side_mm)
+    a = rc.aperture
+    shape = a.shape
+    if "receiver.aperture.chamfer_mm" in upd:          # varying a chamfer makes the hole chamfered
+        shape = "chamfer"
+    elif "receiver.aperture.diameter_mm" in upd and shape not in ("round", "chamfer"):
+        shape = "round"                                 # varying a diameter makes the hole round
+    hole = APERTURE_SHAPES[shape]
+    if shape != a.shape:
+        upd["receiver.aperture.shape"] = shape
+        if hole.size_key not in type(a).model_fields:    # its size defaults to the old hole's nominal side
+            upd.setdefault(f"receiver.aperture.{hole.size_key}", a.side / MM)
+    for k in [k for k in upd if k.startswith("receiver.aperture.")]:
+        if k.rsplit(".", 1)[1] not in hole.model_fields:
+            raise SceneError(f"{k}: a {shape} hole has no such key (its size is aperture.{hole.size_key})")
+    side = upd.get(f"receiver.aperture.{hole.size_key}", a.side / MM)           # its nominal side l [mm]
     height = upd.get("receiver.aperture.height_mm", rc.aperture.height_mm)
     upd |= {"calibration.side_mm": side, "calibration.height_mm": height, "calibration.focal_scale": 1.0,
             "calibration.skew_rad": 0.0, "calibration.center_mm": [0.0, 0.0]}
@@ -77,9 +84,8 @@ def design_scene(scene: Scene, values: dict[str, float], signal_updates: dict | 
     if upd.get("receiver.hood.height_mm", hd.height_mm or 0.0):
         inner = upd.get("receiver.hood.inner_side_mm", hd.inner_side_mm)
         if inner is None:           # flush with the hole: its extent is at most the diagonal
-            a = rc.aperture
-            inner = math.sqrt(2) * max(side, upd.get("receiver.aperture.diameter_mm", a.diameter_mm or 0.0)
-                                       + 2 * abs(upd.get("receiver.aperture.chamfer_mm", a.chamfer_mm)))
+            chamfer = upd.get("receiver.aperture.chamfer_mm", getattr(a, "chamfer_mm", 0.0))
+            inner = math.sqrt(2) * (side + 2 * abs(chamfer))
         plate = max(plate, inner + 2 * hd.wall_mm + 1.0)
     upd["receiver.aperture.plate_side_mm"] = plate
     if signal_updates:

@@ -10,8 +10,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ...config.types import Finite
 from ...config import HybridOptions, RaytraceOptions
-from ...estimate.pnp import ALGORITHMS
-from ...pipeline import INVERSES
+from ...estimate.solvers import Algorithm
+from ...estimate.imagepoints import INVERSES
 
 __all__ = ["VARY_KEYS", "ZERO_OK", "UNITS", "Vary", "parse_vary", "DesignOptions", "Tolerances"]
 
@@ -146,7 +146,7 @@ class DesignOptions(BaseModel):
     mc: Literal["grid", "table1"] = "grid"
     tolerances: Tolerances = Tolerances()
     tolerance_study: bool = True
-    algorithm: Literal[ALGORITHMS] = "lm"
+    algorithm: Algorithm = "lm"
     linearity: float = Field(0.01, gt=0, lt=1)
     seed: int = Field(0, ge=0)
     ideal_adc: bool = False

@@ -140,7 +140,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
 def _nominal(scene: Scene, v: Vary) -> float | None:
     table, name, _ = VARY_KEYS[v.key]
     sub = getattr(scene.receiver, table)
-    v = None if sub is None else getattr(sub, name)
+    v = None if sub is None else getattr(sub, name, None)
     return None if v is None else float(v)
 
 

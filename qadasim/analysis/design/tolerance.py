@@ -48,8 +48,10 @@ def tolerance_study(nominal: Scene, poses: np.ndarray, opts: DesignOptions) -> d
     t = opts.tolerances
     a = nominal.receiver.aperture
     cov0, err0 = _error(nominal, nominal, poses, opts)
-    size_key = "receiver.aperture.diameter_mm" if a.shape in ("round", "chamfer") else "receiver.aperture.side_mm"
-    size = a.diameter_mm if a.shape in ("round", "chamfer") else a.side_mm
+    size_key = f"receiver.aperture.{a.size_key}"
+    size = getattr(a, a.size_key, None)
+    if size is None:                  # a size left to its default (a polygon's √area): tolerance the side
+        size = a.side / MM
     cases = [("height", "h_ap", t.height_mm, "mm", lambda s: {"receiver.aperture.height_mm": a.height_mm + s * t.height_mm}),
              ("side", "l" if size_key.endswith("side_mm") else "d", t.side_mm, "mm", lambda s: {size_key: size + s * t.side_mm}),
              ("offset", "x offset", t.offset_mm, "mm",

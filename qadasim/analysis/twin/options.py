@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ...config import RaytraceOptions
 from ...config.types import Finite
+from ...estimate.solvers import Algorithm
 
 __all__ = ["TwinOptions", "PLACEMENTS"]
 
@@ -56,7 +57,7 @@ class TwinOptions(BaseModel):
     led_sigma_m: float = Field(0.01, ge=0, allow_inf_nan=False)
     geometry_in_room: bool = True
     outlier_sigmas: float = Field(3.0, gt=0, allow_inf_nan=False)
-    algorithm: Literal["ippe", "lm", "epnp", "rpnp", "sqpnp"] = "ippe"
+    algorithm: Algorithm = "ippe"
     seed: int = Field(0, ge=0)
     quick: bool = False
     engine: RaytraceOptions = RaytraceOptions(samples=16384, paths=1024)

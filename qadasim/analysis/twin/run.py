@@ -39,14 +39,15 @@ from typing import Any, Callable
 import numpy as np
 
 from ...channel import ChannelResponse
-from ...config import DEG, MM, Scene, engine_options, load_scene
+from ...config import DEG, MM, Scene, load_scene
+from ...engines import engine_options
 from ...engines import render
 from ...errors import OptionsError
 from ...estimate.calibrate import fit_eq3, fit_eq3_pose
 from ...geometry import project
 from ...pipeline import estimate
 from ...signal.channel import responsivity
-from ..common import jsonable
+from ..common import jsonable, truncation_json
 from .options import PLACEMENTS, TwinOptions
 
 __all__ = ["TwinResult", "run_twin", "with_tail", "table2_stats", "QUANTITIES"]
@@ -70,23 +71,23 @@ class TwinResult:
 
 
 # ============================================================================ pieces
-def with_tail(resp: ChannelResponse, responsivity_a_per_w: float) -> tuple[ChannelResponse, np.ndarray | None]:
+def with_tail(resp: ChannelResponse, responsivity_a_per_w: float
+              ) -> tuple[ChannelResponse, np.ndarray | None, float | None]:
     """The response with the reflection orders beyond the last traced one added as a geometric series.
 
     Per (pose, LED), r = P_B / P_{B−1} (the last two orders' total power; in a closed room the order
     ratio settles once the light has spread over the walls); the tail P_B r / (1 − r) is shared over
-    the quadrants like order B. Returns the response and the tail power (P, L, Q) [W] (None without
-    at least two traced orders)."""
+    the quadrants like order B. Returns the response, the tail power (P, L, Q) [W] and the mean
+    ratio r over the LEDs seen [-] (None without at least two traced orders)."""
     mp = resp.multipath_w
     if mp is None or mp.shape[-1] < 2:
-        return resp, None
+        return resp, None, None
     a, b = mp[..., -2].sum(-1), mp[..., -1].sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = np.clip(np.where(a > 0, b / a, 0.0), 0.0, 0.98)
     tail = mp[..., -1] * (r / (1 - r))[..., None]
-    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + responsivity_a_per_w * tail,
-                              meta={**resp.meta, "tail_ratio_mean": float(np.mean(r[resp.status == 0]))})
-    return out, tail
+    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + responsivity_a_per_w * tail)
+    return out, tail, float(np.mean(r[resp.status == 0]))
 
 
 def _outliers(e: np.ndarray, k: float) -> np.ndarray:
@@ -140,10 +141,10 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     if engine == "raytrace":
         ro = {"options": engine_options("raytrace", opts.engine, bounces=opts.bounces, seed=opts.seed, progress=False)}
     resp = render(scene, allp, engine=engine, **ro)
-    tail = resp.multipath_tail_w
+    tail, tail_ratio = resp.multipath_tail_w, None
     if engine == "raytrace" and opts.tail and opts.bounces != "all":
         before = resp.power_w.sum((1, 2))
-        resp, tail = with_tail(resp, responsivity(scene))
+        resp, tail, tail_ratio = with_tail(resp, responsivity(scene))
         # the automatic gain sees the traced orders only: lower its fill by the tail's largest share
         grow = float(np.max(resp.power_w.sum((1, 2)) / np.where(before > 0, before, np.inf)))
         scene = scene.replace("signal.gain_fill", scene.signal.gain_fill / max(grow, 1.0))
@@ -153,7 +154,7 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
     cal_resp = resp.subset(np.arange(nc))
     m = estimate(scene, cal_poses, algorithm=opts.algorithm, realizations=1, seed=opts.seed, response=cal_resp,
                  led_positions=None if believed is None else np.broadcast_to(believed, (nc, 1) + believed.shape))
-    meas = m.meta["measurement"]
+    meas = m.measurement
     px, py = meas.px[:, 0], meas.py[:, 0]
     xr = project(leds, cal_poses, scene.calibration.height)
     closed = fit_eq3(xr.reshape(-1, 2), px.ravel(), py.ravel(), scene.calibration.side)
@@ -175,8 +176,8 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
                          response=resp.subset(idx), led_positions=bel)
             st = table2_stats(e.errors, e.ok, groups, opts.outlier_sigmas)
             st["ok_rate"] = float(e.ok.mean())
-            st["clipped_rate"] = float(e.meta["measurement"].clipped.mean())
-            st["gain_v_per_a"] = e.meta["measurement"].gain_v_per_a
+            st["clipped_rate"] = float(e.measurement.clipped.mean())
+            st["gain_v_per_a"] = e.measurement.gain_v_per_a
             st["points_m"] = [list(p) for p in PLACEMENTS[pl]]
             store[pl] = st
     # --------------------------------------------------------------- multipath scale at the evaluation poses
@@ -193,8 +194,8 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
               "kappa_median": float(np.median(kappa[ok])), "kappa_range": [float(kappa[ok].min()), float(kappa[ok].max())],
               "tail_share_of_reflected": (float(tail.sum() / (resp.power_w - resp.direct_w).sum())
                                           if tail is not None else None),
-              "bounces": opts.bounces, "tail_ratio_mean": resp.meta.get("tail_ratio_mean"),
-              "truncation": resp.meta.get("truncation")}
+              "bounces": opts.bounces, "tail_ratio_mean": tail_ratio,
+              "truncation": truncation_json(resp)}
     fe = meas.front_end_json()
     log(f"{name}: λ = {paper_obj.focal_scale:.4f}, δ = {paper_obj.skew_rad:+.4f} rad, "
         f"z mean {tables['A']['total']['z']['mean']:.2f} cm ({time.perf_counter() - t0:.1f} s)")

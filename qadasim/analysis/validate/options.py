@@ -1,13 +1,13 @@
 """Options of :func:`~qadasim.analysis.validate.run_validation` (validated where they are built)."""
 from __future__ import annotations
 
-from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ...config.types import Finite
-from ...config import RaytraceOptions, engine_options
-from ...estimate.pnp import ALGORITHMS
+from ...config import RaytraceOptions
+from ...engines import engine_options
+from ...estimate.solvers import Algorithm
 
 __all__ = ["ValidateOptions", "QUICK_RAYTRACE"]
 
@@ -40,7 +40,7 @@ class ValidateOptions(BaseModel):
 
     quick: bool = False
     gammas_deg: tuple[Finite, ...] = Field((0.0, 120.0, 240.0), min_length=1)
-    algorithm: Literal[ALGORITHMS] = "lm"
+    algorithm: Algorithm = "lm"
     raytrace: bool = True
     engine: RaytraceOptions = RaytraceOptions()
     thickness_mm: float = Field(0.3, gt=0, allow_inf_nan=False)

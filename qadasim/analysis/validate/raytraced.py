@@ -26,7 +26,8 @@ from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
 from ...sensor.qada import ratios
-from ..common import finite, mean_se, odd_slope_fit, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses, unavailable
+from ..common import (finite, mean_se, odd_slope_fit, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses,
+                      truncation_json, unavailable)
 from .options import ValidateOptions
 from .variants import free_space, law_receiver, narrow_leds
 
@@ -179,9 +180,7 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
     free = scene.replace(free_space()) if has_room else scene
     an = render(free, truth)
     # (d) direct vs analytic, per ratio, in units of the tracer's standard error
-    dse = rt.meta.get("direct_stderr_w", rt.stderr_w if not has_room else None)
-    if dse is None:
-        dse = rt.stderr_w
+    dse = rt.direct_stderr_w if rt.direct_stderr_w is not None else rt.stderr_w
     d_resp = replace(rt, power_w=rt.direct_w, current_a=scene.receiver.diode.responsivity_a_per_w * rt.direct_w,
                      stderr_w=dse, multipath_w=None)
     pd = np.stack(d_resp.ratios(), -1)
@@ -229,8 +228,8 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
     mp = rt.multipath_w if rt.multipath_w is not None else np.zeros(rt.direct_w.shape + (0,))
     B = mp.shape[-1]
     tail = rt.multipath_tail_w
-    dse = rt.meta.get("direct_stderr_w", rt.stderr_w)
-    mse = rt.meta.get("multipath_stderr_w", np.zeros_like(mp))
+    dse = rt.direct_stderr_w if rt.direct_stderr_w is not None else rt.stderr_w
+    mse = rt.multipath_stderr_w if rt.multipath_stderr_w is not None else np.zeros_like(mp)
     ok = rt.ok
     p0 = np.stack(ratios(rt.direct_w), -1)
     est0, _ = solve_ratios(scene, p0[..., 0], p0[..., 1], ok, opts.algorithm)
@@ -296,7 +295,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
     if tail is not None:                               # every order: the engine's converged tail
         rec, d = stage("all", rt.power_w, rt.stderr_w)
         summary["all_orders"] = rec | {"tail_power_ratio": float(np.nanmean(tail.sum(-1) / P_dir)),
-                                       "truncation": rt.meta.get("truncation")}
+                                       "truncation": truncation_json(rt)}
         dz.append(d)
     elif B >= 2 and per_order[-2] > 0:
         q = per_order[-1] / per_order[-2]

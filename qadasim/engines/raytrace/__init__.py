@@ -3,7 +3,9 @@
 =================  ==============================================================================
 module             what it does
 =================  ==============================================================================
-backend            variant, LLVM discovery, threads, kernel cache, ``qadasim doctor``
+engine             the engine as the rest of qadasim sees it (options, checks, seeds); no Mitsuba
+backend            variant, LLVM discovery, threads, kernel cache, ``qadasim doctor``; no Mitsuba
+env                sets Dr.Jit's environment; imported first by every module below
 receiver_mesh      the receiver assembly as trimesh meshes (plate, hole, housing, window, pads)
 scenes             Mitsuba scenes: the room (world frame) and the receiver (body frame)
 sampling           rank-1 lattices, Kronecker sequences and hashing kernels
@@ -16,16 +18,23 @@ radiance_cache     bounces ≥ 2 from a node grid on the walls of diffuse box ro
 multipath          reflected light per LED, order and delay bin, with standard errors
 irradiance_map     the diode-plane irradiance image (preview data)
 preview            a Mitsuba picture of the room with the LEDs and the receiver (preview data)
-tracer             the engine: scene + poses → ChannelResponse
+tracer             the engine's render: scene + poses → ChannelResponse
 =================  ==============================================================================
 
-Importing this package sets Dr.Jit's environment (LLVM library, kernel cache) before Mitsuba is
-imported; :func:`configure` then chooses the variant. ``import qadasim`` does not import it.
+Importing this package imports neither Dr.Jit nor Mitsuba; the modules that do import :mod:`.env`
+first, which sets Dr.Jit's environment (LLVM library, kernel cache) before it loads, and
+:func:`configure` then chooses the variant. ``render_raytrace`` is loaded on first use.
 """
 from .backend import BackendInfo, configure, doctor, info, is_cuda, prepare_environment
+from .engine import RaytraceEngine
 
-prepare_environment()
+__all__ = ["RaytraceEngine", "render_raytrace", "configure", "doctor", "info", "is_cuda", "BackendInfo",
+           "prepare_environment"]
 
-from .tracer import render_raytrace  # noqa: E402  (after the environment is set)
 
-__all__ = ["render_raytrace", "configure", "doctor", "info", "is_cuda", "BackendInfo"]
+def __getattr__(name: str):
+    if name == "render_raytrace":      # Mitsuba: on first use
+        from .tracer import render_raytrace
+
+        return render_raytrace
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

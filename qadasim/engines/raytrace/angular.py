@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import drjit as dr
 import mitsuba as mi
 

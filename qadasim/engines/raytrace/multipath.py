@@ -81,6 +81,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import drjit as dr
 import mitsuba as mi
 

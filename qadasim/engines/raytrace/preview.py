@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import mitsuba as mi
 import numpy as np
 

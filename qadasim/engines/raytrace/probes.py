@@ -28,12 +28,13 @@ import time
 
 import numpy as np
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import drjit as dr
 import mitsuba as mi
 
 from ...config import HybridOptions, Photodiode, Scene
+from ...errors import ProbeError
 from .. import sh
-from ..probes import ProbeError, ProbeSet, probe_grid
 from .angular import build_table, lookup_table
 from .backend import configure
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
@@ -108,9 +109,11 @@ def _points(scene: Scene, xs, ys, zs) -> np.ndarray:
     return np.clip(pts, lo + 1e-3, hi - 1e-3)
 
 
-def build_probes(scene: Scene, opts: HybridOptions, identity: dict, heights, chunk: int = 24) -> ProbeSet:
-    """Trace and project the probes of ``scene`` on planes at ``heights`` [m] (module
-    :mod:`qadasim.engines.probes`).
+def build_probes(scene: Scene, opts: HybridOptions, xs: np.ndarray, ys: np.ndarray, heights, chunk: int = 24
+                 ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Trace and project the probes of ``scene`` on the grid ``xs`` × ``ys`` [m] at ``heights`` [m]
+    (:mod:`qadasim.engines.probes` makes them a probe set); returns the coefficients
+    (K, Nz, Ny, Nx, L, S) float32, the sorted heights and the build's statistics.
 
     Per replica r: a radiance cache iterated to convergence (``opts.tolerance``), a direction
     quadrature turned by a random rotation, L on it at every probe point, projected on the
@@ -122,7 +125,6 @@ def build_probes(scene: Scene, opts: HybridOptions, identity: dict, heights, chu
                          "use engine 'raytrace' for this room")
     t0 = time.perf_counter()
     diffuse = diffuse_table(room)
-    xs, ys = probe_grid(scene, opts)
     zs = np.array(sorted(float(z) for z in heights))
     pts = _points(scene, xs, ys, zs)
     n, K, L = opts.degree, opts.replicas, len(scene.leds)
@@ -161,8 +163,7 @@ def build_probes(scene: Scene, opts: HybridOptions, identity: dict, heights, chu
     shape = (K, len(zs), len(ys), len(xs), L, S)
     meta = {"scene": scene.name, "time_s": time.perf_counter() - t0, "rays": int(rays), "points": int(len(pts)),
             "directions": int(len(v0)), "cache_orders": orders, "truncation_error": errors, "order_ratio": ratio}
-    return ProbeSet(xs=xs, ys=ys, zs=zs, degree=n, coeffs=coeffs.reshape(shape), led_ids=scene.led_ids,
-                    identity=identity, meta=meta)
+    return coeffs.reshape(shape), zs, meta
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:

@@ -9,8 +9,9 @@ the aperture. Parts (each a separate shape, so a hit tells which one; loaded wit
 
 ==========  ==========================================================================
 plate       opaque plate of side ``aperture.plate_side``, thickness T, mid-plane z = 0,
-            with the square hole of side ``aperture.side`` turned by ``aperture.rotation``
-            (thin plate T = 0: one sheet); or a PLY/OBJ file (``shape = "mesh"``) [mm]
+            with the hole's outline (:class:`qadasim.config.Aperture`: top and bottom; a
+            square turns the plate with it; thin plate T = 0: one sheet); or a PLY/OBJ file
+            (``shape = "mesh"``) [mm]
 housing     four opaque walls, inner side ``housing.inner_side``, thickness ``housing.wall``,
             from the diode plane z = −h up to the plate's underside, centred on the diode
 hood        optional square tube on the plate's top face around the hole (``receiver.hood``):
@@ -43,7 +44,6 @@ import numpy as np
 import trimesh
 
 from ...config import QADA
-from ...config.scene import hole_extent_mm
 
 __all__ = ["parametric_plate", "HOLE_SEGMENTS", "EntryFace", "ReceiverAssembly", "build_receiver", "export", "plate_mesh", "pad_polygon",
            "pad_mesh", "ring_triangles", "round_hole", "square_hole", "ROLE_ABSORBER", "ROLE_WINDOW", "ROLE_PAD",
@@ -321,41 +321,20 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
     roles: dict[str, int] = {}
 
     # ---- plate
-    if a.shape in ("round", "chamfer"):
+    if a.analytic:
         plate, entry_top = parametric_plate(a)
         z_top, z_plate_bot = 0.5 * T, -0.5 * T
-        half_outer, plate_rot = 0.5 * a.plate_side_mm, 0.0
-    elif a.shape == "mesh":
-        plate = trimesh.load(a.mesh, force="mesh", process=False)
-        plate = trimesh.Trimesh(np.asarray(plate.vertices, float), np.asarray(plate.faces), process=False)
-        v = plate.vertices
-        lo, hi = v.min(0), v.max(0)
-        tol = 1e-6 * float(np.max(hi - lo))
-        inner = v[(v[:, 0] > lo[0] + tol) & (v[:, 0] < hi[0] - tol) & (v[:, 1] > lo[1] + tol) & (v[:, 1] < hi[1] - tol)]
-        if len(inner) == 0:
-            raise ValueError(f"aperture mesh {a.mesh!r}: no hole found (all vertices on the outer boundary)")
-        pad = 1e-3  # [mm] margin around the hole's bounding box
-        hlo, hhi = inner[:, :2].min(0) - pad, inner[:, :2].max(0) + pad
-        z_top, z_plate_bot = float(hi[2]), float(lo[2])
-        entry_top = EntryFace(np.array([hlo[0], hlo[1], z_top + 1e-6]), np.array([hhi[0] - hlo[0], 0, 0]),
-                              np.array([0, hhi[1] - hlo[1], 0]), np.array([0.0, 0, 1]))
-        half_outer, plate_rot = 0.5 * float(np.max(hi[:2] - lo[:2])), 0.0
+        half_outer, plate_rot = 0.5 * a.plate_side_mm, a.plate_rotation
     else:
-        hole = square_hole(a.side_mm, a.rotation)
-        plate = plate_mesh(hole, a.plate_side_mm, T, a.rotation)
-        z_top, z_plate_bot = 0.5 * T, -0.5 * T
-        c, s = math.cos(a.rotation), math.sin(a.rotation)
-        e1 = a.side_mm * np.array([c, s, 0.0])
-        e2 = a.side_mm * np.array([-s, c, 0.0])
-        entry_top = EntryFace(np.array([0, 0, z_top]) - 0.5 * (e1 + e2), e1, e2, np.array([0.0, 0, 1]))
-        half_outer, plate_rot = 0.5 * a.plate_side_mm, a.rotation
+        plate, entry_top, z_top, z_plate_bot, half_outer = _mesh_plate(a.mesh)
+        plate_rot = 0.0
     parts["plate"] = plate
     roles["plate"] = ROLE_ABSORBER
 
     # ---- hood (a square tube on the plate's top face, centred on the hole, body axes)
     hd = rcv.hood
     if hd.enabled:                          # (the scene refuses a hood over a mesh hole)
-        sh = hd.inner_side_mm if hd.inner_side_mm is not None else hole_extent_mm(a)
+        sh = hd.inner_side_mm if hd.inner_side_mm is not None else a.extent_mm
         w, zb, zt = hd.wall_mm, z_top, z_top + hd.height_mm
         parts["hood"] = trimesh.util.concatenate(
             [_box([sh / 2, -sh / 2 - w, zb], [sh / 2 + w, sh / 2 + w, zt]),
@@ -444,23 +423,42 @@ def export(assembly: ReceiverAssembly, out_dir: str | Path, fmt: str = "ply") ->
     return files
 
 
-# --------------------------------------------------------------------------- parametric holes
+# --------------------------------------------------------------------------- plates
 #: polygon segments of a meshed round or chamfered hole (area-preserving, as ``round_hole``)
 HOLE_SEGMENTS = 256
 
 
 def parametric_plate(a) -> tuple[trimesh.Trimesh, EntryFace]:
-    """The plate of a round or chamfered hole (``Aperture.shape`` ``"round"`` | ``"chamfer"``) and its
-    entry face: Ø ``diameter_mm`` on top (z = +T/2), Ø ``diameter_mm + 2·chamfer_mm`` at the bottom
-    (z = −T/2), in a square plate of ``plate_side_mm`` [mm]. The entry face is the square around the
-    top opening (every ray that reaches the diode crosses it; rays that land on the plate are absorbed)."""
-    d_top = a.diameter_mm
-    d_bot = d_top + (2 * a.chamfer_mm if a.shape == "chamfer" else 0.0)
-    top = round_hole(d_top, HOLE_SEGMENTS)
-    bot = round_hole(d_bot, HOLE_SEGMENTS) if a.thickness_mm > 0 else None
-    plate = plate_mesh(top, a.plate_side_mm, a.thickness_mm, 0.0, bot)
-    r = 0.5 * d_top * math.sqrt((2 * math.pi / HOLE_SEGMENTS) / math.sin(2 * math.pi / HOLE_SEGMENTS)) + 1e-3
-    z = 0.5 * a.thickness_mm + 1e-6
-    entry = EntryFace(np.array([-r, -r, z]), np.array([2 * r, 0.0, 0.0]), np.array([0.0, 2 * r, 0.0]),
-                      np.array([0.0, 0.0, 1.0]))
+    """The plate of a hole of known outline (:class:`qadasim.config.Aperture`: square, round,
+    chamfered, polygon) and its entry face: the outline on top (z = +T/2) and at the bottom
+    (z = −T/2) at :data:`HOLE_SEGMENTS` where it is curved, in a square plate of ``plate_side_mm``
+    turned with the hole [mm]. The entry face is the shape's entry square (every ray that reaches
+    the diode crosses it; rays that land on the plate are absorbed)."""
+    T = a.thickness_mm
+    top = a.mesh_outline(HOLE_SEGMENTS)
+    bot = a.mesh_outline(HOLE_SEGMENTS, bottom=True) if T > 0 else None
+    plate = plate_mesh(top, a.plate_side_mm, T, a.plate_rotation, bot)
+    corner, e1, e2, lift = a.entry_square_mm(HOLE_SEGMENTS)
+    z = 0.5 * T + lift
+    entry = EntryFace(np.array([corner[0], corner[1], z]), np.array([e1[0], e1[1], 0.0]),
+                      np.array([e2[0], e2[1], 0.0]), np.array([0.0, 0.0, 1.0]))
     return plate, entry
+
+
+def _mesh_plate(path: str) -> tuple[trimesh.Trimesh, EntryFace, float, float, float]:
+    """A plate from a PLY/OBJ file [mm]: the mesh, the entry face over its hole (the bounding box of
+    its inner vertices), the z of its top and bottom and its outer half size."""
+    plate = trimesh.load(path, force="mesh", process=False)
+    plate = trimesh.Trimesh(np.asarray(plate.vertices, float), np.asarray(plate.faces), process=False)
+    v = plate.vertices
+    lo, hi = v.min(0), v.max(0)
+    tol = 1e-6 * float(np.max(hi - lo))
+    inner = v[(v[:, 0] > lo[0] + tol) & (v[:, 0] < hi[0] - tol) & (v[:, 1] > lo[1] + tol) & (v[:, 1] < hi[1] - tol)]
+    if len(inner) == 0:
+        raise ValueError(f"aperture mesh {path!r}: no hole found (all vertices on the outer boundary)")
+    pad = 1e-3  # [mm] margin around the hole's bounding box
+    hlo, hhi = inner[:, :2].min(0) - pad, inner[:, :2].max(0) + pad
+    z_top, z_bot = float(hi[2]), float(lo[2])
+    entry = EntryFace(np.array([hlo[0], hlo[1], z_top + 1e-6]), np.array([hhi[0] - hlo[0], 0, 0]),
+                      np.array([0, hhi[1] - hlo[1], 0]), np.array([0.0, 0, 1]))
+    return plate, entry, z_top, z_bot, 0.5 * float(np.max(hi[:2] - lo[:2]))

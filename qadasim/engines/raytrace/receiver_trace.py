@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import drjit as dr
 import mitsuba as mi
 

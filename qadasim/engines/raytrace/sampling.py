@@ -22,6 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is imported)
 import drjit as dr
 import mitsuba as mi
 

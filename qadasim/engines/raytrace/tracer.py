@@ -25,7 +25,7 @@ Reflection orders (``bounces``): an integer N traces exactly N orders; ``"all"``
 a room) traces ``orders`` of them one by one and adds every further order as ``multipath_tail_w``:
 from the radiance cache iterated to convergence (``tolerance``: the bound on the geometric
 remainder, relative to the total reflected power; box rooms), or by path tracing with Russian
-roulette (any room). ``meta["truncation"]`` states the orders computed and the truncation bound.
+roulette (any room). ``diagnostics.truncation`` states the orders computed and the truncation bound.
 
 Receivers: the QADA (the traced assembly) or a bare photodiode (``receiver.type =
 "photodiode"``: a Lambertian detector of area A and field of view FoV, facing the body's +z; its
@@ -45,8 +45,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from ...channel import STATUS_CODE, ChannelResponse
-from ...config import QADA, Photodiode, RaytraceOptions, Scene
+from ...channel import STATUS_CODE, ChannelResponse, RaytraceDiagnostics, Truncation
+from ...config import Photodiode, RaytraceOptions, Scene
 from ...errors import OptionsError
 from ...geometry import as_poses
 from ...sensor.photodiode import photodiode_power
@@ -77,8 +77,6 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     o = options if options is not None else RaytraceOptions()
     rcv = scene.receiver
     pd = isinstance(rcv, Photodiode)
-    if not (pd or isinstance(rcv, QADA)):
-        raise OptionsError(f"engine 'raytrace': receiver.type {rcv.type!r} is not supported")
     info = configure(o.variant, o.threads)
 
     t_start = time.perf_counter()
@@ -184,39 +182,38 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     status[~emitted] = STATUS_CODE["not_emitted"]
     status[~front] = STATUS_CODE["behind"]
     resp_a_w = rcv.responsivity_a_per_w if pd else rcv.diode.responsivity_a_per_w
-    meta = {
-        "variant": info.variant, "threads": info.threads, "source": None if pd else source, "seed": seed,
-        "samples": d_samples, "direct_replicas": 0 if pd else k_dir, "paths_per_pose": paths_used,
-        "multipath_replicas": k_mp if do_mp else 0, "bounces": "all" if all_orders and do_mp else B,
-        "orders_traced": B, "multipath_mode": mp_mode,
-        "angular": ("exact" if pd else "table" if use_table else "rays") if do_mp else None,
-        "photons_per_led": m.photons if lt else 0, "receiver": rcv.type,
-        "rays_by_scene": {"receiver": int(d_rays + (m.rays_receiver if do_mp else 0)),
-                          "room": int(n_vis + (m.rays - m.rays_receiver if do_mp else 0))},
-        "direct_stderr_w": direct_se, "multipath_stderr_w": mp_se, "multipath_total_stderr_w": mp_tse,
-        "multipath_tail_stderr_w": tail_se, "truncation": truncation,
-        "time_s": {"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start},
-    }
+    diag = RaytraceDiagnostics(
+        variant=info.variant, threads=info.threads, receiver=rcv.type, source=None if pd else source, seed=seed,
+        samples=d_samples, direct_replicas=0 if pd else k_dir, bounces="all" if all_orders and do_mp else B,
+        orders_traced=B, paths_per_pose=paths_used, photons_per_led=m.photons if lt else 0,
+        multipath_replicas=k_mp if do_mp else 0, multipath_mode=mp_mode,
+        angular=("exact" if pd else "table" if use_table else "rays") if do_mp else None,
+        rays_by_scene={"receiver": int(d_rays + (m.rays_receiver if do_mp else 0)),
+                       "room": int(n_vis + (m.rays - m.rays_receiver if do_mp else 0))},
+        truncation=truncation,
+        time_s={"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start})
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp_a_w * power,
                            status=status, direct_w=direct, multipath_w=multipath if do_mp else None,
                            multipath_tail_w=tail, stderr_w=stderr, cir_w=cir, cir_bin_s=cir_bin_s,
-                           engine="raytrace", rays_traced=int(rays), meta=meta,
-                           led_power_w=np.array([led.power_w for led in scene.leds]))
+                           engine="raytrace", rays_traced=int(rays),
+                           led_power_w=np.array([led.power_w for led in scene.leds]),
+                           direct_stderr_w=direct_se, multipath_stderr_w=mp_se if do_mp else None,
+                           multipath_tail_stderr_w=tail_se, reflected_stderr_w=mp_tse if do_mp else None,
+                           options=o, diagnostics=diag)
 
 
-def _truncation(m, mode: str, o: RaytraceOptions) -> dict:
-    """What the all-orders result leaves out, and how sure that is (JSON-ready)."""
+def _truncation(m, mode: str, o: RaytraceOptions) -> Truncation:
+    """What the all-orders result leaves out, and how sure that is."""
     if mode == "cache":
         cs = m.caches or []
-        return {"method": "radiance cache to convergence + geometric tail",
-                "orders": int(max(c.orders for c in cs)) if cs else o.orders,
-                "tolerance": o.tolerance, "converged": bool(all(c.converged for c in cs)),
-                "ratio_per_order": np.mean([c.ratio for c in cs], axis=0).tolist() if cs else None,
-                "extrapolated_fraction": np.mean([c.extrapolated for c in cs], axis=0).tolist() if cs else None,
-                "error_fraction": np.max([c.error for c in cs], axis=0).tolist() if cs else None}
-    return {"method": "path tracing with Russian roulette (unbiased; its variance is in the standard error)",
-            "orders": int(MAX_ORDERS), "tolerance": None, "converged": True, "ratio_per_order": None,
-            "extrapolated_fraction": None, "error_fraction": 0.0}
+        return Truncation(method="radiance cache to convergence + geometric tail",
+                          orders=int(max(c.orders for c in cs)) if cs else o.orders,
+                          tolerance=o.tolerance, converged=bool(all(c.converged for c in cs)),
+                          ratio_per_order=np.mean([c.ratio for c in cs], axis=0).tolist() if cs else None,
+                          extrapolated_fraction=np.mean([c.extrapolated for c in cs], axis=0).tolist() if cs else None,
+                          error_fraction=np.max([c.error for c in cs], axis=0).tolist() if cs else None)
+    return Truncation(method="path tracing with Russian roulette (unbiased; its variance is in the standard error)",
+                      orders=int(MAX_ORDERS), tolerance=None, converged=True, error_fraction=0.0)
 
 
 #: the longest path of the Russian-roulette tail [vertices]; the bias of the cut is below ρ^MAX_ORDERS

@@ -1,0 +1,228 @@
+"""Pose estimation on one scene: ``solve`` (PnP on given image points), ``locate`` (noise-free),
+``estimate`` (through the CDMA signal chain) and ``calibrate`` (eq. (3) from known poses)."""
+from __future__ import annotations
+
+import csv
+import math
+import sys
+
+import numpy as np
+
+from ..config.signal import SNR_REFERENCES
+from ..estimate.imagepoints import INVERSES
+from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_file,
+                     dump, engine_from_args, finite_float, front_end_from_args, front_end_text, poses_from_args,
+                     progress_default, read_csv, solver_choices)
+
+__all__ = ["add_commands"]
+
+
+def cmd_solve(args):
+    from ..config import load_scene
+    from ..pipeline import solve
+
+    check_out_file(args.out)
+    sc = load_scene(args.scene)
+    ids = sc.led_ids
+    groups: dict[str, dict[str, tuple[float, float]]] = {}
+    flag = "--image-points"
+    for i, row in read_csv(args.image_points, flag, ["pose_id", "led", "x_r", "y_r"], ["x_r", "y_r"]):
+        if row["led"] not in ids:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: led {row['led']!r} is not in the scene {ids}")
+        g = groups.setdefault(row["pose_id"], {})
+        if row["led"] in g:
+            raise CLIError(f"{flag} {args.image_points}: line {i}: LED {row['led']} given twice for pose "
+                           f"{row['pose_id']}")
+        g[row["led"]] = (row["x_r"], row["y_r"])
+    if not groups:
+        raise CLIError(f"--image-points {args.image_points}: no rows")
+    pids = list(groups)
+    img = np.full((len(pids), len(ids), 2), np.nan)
+    for a, pid in enumerate(pids):
+        for lid, xy in groups[pid].items():
+            img[a, ids.index(lid)] = xy
+    est = solve(sc, img, np.all(np.isfinite(img), axis=-1), args.algorithm, refine=args.refine)
+    cols = ["pose_id", "x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "reprojection_rms", "ok", "reason"]
+    rows = []
+    for a, pid in enumerate(pids):
+        q, rms = est.poses[a, 0], est.reprojection_rms[a, 0]
+        vals = [q[0], q[1], q[2], *np.degrees(q[3:])]
+        rows.append([pid, *("" if math.isnan(v) else f"{v:.9g}" for v in vals), "" if math.isnan(rms) else f"{rms:.6g}",
+                     "true" if est.ok[a, 0] else "false", est.reason[a, 0]])
+    fh = open(args.out, "w", newline="") if args.out else sys.stdout
+    try:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        w.writerows(rows)
+    finally:
+        if args.out:
+            fh.close()
+
+
+def cmd_locate(args):
+    from ..config import load_scene
+    from ..pipeline import locate, pose_json
+
+    opts = engine_from_args(args, progress=progress_default(args))
+    sc = load_scene(args.scene)
+    est = locate(sc, poses_from_args(args), engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
+                 options=opts, room_model=args.room_model).only()
+    if args.json:
+        dump({"scene": sc.name} | est.to_json())
+        return
+    for i, rec in enumerate(est.to_json()["poses"]):
+        print("truth    ", "  ".join(f"{k}={v:+.4f}" for k, v in rec["truth"].items()))
+        r = rec["realizations"][0]
+        if r["ok"]:
+            print("estimate ", "  ".join(f"{k}={v:+.4f}" for k, v in pose_json(est.poses[i, 0]).items()))
+            print("error    ", "  ".join(f"{k}={v:+.3g}" for k, v in r["error"].items()))
+        else:
+            print("estimate  none:", r["reason"])
+
+
+def cmd_estimate(args):
+    from ..config import load_scene
+    from ..pipeline import estimate, summarize
+
+    opts = engine_from_args(args, progress=progress_default(args))
+    check_out_file(args.plot, "--plot")
+    if args.realizations < 1:
+        raise CLIError(f"--realizations: must be ≥ 1, got {args.realizations}")
+    sc = front_end_from_args(load_scene(args.scene), args)
+    res = estimate(sc, poses_from_args(args), engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
+                   realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
+                   ratio_rule=args.ratio_rule, snr_reference=args.snr_reference, options=opts,
+                   room_model=args.room_model)
+    est, m = res.only(), res.measurement
+    summ = summarize(est)
+    if args.plot:
+        from ..plots.signal import plot_acquisition
+        from ..signal import trace
+
+        tr = trace(res.response.subset([0]), sc, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
+                   snr_reference=args.snr_reference)
+        plot_acquisition(tr).savefig(args.plot, dpi=130)
+    if args.json:
+        dump({"scene": sc.name} | est.to_json() | {"summary": summ, "front_end": m.front_end_json()})
+        return
+    print(f"{est.ok.size} realizations, {100 * summ['ok_rate']:.1f} % with a pose, "
+          f"LED detection rate {100 * summ['detection_rate']:.1f} %")
+    print(front_end_text(m))
+    print(f"{'':>10} {'mean':>10} {'median':>10} {'std':>10} {'p90':>10}")
+    for k in ("x_m", "y_m", "z_m", "alpha_deg", "beta_deg", "gamma_deg", "position_m"):
+        s = summ[k]
+        if s is None:
+            print(f"{k:>10}  (no poses)")
+            continue
+        print(f"{k:>10} {s['mean']:10.4g} {s['median']:10.4g} {s['std']:10.4g} {s['p90']:10.4g}")
+
+
+def cmd_calibrate(args):
+    from ..analysis.calibration import MAX_SIMULATE, calibrate_eq3, simulate_eq3
+    from ..config import QADA, load_scene
+
+    sc = load_scene(args.scene)
+    if not isinstance(sc.receiver, QADA):
+        raise CLIError(f"SCENE {args.scene}: eq. (3) calibrates a QADA receiver (receiver.type = 'qada'), "
+                       f"not a {sc.receiver.type}")
+    if (args.data is None) == (args.simulate is None):
+        raise CLIError("give exactly one of --data FILE.csv or --simulate N")
+    if args.data is not None:
+        need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
+        rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
+        ids = sc.led_ids
+        for i, r in rows:
+            if r["led"] not in ids:
+                raise CLIError(f"--data {args.data}: line {i}: led {r['led']!r} is not in the scene {ids}")
+            if abs(r["px"]) > 1 or abs(r["py"]) > 1:
+                raise CLIError(f"--data {args.data}: line {i}: px, py must lie in [−1, 1] (quadrant ratios)")
+        rows = [r for _, r in rows]
+        poses = np.array([[r[c] for c in need[:6]] for r in rows])
+        poses[:, 3:] = np.radians(poses[:, 3:])
+        res = calibrate_eq3(sc, poses, np.array([ids.index(r["led"]) for r in rows]),
+                            np.array([r["px"] for r in rows]), np.array([r["py"] for r in rows]), str(args.data))
+    else:
+        if not 2 <= args.simulate <= MAX_SIMULATE:
+            raise CLIError(f"--simulate: need 2 … {MAX_SIMULATE:,} poses, got {args.simulate}")
+        if args.seed is not None and args.seed < 0:
+            raise CLIError(f"--seed: must be ≥ 0, got {args.seed}")
+        res = simulate_eq3(sc, args.simulate, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
+    if args.json:
+        dump(res.to_json())
+        return
+    d, c = res.fit.as_dict(), sc.calibration
+    print(f"eq. (3) fit from {res.data} ({d['n_used']} of {d['n_total']} points used)")
+    print(f"  λ   = {d['focal_scale']:.5f} ± {d['focal_scale_stderr']:.5f}   (scene: {c.focal_scale})")
+    print(f"  δ   = {d['skew_rad']:.5f} ± {d['skew_rad_stderr']:.5f} rad   (scene: {c.skew_rad})")
+    print(f"  x_c = {d['center_mm'][0]:.5f} ± {d['center_stderr_mm'][0]:.5f} mm, y_c = {d['center_mm'][1]:.5f} ± "
+          f"{d['center_stderr_mm'][1]:.5f} mm   (scene: {list(c.center_mm)})")
+    print(f"  residual RMS {d['residual_rms_um']:.3f} µm")
+
+
+# --------------------------------------------------------------------------- parsers
+def _room_arg(p) -> None:
+    p.add_argument("--room-model", metavar="SCENE", help="room-aware estimation: fit the pose with this assumed "
+                   "room's forward model (direct light and its light probes' reflected light) instead of PnP; a "
+                   "scene without a room fits the direct light alone (--algorithm is then not used)")
+
+
+def _pose_args(p) -> None:
+    p.add_argument("scene", help="scene TOML or bundled name")
+    add_pose_args(p)
+    add_engine_args(p)
+    p.add_argument("--algorithm", choices=solver_choices(), default="ippe", help="PnP algorithm (default ippe)")
+    p.add_argument("--inverse", choices=INVERSES, default="eq3",
+                   help="ratios → image points: eq. (3) or the exact inverse of the sensor model (default eq3)")
+    _room_arg(p)
+
+
+def add_commands(sub) -> None:
+    """Register ``solve``, ``locate``, ``estimate`` and ``calibrate``."""
+    p = add_subcommand(sub, "solve", ["qadasim solve aparicio2021 --image-points points.csv --algorithm lm "
+                                      "--out poses.csv"])
+    p.add_argument("scene", help="scene TOML or bundled name (its LEDs and calibration height)")
+    p.add_argument("--image-points", required=True, metavar="FILE.csv",
+                   help="columns pose_id,led,x_r,y_r; image points [m], eq. (4) convention")
+    p.add_argument("--algorithm", choices=solver_choices(), default="ippe", help="PnP algorithm (default ippe)")
+    p.add_argument("--refine", action="store_true", help="polish with Levenberg–Marquardt")
+    p.add_argument("--out", metavar="FILE.csv", help="write the poses here (default: stdout)")
+    p.set_defaults(func=cmd_solve)
+
+    p = add_subcommand(sub, "locate", ["qadasim locate aparicio2021 --pose 0.5 0.5 0 0 0 30 --algorithm lm "
+                                       "--inverse exact"])
+    _pose_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'locate JSON')")
+    p.set_defaults(func=cmd_locate)
+
+    p = add_subcommand(sub, "estimate", ["qadasim estimate aparicio2021 --pose 0.5 0.5 0 0 0 30 --snr-db 10 "
+                                         "--realizations 50",
+                                         "qadasim estimate aparicio2021 --poses scenes/table1.csv --noise physical "
+                                         "--json"])
+    _pose_args(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--snr-db", type=finite_float, help="noise mode 'snr' at this SNR [dB]")
+    g.add_argument("--noise", choices=["snr", "physical", "none"], help="noise mode (default: the scene's)")
+    p.add_argument("--snr-reference", choices=(*SNR_REFERENCES, "paper"),
+                   help="what the SNR is measured on: sum (qadasim's definition), measured (each acquired signal, "
+                        "MATLAB awgn 'measured'), quadrant, led, matched, or paper (the preset: measured) "
+                        "(default: the scene's; see qadasim.signal.noise)")
+    add_front_end_args(p)
+    p.add_argument("--ratio-rule", choices=["peak-lag", "paper-max"],
+                   help="peak-lag: signed correlations at the sum channel's peak; paper-max: max(r)/max(s) as "
+                        "eqs. 1–2 literally (default: the scene's)")
+    p.add_argument("--realizations", type=int, default=50, help="noise realizations per pose (default 50)")
+    p.add_argument("--plot", metavar="FILE.png", help="figure of the acquired signals of the first pose")
+    p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'estimate JSON')")
+    p.set_defaults(func=cmd_estimate)
+
+    p = add_subcommand(sub, "calibrate", ["qadasim calibrate aparicio2021-experiment --simulate 200 --snr-db 20",
+                                          "qadasim calibrate my_scene.toml --data measured.csv --json"])
+    p.add_argument("scene", help="scene TOML or bundled name")
+    p.add_argument("--data", metavar="FILE.csv", help="columns x,y,z,alpha_deg,beta_deg,gamma_deg,led,px,py")
+    p.add_argument("--simulate", type=int, metavar="N", help="simulate N random known poses of the scene")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--snr-db", type=finite_float, help="with --simulate: through the signal chain at this SNR [dB]")
+    g.add_argument("--noise", choices=["snr", "physical", "none"], help="with --simulate: noise mode")
+    p.add_argument("--seed", type=int, help="seed of the simulated poses and noise (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_calibrate)
