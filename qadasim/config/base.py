@@ -11,4 +11,4 @@ __all__ = ["Strict"]
 class Strict(BaseModel):
     """A frozen model that refuses unknown keys (a typo must never be silently ignored)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, ignored_types=(cached_property,))
+    model_config = ConfigDict(extra="forbid", frozen=True, ignored_types=(cached_property,), defer_build=True)

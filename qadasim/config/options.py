@@ -63,7 +63,7 @@ RUN_OPTIONS = ("progress", "variant", "threads")
 class EngineOptions(BaseModel):
     """Base of the engine option models: strict, frozen, unknown keys rejected."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
 
     def given(self) -> dict[str, Any]:
         """The options set explicitly (not left at their defaults)."""

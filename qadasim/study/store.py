@@ -95,8 +95,10 @@ def merge(out: Path, n_chunks: int, metadata: dict[str, str]) -> Path:
     return path
 
 
-def read_results(out: Path) -> pa.Table:
-    return pq.read_table(Path(out) / "results.parquet")
+def read_results(out: Path, columns: list[str] | None = None) -> pa.Table:
+    """The results table (or some of its ``columns``); read through ``ParquetFile``, which does not
+    load ``pyarrow.dataset`` (and pandas with it): a report starts faster."""
+    return pq.ParquetFile(Path(out) / "results.parquet").read(columns=columns)
 
 
 def read_metadata(out: Path) -> dict[str, str]:
@@ -142,7 +144,7 @@ def check_results(out: Path) -> dict[str, np.ndarray]:
     if b"study" not in (schema.metadata or {}):
         raise StudyError(f"DIR {out}: results.parquet has no study metadata (not written by qadasim study)")
     try:
-        t = pq.read_table(p, columns=["gamma_true_deg", "algorithm"])
+        t = pq.ParquetFile(p).read(columns=["gamma_true_deg", "algorithm"])
     except Exception as e:  # noqa: BLE001
         raise StudyError(f"DIR {out}: results.parquet cannot be read ({type(e).__name__})") from None
     if t.num_rows == 0:

@@ -103,9 +103,9 @@ STUDY = ('name = "pty"\nscene = "aparicio2021"\nrealizations = 2\nalgorithms = [
 
 @pytest.mark.parametrize("kind", ["design", "validate", "study"])
 def test_progress_bar_with_eta_on_a_terminal_and_quiet(tmp_path, kind):
-    if kind == "design":
+    if kind == "design":          # the optics and bound stages only: the bar is what is tested
         argv = ["design", "aparicio2021", "--vary", "aperture.side=2..3mm", "--vary", "aperture.height=2..3mm",
-                "--steps", "2", "--quick", "--realizations", "1", "--out", str(tmp_path / "d")]
+                "--steps", "2", "--quick", "--realizations", "0", "--no-tolerance", "--out", str(tmp_path / "d")]
     elif kind == "validate":
         argv = ["validate", "aparicio2021", "--quick", "--no-raytrace", "--gamma-deg", "0", "--out", str(tmp_path / "v")]
     else:
@@ -114,10 +114,10 @@ def test_progress_bar_with_eta_on_a_terminal_and_quiet(tmp_path, kind):
     out = _pty_run(argv)
     assert ("ETA" in out) if kind != "study" else ("<" in out and "chunk" in out), out[-2000:]
     assert f"qadasim {kind}: done in" in out
-    if kind == "design":          # --quiet: results only (one command suffices: the flag is shared)
+    if kind == "validate":        # --quiet: results only (one command suffices: the flag is shared)
         argv[-1] = str(tmp_path / "q")
         quiet = _pty_run([*argv, "--quiet"])
-        assert "ETA" not in quiet and "done in" not in quiet and "%|" not in quiet and "design.csv" in quiet
+        assert "ETA" not in quiet and "done in" not in quiet and "%|" not in quiet and "summary.json" in quiet
 
 
 @pytest.mark.raytrace
