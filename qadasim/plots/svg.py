@@ -62,9 +62,10 @@ class Scale:
 
 
 def colour(t: np.ndarray | float, diverging: bool = False) -> list[str]:
-    """``#rrggbb`` colours for t in [0, 1] (clipped)."""
+    """``#rrggbb`` colours for t in [0, 1] (clipped; NaN — a cell without a value, which callers
+    draw grey — gets the scale's first colour instead of an index out of range)."""
     lut = _DIVERGING if diverging else _VIRIDIS
-    t = np.clip(np.atleast_1d(np.asarray(t, float)), 0, 1) * (len(lut) - 1)
+    t = np.clip(np.nan_to_num(np.atleast_1d(np.asarray(t, float)), nan=0.0), 0, 1) * (len(lut) - 1)
     i = np.minimum(t.astype(int), len(lut) - 2)
     w = (t - i)[:, None]
     rgb = np.rint(lut[i] * (1 - w) + lut[i + 1] * w).astype(int)
