@@ -292,6 +292,26 @@ class ChannelResponse:
         px, py = ratios(self.power_w)
         return np.where(self.ok, px, np.nan), np.where(self.ok, py, np.nan)
 
+    @classmethod
+    def scatter(cls, sub: "ChannelResponse | None", mask: np.ndarray, poses: np.ndarray, led_ids: list[str],
+                quadrants: int, engine: str, options: EngineOptions | None = None) -> "ChannelResponse":
+        """A response for ``poses`` that holds ``sub`` (the response of ``poses[mask]``) where ``mask``
+        is True and no light elsewhere (status 0 there: the caller says why, e.g. ``outside_room``)."""
+        P, L = len(poses), len(led_ids)
+        if sub is None:
+            z = np.zeros((P, L, quadrants))
+            return cls(poses=poses, led_ids=list(led_ids), power_w=z, current_a=z.copy(),
+                       status=np.zeros((P, L), np.int8), direct_w=z.copy(), engine=engine, options=options)
+        kw: dict[str, Any] = {}
+        for k, dims in DIMS.items():
+            v = getattr(sub, k)
+            if v is None or dims[0] != "pose":
+                continue
+            full = np.zeros((P,) + v.shape[1:], v.dtype)
+            full[mask] = v
+            kw[k] = full
+        return replace(sub, poses=np.asarray(poses, float), **kw)
+
     def subset(self, idx) -> "ChannelResponse":
         """The response for a subset of poses (index or mask on the pose axis)."""
         per_pose = {k: getattr(self, k)[idx] for k, d in DIMS.items()

@@ -7,7 +7,12 @@ with code 2. Anything else that escapes is a bug.
 """
 from __future__ import annotations
 
-__all__ = ["one_line", "InputError", "SceneError", "StudyError", "OptionsError", "ResourceError", "ProbeError", "BackendError"]
+__all__ = ["one_line", "QadasimWarning", "InputError", "SceneError", "StudyError", "OptionsError", "ResourceError", "ProbeError", "BackendError"]
+
+
+class QadasimWarning(UserWarning):
+    """Something the user should know before trusting a result (the command line prints it as one
+    line ``qadasim <cmd>: warning: …``)."""
 
 
 class InputError(ValueError):

@@ -28,9 +28,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from importlib import import_module
 
-from ..errors import BackendError, InputError, one_line
+from ..errors import BackendError, InputError, QadasimWarning, one_line
 from ..version import __version__
 
 __all__ = ["main", "build_parser", "COMMANDS", "EXIT_USAGE"]
@@ -104,6 +105,14 @@ def main(argv=None) -> int:
     if extra:   # named by the subcommand, not by the top-level parser
         ap.exit(EXIT_USAGE, f"qadasim {args.cmd}: error: unrecognized arguments: {' '.join(extra)} "
                             f"(see qadasim {args.cmd} --help)\n")
+    show = warnings.showwarning
+
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, QadasimWarning):
+            print(f"qadasim {args.cmd}: warning: {one_line(message)}", file=sys.stderr)
+        else:
+            show(message, category, filename, lineno, file, line)
+    warnings.showwarning = one_line_warning
     t0 = time.perf_counter()
     try:
         args.func(args)
@@ -114,6 +123,8 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     except BrokenPipeError:
         return 0
+    finally:
+        warnings.showwarning = show
     return 0
 
 

@@ -24,7 +24,7 @@ if typing.TYPE_CHECKING:
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "dump", "plain",
            "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
-           "engine_from_args", "engine_flags_given", "options_from_flags", "flag_models", "flag_fields", "solver_choices",
+           "engine_from_args", "engine_flags_given", "light_line", "options_from_flags", "flag_models", "flag_fields", "solver_choices",
            "progress_default", "add_subcommand", "Progress", "stage_log",
            "add_front_end_args", "front_end_from_args", "front_end_text"]
 
@@ -270,11 +270,13 @@ def add_engine_args(p, engine_choice: bool = True, engines: tuple[str, ...] | No
     """``--engine`` (optional) and one flag per option of ``engines`` (default: every engine; a
     command that only ray traces offers the ray tracer's)."""
     if engine_choice:
-        from ..engines.plugins import engine_names, get_engine
+        from ..engines.plugins import AUTO, engine_names, get_engine
 
         names = engine_names()
-        p.add_argument("--engine", choices=names, default="analytic",
-                       help="; ".join(f"{n}: {get_engine(n).summary}" for n in names) + " (default analytic)")
+        p.add_argument("--engine", choices=(AUTO, *names), default=AUTO,
+                       help=f"{AUTO} (the default): analytic in free space; in a room hybrid where light probes "
+                            "represent it (a diffuse box), else raytrace; "
+                            + "; ".join(f"{n}: {get_engine(n).summary}" for n in names))
     flags = engine_flags(engines)
     for flag, kw in flags.items():
         p.add_argument(flag, **kw)
@@ -312,6 +314,18 @@ def engine_from_args(args, engine: str | None = None, **fixed) -> EngineOptions:
     except OptionsError as e:
         name, _, rest = str(e).partition(": ")
         raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None
+
+
+def light_line(scene, resp) -> str:
+    """The first line of a text output: the engine and the reflections it includes, and a note
+    when the scene has a room whose reflections the engine leaves out."""
+    from ..engines.plugins import get_engine
+
+    eng = get_engine(resp.engine)
+    line = eng.describe(resp)
+    if scene.room is not None and not eng.reflections:
+        line += " — the scene's room reflects light this engine leaves out (--engine auto, hybrid or raytrace)"
+    return line
 
 
 def engine_flags_given(args) -> dict[str, Any]:

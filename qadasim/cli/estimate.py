@@ -11,7 +11,8 @@ import numpy as np
 from ..config.signal import SNR_REFERENCES
 from ..estimate.imagepoints import INVERSES
 from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_file,
-                     dump, engine_from_args, finite_float, front_end_from_args, front_end_text, poses_from_args,
+                     dump, engine_from_args, finite_float, front_end_from_args, front_end_text, light_line,
+                     poses_from_args,
                      progress_default, read_csv, solver_choices)
 
 __all__ = ["add_commands"]
@@ -61,15 +62,19 @@ def cmd_solve(args):
 
 def cmd_locate(args):
     from ..config import load_scene
+    from ..engines import resolve_engine
     from ..pipeline import locate, pose_json
 
-    opts = engine_from_args(args, progress=progress_default(args))
     sc = load_scene(args.scene)
-    est = locate(sc, poses_from_args(args), engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
-                 options=opts, room_model=args.room_model).only()
+    engine = resolve_engine(args.engine, sc)
+    opts = engine_from_args(args, engine, progress=progress_default(args))
+    res = locate(sc, poses_from_args(args), engine=engine, algorithm=args.algorithm, inverse=args.inverse,
+                 options=opts, room_model=args.room_model)
+    est = res.only()
     if args.json:
         dump({"scene": sc.name} | est.to_json())
         return
+    print(light_line(sc, res.response))
     for i, rec in enumerate(est.to_json()["poses"]):
         print("truth    ", "  ".join(f"{k}={v:+.4f}" for k, v in rec["truth"].items()))
         r = rec["realizations"][0]
@@ -82,14 +87,16 @@ def cmd_locate(args):
 
 def cmd_estimate(args):
     from ..config import load_scene
+    from ..engines import resolve_engine
     from ..pipeline import estimate, summarize
 
-    opts = engine_from_args(args, progress=progress_default(args))
     check_out_file(args.plot, "--plot")
     if args.realizations < 1:
         raise CLIError(f"--realizations: must be ≥ 1, got {args.realizations}")
     sc = front_end_from_args(load_scene(args.scene), args)
-    res = estimate(sc, poses_from_args(args), engine=args.engine, algorithm=args.algorithm, inverse=args.inverse,
+    engine = resolve_engine(args.engine, sc)
+    opts = engine_from_args(args, engine, progress=progress_default(args))
+    res = estimate(sc, poses_from_args(args), engine=engine, algorithm=args.algorithm, inverse=args.inverse,
                    realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
                    ratio_rule=args.ratio_rule, snr_reference=args.snr_reference, options=opts,
                    room_model=args.room_model)
@@ -105,6 +112,7 @@ def cmd_estimate(args):
     if args.json:
         dump({"scene": sc.name} | est.to_json() | {"summary": summ, "front_end": m.front_end_json()})
         return
+    print(light_line(sc, res.response))
     print(f"{est.ok.size} realizations, {100 * summ['ok_rate']:.1f} % with a pose, "
           f"LED detection rate {100 * summ['detection_rate']:.1f} %")
     print(front_end_text(m))

@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_dir, check_out_file, dump,
-                     engine_from_args, finite_float, plain, poses_from_args, progress_default)
+                     engine_from_args, finite_float, light_line, plain, poses_from_args, progress_default)
 
 __all__ = ["add_commands"]
 
@@ -14,19 +14,20 @@ def cmd_render(args):
     from ..report.channel import EXPORT_SUFFIXES
     from ..report.export import FORMATS
 
-    opts = engine_from_args(args, progress=progress_default(args))
+    from ..config import load_scene
+    from ..engines import render, resolve_engine
+
     check_out_file(args.out)
     suffix = Path(args.out).suffix.lower() if args.out else ".json"
     known = (".json", *dict.fromkeys((*EXPORT_SUFFIXES, *FORMATS)))
     if suffix not in known:
         raise CLIError(f"--out: unknown format {suffix!r}; use {', '.join(known)}")
-    if suffix == ".csv" and args.engine != "raytrace":
-        raise CLIError("--out: the flat CIR table (.csv) needs --engine raytrace")
-    from ..config import load_scene
-    from ..engines import render
-
     sc = load_scene(args.scene)
-    resp = render(sc, poses_from_args(args), engine=args.engine, options=opts)
+    engine = resolve_engine(args.engine, sc)
+    opts = engine_from_args(args, engine, progress=progress_default(args))
+    if suffix == ".csv" and engine != "raytrace":
+        raise CLIError("--out: the flat CIR table (.csv) needs --engine raytrace")
+    resp = render(sc, poses_from_args(args), engine=engine, options=opts)
     if suffix in FORMATS:          # .mat, .h5, .hdf5: named dims and units, read back by read_response
         from ..report.export import write_response
 
@@ -41,6 +42,7 @@ def cmd_render(args):
     if args.json or args.out:
         dump(out, args.out)
         return
+    print(light_line(sc, resp))
     for rec in out["poses"]:
         q = rec["pose"]
         print(f"pose x = {plain(q['x'])} m, y = {plain(q['y'])} m, z = {plain(q['z'])} m, α = {plain(q['alpha_deg'])}°, "
@@ -53,15 +55,17 @@ def cmd_render(args):
 
 
 def cmd_channel(args):
-    opts = engine_from_args(args, progress=progress_default(args))
+    from ..config import load_scene
+    from ..engines import resolve_engine
+    from ..report.channel import channel_map
+
     check_out_dir(args.out)
     if args.step is not None and not (args.step > 0 and math.isfinite(args.step)):
         raise CLIError(f"--step: must be a positive number of metres, got {args.step}")
-    from ..config import load_scene
-    from ..report.channel import channel_map
-
-    for f in channel_map(load_scene(args.scene), args.out, step_m=args.step, height_m=args.height,
-                         engine=args.engine, options=opts):
+    sc = load_scene(args.scene)
+    engine = resolve_engine(args.engine, sc)
+    opts = engine_from_args(args, engine, progress=progress_default(args))
+    for f in channel_map(sc, args.out, step_m=args.step, height_m=args.height, engine=engine, options=opts):
         print(f)
 
 

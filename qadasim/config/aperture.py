@@ -21,8 +21,11 @@ class here (and :func:`register_shape`):
 =================  ==============================================================================
 member             what it is
 =================  ==============================================================================
-side               its nominal side l [m]: eq. (3)'s scale (the calibration's default), the checks
-                   against the diode
+side               its nominal size [m]: the side of a square, the diameter of a round hole (the
+                   checks against the diode)
+eq3_side           the side of the square whose eq.-(3) slope near the centre it has [m]: its area
+                   over its chord through the centre (a square's side, π·d/4 for a round hole): the
+                   calibration's default l
 size_key           the key of its size (``side_mm``, ``diameter_mm``): design sweeps, tolerances
 extent_mm          its width along the body axes [mm] (a hood flush with it has this inner side)
 reach              the farthest point of its outline from its centre [m]
@@ -128,6 +131,14 @@ class Aperture(Strict):
         raise NotImplementedError
 
     @property
+    def eq3_side(self) -> float:
+        """The side of the square with this hole's eq.-(3) slope near the centre [m]: a spot shifted by
+        s changes p by 2·s·chord/area (the chord through the centre, gap-free), a square's 2·s/l;
+        the smaller opening (top or bottom) lets the light through, the x and y chords averaged."""
+        o = min((self.outline(b) for b in (False, True)), key=_area)
+        return _area(o) / (0.5 * (_chord(o, 0) + _chord(o, 1)))
+
+    @property
     def extent_mm(self) -> float:
         """Width of the outline along the body axes [mm]."""
         o = self.mesh_outline(256)
@@ -169,6 +180,18 @@ class Aperture(Strict):
         return SquareHole(**common, side_mm=self.side / MM)
 
 
+def _chord(poly: np.ndarray, axis: int) -> float:
+    """Length of the chord of a convex polygon through its centre (0, 0), across ``axis`` (0: the
+    chord along y at x = 0) [its unit]."""
+    a, b = poly[:, axis], poly[:, 1 - axis]
+    a2, b2 = np.roll(a, -1), np.roll(b, -1)
+    cross = (a <= 0) != (a2 <= 0)                     # edges that cross the line a = 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, a / (a - a2), np.nan)
+    y = (b + t * (b2 - b))[cross]
+    return float(y.max() - y.min()) if y.size >= 2 else 0.0
+
+
 def _area(poly: np.ndarray) -> float:
     x, y = poly[:, 0], poly[:, 1]
     return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
@@ -198,6 +221,10 @@ class SquareHole(Aperture):
     @property
     def reach(self) -> float:
         return self.side / np.sqrt(2)
+
+    @property
+    def eq3_side(self) -> float:
+        return self.side
 
     @property
     def open_area(self) -> float:
@@ -263,6 +290,10 @@ class RoundHole(Aperture):
     @property
     def reach(self) -> float:
         return 0.5 * max(self.diameter, self.bottom_diameter)
+
+    @property
+    def eq3_side(self) -> float:
+        return math.pi / 4 * min(self.diameter, self.bottom_diameter)
 
     @property
     def open_area(self) -> float:
@@ -357,6 +388,10 @@ class MeshHole(Aperture):
     @property
     def extent_mm(self) -> float:
         return self.side_mm
+
+    @property
+    def eq3_side(self) -> float:
+        return self.side
 
     @property
     def reach(self) -> float:

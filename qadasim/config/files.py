@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_room_xml", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
+__all__ = ["check_mesh_file", "check_room_xml", "mesh_bounds", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -39,6 +39,14 @@ def check_mesh_file(path: str, what: str = "mesh") -> None:
     f = np.asarray(faces)
     if f.min() < 0 or f.max() >= len(v):
         raise ValueError(f"{what} {path!r}: a face refers to a vertex that does not exist")
+
+
+def mesh_bounds(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) corners of the box of a mesh file's vertices [its unit]."""
+    import trimesh
+
+    v = np.asarray(trimesh.load(path, force="mesh", process=False).vertices, float)
+    return v.min(0), v.max(0)
 
 
 def check_room_xml(path: str) -> None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +10,7 @@ from pydantic import ValidationError
 
 from ..errors import SceneError
 from .paths import REPO_ROOT
-from .scene import LambertianPattern, Scene
+from .scene import CalibrationWarning, LambertianPattern, Scene
 from .units import to_si
 from .validation import format_error
 
@@ -55,7 +56,11 @@ def load_scene(path: str | Path | Scene) -> Scene:
         p = bundled("scenes") / f"{p}.toml"
     if not p.is_file():
         raise SceneError(f"{path}: scene file not found")
-    return parse_scene(read_toml(p), str(p), base_dir=p.resolve().parent)
+    scene = parse_scene(read_toml(p), str(p), base_dir=p.resolve().parent)
+    why = scene.calibration_mismatch()
+    if why:
+        warnings.warn(f"{p}: {why}", CalibrationWarning, stacklevel=2)
+    return scene
 
 
 def scene_to_si(scene: Scene) -> dict[str, Any]:

@@ -26,11 +26,11 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import Field, SerializeAsAny, ValidationError, ValidationInfo, WrapValidator, field_validator, model_validator
 
-from ..errors import SceneError
+from ..errors import QadasimWarning, SceneError
 from .aperture import APERTURE_SHAPES, ROUND_SEGMENTS, Aperture, SquareHole, parse_aperture
 from .base import Strict
 from .paths import resolve_file
-from .files import check_mesh_file, check_room_xml
+from .files import check_mesh_file, check_room_xml, mesh_bounds
 from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .types import Count, Finite, Flag, Vec2, Vec3
@@ -38,7 +38,7 @@ from .units import DEG, MM, UM
 from .validation import error_key, format_error
 
 __all__ = [
-    "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
+    "CalibrationWarning", "CALIBRATION_MISMATCH", "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
     "Housing", "Hood", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
     "ROUND_SEGMENTS", "AnyAperture",
 ]
@@ -52,7 +52,7 @@ class LambertianPattern(Strict):
     """Generalized Lambertian: I(φ) = P_t (m+1)/(2π) cos^m φ, m = −ln2 / ln cos Φ½."""
 
     type: Literal["lambertian"] = "lambertian"
-    half_angle_deg: float = Field(60.0, gt=0, lt=90)
+    half_angle_deg: float = Field(60.0, gt=0, lt=90, description="half-power half angle Φ½ [deg]")
 
     @property
     def order(self) -> float:
@@ -108,12 +108,15 @@ AnyAperture = Annotated[SerializeAsAny[Aperture], WrapValidator(parse_aperture)]
 
 
 class LED(Strict):
-    id: str
-    position_m: Vec3
-    pointing: Vec3 = (0.0, 0.0, -1.0)
+    """A ceiling LED: where it is, where it points, its power, pattern, wavelength and CDMA code."""
+
+    id: str = Field(description="the LED's name (unique)")
+    position_m: Vec3 = Field(description="position in the world frame (z up, floor at z = 0) [m]")
+    pointing: Vec3 = Field((0.0, 0.0, -1.0), description="direction of the pattern's axis (normalised) [-]")
     power_w: Finite = Field(0.5, gt=0, description="optical power [W]")
-    pattern: Pattern = LambertianPattern()
-    wavelength_nm: Finite = Field(940.0, gt=0)
+    pattern: Pattern = Field(LambertianPattern(), description="emission pattern: a table with type = "
+                             "'lambertian' or 'table' (sections below)")
+    wavelength_nm: Finite = Field(940.0, gt=0, description="peak wavelength [nm]")
     code: Count = Field(ge=0, description="index into the scene's code set")
 
     @field_validator("pointing")
@@ -143,10 +146,12 @@ class LED(Strict):
 
 # --------------------------------------------------------------------------- receivers
 class Diode(Strict):
-    diameter_mm: Finite = Field(7.8, gt=0)
-    gap_um: Finite = Field(42.0, ge=0)
-    responsivity_a_per_w: Finite = Field(0.6, gt=0)
-    rotation_deg: Finite = Field(0.0, description="quadrant axes vs body axes (misalignment)")
+    """The circular four-quadrant photodiode (QP50-6-like defaults)."""
+
+    diameter_mm: Finite = Field(7.8, gt=0, description="active diameter [mm]")
+    gap_um: Finite = Field(42.0, ge=0, description="dead gap between the quadrants [µm]")
+    responsivity_a_per_w: Finite = Field(0.6, gt=0, description="responsivity R_λ [A/W]")
+    rotation_deg: Finite = Field(0.0, description="quadrant axes vs body axes (misalignment) [deg]")
 
     @property
     def rotation(self) -> float:
@@ -164,9 +169,9 @@ class Diode(Strict):
 class Window(Strict):
     """Glass slab between aperture and diode, resting on the diode side."""
 
-    thickness_mm: Finite = Field(gt=0)
-    refractive_index: Finite = Field(1.5, ge=1.0)
-    fresnel: Flag = True
+    thickness_mm: Finite = Field(gt=0, description="slab thickness [mm]")
+    refractive_index: Finite = Field(1.5, ge=1.0, description="refractive index n [-]")
+    fresnel: Flag = Field(True, description="apply the slab's Fresnel transmittance")
 
     @property
     def thickness(self) -> float:
@@ -174,9 +179,12 @@ class Window(Strict):
 
 
 class Housing(Strict):
-    enabled: Flag = True
-    inner_side_mm: Finite = Field(11.0, gt=0)
-    wall_mm: Finite = Field(0.5, gt=0)
+    """The opaque walls between the plate and the diode (without them the diode sees the room under
+    the plate; the ray tracer models them)."""
+
+    enabled: Flag = Field(True, description="walls present")
+    inner_side_mm: Finite = Field(11.0, gt=0, description="inner side of the square housing [mm]")
+    wall_mm: Finite = Field(0.5, gt=0, description="wall thickness [mm]")
 
 
 class Hood(Strict):
@@ -217,12 +225,15 @@ class Hood(Strict):
 
 
 class QADA(Strict):
+    """A quadrant-photodiode angle-of-arrival receiver: an aperture plate over a four-quadrant diode."""
+
     type: Literal["qada"] = "qada"
-    diode: Diode = Diode()
-    aperture: AnyAperture = SquareHole()
-    window: Window | None = None
-    housing: Housing = Housing()
-    hood: Hood = Hood()
+    diode: Diode = Field(Diode(), description="the photodiode")
+    aperture: AnyAperture = Field(SquareHole(), description="the plate and its hole: shape = 'square' "
+                                  "(default), 'round', 'chamfer', 'polygon' or 'mesh' (sections below)")
+    window: Window | None = Field(None, description="a glass slab on the diode (none by default)")
+    housing: Housing = Field(Housing(), description="the housing walls")
+    hood: Hood = Field(Hood(), description="a baffle on the plate (none by default)")
 
     @model_validator(mode="after")
     def _check(self) -> "QADA":
@@ -274,9 +285,9 @@ class Photodiode(Strict):
     """Bare single photodiode: the classic VLC receiver."""
 
     type: Literal["photodiode"] = "photodiode"
-    area_mm2: Finite = Field(50.0, gt=0)
-    fov_deg: Finite = Field(90.0, gt=0, le=90)
-    responsivity_a_per_w: Finite = Field(0.6, gt=0)
+    area_mm2: Finite = Field(50.0, gt=0, description="detector area [mm²]")
+    fov_deg: Finite = Field(90.0, gt=0, le=90, description="field of view (half angle) [deg]")
+    responsivity_a_per_w: Finite = Field(0.6, gt=0, description="responsivity R_λ [A/W]")
 
     @property
     def quadrants(self) -> int:
@@ -288,22 +299,35 @@ Receiver = Annotated[Union[QADA, Photodiode], Field(discriminator="type")]
 
 # --------------------------------------------------------------------------- room
 class Material(Strict):
-    bsdf: Literal["diffuse", "roughplastic", "roughconductor", "conductor", "black"] = "diffuse"
-    reflectance: Finite = Field(0.8, ge=0, le=1)
-    roughness: Finite = Field(0.1, gt=0, le=1)
+    """A surface's reflection: Lambertian (``diffuse``), glossy (Mitsuba's rough BSDFs: ray tracer),
+    or ``black``."""
+
+    bsdf: Literal["diffuse", "roughplastic", "roughconductor", "conductor", "black"] = Field(
+        "diffuse", description="the BSDF (the radiance cache and light probes need diffuse or black)")
+    reflectance: Finite = Field(0.8, ge=0, le=1, description="infrared reflectance ρ [-]")
+    roughness: Finite = Field(0.1, gt=0, le=1, description="roughness α of the rough BSDFs [-]")
 
 
 class RoomMaterials(Strict):
-    walls: Material = Material(reflectance=0.8)
-    ceiling: Material = Material(reflectance=0.8)
-    floor: Material = Material(reflectance=0.3)
+    """The box room's materials."""
+
+    walls: Material = Field(Material(reflectance=0.8), description="the four walls")
+    ceiling: Material = Field(Material(reflectance=0.8), description="the ceiling")
+    floor: Material = Field(Material(reflectance=0.3), description="the floor")
+
+
+#: how far furniture may reach beyond the room box (a face flush with a wall, rounding) [m]
+FURNITURE_TOLERANCE_M = 1e-3
 
 
 class MeshObject(Strict):
-    file: str
-    material: Material = Material()
-    scale: Finite = Field(1.0, gt=0)
-    translate_m: Vec3 = (0.0, 0.0, 0.0)
+    """A piece of furniture or a fixture: a mesh (PLY/OBJ, in metres after ``scale``) placed in the
+    room by ``translate_m``; it must lie inside the room box."""
+
+    file: str = Field(description="the mesh file (PLY/OBJ), relative to the scene file")
+    material: Material = Field(Material(), description="its surface")
+    scale: Finite = Field(1.0, gt=0, description="scale of the file's coordinates to metres [-]")
+    translate_m: Vec3 = Field((0.0, 0.0, 0.0), description="where its origin goes in the world frame [m]")
 
     @field_validator("file")
     @classmethod
@@ -312,14 +336,22 @@ class MeshObject(Strict):
         check_mesh_file(path, "mesh file")
         return path
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the placed mesh's box in the world frame [m]."""
+        lo, hi = mesh_bounds(self.file)
+        t = np.asarray(self.translate_m, float)
+        return lo * self.scale + t, hi * self.scale + t
+
 
 class Room(Strict):
-    kind: Literal["box", "xml"] = "box"
-    size_m: Vec3 = (2.0, 2.0, 3.4)
-    center_m: Vec2 = (0.0, 0.0)
-    materials: RoomMaterials = RoomMaterials()
-    xml: str | None = None
-    meshes: list[MeshObject] = []
+    """The room: a box (floor at z = 0) with its materials and furniture, or a Mitsuba XML scene."""
+
+    kind: Literal["box", "xml"] = Field("box", description="a box room, or a Mitsuba scene file (xml)")
+    size_m: Vec3 = Field((2.0, 2.0, 3.4), description="the box's width (x), depth (y) and height (z) [m]")
+    center_m: Vec2 = Field((0.0, 0.0), description="the box's centre on the floor (x, y) [m]")
+    materials: RoomMaterials = Field(RoomMaterials(), description="walls, ceiling and floor")
+    xml: str | None = Field(None, description="the Mitsuba scene file (kind = 'xml')")
+    meshes: list[MeshObject] = Field([], description="furniture and fixtures: [[room.meshes]] tables")
 
     @field_validator("xml")
     @classmethod
@@ -334,9 +366,25 @@ class Room(Strict):
     def _check(self) -> "Room":
         if any(s <= 0 for s in self.size_m):
             raise ValueError("size_m: every dimension must be > 0")
+        if self.kind == "box":
+            lo, hi = self.bounds()
+            for k, m in enumerate(self.meshes):
+                mlo, mhi = m.bounds()
+                if np.any(mlo < lo - FURNITURE_TOLERANCE_M) or np.any(mhi > hi + FURNITURE_TOLERANCE_M):
+                    raise ValueError(f"meshes[{k}].translate_m: the mesh spans {np.round(mlo, 3).tolist()} … "
+                                     f"{np.round(mhi, 3).tolist()} m, beyond the room box {lo.tolist()} … "
+                                     f"{hi.tolist()} m (check translate_m and scale: the mesh is in metres after scale)")
         if self.kind == "xml" and not self.xml:
             raise ValueError("xml: required when kind = 'xml'")
         return self
+
+    @property
+    def diffuse_box(self) -> bool:
+        """A box room without meshes whose materials are all diffuse (or black): what the radiance
+        cache and the light probes represent."""
+        m = self.materials
+        return self.kind == "box" and not self.meshes and all(x.bsdf in ("diffuse", "black")
+                                                              for x in (m.walls, m.ceiling, m.floor))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) corners of the box [m] (floor at z = 0)."""
@@ -353,17 +401,32 @@ class Room(Strict):
 
 # --------------------------------------------------------------------------- calibration, grid
 class Calibration(Strict):
-    """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap."""
+    """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap.
 
-    side_mm: Finite = Field(2.75, gt=0, description="l")
+    ``side_mm`` (l) and ``height_mm`` (h_ap) left out of the scene's ``[calibration]`` (or the whole
+    table left out) come from the receiver's own aperture — its eq.-(3) side
+    (:attr:`~qadasim.config.Aperture.eq3_side`) and its height — with λ = 1, δ = 0 and no centre
+    offset: the nominal calibration of that receiver. ``derived`` lists the keys taken from the
+    aperture (they follow it when a variant of the scene changes the aperture)."""
+
+    side_mm: Finite | None = Field(None, gt=0, description="l [mm] (default: the aperture's eq.-(3) side)")
     focal_scale: Finite = Field(1.0, gt=0, description="λ = h'_ap / h_ap")
     skew_rad: Finite = Field(0.0, description="δ")
     center_mm: Vec2 = (0.0, 0.0)
-    height_mm: Finite = Field(2.55, gt=0, description="h_ap used as focal length by PnP")
+    height_mm: Finite | None = Field(None, gt=0, description="h_ap used as focal length by PnP [mm] (default: "
+                                     "the aperture's height)")
+    derived: tuple[Literal["side_mm", "height_mm"], ...] = ()
+
+    def _need(self, key: str) -> float:
+        v = getattr(self, key)
+        if v is None:
+            raise SceneError(f"calibration.{key}: not set, and a receiver without an aperture gives none "
+                             "(eq. (3) needs a QADA receiver)")
+        return v
 
     @property
     def side(self) -> float:
-        return self.side_mm * MM
+        return self._need("side_mm") * MM
 
     @property
     def center(self) -> np.ndarray:
@@ -371,7 +434,41 @@ class Calibration(Strict):
 
     @property
     def height(self) -> float:
-        return self.height_mm * MM
+        return self._need("height_mm") * MM
+
+
+#: relative disagreement of a given calibration's l or h_ap with the aperture's, beyond which
+#: loading the scene warns (eq. (3) would mis-scale every image point by as much)
+CALIBRATION_MISMATCH = 0.02
+
+
+class CalibrationWarning(QadasimWarning):
+    """A scene's eq. (3) calibration disagrees with its own aperture."""
+
+
+def _nominal_calibration(data: dict, context) -> dict:
+    """The scene's ``calibration`` table with the keys it leaves out (or that were derived) taken
+    from its receiver's aperture; unchanged where the receiver is not a valid QADA (its own errors
+    are reported by the validation that follows)."""
+    cal = data.get("calibration") or {}
+    if not isinstance(cal, dict):
+        return data                        # not a table: the validation says so
+    cal = dict(cal)
+    derived = cal.pop("derived", None) or ()
+    if not isinstance(derived, (list, tuple)) or not set(derived) <= {"side_mm", "height_mm"}:
+        return data                        # the validation names the bad key
+    for k in derived:
+        cal.pop(k, None)
+    missing = [k for k in ("side_mm", "height_mm") if cal.get(k) is None]
+    rcv = data.get("receiver", {})
+    if not missing or not isinstance(rcv, (dict, QADA)) or (isinstance(rcv, dict) and rcv.get("type", "qada") != "qada"):
+        return data
+    try:
+        a = rcv.aperture if isinstance(rcv, QADA) else QADA.model_validate(rcv, context=context).aperture
+    except (ValidationError, ValueError, TypeError):
+        return data
+    nominal = {"side_mm": a.eq3_side / MM, "height_mm": a.height_mm}
+    return dict(data, calibration=cal | {k: nominal[k] for k in missing} | {"derived": tuple(missing)})
 
 
 #: largest pose grid [points]: 10⁶ poses hold ~50 MB per float per LED and quadrant downstream
@@ -382,10 +479,10 @@ class Grid(Strict):
     """A pose grid on a horizontal plane (the scene's ``[grid]``, used by validate/design, and a
     study's ``poses.grid``): x and y from the first to the second value every ``step_m``."""
 
-    x_m: Vec2 = (-1.0, 1.0)
-    y_m: Vec2 = (-1.0, 1.0)
-    step_m: Finite = Field(0.1, gt=0)
-    z_m: Finite = 0.0
+    x_m: Vec2 = Field((-1.0, 1.0), description="x range [m]")
+    y_m: Vec2 = Field((-1.0, 1.0), description="y range [m]")
+    step_m: Finite = Field(0.1, gt=0, description="grid step [m]")
+    z_m: Finite = Field(0.0, description="receiver height [m]")
 
     @model_validator(mode="after")
     def _check(self) -> "Grid":
@@ -421,14 +518,43 @@ def arange_inclusive(a: float, b: float, step: float) -> np.ndarray:
 
 # --------------------------------------------------------------------------- scene
 class Scene(Strict):
-    name: str = "scene"
-    description: str = ""
-    room: Room | None = None
-    leds: list[LED]
-    receiver: Receiver = QADA()
-    calibration: Calibration = Calibration()
-    signal: SignalSettings = SignalSettings()
-    grid: Grid = Grid()
+    """A scene: the LEDs, the receiver, the room (none: free space), eq. (3)'s calibration, the
+    signal chain and the pose grid that analyses use."""
+
+    name: str = Field("scene", description="the scene's name (file names, pages)")
+    description: str = Field("", description="one line on what it is")
+    room: Room | None = Field(None, description="the room (none: free space)")
+    leds: list[LED] = Field(description="the LEDs: [[leds]] tables")
+    receiver: Receiver = Field(QADA(), description="type = 'qada' (default) or 'photodiode'")
+    calibration: Calibration = Field(Calibration(), description="eq. (3)'s parameters (default: the receiver's "
+                                     "nominal ones, from its aperture)")
+    signal: SignalSettings = Field(SignalSettings(), description="the CDMA signal chain")
+    grid: Grid = Field(Grid(), description="the pose grid of validate, design and the automatic gain")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _nominal(cls, data: Any, info: ValidationInfo) -> Any:
+        return _nominal_calibration(data, info.context) if isinstance(data, dict) else data
+
+    def calibration_mismatch(self) -> str | None:
+        """Why the scene's given calibration disagrees with its receiver, or None. Only eq. (3)'s scale
+        l·λ·√(1 + δ²)/h_ap is identifiable (it maps ratios to normalized image points); the
+        receiver's is (l_eq − g)/h (its eq.-(3) side less the dead gap, over its height: exact for a
+        square spot inside the diode). Beyond :data:`CALIBRATION_MISMATCH` apart, every image point
+        is mis-scaled by as much."""
+        rcv, c = self.receiver, self.calibration
+        if not isinstance(rcv, QADA) or set(c.derived) == {"side_mm", "height_mm"}:
+            return None
+        a = rcv.aperture
+        given = c.side_mm * c.focal_scale * math.hypot(1.0, c.skew_rad) / c.height_mm
+        own = (a.eq3_side / MM - rcv.diode.gap_um * 1e-3) / a.height_mm
+        if abs(given / own - 1) <= CALIBRATION_MISMATCH:
+            return None
+        return (f"eq. (3)'s scale l·λ·√(1 + δ²)/h_ap = {given:.4g} from the calibration (l = {c.side_mm:g} mm, "
+                f"λ = {c.focal_scale:g}, h_ap = {c.height_mm:g} mm) but the receiver's (l − g)/h = {own:.4g} "
+                f"(aperture.{a.size_key}, diode.gap_um, aperture.height_mm): every image point off by "
+                f"{100 * (given / own - 1):+.0f} %; leave calibration.side_mm and height_mm out to follow the aperture, "
+                "or fit the calibration (qadasim calibrate)")
 
     @model_validator(mode="after")
     def _check(self) -> "Scene":

@@ -23,10 +23,10 @@ from ..config import EngineOptions, Scene, load_scene
 from ..errors import InputError
 from ..geometry import as_poses
 from .base import Engine, backend_errors
-from .plugins import engine_names, engine_options, get_engine, register_engine
+from .plugins import AUTO, engine_names, engine_options, get_engine, register_engine, resolve_engine
 
 __all__ = ["render", "flag_outside_room", "ChannelResponse", "STATUS", "Engine", "engine_names", "engine_options",
-           "get_engine", "register_engine", "prepare"]
+           "get_engine", "register_engine", "resolve_engine", "prepare", "AUTO"]
 
 
 def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineOptions | dict | None = None,
@@ -37,7 +37,8 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     scene           Scene, path to a scene TOML or a bundled scene name
     poses           Pose, list of Poses or (P, 6) array [m, rad]
     engine          an engine's name (:func:`engine_names`: ``"analytic"``,
-                    ``"raytrace"``, ``"hybrid"``, …)
+                    ``"raytrace"``, ``"hybrid"``, …), or ``"auto"``: the one that
+                    sees the scene's room (:func:`resolve_engine`)
     options         engine options (its options model, e.g.
                     :class:`~qadasim.config.RaytraceOptions`, or a dict)
     log             where an engine says what it prepares (e.g. the hybrid
@@ -47,26 +48,40 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     ==============  ==========================================================
 
     A receiver outside a box room (or under its floor) gets the status ``outside_room`` for every
-    LED, whatever the engine computed there. Raises :class:`~qadasim.errors.OptionsError` for an
+    LED and no light: the engine renders only the poses inside the room. Raises :class:`~qadasim.errors.OptionsError` for an
     unknown engine or an unknown or invalid option, :class:`~qadasim.errors.InputError` for
     non-finite poses or a scene the engine cannot render, :class:`~qadasim.errors.ResourceError`
     for a render beyond the engine's bounds, :class:`~qadasim.errors.ProbeError` for stale probes
     or a pose outside the probed volume, and :class:`~qadasim.errors.BackendError` when a package
     the engine needs cannot run here.
     """
+    scene = load_scene(scene)
+    engine = resolve_engine(engine, scene)
     opts = engine_options(engine, options, **kw)
     eng = get_engine(engine)
-    scene = load_scene(scene)
     poses = as_poses(poses)
     bad = ~np.all(np.isfinite(poses), axis=1)
     if bad.any():
         raise InputError(f"poses: pose {int(np.flatnonzero(bad)[0])} is not finite ({poses[bad][0].tolist()})")
+    inside = _inside_room(scene, poses)
+    if not inside.all():          # the engine sees the poses inside the room only
+        sub = render(scene, poses[inside], engine, opts, log) if inside.any() else None
+        return flag_outside_room(scene, ChannelResponse.scatter(sub, inside, poses, scene.led_ids,
+                                                                         scene.receiver.quadrants, engine, opts))
     eng.check(scene, poses, opts)
     with backend_errors(f"engine {eng.name}", eng.requires, eng.install):
         resp = eng.render(scene, poses, opts, log)
     if resp.options is None:
         resp.options = opts
     return flag_outside_room(scene, resp)
+
+
+def _inside_room(scene: Scene, poses: np.ndarray) -> np.ndarray:
+    """(P,) True where the receiver lies in the scene's box room (boundary included), or no box room."""
+    room = scene.room
+    if room is None or room.kind != "box":
+        return np.ones(len(poses), bool)
+    return room.contains(poses[:, :3], margin=1e-9)
 
 
 def prepare(scene: Scene, engine: str, options: EngineOptions, poses: np.ndarray, log=None) -> None:
@@ -79,10 +94,7 @@ def prepare(scene: Scene, engine: str, options: EngineOptions, poses: np.ndarray
 def flag_outside_room(scene: Scene, resp: ChannelResponse) -> ChannelResponse:
     """Set the status ``outside_room`` for every LED of the poses whose receiver lies outside the
     scene's box room or under its floor (boundary included in the room); other scenes unchanged."""
-    room = scene.room
-    if room is None or room.kind != "box":
-        return resp
-    out = ~room.contains(resp.poses[:, :3], margin=1e-9)
+    out = ~_inside_room(scene, resp.poses)
     if out.any():
         resp.status = np.array(resp.status, copy=True)
         resp.status[out] = STATUS_CODE["outside_room"]

@@ -51,6 +51,9 @@ class AnalyticEngine(Engine):
     def render(self, scene: Scene, poses: np.ndarray, opts: AnalyticOptions, log=None) -> ChannelResponse:
         return render_analytic(scene, poses, opts)
 
+    def describe(self, response: ChannelResponse) -> str:
+        return "engine analytic: the line of sight only (no reflections, no occlusion)"
+
 
 def los_geometry(scene: Scene, poses: np.ndarray):
     """Line-of-sight quantities for every (pose, LED).

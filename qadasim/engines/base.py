@@ -26,6 +26,7 @@ chunk_options()     the options of one chunk of a study: its seed policy
 prepare()           work that every chunk of a study shares, done once before the workers start
 gain_options()      the options the automatic gain renders with, from a response's own
 gain_poses()        the poses the automatic gain renders at (default: as asked)
+describe()          one line on the light a response holds (the engine and its reflections)
 ==================  ==========================================================================
 """
 from __future__ import annotations
@@ -134,6 +135,11 @@ class Engine:
     def gain_poses(self, poses: np.ndarray, response: ChannelResponse) -> np.ndarray:
         """The poses the automatic gain renders at, for grid ``poses`` (default: as given)."""
         return poses
+
+    def describe(self, response: ChannelResponse) -> str:
+        """One line on the light ``response`` holds: the engine and which reflections (every text
+        output of the command line starts with it)."""
+        return f"engine {self.name}: {self.summary}"
 
     def with_options(self, opts: EngineOptions, **kw: Any) -> EngineOptions:
         """``opts`` with ``kw`` set where this engine has the option (validated)."""

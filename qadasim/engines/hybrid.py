@@ -19,8 +19,9 @@ error (probes) combined with the ray-traced direct light's; no delay profile (``
 probes keep power, not delay). ``diagnostics`` (:class:`~qadasim.channel.HybridDiagnostics`) names
 the probes used.
 
-Studies: every chunk shares one set of probes (its seed comes from the study's seed alone, and
-:meth:`HybridEngine.prepare` builds them once before the chunks).
+Studies: every chunk shares one set of probes (the probes' own seed, not the study's, so probes
+built by ``qadasim probes build`` or an earlier run serve; :meth:`HybridEngine.prepare` builds any
+that are missing once before the chunks).
 """
 from __future__ import annotations
 
@@ -32,7 +33,6 @@ import numpy as np
 from ..channel import ChannelResponse, HybridDiagnostics, ProbeUse
 from ..config import QADA, HybridOptions, Photodiode, RaytraceOptions, Scene
 from ..geometry import as_poses
-from ..seeds import derive_seed
 from ..sensor.photodiode import photodiode_power
 from ..sensor.qada import quadrant_powers
 from . import sh
@@ -65,8 +65,18 @@ class HybridEngine(Engine):
         return render_hybrid(scene, poses, opts, probes=ps)
 
     def chunk_options(self, opts: HybridOptions, seed: int, chunk: int) -> HybridOptions:
-        """One set of probes for every chunk: the seed from the study's alone."""
-        return self.with_options(opts, seed=derive_seed(seed, 1) % 2**31, progress=False)
+        """One set of probes for every chunk and every command: the probes' own seed (the option
+        ``seed``, 0 by default), not the study's, so probes built once (``qadasim probes build``, an
+        earlier render or study) serve every study of the same room."""
+        return self.with_options(opts, progress=False)
+
+    def describe(self, response: ChannelResponse) -> str:
+        d = response.diagnostics
+        p = d.probes if isinstance(d, HybridDiagnostics) else None
+        planes = "" if p is None else (f" (degree {p.degree}, {p.replicas} replicas, planes at z = "
+                                       f"{', '.join(f'{z:g}' for z in p.heights_m)} m)")
+        direct = "ray-traced" if isinstance(d, HybridDiagnostics) and d.direct == "raytrace" else "exact"
+        return f"engine hybrid: direct light {direct}, every reflection order from light probes{planes}"
 
     def prepare(self, scene: Scene, opts: HybridOptions, poses: np.ndarray, log=None) -> None:
         get_probes(scene, opts, log, poses=poses)

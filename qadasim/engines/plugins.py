@@ -22,7 +22,8 @@ from ..config import EngineOptions
 from ..errors import OptionsError
 from .base import Engine, resolve_options
 
-__all__ = ["BUILTIN", "GROUP", "engine_names", "get_engine", "register_engine", "unregister_engine", "engine_options"]
+__all__ = ["BUILTIN", "GROUP", "AUTO", "engine_names", "get_engine", "register_engine", "unregister_engine",
+           "engine_options", "resolve_engine"]
 
 #: the built-in engines, in the order they are listed: name → "module:class"
 BUILTIN = {"analytic": "qadasim.engines.analytic:AnalyticEngine",
@@ -30,6 +31,9 @@ BUILTIN = {"analytic": "qadasim.engines.analytic:AnalyticEngine",
            "hybrid": "qadasim.engines.hybrid:HybridEngine"}
 #: the entry-point group that other packages list their engines in
 GROUP = "qadasim.engines"
+#: the name that picks the engine for the scene (:func:`resolve_engine`): the default of the
+#: command line and of study files
+AUTO = "auto"
 
 _TARGETS: dict[str, str | type[Engine]] = {}
 _ENGINES: dict[str, Engine] = {}
@@ -87,6 +91,18 @@ def get_engine(name: str) -> Engine:
     eng = target()
     _ENGINES[name] = eng
     return eng
+
+
+def resolve_engine(name: str, scene) -> str:
+    """The engine ``name`` stands for in ``scene``: itself, or for :data:`AUTO` the analytic engine
+    in free space and, in a room, the hybrid engine where light probes represent it (a diffuse box
+    without meshes), else the ray tracer — so that a room's reflections are never silently left out."""
+    if name != AUTO:
+        return name
+    room = scene.room
+    if room is None:
+        return "analytic"
+    return "hybrid" if room.diffuse_box else "raytrace"
 
 
 def engine_options(engine: str, options: EngineOptions | dict | None = None, **kw) -> EngineOptions:

@@ -166,9 +166,34 @@ def probe_identity(scene: Scene, opts: HybridOptions) -> dict:
     return ident | {"key": _sha(ident)[:20]}
 
 
+_PARTS = {"room": "the room", "leds": "the LEDs", "files": "the LEDs' pattern files or the furniture meshes",
+          "grid": "the probe grid (the scene's [grid] x-y range or probe_step_m)", "qadasim": "the qadasim version"}
+
+
 def _what_differs(old: dict, new: dict) -> str:
-    out = [k for k in ("room", "leds", "files", "spec", "grid", "qadasim") if old.get(k) != new.get(k)]
+    """The parts of two probe identities that differ, in words (a probe option by name and values)."""
+    out = [_PARTS[k] for k in _PARTS if old.get(k) != new.get(k)]
+    so, sn = old.get("spec") or {}, new.get("spec") or {}
+    out += [f"{k} ({so.get(k)} there, {sn.get(k)} here)" for k in sorted(set(so) | set(sn)) if so.get(k) != sn.get(k)]
     return ", ".join(out) or "unknown"
+
+
+def _why_build(scene: Scene, ident: dict) -> str:
+    """Why a plane is built: first use, a new height, or what differs from the nearest cached probes."""
+    d = cache_dir()
+    if d.is_dir() and any(d.glob(f"{scene.name}-{ident['key']}-z*.npz")):
+        return "a new height"
+    best = None
+    for f in sorted(d.glob(f"{scene.name}-*.npz"))[:64] if d.is_dir() else []:
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                old = json.loads(str(z["info"]))["identity"]
+        except (OSError, ValueError, KeyError):
+            continue
+        why = _what_differs(old, ident)
+        if best is None or why.count(",") < best.count(","):
+            best = why
+    return "first use" if best is None else f"the cached probes of {scene.name} differ in {best}"
 
 
 def cache_dir() -> Path:
@@ -237,8 +262,8 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
     if opts.probes:
         ps = load_probes(opts.probes)
         if ps.key != ident["key"]:
-            raise ProbeError(f"probes: {opts.probes} was built for another scene or options "
-                             f"({_what_differs(ps.identity, ident)} differ); rebuild it with qadasim probes build")
+            raise ProbeError(f"probes: {opts.probes} does not match this scene and these options: it differs in "
+                             f"{_what_differs(ps.identity, ident)}; rebuild it with qadasim probes build")
         return ps
     say = log or (lambda m: print(m, file=sys.stderr))
     planes, missing = [], []
@@ -250,11 +275,7 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
         else:
             missing.append(float(z))
     if missing:
-        d = cache_dir()
-        same = d.is_dir() and any(d.glob(f"{scene.name}-{ident['key']}-z*.npz"))
-        other = d.is_dir() and any(d.glob(f"{scene.name}-*.npz"))
-        why = ("a new height" if same else "the room, LEDs, materials, options or qadasim version changed"
-               if other else "first use")
+        why = _why_build(scene, ident)
         say(f"building light probes for {scene.name} at z = {', '.join(f'{z:g}' for z in missing)} m ({why}; "
             f"cached in {cache_dir()})")
         for z in missing:

@@ -21,7 +21,7 @@ from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
 from ..config.signal import SNR_REFERENCES
 from ..config.types import Count, Finite, Vec3
-from ..engines import engine_names, engine_options
+from ..engines import AUTO, engine_names, engine_options, resolve_engine
 from ..errors import InputError, SceneError, StudyError
 from ..estimate.pnp import check_planar
 from ..estimate.solvers import Algorithm
@@ -126,21 +126,23 @@ class Noise(_Strict):
 
 
 class Engine(BaseModel):
-    """``[engine]``: ``name`` (any engine of :func:`qadasim.engines.engine_names`) and that engine's
-    options (its options model, one default each). The engine's seed comes from the study's ``seed``
+    """``[engine]``: ``name`` (``"auto"``, the default: the engine that sees the scene's room —
+    :func:`qadasim.engines.resolve_engine` —, or any engine of :func:`qadasim.engines.engine_names`)
+    and that engine's options (its options model, one default each; ``"auto"`` is resolved with
+    the study's scene before they are checked). The engine's seed comes from the study's ``seed``
     as the engine's :meth:`~qadasim.engines.base.Engine.chunk_options` says: the ray tracer's from
-    the study's seed and the chunk index, the hybrid engine's (its probes) from the study's seed
-    alone, so every chunk shares one set of probes."""
+    the study's seed and the chunk index; the hybrid engine keeps its probes' own seed, so every
+    chunk, study and command of a room shares one set of probes."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
-    name: str = "analytic"
+    name: str = AUTO
 
     @field_validator("name")
     @classmethod
     def _known(cls, v: str) -> str:
         names = engine_names()
-        if v not in names:
-            raise ValueError(f"unknown engine {v!r}; choose one of {', '.join(names)}")
+        if v != AUTO and v not in names:
+            raise ValueError(f"unknown engine {v!r}; choose one of {AUTO}, {', '.join(names)}")
         return v
 
     @model_validator(mode="after")
@@ -150,8 +152,15 @@ class Engine(BaseModel):
         if fixed:
             raise ValueError(f"{fixed[0]}: not set in a study (the study's seed drives the engine; "
                              "run options come from the command line)")
-        engine_options(self.name, extra)
+        if self.name != AUTO:                 # "auto": checked once resolved with the scene
+            engine_options(self.name, extra)
         return self
+
+    def resolved(self, scene: Scene) -> "Engine":
+        """This table with ``"auto"`` replaced by the engine it stands for in ``scene``."""
+        if self.name != AUTO:
+            return self
+        return Engine.model_validate({"name": resolve_engine(AUTO, scene), **(self.model_extra or {})})
 
     def options(self) -> EngineOptions:
         """The validated engine options of this study."""
@@ -295,6 +304,10 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
     if not isinstance(scene.receiver, QADA):
         raise StudyError(f"{source}: scene: a {scene.receiver.type} receiver gives no image points; a study "
                          "needs a QADA receiver")
+    try:
+        st = st.model_copy(update={"engine": st.engine.resolved(scene)})
+    except ValidationError as e:
+        raise StudyError(format_error(e, source, "study").replace("\n  ", "\n  engine.", 1)) from None
     ids = scene.led_ids
     for i, p in enumerate(st.perturbations):
         if p.led not in ids:

@@ -206,9 +206,10 @@ def test_photodiode_renders_with_the_analytic_engine(photodiode, cli):
                                           ((0.9, -0.9, 0), "ok"), ((0.3, 0.2, 1.0), "ok")])
 def test_receiver_outside_the_room_is_flagged(cli, pose, status):
     # the bundled room is the box [−1, 1] × [−1, 1] × [0, 3.4] m: a geometric fact, not the code's
-    code, out, _ = cli("render", "aparicio2021-room", "--pose", *pose, 0, 0, 0, "--json")
+    # (the line-of-sight engine: the flag is the same whatever the engine, test_outside_room_raytrace)
+    code, out, _ = cli("render", "aparicio2021-room", "--pose", *pose, 0, 0, 0, "--engine", "analytic", "--json")
     assert code == 0 and {l["status"] for l in json.loads(out)["poses"][0]["leds"]} == {status}
-    code, out, _ = cli("locate", "aparicio2021-room", "--pose", *pose, 0, 0, 0, "--json")
+    code, out, _ = cli("locate", "aparicio2021-room", "--pose", *pose, 0, 0, 0, "--engine", "analytic", "--json")
     r = json.loads(out)["poses"][0]["realizations"][0]
     assert r["ok"] is (status == "ok") and (status == "ok" or "outside_room" in r["reason"])
 

@@ -169,9 +169,9 @@ def test_fuzz_scene_toml(d):
     p = _tmp("scene.toml")
     p.write_text(to_toml(d))
     code, _, _ = run(["scene", p, "--json"])
-    if code == 0:                  # a valid scene: it must also render and locate cleanly
-        run(["render", p, *POSE, "--json"])
-        run(["locate", p, *POSE, "--json"])
+    if code == 0:                  # a valid scene: it must also render and locate cleanly (line of sight:
+        run(["render", p, *POSE, "--engine", "analytic", "--json"])       # no probes built for a room here)
+        run(["locate", p, *POSE, "--engine", "analytic", "--json"])
 
 
 @fuzz("scene_bytes")
@@ -359,6 +359,8 @@ def test_fuzz_cli_options(argv):
     COUNT["cli"] = COUNT.get("cli", 0) + 1
     if "--engine" in argv and "raytrace" in argv:
         argv = [a if a != "raytrace" else "analytic" for a in argv]   # never start Mitsuba here
+    if argv[0] in ("render", "locate", "estimate") and "--engine" not in argv:
+        argv = [*argv, "--engine", "analytic"]     # nor build light probes (the default in a room)
     run(argv)
 
 

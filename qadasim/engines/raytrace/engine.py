@@ -36,6 +36,17 @@ class RaytraceEngine(Engine):
 
         return render_raytrace(scene, poses, opts)
 
+    def describe(self, response: ChannelResponse) -> str:
+        d = response.diagnostics
+        if not isinstance(d, RaytraceDiagnostics) or d.bounces == 0:
+            return "engine raytrace: the receiver's geometry, direct light only (no reflections)"
+        mode = {"cache": "radiance cache", "path": "path tracing"}.get(d.multipath_mode, d.multipath_mode)
+        if d.bounces == "all":
+            tail = "" if d.truncation is None else f"; the rest by {d.truncation.method.split(' (')[0]}"
+            return (f"engine raytrace: the receiver's geometry, every reflection order ({d.orders_traced} traced "
+                    f"by {mode}{tail})")
+        return f"engine raytrace: the receiver's geometry, {d.bounces} reflection order(s) ({mode})"
+
     def chunk_options(self, opts: RaytraceOptions, seed: int, chunk: int) -> RaytraceOptions:
         """Every chunk its own Monte Carlo stream: the seed from the study's and the chunk's index."""
         return self.with_options(opts, seed=derive_seed(seed, 1, chunk), progress=False)
