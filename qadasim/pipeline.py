@@ -18,18 +18,20 @@ from .config import QADA, Scene, load_scene
 from .config.args import choice, count, finite
 from .config.resources import check_memory
 from .engines import render
+from .engines.analytic import los_geometry
 from .errors import InputError, OptionsError
 from .estimate.imagepoints import INVERSES, eq3, exact_inverse
 from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
 from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
+from .sensor.qada import linear_range
 from .signal import measure
 from .signal.chain import REASONS, Measurement
 from .signal.noise import BLOCK
 
 __all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "Estimates", "RoomAwareFit", "summarize", "pose_json",
-           "INVERSES", "pnp_limits",
+           "INVERSES", "pnp_limits", "linear_leds",
            "RMS_SIGMAS", "RMS_FLOOR", "VOLUME_MARGIN", "MAX_REALIZATIONS"]
 
 NOISE_MODES = ("snr", "physical", "none")
@@ -175,6 +177,9 @@ class Estimate:
     inverse           ratios → image points: ``"eq3"`` or ``"exact"``
     noise             the noise mode (``"none"``: noise-free, the rendered ratios)
     room_aware        the room-aware fit that replaced PnP, or None
+    nonlinear         (P, L) the LED is seen but its spot, at the true pose, leaves the linear
+                      range (it saturates a quadrant pair or the diode's edge cuts it:
+                      :func:`~qadasim.sensor.qada.linear_range`), or None
     ================  ===============================================================
     """
 
@@ -192,6 +197,7 @@ class Estimate:
     inverse: str = "eq3"
     noise: str = "none"
     room_aware: RoomAwareFit | None = None
+    nonlinear: np.ndarray | None = None
 
     @property
     def fit(self) -> str:
@@ -215,7 +221,10 @@ class Estimate:
                               "error": _error_json(self.errors, i, j) if ok else None,
                               "reprojection_rms_m": _num(self.reprojection_rms[i, j]),
                               "leds_detected": [ids[k] for k in np.flatnonzero(det[i, j])]})
-            poses.append({"truth": pose_json(self.truth[i]), "realizations": reals})
+            rec = {"truth": pose_json(self.truth[i]), "realizations": reals}
+            if self.nonlinear is not None:
+                rec["leds_outside_linear_range"] = [ids[k] for k in np.flatnonzero(self.nonlinear[i])]
+            poses.append(rec)
         return {"algorithm": self.algorithm, "engine": self.engine, "inverse": self.inverse, "poses": poses}
 
     def to_xarray(self):
@@ -483,7 +492,7 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
     valid &= detected
     model = _room(scene, room_model, truth)
     common = dict(truth=truth, detected=detected, led_ids=scene.led_ids, engine=resp.engine, inverse=inverse,
-                  noise=noise)
+                  noise=noise, nonlinear=resp.ok & ~linear_leds(scene, truth))
     out: dict[str, Estimate] = {}
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
         sol, info = _solve_room(scene, truth, px, py, detected, model)
@@ -495,6 +504,13 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
             out[alg] = Estimate(image_points=xr, algorithm=alg, **common,
                                 **_solve(scene, truth, xr, valid, alg, why, led_positions))
     return Estimates(estimates=out, truth=truth, response=resp, measurement=measurement)
+
+
+def linear_leds(scene: Scene, poses: np.ndarray) -> np.ndarray:
+    """(P, L) True where the LED's spot, at the pose, lies in the receiver's linear range (on the
+    diode, straddling both gaps: :func:`~qadasim.sensor.qada.linear_range`)."""
+    v, _, _ = los_geometry(scene, as_poses(poses))
+    return linear_range(scene.receiver, v)
 
 
 def locate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = "ippe", inverse: str = "eq3",

@@ -15,7 +15,7 @@ module        commands
 scene         scene
 render        render, channel
 estimate      solve, locate, estimate, calibrate
-study         study, report
+study         study, report, export
 analysis      validate, design
 probes        probes build, probes info
 reproduce     reproduce (a paper's simulated figures), twin (its experiment)
@@ -49,6 +49,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("estimate", "fit eq. (3)'s λ, δ, x_c, y_c from known poses and ratios"),
     "study": ("study", "run a study file (grids × orientations × noise × algorithms)"),
     "report": ("study", "figures, tables and an HTML page for a finished study"),
+    "export": ("study", "a finished study's table as HDF5, MATLAB or CSV, with units"),
     "validate": ("analysis", "validate the QADA/pinhole approximation (laws, (a)–(e), effects)"),
     "design": ("analysis", "aperture design charts (FoV, linear range, sensitivity, CRLB, MC)"),
     "probes": ("probes", "light probes: the reflected light of a room, built once per room"),

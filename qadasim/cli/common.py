@@ -23,7 +23,7 @@ if typing.TYPE_CHECKING:
     from ..config.options import EngineOptions
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "dump", "plain",
-           "check_out_file", "check_out_dir", "finite_float", "add_pose_args", "add_engine_args", "engine_flags",
+           "check_out_file", "check_out_dir", "finite_float", "length", "add_pose_args", "add_engine_args", "engine_flags",
            "engine_from_args", "engine_flags_given", "light_line", "options_from_flags", "flag_models", "flag_fields", "solver_choices",
            "progress_default", "add_subcommand", "Progress", "stage_log",
            "add_front_end_args", "front_end_from_args", "front_end_text"]
@@ -178,6 +178,25 @@ def finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return v
+
+
+#: a length's unit → metres
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
+
+
+def length(text: str) -> float:
+    """argparse type: a positive finite length with its unit (``10cm``, ``0.05m``, ``30 mm``) [m]."""
+    t = text.strip().replace(" ", "")
+    unit = next((u for u in sorted(LENGTH_UNITS, key=len, reverse=True) if t.endswith(u)), None)
+    if unit is None:
+        raise argparse.ArgumentTypeError(f"give a length with its unit ({', '.join(LENGTH_UNITS)}), e.g. 10cm: {text!r}")
+    try:
+        v = float(t[: -len(unit)]) * LENGTH_UNITS[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a length: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite length: {text!r}")
     return v
 
 

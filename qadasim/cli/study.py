@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import CLIError, add_subcommand, check_out_dir, finite_float, progress_default
+from .common import CLIError, add_subcommand, check_out_dir, check_out_file, finite_float, length, progress_default
 
 __all__ = ["add_commands"]
 
@@ -42,12 +42,24 @@ def cmd_report(args):
         g = have["gamma_deg"]
         listed = ", ".join(f"{v:g}" for v in g[:12]) + (" …" if len(g) > 12 else "")
         raise CLIError(f"--gamma-deg: the study has no poses at γ = {args.gamma_deg:g}° (it has {listed})")
-    for f in write_report(Path(args.dir), gamma_map=args.gamma_deg):
+    for f in write_report(Path(args.dir), gamma_map=args.gamma_deg, requirement_m=args.requirement,
+                          paper={"auto": None, "on": True, "off": False}[args.paper]):
         print(f)
 
 
+def cmd_export(args):
+    from ..report.export import STUDY_FORMATS, write_study
+    from ..study.store import check_results
+
+    check_out_file(args.out)
+    if Path(args.out).suffix.lower() not in STUDY_FORMATS:
+        raise CLIError(f"--out: unknown format {Path(args.out).suffix!r}; use {', '.join(STUDY_FORMATS)}")
+    check_results(Path(args.dir))
+    print(write_study(Path(args.dir), args.out))
+
+
 def add_commands(sub) -> None:
-    """Register ``study`` and ``report``."""
+    """Register ``study``, ``report`` and ``export``."""
     p = add_subcommand(sub, "study", ["qadasim study quick --out results/quick --report",
                         "qadasim study paper-fig3-6 --out runs/f36 --workers 2 --resume"])
     p.add_argument("study", help="study TOML, or a bundled name (scenes/studies: quick, paper-fig3-6, …)")
@@ -60,5 +72,16 @@ def add_commands(sub) -> None:
 
     p = add_subcommand(sub, "report", ["qadasim report results/quick"])
     p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
-    p.add_argument("--gamma-deg", type=finite_float, help="orientation for the heatmaps [deg] (default 120 if present)")
+    p.add_argument("--gamma-deg", type=finite_float, help="orientation for the heatmaps [deg] (default: every γ)")
+    p.add_argument("--requirement", type=length, metavar="LENGTH",
+                   help="coverage requirement on the position error, e.g. 10cm, 0.05m, 30mm [m]: the page maps where "
+                        "90 %% of realizations meet it (default: the study's requirement_m, else none)")
+    p.add_argument("--paper", choices=("auto", "on", "off"), default="auto",
+                   help="compare with the seed paper's figures: auto (for its scenes only, the default), on, off")
     p.set_defaults(func=cmd_report)
+
+    p = add_subcommand(sub, "export", ["qadasim export results/quick --out quick.h5",
+                                       "qadasim export results/quick --out quick.mat"])
+    p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
+    p.add_argument("--out", required=True, metavar="FILE", help="the file: .h5/.hdf5 (HDF5), .mat (MATLAB) or .csv")
+    p.set_defaults(func=cmd_export)

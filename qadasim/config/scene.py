@@ -416,6 +416,8 @@ class Calibration(Strict):
     height_mm: Finite | None = Field(None, gt=0, description="h_ap used as focal length by PnP [mm] (default: "
                                      "the aperture's height)")
     derived: tuple[Literal["side_mm", "height_mm"], ...] = ()
+    measured: Flag = Field(False, description="fitted on a real receiver: the scene's model of it need not "
+                           "agree (no warning when it does not)")
 
     def _need(self, key: str) -> float:
         v = getattr(self, key)
@@ -543,7 +545,7 @@ class Scene(Strict):
         square spot inside the diode). Beyond :data:`CALIBRATION_MISMATCH` apart, every image point
         is mis-scaled by as much."""
         rcv, c = self.receiver, self.calibration
-        if not isinstance(rcv, QADA) or set(c.derived) == {"side_mm", "height_mm"}:
+        if not isinstance(rcv, QADA) or c.measured or set(c.derived) == {"side_mm", "height_mm"}:
             return None
         a = rcv.aperture
         given = c.side_mm * c.focal_scale * math.hypot(1.0, c.skew_rad) / c.height_mm

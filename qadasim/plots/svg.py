@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Scale", "colour", "nice_ticks", "fmt", "heatmap_grid", "cdf_panels", "downsample_cdf"]
+__all__ = ["Scale", "Overlay", "colour", "nice_ticks", "fmt", "heatmap_grid", "cdf_panels", "downsample_cdf"]
 
 # viridis at 9 equally spaced stops (matplotlib's table)
 _VIRIDIS = np.array([[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
@@ -61,6 +61,38 @@ class Scale:
         return Scale(lo, hi if hi > lo else lo + 1.0, False)
 
 
+@dataclass(frozen=True)
+class Overlay:
+    """What a floor map draws on top of its cells, in the data's coordinates [m]: labelled
+    ``points`` (x, y, label) such as LEDs, ``boxes`` (x0, y0, x1, y1, label) such as furniture, and
+    the room's ``outline`` (x0, y0, x1, y1)."""
+
+    points: tuple = ()
+    boxes: tuple = ()
+    outline: tuple | None = None
+
+
+def _overlay(ov: Overlay, x0: float, y0: float, xs, ys, cell: float) -> list[str]:
+    """SVG of ``ov`` over the panel whose cell (i, j) centres on (xs[i], ys[j])."""
+    dx = (xs[-1] - xs[0]) / max(len(xs) - 1, 1) or 1.0
+    dy = (ys[-1] - ys[0]) / max(len(ys) - 1, 1) or 1.0
+    X = lambda x: x0 + ((x - xs[0]) / dx + 0.5) * cell
+    Y = lambda y: y0 + (len(ys) - 0.5 - (y - ys[0]) / dy) * cell
+    out = []
+    if ov.outline is not None:
+        a, b, c, d = ov.outline
+        out.append(f"<rect x='{X(a):.1f}' y='{Y(d):.1f}' width='{X(c) - X(a):.1f}' height='{Y(b) - Y(d):.1f}' "
+                   "fill='none' stroke='#222' stroke-width='1.6'><title>room walls</title></rect>")
+    for a, b, c, d, lab in ov.boxes:
+        out.append(f"<rect x='{X(a):.1f}' y='{Y(d):.1f}' width='{X(c) - X(a):.1f}' height='{Y(b) - Y(d):.1f}' "
+                   f"fill='#8b5a2b' fill-opacity='0.35' stroke='#5a3a1a' stroke-width='1'><title>{_e(lab)}</title></rect>")
+    for x, y, lab in ov.points:
+        out.append(f"<circle cx='{X(x):.1f}' cy='{Y(y):.1f}' r='4' fill='white' stroke='black' stroke-width='1.2'>"
+                   f"<title>{_e(lab)}</title></circle>")
+        out.append(_text(X(x) + 6, Y(y) - 5, lab, 9, "start"))
+    return out
+
+
 def colour(t: np.ndarray | float, diverging: bool = False) -> list[str]:
     """``#rrggbb`` colours for t in [0, 1] (clipped; NaN — a cell without a value, which callers
     draw grey — gets the scale's first colour instead of an index out of range)."""
@@ -102,9 +134,11 @@ def _svg(w: float, h: float, body: list[str], title: str) -> str:
 
 
 def heatmap_grid(panels: list[list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]], scale: Scale, label: str,
-                 title: str, xlabel: str = "x [m]", ylabel: str = "y [m]", cell: float = 14.0) -> str:
+                 title: str, xlabel: str = "x [m]", ylabel: str = "y [m]", cell: float = 14.0,
+                 overlay: Overlay | None = None, ticks: dict[float, str] | None = None) -> str:
     """Rows × columns of heatmaps on one colour ``scale``; ``panels[r][c] = (title, xs, ys, values)``
-    with ``values`` (len(ys), len(xs)) (NaN: grey); a colour bar labelled ``label``."""
+    with ``values`` (len(ys), len(xs)) (NaN: grey); a colour bar labelled ``label`` (``ticks``:
+    value → text instead of numbers, e.g. a yes/no map); ``overlay`` drawn on every panel."""
     nr = len(panels)
     nc = max(len(r) for r in panels) if panels else 0
     if not nr or not nc:
@@ -136,6 +170,8 @@ def heatmap_grid(panels: list[list[tuple[str, np.ndarray, np.ndarray, np.ndarray
                                 f"fill='{col}'><title>{_e(tip)}</title></rect>")
             body.append(f"<rect x='{x0:.1f}' y='{y0:.1f}' width='{len(xs) * cell:.1f}' height='{len(ys) * cell:.1f}' "
                         "fill='none' stroke='#333' stroke-width='0.6'/>")
+            if overlay is not None:
+                body += _overlay(overlay, x0, y0, xs, ys, cell)
             body.append(_text(x0 + len(xs) * cell / 2, y0 - 6, ptitle, 11))
             for i in sorted({0, len(xs) // 2, len(xs) - 1}):
                 body.append(_text(x0 + (i + 0.5) * cell, y0 + len(ys) * cell + 12, fmt(xs[i]), 9))
@@ -152,10 +188,10 @@ def heatmap_grid(panels: list[list[tuple[str, np.ndarray, np.ndarray, np.ndarray
     for k, col in enumerate(colour(np.linspace(1, 0, n), scale.diverging)):
         body.append(f"<rect x='{bx:.1f}' y='{by + k * bh / n:.1f}' width='14' height='{bh / n + 0.3:.2f}' fill='{col}'/>")
     body.append(f"<rect x='{bx:.1f}' y='{by:.1f}' width='14' height='{bh:.1f}' fill='none' stroke='#333' stroke-width='0.6'/>")
-    for tv in nice_ticks(scale.lo, scale.hi, 5):
+    for tv, tl in (ticks or {tv: fmt(tv) for tv in nice_ticks(scale.lo, scale.hi, 5)}).items():
         ty = by + bh * (1 - (tv - scale.lo) / span)
         body.append(f"<line x1='{bx + 14:.1f}' x2='{bx + 18:.1f}' y1='{ty:.1f}' y2='{ty:.1f}' stroke='#333'/>")
-        body.append(_text(bx + 20, ty + 3, fmt(tv), 9, "start"))
+        body.append(_text(bx + 20, ty + 3, tl, 9, "start"))
     body.append(_text(bx + 7, by + bh + 16, label, 10))
     return _svg(W, H, body, title)
 

@@ -15,14 +15,16 @@ DC gains, being derived, are left out).
 """
 from __future__ import annotations
 
+import csv
+import json
 from pathlib import Path
 
 import numpy as np
 
-from ..channel import ChannelResponse
+from ..channel import STATUS, ChannelResponse
 from ..geometry import POSE_COLUMNS
 
-__all__ = ["write_response", "read_response", "FORMATS"]
+__all__ = ["write_response", "read_response", "write_study", "FORMATS", "STUDY_FORMATS"]
 
 FORMATS = {".mat": "mat", ".h5": "hdf5", ".hdf5": "hdf5"}
 
@@ -56,6 +58,7 @@ def write_response(resp: ChannelResponse, path) -> Path:
         out["dims"] = {_name(n): ",".join(ds[n].dims) for n in names}
         out["units"] = {_name(n): ds[n].attrs.get("units", "1") for n in names}
         out["attrs"] = {k: str(v) for k, v in attrs.items()}
+        out["status_names"] = np.array([STATUS[k] for k in sorted(STATUS)], dtype=object)   # status k's name: k + 1
         savemat(path, out, long_field_names=True, do_compression=True)
         return path
     import h5py
@@ -126,3 +129,46 @@ def _shape(dims: dict, n: str, store) -> tuple[int, ...]:
         if len(dd) == 1:
             size[dd[0]] = np.asarray(store[k]).size
     return tuple(size[d] for d in str(dims[n]).split(","))
+
+
+#: what :func:`write_study` writes, by suffix
+STUDY_FORMATS = {".h5": "hdf5", ".hdf5": "hdf5", ".mat": "mat", ".csv": "csv"}
+
+
+def write_study(study_dir, path) -> Path:
+    """A finished study's table (``results.parquet``) as HDF5 (one dataset per column, its unit in
+    ``units``; the study, the resolved scene and the provenance as root attributes), MATLAB (a
+    struct of columns with ``units`` and ``attrs``) or CSV (a unit row under the header)."""
+    from ..study.store import read_dataframe
+
+    path = Path(path)
+    fmt = STUDY_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise ValueError(f"{path}: unknown format; use {', '.join(STUDY_FORMATS)}")
+    df = read_dataframe(Path(study_dir))
+    units = df.attrs["units"]
+    meta = {k: (json.dumps(v) if isinstance(v, (dict, list)) else str(v)) for k, v in df.attrs.items() if k != "units"}
+    if fmt == "csv":
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(df.columns)
+            w.writerow([units.get(c, "1") for c in df.columns])
+            w.writerows(df.itertuples(index=False))
+        return path
+    cols = {c: (df[c].astype(str).to_numpy(dtype=object) if df[c].dtype == object else df[c].to_numpy())
+            for c in df.columns}
+    if fmt == "mat":
+        from scipy.io import savemat
+
+        savemat(path, {**cols, "units": units, "attrs": meta}, long_field_names=True, do_compression=True)
+        return path
+    import h5py
+
+    with h5py.File(path, "w") as f:
+        for c, v in cols.items():
+            data = np.array([str(x) for x in v], dtype=h5py.string_dtype()) if v.dtype == object else v
+            d = f.create_dataset(c, data=data, compression="gzip" if v.dtype.kind in "fi" else None)
+            d.attrs["units"] = units.get(c, "1")
+        for k, v in meta.items():
+            f.attrs[k] = v
+    return path

@@ -116,9 +116,78 @@ def paper_comparison(summary: dict) -> list[dict]:
     return rows
 
 
-def conclusions(summary: dict, comparison: list[dict], study: dict) -> list[str]:
-    """Sentences computed from the summary and the paper comparison (nothing hand-typed)."""
+def is_paper_scene(scene: dict) -> bool:
+    """Whether a study's scene is one of the seed paper's (its page then compares with the paper)."""
+    return str(scene.get("name", "")).startswith("aparicio2021")
+
+
+def quality(cols: dict[str, np.ndarray]) -> dict:
+    """Per-row quality over the poses: the fraction whose seen LEDs are all in the receiver's linear
+    range, the mean number outside it, missed (rendered, not detected) and clipped per realization."""
+    if "n_nonlinear" not in cols:
+        return {}
+    first = cols["algorithm"] == cols["algorithm"][0]          # one row per pose and realization
+    return {"linear_all_fraction": float(np.mean(cols["n_nonlinear"][first] == 0)),
+            "nonlinear_mean": float(np.mean(cols["n_nonlinear"][first])),
+            "missed_mean": float(np.mean(cols["n_missed"][first])),
+            "clipped_mean": float(np.mean(cols["n_clipped"][first]))}
+
+
+def light(cols: dict[str, np.ndarray]) -> dict:
+    """The reflected over the direct light at the poses (median and range), where the table has it."""
+    if "reflected_over_direct" not in cols:
+        return {}
+    v = cols["reflected_over_direct"][np.isfinite(cols["reflected_over_direct"])]
+    if v.size == 0:
+        return {}
+    return {"reflected_over_direct_median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def error_budget(cols: dict[str, np.ndarray]) -> dict:
+    """Per algorithm (× SNR): the median over poses of the systematic part of the position error (the
+    distance of the realizations' mean estimate from the truth, less the mean's own noise s²/n) and
+    of its random part (the realizations' standard deviation s about that mean) [cm]; which dominates."""
+    out = {}
+    for key, _alg, _snr, sel in _groups(cols):
+        m = sel & cols["ok"].astype(bool)
+        pid = cols["pose_id"][m]
+        if pid.size == 0:
+            continue
+        e = np.c_[cols["err_x_m"][m], cols["err_y_m"][m], cols["err_z_m"][m]] * 100
+        u, inv = np.unique(pid, return_inverse=True)
+        n = np.bincount(inv).astype(float)
+        mean = np.stack([np.bincount(inv, e[:, k]) / n for k in range(3)], 1)
+        dev = e - mean[inv]
+        several = n >= 2
+        var = np.bincount(inv, (dev ** 2).sum(1)) / np.maximum(n - 1, 1)      # s² of the 3-D error, per pose
+        # |mean|² over-states the bias by s²/n (the mean's own noise): take that out
+        bias2 = np.where(several, np.maximum((mean ** 2).sum(1) - var / n, 0.0), (mean ** 2).sum(1))
+        bias, rnd = float(np.median(np.sqrt(bias2))), (float(np.median(np.sqrt(var[several])))
+                                                       if several.any() else None)
+        out[key] = {"systematic_cm": bias, "random_cm": rnd,
+                    "dominant": "systematic" if rnd is None or bias > rnd else "random"}
+    return out
+
+
+def coverage(cols: dict[str, np.ndarray], requirement_m: float) -> dict:
+    """Per algorithm (× SNR): the fraction of the poses (every γ) where at least 90 % of the
+    realizations give a pose whose position error is within ``requirement_m`` [m]."""
+    out = {}
+    for key, _alg, _snr, sel in _groups(cols):
+        pid = cols["pose_id"][sel]
+        good = cols["ok"][sel].astype(bool) & (cols["err_position_m"][sel] <= requirement_m)
+        u, inv = np.unique(pid, return_inverse=True)
+        frac = np.bincount(inv, good) / np.bincount(inv)
+        out[key] = {"requirement_m": requirement_m, "covered_fraction": float(np.mean(frac >= 0.9)),
+                    "poses": int(len(u))}
+    return out
+
+
+def conclusions(summary: dict, comparison: list[dict], study: dict, extra: dict | None = None) -> list[str]:
+    """Sentences computed from the summary (and, for the paper's scenes, the paper comparison),
+    the per-row quality, the light, the error's parts and the coverage (nothing hand-typed)."""
     out = []
+    extra = extra or {}
     pos = {k: d["position_cm"].get("median") for k, d in summary.items() if d["position_cm"].get("median") is not None}
     if pos:
         best = min(pos, key=pos.get)
@@ -158,11 +227,33 @@ def conclusions(summary: dict, comparison: list[dict], study: dict) -> list[str]
     if noise.get("mode") == "snr" and comparison:
         worse = [r for r in comparison if r["median_over_paper"] and r["median_over_paper"] > 1.5]
         if worse:
-            out.append(f"{len(worse)} of {len(comparison)} of the paper's figures are exceeded by more than 1.5× at "
-                       "this SNR. The paper does not define its SNR; qadasim's definition (the power of the "
-                       "noise-free, band-passed V_sum over the noise power in the pass band) is one of several, so "
-                       "these ratios compare SNR definitions as much as receivers; none of five definitions "
+            out.append(f"Against the paper: {len(worse)} of {len(comparison)} of its figures are more than 1.5× ours "
+                       "apart at this SNR. That compares SNR definitions as much as receivers: the paper does not "
+                       "define its SNR, qadasim's (the power of the noise-free, band-passed V_sum over the noise "
+                       "power in the pass band) is one of several, and none of five definitions "
                        "(signal.noise.snr_reference) reproduces the paper's figures (qadasim reproduce aparicio2021).")
+    q = extra.get("quality") or {}
+    if q:
+        out.append(f"At {svg.fmt(100 * q['linear_all_fraction'], 3)} % of the poses every LED seen is in the receiver's "
+                   f"linear range; on average {svg.fmt(q['nonlinear_mean'], 2)} LED(s) per pose are outside it (the "
+                   "spot saturates a quadrant pair or the diode's edge cuts it), "
+                   f"{svg.fmt(q['missed_mean'], 2)} rendered but missed and {svg.fmt(q['clipped_mean'], 2)} lost to "
+                   "ADC clipping per realization.")
+    lt = extra.get("light") or {}
+    room = extra.get("room")
+    if lt and lt["max"] > 0:
+        out.append(f"Reflected light on the receiver is {svg.fmt(lt['reflected_over_direct_median'], 3)}× its direct "
+                   f"light (median over the poses; {svg.fmt(lt['min'], 3)} … {svg.fmt(lt['max'], 3)}).")
+    elif room:
+        out.append("The scene has a room, but this study's engine renders the line of sight only: its reflected "
+                   "light is not in these numbers ([engine] name = \"auto\", \"hybrid\" or \"raytrace\").")
+    for key, d in (extra.get("budget") or {}).items():
+        if d["random_cm"] is not None:
+            out.append(f"{key.upper()}: the {d['dominant']} part dominates the position error (median over poses: "
+                       f"systematic {svg.fmt(d['systematic_cm'], 3)} cm, random {svg.fmt(d['random_cm'], 3)} cm).")
+    for key, d in (extra.get("coverage") or {}).items():
+        out.append(f"{key.upper()}: {svg.fmt(100 * d['covered_fraction'], 3)} % of the {d['poses']} poses meet the "
+                   f"requirement (90 % of realizations within {svg.fmt(100 * d['requirement_m'], 3)} cm).")
     if study.get("inverse", "eq3") == "eq3":
         out.append("Image points by eq. (3) with the scene's calibration; eq. (3) at the nominal l ignores the "
                    "dead gap (p = 2·spot/(l − g)), a bias at any SNR that the study option inverse = \"exact\" "
@@ -184,37 +275,71 @@ def _maps(cols, sel, xs, ys) -> dict[str, np.ndarray]:
     return out
 
 
-def _settings(study: dict, scene: dict, meta: dict, n_rows: int) -> list[tuple[str, object]]:
+def _room_text(scene: dict, furniture: list[dict]) -> str:
+    room = scene.get("room")
+    if room is None:
+        return "free space"
+    if room.get("kind") != "box":
+        return f"Mitsuba scene {room.get('xml')}"
+    m = room.get("materials", {})
+    mat = lambda k: f"{k} {m.get(k, {}).get('bsdf')} ρ {svg.fmt(m.get(k, {}).get('reflectance'))}"
+    out = (f"box {' × '.join(svg.fmt(v) for v in room.get('size', []))} m; {mat('walls')}, {mat('ceiling')}, "
+           f"{mat('floor')}")
+    if furniture:
+        out += "; furniture: " + "; ".join(f"{f['file']} [{', '.join(svg.fmt(v, 3) for v in f['lo'])}] … "
+                                           f"[{', '.join(svg.fmt(v, 3) for v in f['hi'])}] m" for f in furniture)
+    return out
+
+
+def _noise_text(study: dict, scene: dict) -> str:
     noise = study.get("noise", {})
+    sn = scene.get("signal", {}).get("noise", {})
+    mode = noise.get("mode", sn.get("mode"))
+    if mode == "snr":
+        ref = noise.get("snr_reference") or sn.get("snr_reference", "sum")
+        return f"target SNR {noise.get('snr_db')} dB, measured on {ref} ({_snr_definition(ref)})"
+    if mode == "physical":
+        return (f"physical: shot noise of each quadrant's current, ambient {svg.fmt(sn.get('ambient'))} W/m² on the "
+                f"aperture plane, feedback-resistor thermal noise at {svg.fmt(sn.get('temperature'))} K, amplifier "
+                f"noise {svg.fmt(sn.get('amp_current_noise'))} A/√Hz and {svg.fmt(sn.get('amp_voltage_noise'))} V/√Hz, "
+                f"diode capacitance {svg.fmt(1e12 * (sn.get('diode_capacitance') or 0.0))} pF")
+    return "none (the signal chain digitises the noise-free records)"
+
+
+def _settings(study: dict, scene: dict, meta: dict, n_rows: int) -> list[tuple[str, object]]:
     poses = study.get("poses", {})
     grid = poses.get("grid")
     rc = scene.get("receiver", {})
     ap, dio = rc.get("aperture", {}), rc.get("diode", {})
     cal = scene.get("calibration", {})
     eng = study.get("engine") or {}
+    furniture = json.loads(meta.get("furniture") or "[]")
+    size = ap.get("side") if "side" in ap else ap.get("diameter")
     rows = [("study", f"{study.get('name')}: {study.get('description', '')}"),
             ("scene", f"{scene.get('name')}: {scene.get('description', '')}"),
-            ("room", "free space" if scene.get("room") is None else f"{scene['room'].get('kind')} "
-             f"{' × '.join(svg.fmt(v) for v in scene['room'].get('size', []))} m"),
-            ("receiver", f"{rc.get('type')}: aperture l = {svg.fmt(1e3 * ap.get('side', float('nan')), 4)} mm, "
+            ("room", _room_text(scene, furniture)),
+            ("room model (room-aware estimation)", study.get("room_model") or "none: PnP on eq. (3)'s image points"),
+            ("receiver", f"{rc.get('type')}: {ap.get('shape', 'square')} hole "
+             f"{'l' if 'side' in ap else 'd'} = {svg.fmt(1e3 * (size or float('nan')), 4)} mm, "
              f"h_ap = {svg.fmt(1e3 * ap.get('height', float('nan')), 4)} mm, thickness "
              f"{svg.fmt(1e3 * ap.get('thickness', 0.0), 3)} mm; diode Ø {svg.fmt(1e3 * dio.get('diameter', float('nan')), 3)} mm, "
              f"gap {svg.fmt(1e6 * dio.get('gap', float('nan')), 3)} µm"),
             ("calibration (eq. 3)", f"λ = {svg.fmt(cal.get('focal_scale'), 5)}, δ = {svg.fmt(cal.get('skew'), 4)} rad, "
              f"centre = ({', '.join(svg.fmt(1e3 * c, 4) for c in cal.get('center', [0, 0]))}) mm, "
-             f"l = {svg.fmt(1e3 * cal.get('side', float('nan')), 4)} mm, h = {svg.fmt(1e3 * cal.get('height', float('nan')), 4)} mm"),
+             f"l = {svg.fmt(1e3 * cal.get('side', float('nan')), 4)} mm, h = {svg.fmt(1e3 * cal.get('height', float('nan')), 4)} mm"
+             + (f" ({', '.join(cal['derived'])} from the aperture)" if cal.get("derived") else "")),
             ("poses", (f"grid x ∈ [{', '.join(svg.fmt(v) for v in grid['x_m'])}] m, y ∈ [{', '.join(svg.fmt(v) for v in grid['y_m'])}] m, "
                        f"step {svg.fmt(grid['step_m'])} m, receiver height z = {svg.fmt(grid['z_m'])} m") if grid
              else f"{len(poses.get('points_m') or [])} points: {poses.get('points_m')}"),
             ("orientations α, β, γ [deg]", f"{poses.get('alpha_deg')}, {poses.get('beta_deg')}, {poses.get('gamma_deg')}"),
-            ("noise", f"mode {noise.get('mode')}" + (f", SNR {noise.get('snr_db')} dB" if noise.get("snr_db") else "")
-             + (f", ratio rule {noise.get('ratio_rule')}" if noise.get("ratio_rule") else "")),
-            ("SNR definition", _snr_definition(noise.get("snr_reference")
-                                               or scene.get("signal", {}).get("noise", {}).get("snr_reference", "sum"))),
+            ("noise", _noise_text(study, scene)
+             + (f"; ratio rule {study['noise']['ratio_rule']}" if study.get("noise", {}).get("ratio_rule") else "")),
             ("realizations", study.get("realizations")), ("algorithms", ", ".join(study.get("algorithms", []))),
             ("inverse (ratios → image points)", study.get("inverse")),
             ("engine", ", ".join(f"{k} = {v}" for k, v in eng.items() if v is not None) or "analytic"),
             ("perturbations", json.dumps(study.get("perturbations")) if study.get("perturbations") else "none"),
+            ("coverage requirement", f"{svg.fmt(100 * study['requirement_m'], 3)} cm" if study.get("requirement_m")
+             else "none (qadasim report DIR --requirement 10cm)"),
             ("seed", meta.get("seed")), ("chunk poses", study.get("chunk_poses")), ("table rows", n_rows),
             ("results written by", f"qadasim {meta.get('qadasim_version')}"),
             ("study fingerprint", meta.get("fingerprint")),
@@ -239,6 +364,29 @@ def _front_end(summ: dict) -> list[tuple[str, object]]:
              f"{svg.fmt(100 * fe['clipped_rate'], 3)} % of realizations clipped")]
 
 
+def _quality_tables(cols, extra: dict) -> list[Table]:
+    """The error's parts and the per-row quality as tables."""
+    out = []
+    budget = extra.get("budget") or {}
+    if budget:
+        out.append(Table(["algorithm", "systematic [cm]", "random [cm]", "dominant"],
+                         [[k.upper(), d["systematic_cm"], d["random_cm"], d["dominant"]] for k, d in budget.items()],
+                         "The position error's parts (median over poses): the distance of the mean estimate "
+                         "from the truth, and the realizations' RMS spread about it", digits=3))
+    cov = extra.get("coverage") or {}
+    if cov:
+        out.append(Table(["algorithm", "requirement [cm]", "poses meeting it [%]"],
+                         [[k.upper(), 100 * d["requirement_m"], 100 * d["covered_fraction"]] for k, d in cov.items()],
+                         "Coverage: poses where 90 % of the realizations are within the requirement", digits=3))
+    q = extra.get("quality") or {}
+    if q:
+        out.append(Table(["poses with every LED in the linear range [%]", "LEDs outside it per pose",
+                          "LEDs missed per realization", "LEDs clipped per realization"],
+                         [[100 * q["linear_all_fraction"], q["nonlinear_mean"], q["missed_mean"], q["clipped_mean"]]],
+                         "Per-row quality (the table's n_nonlinear, n_missed, n_clipped)", digits=3))
+    return out
+
+
 def _float(v):
     try:
         return float(v)
@@ -246,19 +394,90 @@ def _float(v):
         return v
 
 
-def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
+def _overlay(scene: dict, meta: dict) -> svg.Overlay:
+    """LEDs, room walls and furniture footprints for the floor maps."""
+    room = scene.get("room")
+    outline = None
+    if room is not None and room.get("kind") == "box":
+        (w, d), (cx, cy) = room["size"][:2], room.get("center", [0.0, 0.0])
+        outline = (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+    boxes = tuple((f["lo"][0], f["lo"][1], f["hi"][0], f["hi"][1], f["file"])
+                  for f in json.loads(meta.get("furniture") or "[]"))
+    return svg.Overlay(points=tuple((l["position"][0], l["position"][1], l["id"]) for l in scene.get("leds", [])),
+                       boxes=boxes, outline=outline)
+
+
+def _cell_index(cols, sel, xs, ys) -> tuple[np.ndarray, np.ndarray]:
+    return (np.searchsorted(ys, np.round(cols["y_true_m"][sel], 9)), np.searchsorted(xs, np.round(cols["x_true_m"][sel], 9)))
+
+
+def _cell_mean(cols, sel, values, xs, ys) -> np.ndarray:
+    """Mean of ``values`` (for the rows ``sel``) per grid cell (NaN: no row)."""
+    yi, xi = _cell_index(cols, sel, xs, ys)
+    n, acc = np.zeros((len(ys), len(xs))), np.zeros((len(ys), len(xs)))
+    np.add.at(n, (yi, xi), 1)
+    np.add.at(acc, (yi, xi), values)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return acc / n
+
+
+def _quality_maps(cols, groups, map_gammas, xs, ys, requirement_m, overlay) -> list[tuple[str, str, str]]:
+    """(file, svg, caption) of the maps of where the receiver works: the fraction of its LEDs in
+    the linear range and, with a requirement, where 90 % of realizations meet it."""
+    out = []
+    gsel = {g: np.isclose(cols["gamma_true_deg"], g) for g in map_gammas}
+    first = cols["algorithm"] == cols["algorithm"][0]
+    if "n_nonlinear" in cols:
+        n = cols["n_nonlinear"].astype(float)
+        panels = [[(f"γ = {g:g}°", xs, ys, _cell_mean(cols, first & gsel[g], n[first & gsel[g]], xs, ys))
+                   for g in map_gammas]]
+        top = max(float(np.max(n)), 1.0)
+        out.append(("map_linear.svg", svg.heatmap_grid(panels, svg.Scale(0.0, top), "LEDs",
+                                                        "LEDs seen outside the receiver's linear range (0: none; grey: "
+                                                        "no pose)", overlay=overlay,
+                                                        ticks={float(k): str(k) for k in range(int(top) + 1)}),
+                    "How many of the LEDs seen at each pose have their spot outside the receiver's linear range "
+                    "(off the diode's edge or past a dead gap): their ratios saturate and eq. (3) no longer holds "
+                    "for them. LEDs, walls and furniture drawn on."))
+    if requirement_m:
+        good = (cols["ok"].astype(bool) & (cols["err_position_m"] <= requirement_m)).astype(float)
+        panels = [[(f"{key.upper()}, γ = {g:g}°", xs, ys,
+                    (_cell_mean(cols, sel & gsel[g], good[sel & gsel[g]], xs, ys) >= 0.9).astype(float)
+                    + np.where(np.isnan(_cell_mean(cols, sel & gsel[g], good[sel & gsel[g]], xs, ys)), np.nan, 0.0))
+                   for g in map_gammas] for key, _a, _s, sel in groups]
+        out.append(("map_coverage.svg", svg.heatmap_grid(panels, svg.Scale(0.0, 1.0), "meets it",
+                                                          f"where 90 % of realizations are within "
+                                                          f"{svg.fmt(100 * requirement_m, 3)} cm",
+                                                          overlay=overlay, ticks={0.0: "no", 1.0: "yes"}),
+                    f"Coverage: the poses where at least 90 % of the realizations give a position within "
+                    f"{svg.fmt(100 * requirement_m, 3)} cm (yellow), for every algorithm and orientation."))
+    return out
+
+
+def write_report(out: Path, gamma_map: float | None = None, requirement_m: float | None = None,
+                 paper: bool | None = None) -> list[Path]:
     """Write the report for a finished study directory; returns the files written.
 
     ``gamma_map`` restricts the heatmaps to one orientation [deg] (default: every γ of the study);
-    a γ the study does not have raises :class:`~qadasim.errors.StudyError`."""
+    a γ the study does not have raises :class:`~qadasim.errors.StudyError`. ``requirement_m``: the
+    coverage requirement on the position error [m] (default: the study's ``requirement_m``);
+    ``paper``: compare with the seed paper's figures (default: for the paper's scenes only)."""
     out = Path(out)
     cols, meta = load_columns(out)
     rep = out / "report"
     rep.mkdir(exist_ok=True)
     summ = summarize(cols)
-    comp = paper_comparison(summ)
     study = json.loads(meta.get("study", "{}"))
     scene = json.loads(meta.get("scene", "{}"))
+    paper = is_paper_scene(scene) if paper is None else paper
+    comp = paper_comparison(summ) if paper else []
+    if requirement_m is None:
+        requirement_m = study.get("requirement_m")
+    if requirement_m is not None:
+        study = dict(study, requirement_m=requirement_m)
+    extra = {"quality": quality(cols), "light": light(cols), "budget": error_budget(cols), "room": scene.get("room"),
+             "coverage": coverage(cols, requirement_m) if requirement_m else {}}
+    overlay = _overlay(scene, meta)
     gammas = np.unique(np.round(cols["gamma_true_deg"], 6))
     if gamma_map is not None:
         if not np.any(np.isclose(gammas, gamma_map)):
@@ -285,11 +504,18 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
             name = f"heatmap_{q}.svg"
             (rep / name).write_text(svg.heatmap_grid(
                 panels, sc, f"|{_SYM[q]}| [{unit}]",
-                f"mean absolute {_SYM[q]} error over the floor [{unit}] (one colour scale; top clipped at the 99th percentile)"))
+                f"mean absolute {_SYM[q]} error over the floor [{unit}] (one colour scale; top clipped at the 99th percentile)",
+                overlay=overlay))
             files.append(rep / name)
             figs.append(Figure(name, f"Mean absolute {_SYM[q]} error over the floor grid [{unit}] for every algorithm "
-                                     f"(rows) and orientation (columns), on one colour scale (Figs. 3–5). Hover a cell "
-                                     "for its value; grey: no pose."))
+                                     f"(rows) and orientation (columns), on one colour scale"
+                                     f"{' (Figs. 3–5)' if paper else ''}, the LEDs, walls and furniture drawn on. "
+                                     "Hover a cell for its value; grey: no pose."))
+        cover_figs = []
+        for name, text, caption in _quality_maps(cols, groups, map_gammas, xs, ys, requirement_m, overlay):
+            (rep / name).write_text(text)
+            files.append(rep / name)
+            cover_figs.append(Figure(name, caption))
     # CDFs: per algorithm (× SNR); x ranges shared across algorithms so panels compare
     if is_grid or len(gammas) <= 4:
         sub = {f"γ = {g:g}°": np.isclose(cols["gamma_true_deg"], g) for g in gammas}
@@ -311,7 +537,7 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
             p = {"title": f"|{_SYM[q]}|", "xlabel": f"absolute error {_SYM[q]} [{unit}]", "xmax": xmax[q],
                  "curves": {name: np.abs(cols[col][sel & ok & m]) * scale for name, m in sub.items()},
                  "lines": [], "bands": []}
-            if alg in PAPER:
+            if paper and alg in PAPER:
                 rel, val = PAPER[alg][q]
                 p["lines"].append((val, f"paper {rel} {val:g}"))
                 if rel == "<":
@@ -320,11 +546,12 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
         name = f"cdf_{key.replace('@', '_')}.svg"
         (rep / name).write_text(svg.cdf_panels(panels, f"{key.upper()}: CDF of the absolute errors"))
         files.append(rep / name)
-        cdf_figs.append(Figure(name, f"{key.upper()}: CDFs of the absolute errors (Figs. 6–10), the paper's §5 figures "
-                                     "dashed ('<': a bound, shaded below; '≈': a level)."))
+        cdf_figs.append(Figure(name, f"{key.upper()}: CDFs of the absolute errors" + (
+            " (Figs. 6–10), the paper's §5 figures dashed ('<': a bound, shaded below; '≈': a level)." if paper else ".")))
 
     doc = {"study": study.get("name"), "qadasim_version": meta.get("qadasim_version"), "seed": meta.get("seed"),
-           "rows": int(len(cols["ok"])), "summary": summ, "paper_comparison": comp}
+           "rows": int(len(cols["ok"])), "summary": summ, "paper_comparison": comp, **extra}
+    doc.pop("room")
     (rep / "summary.json").write_text(json.dumps(doc, indent=2))
 
     qcols = [f"{_SYM[q]} [{u}]" for q, _c, _s, u in QUANTITIES]
@@ -352,10 +579,11 @@ def write_report(out: Path, gamma_map: float | None = None) -> list[Path]:
              ("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f.name, f.name) for f in files]
     page = Page(title=f"Study {study.get('name')}", subtitle=study.get("description", ""),
                 settings=_settings(study, scene, meta, int(len(cols["ok"]))) + _front_end(summ),
-                conclusions=conclusions(summ, comp, study),
-                sections=[Section("Errors", tables=[med, p90, mean]),
-                          Section("Against the paper", tables=[cmp_t]),
+                conclusions=conclusions(summ, comp, study, extra),
+                sections=[Section("Errors", tables=[med, p90, mean, *_quality_tables(cols, extra)]),
+                          Section("Against the paper", tables=[cmp_t]) if paper else None,
                           Section("Error maps over the floor", figures=figs) if figs else None,
+                          Section("Where the receiver works", figures=cover_figs) if is_grid and cover_figs else None,
                           Section("Error distributions", figures=cdf_figs),
                           Section("Scene", tables=[leds]),
                           Section("Study file", code=meta.get("study_toml") or json.dumps(study, indent=2))],

@@ -38,7 +38,7 @@ from ..config import QADA
 from ..errors import OptionsError
 from .area import clip_halfplane, polygon_disc_area, rect_disc_area
 
-__all__ = ["quadrant_powers", "spot_polygons", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
+__all__ = ["quadrant_powers", "spot_polygons", "linear_range", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
            "window_transmittance", "hole_vertices", "check_analytic"]
 
 #: (sign_x, sign_y) of each quadrant Q1..Q4
@@ -199,6 +199,24 @@ def quadrant_powers(rcv: QADA, v: np.ndarray, e_plane: np.ndarray, method: str =
     T = window_transmittance(rcv, vf[:, 2])
     P = areas * (np.asarray(e_plane, float).reshape(-1) * T)[:, None]
     return P.reshape(shape + (4,))
+
+
+def linear_range(rcv: QADA, v: np.ndarray) -> np.ndarray:
+    """(...) True where the spot of unit directions ``v`` (..., 3) lies wholly on the diode and
+    straddles both dead gaps: the range where the ratios follow the spot linearly (eq. (3)'s law;
+    outside it the quadrant ratios saturate or the disc edge bends them)."""
+    v = np.asarray(v, float)
+    shape = v.shape[:-1]
+    vf = v.reshape(-1, 3)
+    out = np.zeros(vf.shape[0], bool)
+    front = vf[:, 2] > 1e-12
+    if front.any():
+        poly = spot_polygons(rcv, vf[front])
+        g2, r = 0.5 * rcv.diode.gap, rcv.diode.radius
+        lo, hi = poly.min(axis=1), poly.max(axis=1)
+        out[front] = (np.all(lo < -g2, axis=1) & np.all(hi > g2, axis=1)
+                      & (np.max(np.linalg.norm(poly, axis=-1), axis=1) <= r))
+    return out.reshape(shape)
 
 
 def ratios(power: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

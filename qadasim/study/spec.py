@@ -199,6 +199,8 @@ class Study(_Strict):
                                    "relative to the study, or a bundled name); its fit replaces the algorithms' PnP")
     seed: Count = Field(0, ge=0)
     chunk_poses: Count = Field(32, ge=1, le=100_000, description="poses per work unit")
+    requirement_m: Finite | None = Field(None, gt=0, description="coverage requirement on the position error "
+                                         "[m]: the report maps where 90 % of realizations meet it")
 
     @field_validator("algorithms")
     @classmethod

@@ -17,7 +17,14 @@ estimate − truth, NaN where ``ok`` is false):
 ``pose_id, x_true_m, y_true_m, z_true_m, alpha_true_deg, beta_true_deg, gamma_true_deg, snr_db,
 algorithm, realization, x_m, y_m, z_m, alpha_deg, beta_deg, gamma_deg, err_x_m, err_y_m, err_z_m,
 err_alpha_deg, err_beta_deg, err_gamma_deg, err_position_m, err_rotation_deg, ok, reason,
-n_detected, clipped, gain_v_per_a, difference_gain, adc_utilisation``
+n_detected, n_nonlinear, n_missed, n_clipped, clipped, gain_v_per_a, difference_gain, adc_utilisation,
+reflected_over_direct``
+
+Per row, the LEDs: ``n_detected`` detected by the matched filter, ``n_nonlinear`` seen but outside
+the receiver's linear range at the true pose (a saturated quadrant pair or the diode's edge:
+:func:`qadasim.pipeline.linear_leds`), ``n_missed`` rendered but not detected, ``n_clipped``
+refused because the ADC clipped their record; ``reflected_over_direct`` the reflected light on the
+receiver over its direct light at the pose (all LEDs seen; 0 with a line-of-sight engine).
 
 ``gain_v_per_a`` and ``difference_gain`` are the front end's gains (chosen from the scene with
 ``signal.gain = "auto"``), ``adc_utilisation`` the pose's largest noise-free sample over the ADC's
@@ -45,7 +52,11 @@ __all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_result
 #: the columns of ``results.parquet``, in order
 COLUMNS = ("pose_id x_true_m y_true_m z_true_m alpha_true_deg beta_true_deg gamma_true_deg snr_db algorithm "
            "realization x_m y_m z_m alpha_deg beta_deg gamma_deg err_x_m err_y_m err_z_m err_alpha_deg "
-           "err_beta_deg err_gamma_deg err_position_m err_rotation_deg ok reason n_detected clipped").split()
+           "err_beta_deg err_gamma_deg err_position_m err_rotation_deg ok reason n_detected n_nonlinear n_missed "
+           "n_clipped clipped reflected_over_direct").split()
+#: the columns a table must have to be read (tables written before n_nonlinear, n_missed and
+#: n_clipped existed still are)
+REQUIRED = tuple(c for c in COLUMNS if c not in ("n_nonlinear", "n_missed", "n_clipped", "reflected_over_direct"))
 LOCK = ".lock"
 
 
@@ -138,7 +149,7 @@ def check_results(out: Path) -> dict[str, np.ndarray]:
         schema = pq.read_schema(p)
     except Exception as e:  # noqa: BLE001 — pyarrow raises several types on a corrupt footer
         raise StudyError(f"DIR {out}: results.parquet is not a readable Parquet file ({type(e).__name__})") from None
-    missing = [c for c in COLUMNS if c not in schema.names]
+    missing = [c for c in REQUIRED if c not in schema.names]
     if missing:
         raise StudyError(f"DIR {out}: results.parquet is not a qadasim study table (no column {missing[0]!r})")
     if b"study" not in (schema.metadata or {}):
@@ -206,7 +217,7 @@ def release_lock(out: Path) -> None:
 
 
 #: unit of a results column by its suffix (angles in degrees, as stored)
-UNITS = {"_m": "m", "_deg": "deg", "_db": "dB"}
+UNITS = {"_m": "m", "_deg": "deg", "_db": "dB", "_v_per_a": "V/A"}
 
 
 def _column_unit(name: str) -> str:
@@ -238,11 +249,15 @@ DIMS = ("pose_id", "snr_db", "algorithm", "realization")
 def to_xarray(df):
     """A results DataFrame as an :class:`xarray.Dataset` over the dims (pose_id, snr_db, algorithm,
     realization) — the named dims ``pose``, ``snr``, ``algorithm``, ``realization`` — with units in
-    each variable's attributes; ``ds.to_dataframe()`` gives the table back."""
-    ds = df.set_index(list(DIMS)).to_xarray()
+    each variable's attributes; ``ds.to_dataframe()`` gives the table back. A study without SNR
+    levels (noise ``physical`` or ``none``: ``snr_db`` NaN) has no ``snr`` dim."""
+    no_snr = bool(df["snr_db"].isna().all())
+    dims = [d for d in DIMS if not (no_snr and d == "snr_db")]
+    ds = (df.drop(columns="snr_db") if no_snr else df).set_index(dims).to_xarray()
     for c in ds.data_vars:
         ds[c].attrs["units"] = _column_unit(c)
-    ds = ds.rename({"pose_id": "pose", "snr_db": "snr", })
-    ds["snr"].attrs["units"] = "dB"
+    ds = ds.rename({"pose_id": "pose"} | ({} if no_snr else {"snr_db": "snr"}))
+    if not no_snr:
+        ds["snr"].attrs["units"] = "dB"
     ds.attrs = {k: json.dumps(v) if isinstance(v, dict) else v for k, v in df.attrs.items() if k != "units"}
     return ds

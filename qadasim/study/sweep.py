@@ -35,6 +35,7 @@ from ..geometry import POSE_COLUMNS
 from ..estimate.roomaware import room_model
 from ..pipeline import estimate
 from ..seeds import derive_seed
+from ..signal.chain import REASON_CODE
 from ..version import __version__
 from . import store
 from .spec import Study, identity, load_study, what_changed
@@ -108,14 +109,27 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
                 "ok": e.ok.ravel(),
                 "reason": e.reason.ravel().astype(str).astype(object),
                 "n_detected": e.detected.sum(-1).ravel().astype(np.int8),
+                "n_nonlinear": rep(e.nonlinear.sum(-1)).astype(np.int8),
+                "n_missed": (m.reason_code == REASON_CODE["undetected"]).sum(-1).ravel().astype(np.int8),
+                "n_clipped": (m.reason_code == REASON_CODE["clipped"]).sum(-1).ravel().astype(np.int8),
                 "clipped": np.asarray(m.clipped, bool).reshape(len(truth), R).ravel(),
                 "gain_v_per_a": np.full(n, m.gain_v_per_a),
                 "difference_gain": np.full(n, m.settings.difference_gain),
                 "adc_utilisation": rep(m.adc_utilisation),
+                "reflected_over_direct": rep(_reflected_over_direct(resp)),
             }
             for k, v in block.items():
                 cols.setdefault(k, []).append(v)
     return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def _reflected_over_direct(resp) -> np.ndarray:
+    """(P,) the reflected light on the receiver over its direct light, all LEDs seen (NaN: none seen)."""
+    ok = resp.ok[..., None]
+    direct = np.where(ok, resp.direct_w, 0.0).sum((1, 2))
+    refl = np.where(ok, resp.power_w - resp.direct_w, 0.0).sum((1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(direct > 0, refl / direct, np.nan)
 
 
 def run_chunk(study_data: dict, scene_data: dict, base_dir: str, idx: int, out: str,
@@ -133,6 +147,14 @@ def run_chunk(study_data: dict, scene_data: dict, base_dir: str, idx: int, out: 
     cols = chunk_rows(study, scene, idx)
     store.write_chunk(Path(out), idx, cols)
     return idx, len(cols["pose_id"])
+
+
+def _furniture(scene: Scene) -> list[dict]:
+    """The room's furniture as boxes in the world frame [m] (what the report draws on its maps)."""
+    if scene.room is None:
+        return []
+    return [{"file": Path(m.file).name, "lo": m.bounds()[0].tolist(), "hi": m.bounds()[1].tolist()}
+            for m in scene.room.meshes]
 
 
 def _manifest(study: Study, scene: Scene, n_chunks: int) -> dict:
@@ -262,5 +284,5 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
         bar.close()
     meta = {"study_toml": study_text or "", "study": json.dumps(sd), "scene": json.dumps(scene_to_si(scene)),
             "qadasim_version": __version__, "seed": str(study.seed), "fingerprint": man["fingerprint"],
-            "elapsed_s_last_run": f"{time.perf_counter() - t0:.3f}"}
+            "elapsed_s_last_run": f"{time.perf_counter() - t0:.3f}", "furniture": json.dumps(_furniture(scene))}
     return store.merge(out, n_chunks, meta)

@@ -2,7 +2,6 @@
 engine and the reflections it includes (issue 22, point 4)."""
 import json
 
-import numpy as np
 import pytest
 
 import qadasim as q
