@@ -1,15 +1,17 @@
 """Validation report: ``index.html`` and ``summary.md`` (one page, :mod:`qadasim.report.pages`),
 ``summary.json``, and the figures of :mod:`qadasim.plots.validate` (the error budget first).
 
-The conclusions are computed from the summary: a ray-traced comparison whose RMS z-score exceeds
-:data:`Z_LIMIT` is reported as a disagreement, never passed over.
+The conclusions are computed from the typed result (:class:`~qadasim.analysis.validate.ValidationResult`):
+a ray-traced comparison whose RMS z-score exceeds :data:`Z_LIMIT` is reported as a disagreement,
+never passed over.
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from ..analysis.validate import ValidationResult
+from ..analysis.common import Unavailable, rms_of
+from ..analysis.validate import CalibratedOrders, Laws, OrderStage, ValidationResult
 from ..plots import validate as pv
 from .pages import Figure, Page, Section, Table, render_page, write_page
 
@@ -32,15 +34,15 @@ def write_validation(result: ValidationResult, out_dir) -> list[Path]:
     """Write index.html, summary.md, summary.json and the figures into ``out_dir``; returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    s, d = result.summary, result.data
+    r = result
     paths = []
-    figs = {"error_budget.png": pv.error_budget(s),
-            "incidence.png": pv.incidence_figure(d, s),
-            "image_error_maps.png": pv.image_error_maps(d, s),
-            "pose_error_maps.png": pv.pose_error_maps(d, s),
-            "effects.png": pv.effects_figure(s)}
-    if "multipath" in d:
-        figs["multipath.png"] = pv.multipath_figure(d, s)
+    figs = {"error_budget.png": pv.error_budget(r),
+            "incidence.png": pv.incidence_figure(r),
+            "image_error_maps.png": pv.image_error_maps(r),
+            "pose_error_maps.png": pv.pose_error_maps(r),
+            "effects.png": pv.effects_figure(r)}
+    if not isinstance(r.raytrace.multipath, Unavailable):
+        figs["multipath.png"] = pv.multipath_figure(r)
     for name, fig in figs.items():
         if fig is None:
             continue
@@ -48,11 +50,11 @@ def write_validation(result: ValidationResult, out_dir) -> list[Path]:
         fig.savefig(p, dpi=110)
         pv.close(fig)
         paths.append(p)
-    s = dict(s)
-    s["figures"] = [p.name for p in paths]
-    s["conclusions"] = conclusions(s)
+    figures = [p.name for p in paths]
+    concl = conclusions(r)
+    s = r.to_json() | {"figures": figures, "conclusions": concl}
     (out / "summary.json").write_text(json.dumps(s, indent=2, allow_nan=False) + "\n")
-    pages = write_page(validation_page(s), out / "index.html", out / "summary.md")
+    pages = write_page(validation_page(r, figures, concl), out / "index.html", out / "summary.md")
     return [out / "summary.json", *pages, *paths]
 
 
@@ -60,28 +62,22 @@ def _f(v, fmt=".4g", none="–"):
     return none if v is None else format(v, fmt)
 
 
-def _rms(stats: dict | None, key: str):
-    return None if not stats or not stats.get(key) else stats[key]["rms"]
-
-
-def conclusions(s: dict) -> list[str]:
-    """Sentences from the numbers of a validation summary."""
+def conclusions(r: ValidationResult) -> list[str]:
+    """Sentences from the numbers of a validation result."""
     out = []
-    lw = s["laws"]
-    keys = ("slope_abs", "tan_saturation", "tan_disc_edge", "tan_last_light", "image_scale_eq3")
-    worst = max(keys, key=lambda k: lw[k]["rel_error"])
+    lw = r.laws
+    worst = max(Laws.CHECKS, key=lambda k: getattr(lw, k).rel_error)
     out.append(f"The analytic model obeys its exact laws: the largest relative deviation of a measured law from its "
-               f"closed form is {lw[worst]['rel_error']:.1e} ({worst}); the gap law holds to "
-               f"{lw['gap_law_max_residual']:.1e} over 2000 random spot positions.")
-    m = lw["disc_margin_in_linear_range_um"]
+               f"closed form is {getattr(lw, worst).rel_error:.1e} ({worst}); the gap law holds to "
+               f"{lw.gap_law_max_residual:.1e} over 2000 random spot positions.")
+    m = lw.disc_margin_in_linear_range_um
     out.append(f"Disc margin inside the linear range: {m:.1f} µm — "
                + ("the disc never clips a straddling spot." if m > 0 else "the disc clips straddling spots."))
-    sw = s["raytrace"].get("sweeps", {})
-    if sw.get("available"):
+    sw = r.raytrace.sweeps
+    if not isinstance(sw, Unavailable):
         bad, good = [], []
-        for k, v in sw["variants"].items():
-            z = v.get("z_rms_vs_point_law") if v.get("z_rms_vs_point_law") is not None else v.get("z_rms")
-            ref = "the point-source law" if v.get("z_rms_vs_point_law") is not None else "the analytic model"
+        for k, v in sw.variants.items():
+            z, ref = v.z_reference
             (bad if z is not None and z > Z_LIMIT else good).append(f"{k} (RMS z {z:.2f} vs {ref})")
         if bad:
             out.append(f"DISAGREEMENT beyond the stated errors (RMS z-score > {Z_LIMIT:g}): {'; '.join(bad)}. "
@@ -91,17 +87,15 @@ def conclusions(s: dict) -> list[str]:
                        "not investigated further here.")
         if good:
             out.append(f"Ray tracer and model agree within their errors (RMS z ≤ {Z_LIMIT:g}): {'; '.join(good)}.")
-    meth = s["methods"]
+    meth = r.methods
     if "b" in meth and "c" in meth:
         b, c = meth["b"], meth["c"]
         out.append(f"Eq. 3 with the nominal calibration leaves a median image-point error of "
-                   f"{_f(b['image_error_um']['median'], '.3g')} µm and an RMS Δz of {_f(_rms(b['pose_error'], 'z_mm'), '.3g')} mm; "
-                   f"the exact inverse brings them to {_f(c['image_error_um']['median'], '.1e')} µm and "
-                   f"{_f(_rms(c['pose_error'], 'z_mm'), '.1e')} mm.")
-    ev = s["effects"]["variants"]
-    ranked = sorted(((n, (v["shift"].get("position_mm") or {}).get("rms") or 0.0,
-                      ((v.get("shift_calibrated") or {}).get("position_mm") or {}).get("rms")) for n, v in ev.items()
-                     if n != "ideal"), key=lambda t: -t[1])
+                   f"{_f(b.image_error_um.median, '.3g')} µm and an RMS Δz of {_f(rms_of(b.pose_error, 'z_mm'), '.3g')} mm; "
+                   f"the exact inverse brings them to {_f(c.image_error_um.median, '.1e')} µm and "
+                   f"{_f(rms_of(c.pose_error, 'z_mm'), '.1e')} mm.")
+    ranked = sorted(((n, rms_of(v.shift, "position_mm") or 0.0, rms_of(v.shift_calibrated, "position_mm"))
+                     for n, v in r.effects.variants.items() if n != "ideal"), key=lambda t: -t[1])
     if ranked:
         n0, b0, a0 = ranked[0]
         out.append(f"Largest single effect in free space: {n0} ({b0:.3g} mm RMS |Δposition|"
@@ -111,147 +105,150 @@ def conclusions(s: dict) -> list[str]:
         if absorbed:
             out.append(f"Calibration absorbs most of: {', '.join(absorbed)}; it cannot absorb: "
                        f"{', '.join(kept) if kept else 'none'}.")
-    gr = s["raytrace"].get("grid", {})
-    if gr.get("available"):
-        dv = gr["direct_vs_analytic"]
-        out.append(f"Direct light on the grid: ray tracer vs analytic model RMS z-score {_f(dv['z_rms'], '.2f')}"
-                   + (" (agreement)." if (dv["z_rms"] or 0) <= Z_LIMIT else
+    gr = r.raytrace.grid
+    if not isinstance(gr, Unavailable):
+        dv = gr.direct_vs_analytic
+        out.append(f"Direct light on the grid: ray tracer vs analytic model RMS z-score {_f(dv.z_rms, '.2f')}"
+                   + (" (agreement)." if (dv.z_rms or 0) <= Z_LIMIT else
                       " — a disagreement beyond the tracer's stated error (point source vs parallel rays)."))
-        ps = gr.get("point_source_effect")
+        ps = gr.point_source_effect
         if ps:
-            out.append(f"The LEDs' finite distance moves the receiver by a mean Δz of {_f(ps['dz_mean_mm'], '.3g')} ± "
-                       f"{_f(ps['dz_mean_stderr_mm'], '.2g')} mm (p scale {_f(ps['p_scale'], '.5f')}).")
-    mp = s["raytrace"].get("multipath", {})
-    if mp.get("orders"):
-        last = mp.get("all_orders") or mp["orders"][-1]
-        what = "all orders" if mp.get("all_orders") else f"{last['order']} bounces"
-        cal = ((mp.get("calibrated") or {}).get("all_orders") or {}).get("error_vs_truth")
-        txt = (f"Multipath ({what}) adds {last['power_ratio_to_direct'] - 1:.3g}× the direct power, "
-               f"shrinks p by κ = {last['p_scale']:.4f} and moves the receiver by a mean Δz of "
-               f"{last['dz_mean_mm']:.4g} ± {_f(last['dz_mean_stderr_mm'], '.2g')} mm")
-        if cal and cal.get("position_mm"):
-            txt += f"; after an eq.-3 calibration fitted to these ratios {cal['position_mm']['rms']:.4g} mm RMS |Δposition| remains"
+            out.append(f"The LEDs' finite distance moves the receiver by a mean Δz of {_f(ps.dz_mean_mm, '.3g')} ± "
+                       f"{_f(ps.dz_mean_stderr_mm, '.2g')} mm (p scale {_f(ps.p_scale, '.5f')}).")
+    mp = r.raytrace.multipath
+    if not isinstance(mp, Unavailable) and mp.orders:
+        last = mp.last
+        what = "all orders" if mp.all_orders else f"{last.order} bounces"
+        cal = mp.calibrated.get("all_orders")
+        txt = (f"Multipath ({what}) adds {last.power_ratio_to_direct - 1:.3g}× the direct power, "
+               f"shrinks p by κ = {last.p_scale:.4f} and moves the receiver by a mean Δz of "
+               f"{last.dz_mean_mm:.4g} ± {_f(last.dz_mean_stderr_mm, '.2g')} mm")
+        after = rms_of(cal.error_vs_truth, "position_mm") if isinstance(cal, CalibratedOrders) else None
+        if after is not None:
+            txt += f"; after an eq.-3 calibration fitted to these ratios {after:.4g} mm RMS |Δposition| remains"
         out.append(txt + ".")
-        tail = mp.get("geometric_tail_estimate")
+        tail = mp.geometric_tail_estimate
         if tail:
-            out.append(f"Beyond the traced orders about {tail['missing_power_ratio']:.3g}× the direct power is still "
+            out.append(f"Beyond the traced orders about {tail.missing_power_ratio:.3g}× the direct power is still "
                        "missing (geometric extrapolation, not traced).")
     return out
 
 
-def validation_page(s: dict) -> Page:
-    """The validation summary as a :class:`~qadasim.report.pages.Page`."""
-    o, e = s["options"], s["options"]["engine"]
-    lw, g = s["laws"], s["laws"]["geometry"]
-    settings = [("scene", s["scene"]), ("quick", o["quick"]), ("γ of the pose grid [deg]", ", ".join(f"{v:g}" for v in o["gammas_deg"])),
-                ("PnP algorithm", o["algorithm"]), ("ray tracer", "on" if o["raytrace"] else "off"),
-                ("ray tracer: samples / paths / bounces", f"{e['samples']} / {e['paths']} / "
-                 f"{e['bounces'] if e['bounces'] is not None else 'auto'}"), ("seed", e["seed"]),
-                ("law receiver", f"l = {g['side_mm']:g} mm, h = {g['height_mm']:g} mm, g = {g['gap_um']:g} µm, "
-                 f"r = {g['radius_mm']:g} mm (thin plate, no window)"),
-                ("run time [s]", s.get("time_s")), ("z-score limit", Z_LIMIT)]
+def _unavailable(part) -> list[str]:
+    """The paragraph of a section whose part is unavailable."""
+    return [f"Unavailable: {part.reason}"]
+
+
+def validation_page(r: ValidationResult, figures: list[str], conclusions_: list[str] | None = None) -> Page:
+    """The validation result as a :class:`~qadasim.report.pages.Page` (``figures``: the PNG names written)."""
+    o, e = r.options, r.options.engine
+    lw, g = r.laws, r.laws.geometry
+    settings = [("scene", r.scene), ("quick", o.quick), ("γ of the pose grid [deg]", ", ".join(f"{v:g}" for v in o.gammas_deg)),
+                ("PnP algorithm", o.algorithm), ("ray tracer", "on" if o.raytrace else "off"),
+                ("ray tracer: samples / paths / bounces", f"{e.samples} / {e.paths} / "
+                 f"{e.bounces if e.bounces is not None else 'auto'}"), ("seed", e.seed),
+                ("law receiver", f"l = {g.side_mm:g} mm, h = {g.height_mm:g} mm, g = {g.gap_um:g} µm, "
+                 f"r = {g.radius_mm:g} mm (thin plate, no window)"),
+                ("run time [s]", r.time_s), ("z-score limit", Z_LIMIT)]
     names = {"slope_abs": "slope |dp_x/d tanθ| = 2h/(l−g)", "tan_saturation": "saturation tanθ = (l−g)/(2h)",
              "tan_disc_edge": "disc edge onset tanθ = (√(r²−l²/4) − l/2)/h",
              "tan_last_light": "last light (FoV) tanθ = (√(r²−g²/4) + l/2)/h",
              "image_scale_eq3": "eq. 3 image magnification l/(l−g)"}
     laws = Table(["law", "measured", "closed form", "rel. error"],
-                 [[lab, lw[k]["measured"], lw[k]["closed_form"], lw[k]["rel_error"]] for k, lab in names.items()],
+                 [[lab, getattr(lw, k).measured, getattr(lw, k).closed_form, getattr(lw, k).rel_error]
+                  for k, lab in names.items()],
                  "Exact laws (analytic model, measured numerically vs closed form)", digits=12)
-    tp = lw["thick_plate"]
-    law_text = [f"Gap law p = 2·spot/(l − g): max residual {lw['gap_law_max_residual']:.2e}. Thick plate: max |p − "
-                f"(−2h t/(l − g − T|t|))| = {tp['max_residual']:.2e}; straddling ends at tanθ = {tp['tan_saturation']:.10g} "
-                f"(closed form {tp['tan_saturation_closed_form']:.10g})."]
-    sections = [Section("Budget", figures=[Figure("error_budget.png", _FIGS[0][1])] if "error_budget.png" in s["figures"] else [],
+    tp = lw.thick_plate
+    law_text = [f"Gap law p = 2·spot/(l − g): max residual {lw.gap_law_max_residual:.2e}. Thick plate: max |p − "
+                f"(−2h t/(l − g − T|t|))| = {tp.max_residual:.2e}; straddling ends at tanθ = {tp.tan_saturation:.10g} "
+                f"(closed form {tp.tan_saturation_closed_form:.10g})."]
+    fig = lambda n, c: [Figure(n, c)] if n in figures else []          # noqa: E731
+    sections = [Section("Budget", figures=fig("error_budget.png", _FIGS[0][1]),
                         tables=[Table(["effect", "setting", "source", "RMS |Δpos| before [mm]", "after own calibration [mm]",
                                        "s.e. of mean Δz [mm]"],
-                                      [[r["effect"], r["setting"], r["source"], r["before_mm"], r["after_mm"], r["stderr_mm"]]
-                                       for r in pv.error_budget_rows(s)], "Error budget", digits=3)]),
+                                      [[b.effect, b.setting, b.source, b.before_mm, b.after_mm, b.stderr_mm]
+                                       for b in r.error_budget()], "Error budget", digits=3)]),
                 Section("Exact laws", paragraphs=law_text, tables=[laws])]
-    rt = s["raytrace"]
-    sw = rt.get("sweeps", {})
-    if sw.get("available"):
+    rt = r.raytrace
+    sw = rt.sweeps
+    if not isinstance(sw, Unavailable):
         rows = []
-        for k, v in sw["variants"].items():
-            sl = v.get("slope")
-            z = v.get("z_rms_vs_point_law") if v.get("z_rms_vs_point_law") is not None else v.get("z_rms")
-            rows.append([f"{k} ({v['source']})", v["max_abs_diff"], v["max_sigma_p"], v["z_rms"],
-                         v.get("z_rms_vs_point_law"),
-                         (f"{sl['measured']:.6f} ± {sl['stderr']:.6f} vs {sl['law']} = {sl['closed_form']:.6f} "
-                          f"(z = {sl['z']:+.2f})") if sl and sl.get("measured") is not None else
-                         (f"fewer than 3 straddling points ({sl['points']})" if sl else ""),
+        for k, v in sw.variants.items():
+            sl = v.slope
+            z, _ = v.z_reference
+            rows.append([f"{k} ({v.source})", v.max_abs_diff, v.max_sigma_p, v.z_rms, v.z_rms_vs_point_law,
+                         (f"{sl.measured:.6f} ± {sl.stderr:.6f} vs {sl.law} = {sl.closed_form:.6f} "
+                          f"(z = {sl.z:+.2f})") if sl and sl.measured is not None else
+                         (f"fewer than 3 straddling points ({sl.points})" if sl else ""),
                          "DISAGREES" if z is not None and z > Z_LIMIT else "agrees"])
         sweeps = [Table(["receiver (rays)", "max |Δp| vs analytic", "max σ_p", "RMS z vs analytic",
                          "RMS z vs point-source law", "slope (± s.e.) vs law", f"verdict (z ≤ {Z_LIMIT:g})"], rows,
-                        f"LED {sw['led_height_m']:g} m above the aperture; z = (ray traced − model)/σ_p", digits=3)]
+                        f"LED {sw.led_height_m:g} m above the aperture; z = (ray traced − model)/σ_p", digits=3)]
         sections.append(Section("Ray-traced incidence sweeps (direct light)", tables=sweeps))
     else:
-        sections.append(Section("Ray-traced incidence sweeps (direct light)", paragraphs=[f"Unavailable: {sw.get('reason')}"]))
+        sections.append(Section("Ray-traced incidence sweeps (direct light)", paragraphs=_unavailable(sw)))
     mrows = []
-    for k, m in s["methods"].items():
-        pe = m["pose_error"]
-        mrows.append([f"({k}) {m['label']}", m["poses"], m["image_error_um"]["median"], m["image_error_um"]["max"],
-                      _rms(pe, "x_mm"), _rms(pe, "y_mm"), _rms(pe, "z_mm"), _rms(pe, "alpha_deg"), _rms(pe, "beta_deg"),
-                      _rms(pe, "gamma_deg"), pe["n_failed"]])
-    grid_par = [f"({k}) unavailable: {rt.get('grid', {}).get('reason') or rt.get('multipath', {}).get('reason')}"
-                for k in ("d", "e") if k not in s["methods"]]
+    for k, m in r.methods.items():
+        pe = m.pose_error
+        mrows.append([f"({k}) {m.label}", m.poses, m.image_error_um.median, m.image_error_um.max,
+                      rms_of(pe, "x_mm"), rms_of(pe, "y_mm"), rms_of(pe, "z_mm"), rms_of(pe, "alpha_deg"), rms_of(pe, "beta_deg"),
+                      rms_of(pe, "gamma_deg"), pe.n_failed])
+    why = next((p.reason for p in (rt.grid, rt.multipath) if isinstance(p, Unavailable)), None)
+    grid_par = [f"({k}) unavailable: {why}" for k in ("d", "e") if k not in r.methods]
     sections.append(Section("Image points and poses on the grid", paragraphs=grid_par, tables=[Table(
         ["method", "poses", "image error median [µm]", "max [µm]", "RMS Δx [mm]", "RMS Δy [mm]", "RMS Δz [mm]",
          "RMS Δα [deg]", "RMS Δβ [deg]", "RMS Δγ [deg]", "failed"], mrows, digits=3)],
-        figures=[Figure(n, c) for n, c in _FIGS[2:4] if n in s["figures"]]))
-    ef = s["effects"]
+        figures=[Figure(n, c) for n, c in _FIGS[2:4] if n in figures]))
+    ef = r.effects
     erows = []
-    for name, v in ef["variants"].items():
-        sh = v["shift"]
-        cal = (v.get("shift_calibrated") or {}).get("position_mm")
-        erows.append([f"{name}: {v['description']}", v["centre"]["z_mm"], (sh.get("z_mm") or {}).get("mean"),
-                      _rms(sh, "x_mm"), _rms(sh, "y_mm"), _rms(sh, "z_mm"), _rms(sh, "alpha_deg"), _rms(sh, "beta_deg"),
-                      v["saturated_leds_on_linear_poses"], v["max_ratio_change"], cal["rms"] if cal else None])
+    for name, v in ef.variants.items():
+        sh = v.shift
+        erows.append([f"{name}: {v.description}", v.centre.z_mm, None if sh.z_mm is None else sh.z_mm.mean,
+                      rms_of(sh, "x_mm"), rms_of(sh, "y_mm"), rms_of(sh, "z_mm"), rms_of(sh, "alpha_deg"), rms_of(sh, "beta_deg"),
+                      v.saturated_leds_on_linear_poses, v.max_ratio_change, rms_of(v.shift_calibrated, "position_mm")])
     sections.append(Section("One factor at a time (analytic, vs the ideal receiver)", paragraphs=[
-        f"{ef['linear_poses']} of {ef['poses']} grid poses have every LED straddling in the ideal receiver; statistics "
-        f"over those. Reference calibration (fitted to the ideal): λ = {ef['reference_calibration']['focal_scale']:.9g}, "
-        f"δ = {ef['reference_calibration']['skew_rad']:.3g}."], tables=[Table(
+        f"{ef.linear_poses} of {ef.poses} grid poses have every LED straddling in the ideal receiver; statistics "
+        f"over those. Reference calibration (fitted to the ideal): λ = {ef.reference_calibration.focal_scale:.9g}, "
+        f"δ = {ef.reference_calibration.skew_rad:.3g}."], tables=[Table(
             ["effect", "Δz at centre [mm]", "mean Δz [mm]", "RMS Δx [mm]", "RMS Δy [mm]", "RMS Δz [mm]", "RMS Δα [deg]",
              "RMS Δβ [deg]", "saturated LEDs", "max |Δp|", "RMS |Δpos| after own calibration [mm]"], erows, digits=4)],
-        figures=[Figure("effects.png", _FIGS[4][1])] if "effects.png" in s["figures"] else []))
-    mp = rt.get("multipath", {})
-    if mp.get("orders"):
-        rows = [[r["order"], r["power_ratio_to_direct"], r["p_scale"], r["p_scale_stderr"], r["p_scale_pose_median"],
-                 r["dp_mean_abs"], r["dz_mean_mm"], r["dz_mean_stderr_mm"], r["dz_median_mm"], r["dz_centre_mm"],
-                 _rms(r["shift_vs_direct"], "x_mm"), _rms(r["shift_vs_direct"], "y_mm")] for r in mp["orders"]]
+        figures=fig("effects.png", _FIGS[4][1])))
+    mp = rt.multipath
+    if not isinstance(mp, Unavailable) and mp.orders:
+        def row(o: OrderStage, label):
+            return [label, o.power_ratio_to_direct, o.p_scale, o.p_scale_stderr, o.p_scale_pose_median, o.dp_mean_abs,
+                    o.dz_mean_mm, o.dz_mean_stderr_mm, o.dz_median_mm, o.dz_centre_mm,
+                    rms_of(o.shift_vs_direct, "x_mm"), rms_of(o.shift_vs_direct, "y_mm")]
+        rows = [row(o, o.order) for o in mp.orders]
         par = []
-        allo = mp.get("all_orders")
+        allo = mp.all_orders
         if allo:
-            tr = allo.get("truncation") or {}
-            rows.append(["all", allo["power_ratio_to_direct"], allo["p_scale"], allo["p_scale_stderr"],
-                         allo.get("p_scale_pose_median"), allo.get("dp_mean_abs"), allo["dz_mean_mm"],
-                         allo["dz_mean_stderr_mm"], allo.get("dz_median_mm"), allo["dz_centre_mm"],
-                         _rms(allo.get("shift_vs_direct"), "x_mm"), _rms(allo.get("shift_vs_direct"), "y_mm")])
-            par.append(f"Row 'all': every order, with the engine's converged tail ({tr.get('method', '')}; truncation "
-                       f"bound {max(tr.get('error_fraction') or [0]):.1e} of the reflected power).")
-        tail = mp.get("geometric_tail_estimate")
+            tr = allo.truncation
+            rows.append(row(allo, "all"))
+            par.append(f"Row 'all': every order, with the engine's converged tail ({tr.method if tr else ''}; truncation "
+                       f"bound {max((tr.error_fraction if tr else None) or [0]):.1e} of the reflected power).")
+        tail = mp.geometric_tail_estimate
         if tail:
-            par.append(f"Higher orders (geometric extrapolation, not traced): each order ≈ {tail['ratio_per_order']:.3f}× "
-                       f"the previous; ≈ {tail['missing_power_ratio']:.3f}× the direct power is still missing.")
-        pt = rt.get("pattern", {})
-        if pt.get("available"):
-            par.append(f"LED pattern: with a {pt['half_angle_deg']:g}° half angle the multipath power is "
-                       f"{pt['power_ratio_to_direct']:.4g}× direct, κ = {pt['p_scale']:.5f}, mean Δz = "
-                       f"{pt['dz_mean_mm']:.5g} ± {pt['dz_mean_stderr_mm']:.2g} mm.")
+            par.append(f"Higher orders (geometric extrapolation, not traced): each order ≈ {tail.ratio_per_order:.3f}× "
+                       f"the previous; ≈ {tail.missing_power_ratio:.3f}× the direct power is still missing.")
+        pt = rt.pattern
+        if pt is not None and not isinstance(pt, Unavailable):
+            par.append(f"LED pattern: with a {pt.half_angle_deg:g}° half angle the multipath power is "
+                       f"{pt.power_ratio_to_direct:.4g}× direct, κ = {pt.p_scale:.5f}, mean Δz = "
+                       f"{pt.dz_mean_mm:.5g} ± {pt.dz_mean_stderr_mm:.2g} mm.")
         sections.append(Section("Multipath by bounce order (ray tracer, room)", paragraphs=par, tables=[Table(
             ["order ≤", "power / direct", "κ pooled", "± s.e.", "κ per-pose median", "mean |Δp|", "mean Δz [mm]",
              "± s.e. [mm]", "median Δz [mm]", "Δz at centre [mm]", "RMS Δx [mm]", "RMS Δy [mm]"], rows, digits=5)],
-            figures=[Figure("multipath.png", _FIGS[5][1])] if "multipath.png" in s["figures"] else []))
-    elif mp:
-        sections.append(Section("Multipath by bounce order", paragraphs=[f"Unavailable: {mp.get('reason')}"]))
-    sections.append(Section("Incidence", figures=[Figure("incidence.png", _FIGS[1][1])] if "incidence.png" in s["figures"] else []))
-    links = [("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f, f) for f in s["figures"]]
-    return Page(title=f"Validation of the QADA approximation — {s['scene']}",
+            figures=fig("multipath.png", _FIGS[5][1])))
+    elif isinstance(mp, Unavailable):
+        sections.append(Section("Multipath by bounce order", paragraphs=_unavailable(mp)))
+    sections.append(Section("Incidence", figures=fig("incidence.png", _FIGS[1][1])))
+    links = [("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f, f) for f in figures]
+    return Page(title=f"Validation of the QADA approximation — {r.scene}",
                 subtitle="The pinhole/eq. 3 approximation against exact laws, the analytic model and the ray tracer.",
-                settings=settings, conclusions=s.get("conclusions") or conclusions(s), sections=sections, links=links)
+                settings=settings, conclusions=conclusions_ or conclusions(r), sections=sections, links=links)
 
 
-def summary_markdown(s: dict) -> str:
+def summary_markdown(r: ValidationResult, figures: list[str] | None = None) -> str:
     """The summary as Markdown (the page's Markdown twin)."""
-    s = dict(s)
-    s.setdefault("figures", [])
-    return render_page(validation_page(s), "md")
+    return render_page(validation_page(r, figures or []), "md")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from qadasim.analysis import validate as V
-from qadasim.analysis.common import grid_poses, ratio_stderr, sweep_poses
+from qadasim.analysis.common import Unavailable, grid_poses, ratio_stderr, sweep_poses
 from qadasim.cli import main
 from qadasim.config import RaytraceOptions, load_scene
 from qadasim.errors import BackendError
@@ -45,15 +45,15 @@ def test_scene_geometry_is_what_the_closed_forms_assume():
 
 def test_linear_law_slope_is_2h_over_l_minus_g():
     laws = V.measure_laws(thin())
-    assert laws["slope_abs"]["measured"] == pytest.approx(2 * H_ / (L_ - G_), rel=1e-9)
-    assert abs(laws["slope_intercept"]) < 1e-12
-    assert laws["gap_law_max_residual"] < 1e-12
+    assert laws.slope_abs.measured == pytest.approx(2 * H_ / (L_ - G_), rel=1e-9)
+    assert abs(laws.slope_intercept) < 1e-12
+    assert laws.gap_law_max_residual < 1e-12
     # gap-free diode: eq. 3 exact, slope 2h/l
-    assert V.measure_laws(gap_free())["slope_abs"]["measured"] == pytest.approx(2 * H_ / L_, rel=1e-9)
+    assert V.measure_laws(gap_free()).slope_abs.measured == pytest.approx(2 * H_ / L_, rel=1e-9)
 
 
 def test_eq3_magnification_from_the_gap():
-    assert V.measure_laws(thin())["image_scale_eq3"]["measured"] == pytest.approx(L_ / (L_ - G_), rel=1e-9)
+    assert V.measure_laws(thin()).image_scale_eq3.measured == pytest.approx(L_ / (L_ - G_), rel=1e-9)
 
 
 def test_saturation_at_half_side():
@@ -119,36 +119,36 @@ def effects():
 def test_ideal_variant_gives_zero_pose_shift(effects):
     lin = effects.linear
     for name in ("ideal", "LED pattern", "disc edge"):   # the scene's disc never clips a straddling spot
-        sh = effects.shifts[name][lin]
+        sh = effects.shifts.sel(variant=name).values[lin]
         assert np.all(np.isfinite(sh)), name
         # 1e-7: at symmetric poses (e.g. (−1, 0, 0) m, γ = 120°) the pose is ill-conditioned and
         # exact points give it only to ~3e-8 m
         assert np.max(np.abs(sh[:, :3])) < 1e-7 and np.max(np.abs(sh[:, 3:])) < 1e-7, name
-    assert effects.summary["reference_calibration"]["focal_scale"] == pytest.approx(1.0, abs=1e-12)
+    assert effects.reference_calibration.focal_scale == pytest.approx(1.0, abs=1e-12)
 
 
 def test_gap_makes_the_receiver_seem_higher(effects):
     # eq. 3 magnifies the image by k = l/(l − g): at the centre pose the LEDs look closer, D → D/k
-    dz = effects.summary["variants"]["gap"]["centre"]["z_mm"] * 1e-3
+    dz = effects.variants["gap"].centre.z_mm * 1e-3
     assert dz > 0
     assert dz == pytest.approx(D_ * G_ / L_, rel=1e-6)
     # an eq.-3 calibration of the gapped receiver absorbs it completely (λ = (l − g)/l)
-    v = effects.summary["variants"]["gap"]
-    assert v["calibration"]["focal_scale"] == pytest.approx((L_ - G_) / L_, rel=1e-9)
-    assert v["shift_calibrated"]["position_mm"]["max_abs"] < 1e-4     # 0.1 µm (see above)
+    v = effects.variants["gap"]
+    assert v.calibration.focal_scale == pytest.approx((L_ - G_) / L_, rel=1e-9)
+    assert v.shift_calibrated.position_mm.max_abs < 1e-4     # 0.1 µm (see above)
 
 
 def test_thickness_and_window_centre_shifts(effects):
     tx = 0.6 / D_                                       # |x_cam / z_cam| of every LED at the centre
     T = 0.3e-3
-    dz_t = effects.summary["variants"]["thickness"]["centre"]["z_mm"] * 1e-3
+    dz_t = effects.variants["thickness"].centre.z_mm * 1e-3
     assert dz_t == pytest.approx(D_ * T * tx / L_, rel=1e-6)      # magnified: k = l/(l − T·t_x)
     # window t_w = 0.5 mm, n = 1.5: lateral shift (h − t_w) tanθ + t_w sinθ / √(n² − sin²θ)
     tw, n = 0.5e-3, 1.5
     tan_th = math.hypot(0.6, 0.6) / D_
     sin_th = tan_th / math.sqrt(1 + tan_th**2)
     k = ((H_ - tw) * tan_th + tw * sin_th / math.sqrt(n * n - sin_th**2)) / (H_ * tan_th)
-    dz_w = effects.summary["variants"]["window"]["centre"]["z_mm"] * 1e-3
+    dz_w = effects.variants["window"].centre.z_mm * 1e-3
     assert dz_w < 0
     assert dz_w == pytest.approx(D_ * (1 - 1 / k), rel=1e-6)
 
@@ -156,6 +156,11 @@ def test_thickness_and_window_centre_shifts(effects):
 # --------------------------------------------------------------------------- driver, report, CLI
 def test_run_validation_analytic_writes_report(tmp_path):
     res = V.run_validation(SCENE, V.ValidateOptions(quick=True, raytrace=False, gammas_deg=(0.0,)))
+    assert res.raytrace.grid == Unavailable("ray tracing disabled (--no-raytrace)")
+    # the maps over the pose grid: (gamma, y, x) with the grid's axes in m
+    m = res.methods["b"].image_error
+    assert m.dims == ("gamma", "y", "x") and m.attrs["units"] == "m"
+    assert m.sizes["x"] * m.sizes["y"] == len(res.poses) and np.all(np.isfinite(m))
     paths = write_validation(res, tmp_path)
     names = {p.name for p in paths}
     assert {"summary.json", "summary.md", "incidence.png", "effects.png", "image_error_maps.png"} <= names
@@ -176,10 +181,11 @@ def test_raytrace_failure_is_reported_not_raised(monkeypatch, tmp_path):
     monkeypatch.setattr(raytraced, "render", boom)
     room = load_scene("aparicio2021-room")
     res = V.run_validation(room, V.ValidateOptions(quick=True, gammas_deg=(0.0,)))
-    rt = res.summary["raytrace"]
-    for part in ("sweeps", "grid", "multipath"):
-        assert rt[part]["available"] is False and "tracer unfinished" in rt[part]["reason"]
-    assert "b" in res.summary["methods"] and "d" not in res.summary["methods"]
+    rt = res.raytrace
+    for part in (rt.sweeps, rt.grid, rt.multipath):
+        assert isinstance(part, Unavailable) and "tracer unfinished" in part.reason
+    assert res.to_json()["raytrace"]["grid"] == {"available": False, "reason": rt.grid.reason}
+    assert "b" in res.methods and "d" not in res.methods
     write_validation(res, tmp_path)
     assert "unavailable" in (tmp_path / "summary.md").read_text()
 
@@ -209,8 +215,8 @@ def test_raytraced_sweep_matches_the_laws():
     except Exception as e:  # noqa: BLE001 — no usable Mitsuba/LLVM here
         pytest.skip(f"ray tracer unavailable: {e}")
     opts = V.ValidateOptions(engine=RaytraceOptions(samples=4096, paths=64))
-    out = V.raytrace_sweeps(SCENE, opts, 0.5 * (L_ - G_) / H_, 6).summary
+    out = V.raytrace_sweeps(SCENE, opts, 0.5 * (L_ - G_) / H_, 6)
     for name in ("law", "law, parallel rays"):
-        sl = out["variants"][name]["slope"]
-        assert abs(sl["z"]) < 4, (name, sl)
-    assert out["variants"]["law, parallel rays"]["z_rms"] < 3
+        sl = out.variants[name].slope
+        assert abs(sl.z) < 4, (name, sl)
+    assert out.variants["law, parallel rays"].z_rms < 3

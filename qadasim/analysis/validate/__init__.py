@@ -17,23 +17,29 @@ grid            image points and poses of methods (a)–(e) over the grid, again
 run             the driver: :func:`run_validation` → :class:`ValidationResult`
 ==============  ====================================================================================
 
+The result is a tree of frozen dataclasses (:class:`ValidationResult` down to
+:class:`~qadasim.analysis.common.PoseStats`); a part that could not be computed is an
+:class:`~qadasim.analysis.common.Unavailable` with its reason; the maps over the pose grid are
+:class:`xarray.DataArray` over (gamma, y, x); ``to_json()`` writes summary.json.
+
 Every part uses the public pipeline (:func:`qadasim.pipeline.solve`,
 :func:`qadasim.estimate.calibrate.calibrate_scene`); figures and files are written by
 :mod:`qadasim.report.validate`.
 """
-from .effects import EffectsResult, pose_effects, reference_calibration
-from .grid import GridComparison, grid_comparison
-from .laws import incidence_sweep, measure_laws, thick_plate_law
+from .effects import EffectsResult, VariantEffect, pose_effects, reference_calibration
+from .grid import ImageErrorStats, MethodResult, grid_comparison
+from .laws import IncidenceSweep, LawCheck, Laws, incidence_sweep, measure_laws, thick_plate_law
 from .options import QUICK_RAYTRACE, ValidateOptions
-from .raytraced import (MultipathOrders, RaytracedGrid, SweepsResult, multipath_orders, point_scale, pose_sigma,
-                        raytrace_grid, raytrace_pattern, raytrace_sweeps)
-from .run import ValidationResult, run_validation
+from .raytraced import (AllOrders, CalibratedOrders, MultipathOrders, OrderStage, PatternEffect, RaytracedGrid, SweepsResult, SweepVariant,
+                        multipath_orders, point_scale, pose_sigma, raytrace_grid, raytrace_pattern, raytrace_sweeps)
+from .run import BudgetRow, Raytraced, ValidationResult, run_validation
 from .variants import effect_variants, free_space, ideal_receiver, law_receiver, narrow_leds
 
 __all__ = [
-    "EffectsResult", "GridComparison", "MultipathOrders", "QUICK_RAYTRACE", "RaytracedGrid", "SweepsResult",
-    "ValidateOptions", "ValidationResult", "effect_variants", "free_space", "grid_comparison", "ideal_receiver",
-    "incidence_sweep", "law_receiver", "measure_laws", "multipath_orders", "narrow_leds", "point_scale",
-    "pose_effects", "pose_sigma", "raytrace_grid", "raytrace_pattern", "raytrace_sweeps", "reference_calibration",
-    "run_validation", "thick_plate_law",
+    "AllOrders", "BudgetRow", "CalibratedOrders", "EffectsResult", "ImageErrorStats", "IncidenceSweep", "LawCheck", "Laws", "MethodResult",
+    "MultipathOrders", "OrderStage", "PatternEffect", "QUICK_RAYTRACE", "Raytraced", "RaytracedGrid", "SweepVariant",
+    "SweepsResult", "ValidateOptions", "ValidationResult", "VariantEffect", "effect_variants", "free_space",
+    "grid_comparison", "ideal_receiver", "incidence_sweep", "law_receiver", "measure_laws", "multipath_orders",
+    "narrow_leds", "point_scale", "pose_effects", "pose_sigma", "raytrace_grid", "raytrace_pattern", "raytrace_sweeps",
+    "reference_calibration", "run_validation", "thick_plate_law",
 ]

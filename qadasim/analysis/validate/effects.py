@@ -14,34 +14,64 @@ Likewise a thick plate magnifies and a window shrinks the image (Δz < 0).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
+import xarray as xr
 
-from ...config import DEG, Calibration, Scene
+from ...config import Calibration, Scene
 from ...engines import render
 from ...estimate.calibrate import calibrate_scene
-from ...geometry import as_poses
-from ..common import cal_dict, finite, pose_shift, pose_stats, solve_ratios, straddles, with_calibration
+from ...geometry import POSE_COLUMNS, as_poses
+from ..common import (DATA, OMIT, CalibrationRecord, Failed, PoseStats, PoseVector, Record, finite, pose_shift,
+                      pose_stats, solve_ratios, straddles, with_calibration)
 from .options import ValidateOptions
 from .variants import effect_variants
 
-__all__ = ["EffectsResult", "pose_effects", "reference_calibration"]
+__all__ = ["EffectsResult", "VariantEffect", "pose_effects", "reference_calibration"]
 
 
-@dataclass
-class EffectsResult:
-    """``summary`` (JSON-ready, see :func:`pose_effects`), ``shifts`` name → (P, 6) pose shifts
-    [m, rad], ``linear`` (P,) the linear poses, ``poses`` (P, 6) the truth [m, rad]."""
+@dataclass(frozen=True)
+class VariantEffect(Record):
+    """The pose shift one variant causes, against the truth, over the linear poses.
 
-    summary: dict[str, Any]
-    shifts: dict[str, np.ndarray]
-    linear: np.ndarray
-    poses: np.ndarray
+    ==============================  ==============================================================
+    description                     what the variant changes
+    shift                           with the reference (ideal receiver's) calibration
+    centre                          the shift at the grid pose nearest (0, 0), first γ
+    saturated_leds_on_linear_poses  (pose, LED) pairs that no longer straddle [-]
+    max_ratio_change                max |Δp| against the ideal receiver [-] (None: no linear pose)
+    calibration                     its own fitted eq.-3 calibration, or why it failed
+    shift_calibrated                the shift after that calibration (None where it failed)
+    ==============================  ==============================================================
+    """
 
-    def to_json(self) -> dict[str, Any]:
-        return self.summary
+    description: str
+    shift: PoseStats
+    centre: PoseVector
+    saturated_leds_on_linear_poses: int
+    max_ratio_change: float | None
+    calibration: CalibrationRecord | Failed
+    shift_calibrated: PoseStats | None = field(default=None, metadata=OMIT)
+
+
+@dataclass(frozen=True)
+class EffectsResult(Record):
+    """One factor at a time (:func:`pose_effects`): the ``reference_calibration`` fitted to the
+    ideal receiver, ``linear_poses`` of ``poses`` (every LED of the ideal straddling), the PnP
+    ``algorithm``, per variant its :class:`VariantEffect`, and the ``centre_pose`` [m, rad];
+    not in the JSON: ``shifts`` (variant, pose, component) [m, rad], ``linear`` (P,) the linear
+    poses, ``truth`` (P, 6) [m, rad]."""
+
+    reference_calibration: CalibrationRecord
+    linear_poses: int
+    poses: int
+    algorithm: str
+    variants: dict[str, VariantEffect]
+    centre_pose: tuple[float, ...]
+    shifts: xr.DataArray = field(metadata=DATA)
+    linear: np.ndarray = field(metadata=DATA)
+    truth: np.ndarray = field(metadata=DATA)
 
 
 def reference_calibration(ideal: Scene, poses: np.ndarray) -> Calibration:
@@ -52,12 +82,7 @@ def reference_calibration(ideal: Scene, poses: np.ndarray) -> Calibration:
 
 def pose_effects(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
                  variants: dict[str, tuple[Scene, str]] | None = None) -> EffectsResult:
-    """Pose shift of each one-factor variant (analytic engine, eq. 3 with the ideal's calibration).
-
-    The summary holds ``reference_calibration``, ``linear_poses`` and ``variants``: per variant
-    ``description``, ``shift`` (stats), ``shift_calibrated``, ``centre`` (the shift at the grid
-    pose nearest (0, 0) with γ = first), ``saturated_leds_on_linear_poses``, ``calibration`` (its
-    own fitted λ, δ, centre) and ``max_ratio_change`` vs the ideal [-]."""
+    """Pose shift of each one-factor variant (analytic engine, eq. 3 with the ideal's calibration)."""
     variants = variants or effect_variants(scene, opts)
     ideal = variants["ideal"][0]
     truth = as_poses(poses)
@@ -67,10 +92,7 @@ def pose_effects(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
     n_first = len(truth) // max(len(opts.gammas_deg), 1)
     ic = int(np.argmin(np.linalg.norm(truth[:n_first, :2], axis=1)))
     p_ideal = np.stack(r_ideal.ratios(), -1)
-    out: dict[str, Any] = {"reference_calibration": cal_dict(ref), "linear_poses": int(lin.sum()),
-                           "poses": len(truth), "algorithm": opts.algorithm, "variants": {},
-                           "centre_pose": truth[ic].tolist()}
-    shifts = {}
+    effects, shifts = {}, {}
     for name, (sc, desc) in variants.items():
         resp = render(sc, truth)
         px, py = resp.ratios()
@@ -78,18 +100,17 @@ def pose_effects(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
         sh = pose_shift(est, truth)
         shifts[name] = sh
         sat = ~straddles(resp) & resp.ok
-        rec = {"description": desc, "shift": pose_stats(sh, lin),
-               "centre": {k: finite(sh[ic, i] * (1e3 if i < 3 else 1 / DEG)) for i, k in
-                          enumerate(("x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"))},
-               "saturated_leds_on_linear_poses": int(sat[lin].sum()),
-               "max_ratio_change": finite(np.nanmax(np.abs(np.stack([px, py], -1) - p_ideal)[lin])) if lin.any()
-               else None}
         try:   # what an eq.-3 calibration of this very receiver leaves
             sc_v, _ = calibrate_scene(sc, truth[lin], px[lin], py[lin])
             est_c, _ = solve_ratios(sc_v, px, py, resp.ok, opts.algorithm)
-            rec["calibration"] = cal_dict(sc_v.calibration)
-            rec["shift_calibrated"] = pose_stats(pose_shift(est_c, truth), lin)
+            cal, after = CalibrationRecord.of(sc_v.calibration), pose_stats(pose_shift(est_c, truth), lin)
         except ValueError as e:
-            rec["calibration"] = {"error": str(e)}
-        out["variants"][name] = rec
-    return EffectsResult(summary=out, shifts=shifts, linear=lin, poses=truth)
+            cal, after = Failed(str(e)), None
+        effects[name] = VariantEffect(
+            desc, pose_stats(sh, lin), PoseVector.of(sh[ic]), int(sat[lin].sum()),
+            finite(np.nanmax(np.abs(np.stack([px, py], -1) - p_ideal)[lin])) if lin.any() else None, cal, after)
+    da = xr.DataArray(np.stack(list(shifts.values())), dims=("variant", "pose", "component"),
+                      coords={"variant": list(shifts), "component": list(POSE_COLUMNS)}, name="shift",
+                      attrs={"units": "m, rad"})
+    return EffectsResult(CalibrationRecord.of(ref), int(lin.sum()), len(truth), opts.algorithm, effects,
+                         tuple(truth[ic].tolist()), da, lin, truth)

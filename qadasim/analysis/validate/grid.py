@@ -3,33 +3,45 @@
 (d) ray-traced direct light + eq. 3, (e) ray-traced light with multipath + eq. 3 (room scenes)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
+import xarray as xr
 
 from ...config import UM, Scene
 from ...engines import render
-from ...geometry import as_poses, project
+from ...geometry import POSE_COLUMNS, as_poses, project
 from ...pipeline import image_points, solve
-from ..common import finite, pose_shift, pose_stats
+from ..common import DATA, PoseStats, Record, finite, pose_map, pose_shift, pose_stats
 from .options import ValidateOptions
 from .raytraced import RaytracedGrid
 from .variants import free_space
 
-__all__ = ["GridComparison", "grid_comparison"]
+__all__ = ["ImageErrorStats", "MethodResult", "grid_comparison"]
 
 
-@dataclass
-class GridComparison:
-    """``methods`` key → JSON-ready summary; ``data`` key → ``image_error`` (P,) [m] and
-    ``shift`` (P, 6) [m, rad] for the maps."""
+@dataclass(frozen=True)
+class ImageErrorStats(Record):
+    """The largest image-point error over the LEDs, per pose: median and max [µm] over the poses
+    where every LED gave a point (None: none did), and the ``undetermined_poses`` [-]."""
 
-    methods: dict[str, Any]
-    data: dict[str, dict[str, np.ndarray]]
+    median: float | None
+    max: float | None
+    undetermined_poses: int
 
-    def to_json(self) -> dict[str, Any]:
-        return self.methods
+
+@dataclass(frozen=True)
+class MethodResult(Record):
+    """One method of (a)–(e) on the grid: its ``label``, the ``poses`` it ran on, the image-point
+    and pose errors against the truth; not in the JSON: the maps ``image_error`` (gamma, y, x)
+    [m] and ``shift`` (gamma, y, x, component) [m, rad]."""
+
+    label: str
+    poses: int
+    image_error_um: ImageErrorStats
+    pose_error: PoseStats
+    image_error: xr.DataArray = field(metadata=DATA)
+    shift: xr.DataArray = field(metadata=DATA)
 
 
 def _image_error_map(xr: np.ndarray, xr_true: np.ndarray) -> np.ndarray:
@@ -39,28 +51,25 @@ def _image_error_map(xr: np.ndarray, xr_true: np.ndarray) -> np.ndarray:
 
 
 def grid_comparison(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
-                    rtg: RaytracedGrid | None) -> GridComparison:
-    """Image-point and pose errors of methods (a)–(e) vs the truth on the grid poses."""
+                    rtg: RaytracedGrid | None) -> dict[str, MethodResult]:
+    """Image-point and pose errors of methods (a)–(e) vs the truth on the grid poses, by key."""
     truth = as_poses(poses)
     cal = scene.calibration
     free = scene.replace(free_space()) if scene.room is not None else scene
     xr_true = project(scene.led_positions, truth, cal.height)
     an = render(free, truth)
     px, py = an.ratios()
-    meth: dict[str, Any] = {}
-    data: dict[str, Any] = {}
+    meth: dict[str, MethodResult] = {}
 
-    def add(key, label, xr, ok, n_poses):
-        est = solve(scene, xr, ok & np.all(np.isfinite(xr), -1), opts.algorithm).poses[:, 0]
+    def add(key, label, xi, ok, n_poses):
+        est = solve(scene, xi, ok & np.all(np.isfinite(xi), -1), opts.algorithm).poses[:, 0]
         sh = pose_shift(est, truth[:n_poses])
-        ie = _image_error_map(np.where(ok[..., None], xr, np.nan), xr_true[:n_poses])
+        ie = _image_error_map(np.where(ok[..., None], xi, np.nan), xr_true[:n_poses])
         fin = np.isfinite(ie)
-        meth[key] = {"label": label, "poses": int(n_poses),
-                     "image_error_um": {"median": finite(np.median(ie[fin]) / UM) if fin.any() else None,
-                                        "max": finite(np.max(ie[fin]) / UM) if fin.any() else None,
-                                        "undetermined_poses": int((~fin).sum())},
-                     "pose_error": pose_stats(sh)}
-        data[key] = {"image_error": ie, "shift": sh}
+        meth[key] = MethodResult(label, int(n_poses), ImageErrorStats(
+            finite(np.median(ie[fin]) / UM) if fin.any() else None, finite(np.max(ie[fin]) / UM) if fin.any() else None,
+            int((~fin).sum())), pose_stats(sh), pose_map(ie, truth, "image_error", "m"),
+            pose_map(sh, truth, "shift", "m, rad", POSE_COLUMNS))
 
     add("a", "exact pinhole", xr_true, np.ones(px.shape, bool), len(truth))
     add("b", "analytic + eq. 3", image_points(scene, px, py, "eq3")[0], an.ok, len(truth))
@@ -70,8 +79,8 @@ def grid_comparison(scene: Scene, poses: np.ndarray, opts: ValidateOptions,
         n = rtg.response.n_poses
         pdx, pdy = rtg.direct.ratios()
         add("d", "ray-traced direct + eq. 3", image_points(scene, pdx, pdy, "eq3")[0], rtg.direct.ok, n)
-        if rtg.summary["room"]:
+        if rtg.room:
             ex, ey = rtg.response.ratios()
-            add("e", f"ray-traced, {rtg.summary['bounces']} bounces + eq. 3", image_points(scene, ex, ey, "eq3")[0],
+            add("e", f"ray-traced, {rtg.bounces} bounces + eq. 3", image_points(scene, ex, ey, "eq3")[0],
                 rtg.response.ok, n)
-    return GridComparison(methods=meth, data=data)
+    return meth

@@ -8,17 +8,17 @@ standard error of a grid mean treats poses as independent.
 
 The ray tracer is called through :func:`qadasim.render` with the validation's
 :class:`~qadasim.config.RaytraceOptions`; if it raises (missing backend), the caller reports the
-part as unavailable with the reason.
+part as :class:`~qadasim.analysis.common.Unavailable` with the reason.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+import xarray as xr
 
-from ...channel import ChannelResponse
+from ...channel import ChannelResponse, Truncation
 from ...config import Scene
 from ...engines import render
 from ...errors import BackendError, OptionsError
@@ -26,52 +26,212 @@ from ...estimate.calibrate import calibrate_scene
 from ...geometry import as_poses, camera_directions
 from ...sensor.laws import closed_forms, point_source_law, straddle_limit
 from ...sensor.qada import ratios
-from ..common import (finite, mean_se, odd_slope_fit, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses,
-                      truncation_json, unavailable)
+from ..common import (DATA, OMIT, Failed, Part, PoseStats, Record, Unavailable, finite, mean_se, odd_slope_fit,
+                      pose_map, pose_shift, pose_stats, ratio_stderr, solve_ratios, sweep_poses)
 from .options import ValidateOptions
 from .variants import free_space, law_receiver, narrow_leds
 
-__all__ = ["SweepsResult", "RaytracedGrid", "MultipathOrders", "pose_sigma", "point_scale", "raytrace_sweeps",
-           "raytrace_grid", "multipath_orders", "raytrace_pattern"]
+__all__ = ["AllOrders", "CalibratedOrders", "DirectVsAnalytic", "GeometricTail", "MultipathOrders", "OrderStage",
+           "ParallelVsAnalytic", "PatternEffect", "PointSourceEffect", "RaytracedGrid", "SweepSlope", "SweepVariant",
+           "SweepsResult", "multipath_orders", "point_scale", "pose_sigma", "raytrace_grid", "raytrace_pattern",
+           "raytrace_sweeps"]
 
 
-@dataclass
-class SweepsResult:
-    """Ray-traced incidence sweeps: ``summary`` (JSON-ready), ``t`` (n,) tangents [-], ``curves``
-    variant → ``px_rt``, ``px_an``, ``sigma_p`` (n,) [-]."""
+@dataclass(frozen=True)
+class SweepSlope(Record):
+    """Slope |dp_x/d tanθ| of a law-receiver sweep: ``measured`` ± ``stderr`` (None with fewer than
+    3 straddling ``points``) against the ``closed_form`` of the ``law`` named, and their z-score [-]."""
 
-    summary: dict[str, Any]
-    t: np.ndarray
-    curves: dict[str, dict[str, np.ndarray]]
-
-    def to_json(self) -> dict[str, Any]:
-        return self.summary
-
-
-@dataclass
-class MultipathOrders:
-    """p and pose against the cumulative order 0 … B (and all orders): ``summary`` (JSON-ready) and
-    ``dz`` (B + 1 or B + 2, P) the z shift vs direct light only [m], all orders last."""
-
-    summary: dict[str, Any]
-    dz: np.ndarray
-
-    def to_json(self) -> dict[str, Any]:
-        return self.summary
+    measured: float | None
+    stderr: float | None
+    closed_form: float
+    law: str
+    z: float | None
+    points: int
 
 
-@dataclass
-class RaytracedGrid:
-    """(d) and (e) on the grid: ``summary`` (JSON-ready), the full ``response``, its ``direct`` part
-    as a response, and the multipath orders (room scenes)."""
+@dataclass(frozen=True)
+class SweepVariant(Record):
+    """One ray-traced sweep against the analytic model: the LED ``source`` (point | parallel), its
+    ``time_s`` [s], the RMS z-score of the ratios (ray traced − analytic)/σ_p, max |Δp| and max σ_p
+    [-]; law receivers also the RMS z-score against the point-source law (point source) and the
+    slope. Not in the JSON: ``px_rt``, ``px_an``, ``sigma_p`` (n,) [-] along the sweep."""
 
-    summary: dict[str, Any]
-    response: ChannelResponse
-    direct: ChannelResponse
-    multipath: MultipathOrders | None
+    source: str
+    time_s: float
+    z_rms: float | None
+    max_abs_diff: float | None
+    max_sigma_p: float | None
+    z_rms_vs_point_law: float | None = field(default=None, metadata=OMIT)
+    slope: SweepSlope | None = field(default=None, metadata=OMIT)
+    px_rt: np.ndarray | None = field(default=None, metadata=DATA)
+    px_an: np.ndarray | None = field(default=None, metadata=DATA)
+    sigma_p: np.ndarray | None = field(default=None, metadata=DATA)
 
-    def to_json(self) -> dict[str, Any]:
-        return self.summary
+    @property
+    def z_reference(self) -> tuple[float | None, str]:
+        """The z-score a verdict uses and what it compares with: the point-source law where known."""
+        if self.z_rms_vs_point_law is not None:
+            return self.z_rms_vs_point_law, "the point-source law"
+        return self.z_rms, "the analytic model"
+
+
+@dataclass(frozen=True)
+class SweepsResult(Part):
+    """Ray-traced incidence sweeps (one LED ``led_height_m`` [m] straight above, receiver tilted) per
+    receiver variant; ``t`` (n,) the swept tangents [-] (not in the JSON)."""
+
+    led_height_m: float
+    variants: dict[str, SweepVariant]
+    t: np.ndarray = field(metadata=DATA)
+
+
+@dataclass(frozen=True)
+class DirectVsAnalytic(Record):
+    """(d): the traced direct light against the analytic model, per ratio: RMS z-score [-], max |Δp|
+    [-] and the median σ_p [-]."""
+
+    z_rms: float | None
+    max_abs_dp: float | None
+    median_sigma_p: float | None
+
+
+@dataclass(frozen=True)
+class ParallelVsAnalytic(Record):
+    """The direct light traced with parallel rays (the analytic model's assumption) against the
+    analytic model: RMS z-score [-] and max |Δp| [-]."""
+
+    z_rms: float | None
+    max_abs_dp: float | None
+
+
+@dataclass(frozen=True)
+class PointSourceEffect(Record):
+    """Point source − parallel rays (the LEDs' finite distance): the p scale (pooled, and its first
+    order (l − g)/(k·l − g)) [-], the mean Δz ± s.e. [mm] and the pose shift."""
+
+    p_scale: float | None
+    p_scale_first_order: float | None
+    dz_mean_mm: float | None
+    dz_mean_stderr_mm: float | None
+    shift_vs_parallel: PoseStats
+
+
+@dataclass(frozen=True)
+class OrderStage(Record):
+    """p and pose with the light up to one cumulative bounce ``order`` (0: direct; "all": every order).
+
+    =========================  ===================================================================
+    power_ratio_to_direct      mean total / direct power [-]
+    p_scale, p_scale_stderr    pooled p scale κ = Σ p·p₀ / Σ p₀² vs direct only, ± s.e. [-]
+    dp_mean_abs, dp_max_abs    mean and max |p − p₀| [-]
+    median_sigma_p             median σ_p [-]
+    p_scale_pose_median        median of the per-pose κ [-]
+    dz_*_mm                    z shift vs direct only: mean ± s.e., median, at the centre pose,
+                               median σ [mm]
+    shift_vs_direct            the pose shift vs direct light only
+    error_vs_truth             the pose error vs the truth
+    =========================  ===================================================================
+    """
+
+    order: int | str
+    power_ratio_to_direct: float | None
+    p_scale: float
+    p_scale_stderr: float
+    dp_mean_abs: float | None
+    dp_max_abs: float | None
+    median_sigma_p: float | None
+    p_scale_pose_median: float | None
+    dz_mean_mm: float | None
+    dz_mean_stderr_mm: float | None
+    dz_median_mm: float | None
+    dz_centre_mm: float | None
+    dz_median_sigma_mm: float | None
+    shift_vs_direct: PoseStats
+    error_vs_truth: PoseStats
+
+
+@dataclass(frozen=True)
+class AllOrders(OrderStage):
+    """Every order (the engine's converged tail): an :class:`OrderStage` with the tail's mean power
+    over the direct [-] and what the engine's truncation leaves out."""
+
+    tail_power_ratio: float
+    truncation: Truncation | None
+
+
+@dataclass(frozen=True)
+class GeometricTail(Record):
+    """The orders beyond the traced ones, extrapolated geometrically: the power ratio of one order
+    to the previous [-] and the missing power over the direct [-] (not traced)."""
+
+    ratio_per_order: float
+    missing_power_ratio: float
+
+
+@dataclass(frozen=True)
+class CalibratedOrders(Record):
+    """An eq.-3 calibration fitted to the traced ratios: its focal scale λ [-] and the pose error
+    it leaves."""
+
+    focal_scale: float
+    error_vs_truth: PoseStats
+
+
+@dataclass(frozen=True)
+class MultipathOrders(Record):
+    """p and pose against the cumulative order 0 … B (and all orders, where traced), the power per
+    order over the direct [-], the geometric tail estimate (bounded orders only), and what an eq.-3
+    calibration fitted to the traced ratios leaves (``direct``, ``all_orders``). Not in the JSON:
+    ``dz`` (order, gamma, y, x) the z shift vs direct light only [m], all orders last."""
+
+    orders: tuple[OrderStage, ...]
+    per_order_power_ratio: tuple[float, ...]
+    geometric_tail_estimate: GeometricTail | None
+    all_orders: AllOrders | None
+    calibrated: dict[str, CalibratedOrders | Failed]
+    dz: xr.DataArray = field(metadata=DATA)
+
+    @property
+    def last(self) -> OrderStage:
+        """All orders where traced, else the highest traced order."""
+        return self.all_orders or self.orders[-1]
+
+
+@dataclass(frozen=True)
+class PatternEffect(Part):
+    """The narrow-LED-pattern room variant (half-power half angle ``half_angle_deg`` [deg], ``bounces``
+    orders): at its last order the power over the direct, κ ± s.e. [-], the mean Δz ± s.e. [mm]
+    and the pose shift vs direct light only."""
+
+    half_angle_deg: float
+    bounces: int
+    power_ratio_to_direct: float | None
+    p_scale: float
+    p_scale_stderr: float
+    dz_mean_mm: float | None
+    dz_mean_stderr_mm: float | None
+    shift_vs_direct: PoseStats
+
+
+@dataclass(frozen=True)
+class RaytracedGrid(Part):
+    """(d) and (e) on the grid: the traced ``bounces``, whether the scene has a ``room``, the run
+    ``time_s`` [s] and ``rays`` traced, (d) against the analytic model, the parallel-ray run (or
+    why it is missing) and the point-source effect it gives. Not in the JSON: the full
+    ``response``, its ``direct`` part as a response and the multipath orders (room scenes; the
+    driver writes them apart)."""
+
+    bounces: int
+    room: bool
+    time_s: float
+    rays: int
+    direct_vs_analytic: DirectVsAnalytic
+    parallel_vs_analytic: ParallelVsAnalytic | Unavailable
+    point_source_effect: PointSourceEffect | None = field(default=None, metadata=OMIT)
+    response: ChannelResponse | None = field(default=None, metadata=DATA)
+    direct: ChannelResponse | None = field(default=None, metadata=DATA)
+    multipath: MultipathOrders | None = field(default=None, metadata=DATA)
 
 
 def _raytrace(scene: Scene, poses: np.ndarray, bounces: int, opts: ValidateOptions, source: str) -> ChannelResponse:
@@ -124,8 +284,7 @@ def raytrace_sweeps(scene: Scene, opts: ValidateOptions, tan_max: float, n: int)
              "window": (window, "point"), "window, parallel rays": (window, "parallel")}
     t = np.linspace(0.0, tan_max, n)
     poses = sweep_poses(t)
-    out: dict[str, Any] = {"available": True, "led_height_m": H, "variants": {}}
-    curves: dict[str, dict[str, np.ndarray]] = {}
+    variants: dict[str, SweepVariant] = {}
     for name, (upd, source) in recvs.items():
         sc = scene.replace(upd | free_space() | {"leds": [led], "name": f"{scene.name}-sweep"})
         t0 = time.perf_counter()
@@ -138,11 +297,10 @@ def raytrace_sweeps(scene: Scene, opts: ValidateOptions, tan_max: float, n: int)
         with np.errstate(divide="ignore", invalid="ignore"):
             z = (pr[:, 0] - pa[:, 0]) / sp
         good = np.isfinite(z) & (sp > 0)
-        curves[name] = {"px_rt": pr[:, 0], "px_an": pa[:, 0], "sigma_p": sp}
-        rec = {"source": source, "time_s": time.perf_counter() - t0,
-               "z_rms": finite(np.sqrt(np.mean(z[good] ** 2))) if good.any() else None,
-               "max_abs_diff": finite(np.nanmax(np.abs(pr[:, 0] - pa[:, 0]))),
-               "max_sigma_p": finite(np.nanmax(sp))}
+        rec = dict(source=source, time_s=time.perf_counter() - t0,
+                   z_rms=finite(np.sqrt(np.mean(z[good] ** 2))) if good.any() else None,
+                   max_abs_diff=finite(np.nanmax(np.abs(pr[:, 0] - pa[:, 0]))), max_sigma_p=finite(np.nanmax(sp)),
+                   px_rt=pr[:, 0], px_an=pa[:, 0], sigma_p=sp)
         if name.startswith("law"):
             rl = sc.receiver
             tl = straddle_limit(rl)
@@ -158,12 +316,11 @@ def raytrace_sweeps(scene: Scene, opts: ValidateOptions, tan_max: float, n: int)
                 cf = closed_forms(rl)["slope_abs"]
                 law_name = "2h/(l − g)"
             f = odd_slope_fit(t[sel], pr[sel, 0], sp[sel])
-            rec["slope"] = {"measured": None, "stderr": None, "closed_form": float(cf), "law": law_name,
-                            "z": None, "points": int(sel.sum())}
-            if f is not None:     # fewer than 3 straddling points: no slope to measure
-                rec["slope"] |= {"measured": -f[0], "stderr": f[1], "z": (-f[0] - cf) / f[1]}
-        out["variants"][name] = rec
-    return SweepsResult(summary=out, t=t, curves=curves)
+            # fewer than 3 straddling points: no slope to measure
+            m, se, zs = (None, None, None) if f is None else (-f[0], f[1], (-f[0] - cf) / f[1])
+            rec["slope"] = SweepSlope(m, se, float(cf), law_name, zs, int(sel.sum()))
+        variants[name] = SweepVariant(**rec)
+    return SweepsResult(H, variants, t)
 
 
 def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> RaytracedGrid:
@@ -172,11 +329,9 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
     has_room = scene.room is not None
     B = opts.engine.resolved_bounces(has_room)
     truth = as_poses(poses)
-    out: dict[str, Any] = {"available": True, "bounces": B, "room": has_room}
     t0 = time.perf_counter()
     rt = _raytrace(scene, truth, B, opts, "point")
-    out["time_s"] = time.perf_counter() - t0
-    out["rays"] = int(rt.rays_traced)
+    time_s = time.perf_counter() - t0
     free = scene.replace(free_space()) if has_room else scene
     an = render(free, truth)
     # (d) direct vs analytic, per ratio, in units of the tracer's standard error
@@ -188,9 +343,9 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
     sd = np.stack(ratio_stderr(rt.direct_w, dse), -1)
     z = (pd - pa) / sd
     good = np.isfinite(z) & (sd > 0)
-    out["direct_vs_analytic"] = {"z_rms": finite(np.sqrt(np.mean(z[good] ** 2))) if good.any() else None,
-                                 "max_abs_dp": finite(np.nanmax(np.abs(pd - pa))),
-                                 "median_sigma_p": finite(np.nanmedian(sd))}
+    dva = DirectVsAnalytic(finite(np.sqrt(np.mean(z[good] ** 2))) if good.any() else None,
+                           finite(np.nanmax(np.abs(pd - pa))), finite(np.nanmedian(sd)))
+    point = None
     # the same direct light with parallel rays (the analytic model's assumption): the tracer must
     # then agree with the analytic model to its stated error; point − parallel is the effect of the
     # LEDs' finite distance (spot magnified by 1 + h/D⊥: p shrinks, the receiver seems lower by ≈ h)
@@ -209,17 +364,15 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
         sig_p = pose_sigma(scene, pp[..., 0], pp[..., 1], rp.ok, sp[..., 0], sp[..., 1], opts.algorithm)
         zm, zse = mean_se(dd[:, 2], np.sqrt(sig[:, 2] ** 2 + sig_p[:, 2] ** 2))
         m = np.isfinite(pd) & np.isfinite(pp)
-        out["parallel_vs_analytic"] = {"z_rms": finite(np.sqrt(np.mean(zp[gp] ** 2))) if gp.any() else None,
-                                       "max_abs_dp": finite(np.nanmax(np.abs(pp - pa)))}
-        out["point_source_effect"] = {
-            "p_scale": finite(np.sum(pd[m] * pp[m]) / np.sum(pp[m] ** 2)),
-            "p_scale_first_order": finite(np.mean(point_scale(scene, truth))),
-            "dz_mean_mm": finite(zm * 1e3), "dz_mean_stderr_mm": finite(zse * 1e3),
-            "shift_vs_parallel": pose_stats(dd)}
+        parallel = ParallelVsAnalytic(finite(np.sqrt(np.mean(zp[gp] ** 2))) if gp.any() else None,
+                                      finite(np.nanmax(np.abs(pp - pa))))
+        point = PointSourceEffect(finite(np.sum(pd[m] * pp[m]) / np.sum(pp[m] ** 2)),
+                                  finite(np.mean(point_scale(scene, truth))), finite(zm * 1e3), finite(zse * 1e3),
+                                  pose_stats(dd))
     except (BackendError, OptionsError) as e:     # the ray tracer is optional: report why a part is missing
-        out["parallel_vs_analytic"] = unavailable(e)
+        parallel = Unavailable.because(e)
     mpo = multipath_orders(scene, truth, rt, opts) if has_room else None
-    return RaytracedGrid(summary=out, response=rt, direct=d_resp, multipath=mpo)
+    return RaytracedGrid(B, has_room, time_s, int(rt.rays_traced), dva, parallel, point, rt, d_resp, mpo)
 
 
 def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts: ValidateOptions) -> MultipathOrders:
@@ -256,17 +409,15 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         den = np.nansum(np.where(m, p0 * p0, 0.0), axis=(1, 2))
         with np.errstate(divide="ignore", invalid="ignore"):
             kap_pose = num / den
-        rec = {"order": order, "power_ratio_to_direct": finite(np.nanmean(pw.sum(-1) / P_dir)) if order != 0 else 1.0,
-               "p_scale": kappa, "p_scale_stderr": kse,
-               "dp_mean_abs": finite(np.mean(np.abs(dp))) if dp.size else None,
-               "dp_max_abs": finite(np.max(np.abs(dp))) if dp.size else None,
-               "median_sigma_p": finite(np.nanmedian(sp)),
-               "p_scale_pose_median": finite(np.nanmedian(kap_pose)),
-               "dz_mean_mm": finite(zm * 1e3), "dz_mean_stderr_mm": finite(zse * 1e3),
-               "dz_median_mm": finite(np.nanmedian(d[:, 2]) * 1e3),
-               "dz_centre_mm": finite(d[centre, 2] * 1e3),
-               "dz_median_sigma_mm": finite(np.nanmedian(sig[:, 2]) * 1e3),
-               "shift_vs_direct": pose_stats(d), "error_vs_truth": pose_stats(sh)}
+        rec = dict(order=order, power_ratio_to_direct=finite(np.nanmean(pw.sum(-1) / P_dir)) if order != 0 else 1.0,
+                   p_scale=kappa, p_scale_stderr=kse,
+                   dp_mean_abs=finite(np.mean(np.abs(dp))) if dp.size else None,
+                   dp_max_abs=finite(np.max(np.abs(dp))) if dp.size else None,
+                   median_sigma_p=finite(np.nanmedian(sp)), p_scale_pose_median=finite(np.nanmedian(kap_pose)),
+                   dz_mean_mm=finite(zm * 1e3), dz_mean_stderr_mm=finite(zse * 1e3),
+                   dz_median_mm=finite(np.nanmedian(d[:, 2]) * 1e3), dz_centre_mm=finite(d[centre, 2] * 1e3),
+                   dz_median_sigma_mm=finite(np.nanmedian(sig[:, 2]) * 1e3),
+                   shift_vs_direct=pose_stats(d), error_vs_truth=pose_stats(sh))
         return rec, d[:, 2]
 
     orders, dz = [], []
@@ -274,44 +425,40 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         pw = rt.direct_w + mp[..., :b].sum(-1)
         se = rt.stderr_w if (b == B and tail is None) else np.sqrt(dse**2 + np.sum(mse[..., :b] ** 2, axis=-1))
         rec, d = stage(b, pw, se)
-        orders.append(rec)
+        orders.append(OrderStage(**rec))
         dz.append(d)
     # what an eq.-3 calibration fitted to the traced ratios (direct only, and all orders) leaves
-    calibrated = {}
+    calibrated: dict[str, CalibratedOrders | Failed] = {}
     for name, pw in (("direct", rt.direct_w), ("all_orders", rt.power_w)):   # power_w: every order traced (and the tail)
         p = np.stack(ratios(pw), -1)
         try:
             sc_c, _ = calibrate_scene(scene, truth, p[..., 0], p[..., 1])
         except ValueError as e:
-            calibrated[name] = {"error": str(e)}
+            calibrated[name] = Failed(str(e))
             continue
         est, _ = solve_ratios(sc_c, p[..., 0], p[..., 1], ok, opts.algorithm)
-        calibrated[name] = {"focal_scale": sc_c.calibration.focal_scale,
-                            "error_vs_truth": pose_stats(pose_shift(est, truth))}
+        calibrated[name] = CalibratedOrders(sc_c.calibration.focal_scale, pose_stats(pose_shift(est, truth)))
 
     per_order = [float(np.nanmean(mp[..., k].sum(-1) / P_dir)) for k in range(B)]
-    summary = {"orders": orders, "per_order_power_ratio": per_order, "geometric_tail_estimate": None,
-               "all_orders": None}
+    all_orders, geo = None, None
     if tail is not None:                               # every order: the engine's converged tail
         rec, d = stage("all", rt.power_w, rt.stderr_w)
-        summary["all_orders"] = rec | {"tail_power_ratio": float(np.nanmean(tail.sum(-1) / P_dir)),
-                                       "truncation": truncation_json(rt)}
+        all_orders = AllOrders(**rec, tail_power_ratio=float(np.nanmean(tail.sum(-1) / P_dir)),
+                               truncation=getattr(rt.diagnostics, "truncation", None))
         dz.append(d)
     elif B >= 2 and per_order[-2] > 0:
         q = per_order[-1] / per_order[-2]
         if 0 < q < 1:
-            summary["geometric_tail_estimate"] = {"ratio_per_order": q, "missing_power_ratio": per_order[-1] * q / (1 - q)}
-    summary["calibrated"] = calibrated
-    return MultipathOrders(summary=summary, dz=np.array(dz))
+            geo = GeometricTail(q, per_order[-1] * q / (1 - q))
+    labels = [*range(B + 1), *(["all"] if all_orders else [])]
+    maps = xr.concat([pose_map(v, truth, "dz", "m") for v in dz], xr.DataArray(labels, dims="order", name="order"))
+    return MultipathOrders(tuple(orders), tuple(per_order), geo, all_orders, calibrated, maps)
 
 
-def raytrace_pattern(scene: Scene, poses: np.ndarray, opts: ValidateOptions, B: int) -> dict[str, Any]:
+def raytrace_pattern(scene: Scene, poses: np.ndarray, opts: ValidateOptions, B: int) -> PatternEffect:
     """The narrow-pattern room variant: its multipath-induced pose shift (all traced orders)."""
     sc = scene.replace({"leds": narrow_leds(scene, opts.pattern_half_deg), "name": f"{scene.name}-narrow"})
     rt = _raytrace(sc, poses, B, opts, "point")
-    mpo = multipath_orders(sc, as_poses(poses), rt, opts)
-    last = mpo.summary["all_orders"] or mpo.summary["orders"][-1]
-    return {"available": True, "half_angle_deg": opts.pattern_half_deg, "bounces": B,
-            "power_ratio_to_direct": last["power_ratio_to_direct"], "p_scale": last["p_scale"],
-            "p_scale_stderr": last["p_scale_stderr"], "dz_mean_mm": last["dz_mean_mm"],
-            "dz_mean_stderr_mm": last["dz_mean_stderr_mm"], "shift_vs_direct": last["shift_vs_direct"]}
+    last = multipath_orders(sc, as_poses(poses), rt, opts).last
+    return PatternEffect(opts.pattern_half_deg, B, last.power_ratio_to_direct, last.p_scale, last.p_scale_stderr,
+                         last.dz_mean_mm, last.dz_mean_stderr_mm, last.shift_vs_direct)
