@@ -27,7 +27,7 @@ from ..sensor.qada import ratios
 __all__ = ["grid_poses", "sweep_poses", "odd_slope_fit", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
            "solve_ratios", "with_calibration", "finite", "jsonable", "json_value", "Record", "Part", "Unavailable",
            "Failed", "Spread", "PoseStats", "rms_of", "PoseVector", "CalibrationRecord", "pose_map", "OMIT", "FLAT", "DATA",
-           "EMPTY", "SAT", "unavailable", "truncation_json"]
+           "EMPTY", "SAT", "truncation_json"]
 
 SAT = 1.0 - 1e-12       # |p| at or above this: the spot no longer straddles the gap
 
@@ -305,8 +305,3 @@ def truncation_json(resp: ChannelResponse) -> dict | None:
     its engine reports none."""
     tr = getattr(resp.diagnostics, "truncation", None)
     return None if tr is None else tr.to_json()
-
-
-def unavailable(e: BaseException) -> dict:
-    """What a result part says when the ray tracer could not compute it."""
-    return {"available": False, "reason": f"{type(e).__name__}: {e}".strip()}

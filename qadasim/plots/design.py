@@ -1,4 +1,5 @@
-"""Figures of ``qadasim design`` (data from :mod:`qadasim.analysis.design`); no physics here.
+"""Figures of ``qadasim design``, drawn from a :class:`~qadasim.analysis.design.DesignResult` (its
+``grids`` an :class:`xarray.Dataset` over the varied keys); no physics here.
 
 :func:`design_charts` draws one panel per metric (the multipath panels when the designs were
 judged in a room): filled contours over a 2-D design grid (the
@@ -12,6 +13,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+from ..analysis.common import Failed
 
 __all__ = ["PANELS", "ROOM_PANELS", "aperture_curves", "close", "design_charts", "pareto_figure", "tolerance_figure"]
 
@@ -44,11 +47,11 @@ _LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_xy_mm", "mp
 def _boundaries(ax, xs, ys, grids, top_coverage):
     """The constraint boundaries on a 2-D panel: full coverage and disc clipping (margin 0)."""
     handles = []
-    cov = np.asarray(grids.get("coverage", np.full((len(xs), len(ys)), np.nan)), float)
+    cov = np.asarray(grids["coverage"], float)
     if np.isfinite(cov).sum() >= 4 and np.nanmin(cov) < top_coverage - 1e-9 < np.nanmax(cov):
         ax.contour(xs, ys, cov.T, levels=[top_coverage - 1e-6], colors="r", linewidths=1.6, linestyles="--")
         handles.append(("r", "--", f"coverage = {top_coverage:.3g}"))
-    dm = np.asarray(grids.get("disc_margin_um", np.full((len(xs), len(ys)), np.nan)), float)
+    dm = np.asarray(grids["disc_margin_um"], float)
     if np.isfinite(dm).sum() >= 4 and np.nanmin(dm) < 0 < np.nanmax(dm):
         ax.contour(xs, ys, dm.T, levels=[0.0], colors="m", linewidths=1.6, linestyles=":")
         handles.append(("m", ":", "disc clips (margin 0)"))
@@ -59,17 +62,20 @@ def close(fig) -> None:
     plt.close(fig)
 
 
-def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary: dict):
-    vary = summary["vary"]
-    names = [k for k in PANELS if k in grids and (summary.get("room") or k not in ROOM_PANELS)]
+def design_charts(res):
+    """One panel per metric of ``res.grids`` (:data:`PANELS`): curves over a 1-D design grid, filled
+    contours over a 2-D one."""
+    vary, grids = res.vary, res.grids
+    names = [k for k in PANELS if k in grids and (res.room or k not in ROOM_PANELS)]
     cols = 4
     rows = -(-len(names) // cols)
     fig, axs = plt.subplots(rows, cols, figsize=(4.3 * cols, 3.7 * rows), constrained_layout=True, squeeze=False)
-    xs = np.asarray(vary[0]["values"], float)
-    xlab = f"{vary[0]['key']} [{vary[0]['unit']}]"
-    nom = summary.get("nominal", {})
-    best = (summary.get("best") or {}).get("values")
-    best_mp = (summary.get("best_multipath") or {}).get("values")
+    xs = np.asarray(vary[0].values, float)
+    xlab = f"{vary[0].key} [{vary[0].unit}]"
+    nom = res.nominal
+    best = res.best.values if res.best else None
+    bm = res.in_room.best_multipath if res.in_room else None
+    best_mp = bm.values if bm else None
     for ax, k in zip(axs.ravel(), names):
         title, unit = PANELS[k]
         g = np.asarray(grids[k], float)
@@ -80,7 +86,7 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
             ax.set_xlabel(xlab)
             ax.set_ylabel(unit)
         else:
-            ys = np.asarray(vary[1]["values"], float)
+            ys = np.asarray(vary[1].values, float)
             ax.set_facecolor("0.85")
             fin = np.isfinite(g)
             if fin.sum() >= 4 and np.nanmax(g) > np.nanmin(g):
@@ -92,15 +98,15 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
             ax.set_xlim(xs[0], xs[-1])
             ax.set_ylim(ys[0], ys[-1])
             ax.set_xlabel(xlab)
-            ax.set_ylabel(f"{vary[1]['key']} [{vary[1]['unit']}]")
-            kx, ky = f"{vary[0]['key']}_{vary[0]['unit']}", f"{vary[1]['key']}_{vary[1]['unit']}"
+            ax.set_ylabel(f"{vary[1].key} [{vary[1].unit}]")
+            kx, ky = vary[0].label, vary[1].label
             X, Y = np.meshgrid(xs, ys, indexing="ij")
-            feas = np.isfinite(np.asarray(grids.get("fov_any_deg", g), float))
+            feas = np.isfinite(np.asarray(grids["fov_any_deg"], float))
             ax.plot(X[feas], Y[feas], ".", color="k", ms=3, label="computed design")
             if (~feas).any():
                 ax.plot(X[~feas], Y[~feas], "x", color="k", ms=5, label="infeasible")
-            cov = np.asarray(grids.get("coverage"), float) if "coverage" in grids else None
-            top = float(np.nanmax(cov)) if cov is not None and np.isfinite(cov).any() else 1.0
+            cov = np.asarray(grids["coverage"], float)
+            top = float(np.nanmax(cov)) if np.isfinite(cov).any() else 1.0
             for col, ls, lab in _boundaries(ax, xs, ys, grids, top):
                 ax.plot([], [], color=col, ls=ls, label=lab)
             if nom.get(kx) is not None and nom.get(ky) is not None:
@@ -116,19 +122,20 @@ def design_charts(axes: list[np.ndarray], grids: dict[str, np.ndarray], summary:
     if len(vary) == 2:
         h, lab = axs.ravel()[0].get_legend_handles_labels()
         fig.legend(h, lab, loc="lower center", ncol=len(lab), fontsize=8, bbox_to_anchor=(0.5, -0.04))
-    room = (summary.get("room") or {}).get("scene")
-    fig.suptitle(f"aperture design — {summary['scene']} — noise: {summary['noise_model'].split(':')[0]}"
+    room = res.room.scene if res.room else None
+    fig.suptitle(f"aperture design — {res.scene} — noise: {res.noise_model.split(':')[0]}"
                  + (f" — multipath in {room} (light probes)" if room else ""))
     return fig
 
 
-def aperture_curves(curves: dict[str, dict[str, np.ndarray]], scene_name: str):
+def aperture_curves(comparison, scene_name: str):
     """Ray-traced p_x (± s.e.) and collected power against incidence, one curve per aperture."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    for name, c in curves.items():
-        th = np.degrees(np.arctan(c["sweep_t"]))
-        axes[0].errorbar(th, c["sweep_px"], yerr=c["sweep_sigma_p"], fmt="o-", ms=3, lw=1, label=name)
-        axes[1].plot(th, c["sweep_power_w"] / c["sweep_power_w"][0], "o-", ms=3, lw=1, label=name)
+    for name, a in comparison.apertures.items():
+        c = a.sweep
+        th = np.degrees(np.arctan(c.t))
+        axes[0].errorbar(th, c.px, yerr=c.sigma_p, fmt="o-", ms=3, lw=1, label=name)
+        axes[1].plot(th, c.power_w / c.power_w[0], "o-", ms=3, lw=1, label=name)
     axes[0].set_ylabel("p_x [-]")
     axes[1].set_ylabel("power / power at 0° [-]")
     for ax in axes:
@@ -139,28 +146,28 @@ def aperture_curves(curves: dict[str, dict[str, np.ndarray]], scene_name: str):
     return fig
 
 
-def _label(d: dict, keys: list[str]) -> str:
-    return ", ".join(f"{d['values'][k]:.3g}" for k in keys)
+def _label(d, keys: list[str]) -> str:
+    return ", ".join(f"{d.values[k]:.3g}" for k in keys)
 
 
-def pareto_figure(summary: dict):
+def pareto_figure(res):
     """Coverage against the simulated RMSE (± s.e.) and the straddle FoV against the median CRLB;
     the Pareto-optimal designs joined and labelled with their values."""
-    designs = summary["designs"]
-    keys = [f"{v['key']}_{v['unit']}" for v in summary["vary"]]
+    designs = res.designs
+    keys = [a.label for a in res.vary]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
-    best = (summary.get("best") or {}).get("design")
+    best = res.best.design if res.best else None
     for ax, (name, (xm, ym)) in zip(axes, (("coverage_vs_rmse", ("coverage", "sim_rmse_mm")),
                                            ("fov_vs_crlb", ("fov_straddle_deg", "crlb_median_mm")))):
-        pts = [(i, d) for i, d in enumerate(designs) if d.get(xm) is not None and d.get(ym) is not None]
+        pts = [(i, d) for i, d in enumerate(designs) if d.metric(xm) is not None and d.metric(ym) is not None]
         if not pts:
             ax.text(0.5, 0.5, f"no design has both {xm} and {ym}", transform=ax.transAxes, ha="center")
             continue
-        x = np.array([d[xm] for _, d in pts])
-        y = np.array([d[ym] for _, d in pts])
-        err = np.array([d.get("sim_rmse_stderr_mm") or 0.0 for _, d in pts]) if ym == "sim_rmse_mm" else None
+        x = np.array([d.metric(xm) for _, d in pts])
+        y = np.array([d.metric(ym) for _, d in pts])
+        err = np.array([d.metric("sim_rmse_stderr_mm") or 0.0 for _, d in pts]) if ym == "sim_rmse_mm" else None
         ax.errorbar(x, y, yerr=err, fmt="o", color="0.55", ms=4, lw=0.8, label="design (± s.e.)" if err is not None else "design")
-        front = [i for i in summary.get("pareto", {}).get(name, [])]
+        front = res.pareto.get(name, ())
         fi = [k for k, (i, _) in enumerate(pts) if i in front]
         if fi:
             order = sorted(fi, key=lambda k: x[k])
@@ -177,30 +184,31 @@ def pareto_figure(summary: dict):
         ax.set_ylabel({"sim_rmse_mm": "simulated RMSE, 3-D position [mm]", "crlb_median_mm": "CRLB, median 3-D position [mm]"}[ym])
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"trade-offs (labels: {', '.join(keys)}) — {summary['scene']}")
+    fig.suptitle(f"trade-offs (labels: {', '.join(keys)}) — {res.scene}")
     return fig
 
 
-def tolerance_figure(tol: dict, title: str):
-    """Noise-free position error [mm] of the best design as built, each tolerance alone, ± its amount."""
-    rows = [r for r in tol["rows"] if "noise_free_error_mm" in r]
+def tolerance_figure(tol, title: str):
+    """Noise-free position error [mm] of the best design as built, each tolerance alone, ± its amount
+    (``tol`` a :class:`~qadasim.analysis.design.ToleranceStudy`)."""
+    rows = [r for r in tol.rows if not isinstance(r.outcome, Failed)]
     fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(rows) + 1.8), constrained_layout=True)
     y = np.arange(len(rows))
-    labels = [f"{r['label']} {r['change']:+g} {r['unit']}" for r in rows]
-    e0 = tol["nominal"]["noise_free_error_mm"]
+    labels = [f"{r.label} {r.change:+g} {r.unit}" for r in rows]
+    e0 = tol.nominal.noise_free_error_mm
     ax = axes[0]
-    ax.barh(y, [r["noise_free_error_mm"] for r in rows], color=["C3" if r["change"] > 0 else "C0" for r in rows])
+    ax.barh(y, [r.outcome.noise_free_error_mm for r in rows], color=["C3" if r.change > 0 else "C0" for r in rows])
     ax.axvline(e0, color="k", ls="--", lw=1, label=f"nominal {e0:.3g} mm")
     for yi, r in zip(y, rows):
-        ax.text(r["noise_free_error_mm"], yi, f" {r['noise_free_error_mm']:.3g}", va="center", fontsize=7)
+        ax.text(r.outcome.noise_free_error_mm, yi, f" {r.outcome.noise_free_error_mm:.3g}", va="center", fontsize=7)
     ax.set_yticks(y, labels, fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("noise-free RMS 3-D position error, as built, nominal calibration [mm]")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="x")
     ax = axes[1]
-    ax.barh(y, [r["coverage"] for r in rows], color="C2")
-    ax.axvline(tol["nominal"]["coverage"], color="k", ls="--", lw=1, label="nominal")
+    ax.barh(y, [r.outcome.coverage for r in rows], color="C2")
+    ax.axvline(tol.nominal.coverage, color="k", ls="--", lw=1, label="nominal")
     ax.set_yticks(y, labels, fontsize=8)
     ax.invert_yaxis()
     ax.set_xlim(0, 1.02)

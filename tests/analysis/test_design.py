@@ -11,6 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 from qadasim.analysis import design as D
+from qadasim.analysis.common import Unavailable
 from qadasim.cli import main
 from qadasim.config import REPO_ROOT, RaytraceOptions, load_scene
 from qadasim.report.design import write_apertures, write_design
@@ -69,30 +70,30 @@ def test_options_model_checks_like_the_cli():
 @pytest.mark.parametrize("l, h", [(2.75e-3, 2.55e-3), (2e-3, 1.5e-3), (3.5e-3, 3e-3)])
 def test_optics_closed_forms(l, h):
     m = metrics(l, h)
-    assert m["sensitivity_per_rad"] == pytest.approx(2 * h / (l - G_), rel=1e-6)
-    assert m["fov_straddle_deg"] == pytest.approx(math.degrees(math.atan((l - G_) / (2 * h))), rel=1e-12)
+    assert m.sensitivity_per_rad == pytest.approx(2 * h / (l - G_), rel=1e-6)
+    assert m.fov_straddle_deg == pytest.approx(math.degrees(math.atan((l - G_) / (2 * h))), rel=1e-12)
     last = (math.sqrt(R_**2 - G_**2 / 4) + l / 2) / h
-    assert m["fov_any_deg"] == pytest.approx(math.degrees(math.atan(last)), rel=1e-5)
-    assert m["area_mm2"] == pytest.approx((l - G_) ** 2 * 1e6, rel=1e-12)
+    assert m.fov_any_deg == pytest.approx(math.degrees(math.atan(last)), rel=1e-5)
+    assert m.area_mm2 == pytest.approx((l - G_) ** 2 * 1e6, rel=1e-12)
 
 
 def test_linear_range_thin_plate_and_disc_clipping():
     # thin plate whose disc never clips a straddling spot (√2·(l − g/2) < r): linear up to straddling
     m = metrics(2.75e-3, 2.55e-3)
-    assert m["linear_range_deg"] == pytest.approx(m["fov_straddle_deg"], abs=0.05)
+    assert m.linear_range_deg == pytest.approx(m.fov_straddle_deg, abs=0.05)
     # l = 4 mm: √2·(l − g/2) = 5.6 mm > r, the disc clips the spot on the diagonal inside the range
     m4 = metrics(4e-3, 2.55e-3)
-    assert m4["linear_range_diagonal_deg"] < math.degrees(math.atan(math.sqrt(2) * (4e-3 - G_) / (2 * 2.55e-3)))
-    assert m4["linear_range_deg"] < m4["fov_straddle_deg"]
+    assert m4.linear_range_diagonal_deg < math.degrees(math.atan(math.sqrt(2) * (4e-3 - G_) / (2 * 2.55e-3)))
+    assert m4.linear_range_deg < m4.fov_straddle_deg
 
 
 def test_thick_plate_fov_and_window_sensitivity():
     l, h, T = 2.75e-3, 2.55e-3, 0.4e-3
     m = metrics(l, h, **{"aperture.thickness": T})
-    assert m["fov_straddle_deg"] == pytest.approx(math.degrees(math.atan((l - G_) / (2 * h + T))), rel=1e-12)
+    assert m.fov_straddle_deg == pytest.approx(math.degrees(math.atan((l - G_) / (2 * h + T))), rel=1e-12)
     tw, n = 0.5e-3, 1.5
     mw = metrics(l, h, **{"window.thickness": tw})
-    assert mw["sensitivity_per_rad"] == pytest.approx(2 * (h - tw * (1 - 1 / n)) / (l - G_), rel=1e-6)
+    assert mw.sensitivity_per_rad == pytest.approx(2 * (h - tw * (1 - 1 / n)) / (l - G_), rel=1e-6)
 
 
 def test_monotonic_trends():
@@ -100,15 +101,15 @@ def test_monotonic_trends():
     M = {(l, h): metrics(l, h) for l in sides for h in heights}
     for l in sides:
         col = [M[l, h] for h in heights]
-        assert np.all(np.diff([m["sensitivity_per_rad"] for m in col]) > 0)
-        assert np.all(np.diff([m["fov_straddle_deg"] for m in col]) < 0)
-        assert np.all(np.diff([m["fov_any_deg"] for m in col]) < 0)
-        assert np.ptp([m["area_mm2"] for m in col]) < 1e-12
+        assert np.all(np.diff([m.sensitivity_per_rad for m in col]) > 0)
+        assert np.all(np.diff([m.fov_straddle_deg for m in col]) < 0)
+        assert np.all(np.diff([m.fov_any_deg for m in col]) < 0)
+        assert np.ptp([m.area_mm2 for m in col]) < 1e-12
     for h in heights:
         row = [M[l, h] for l in sides]
-        assert np.all(np.diff([m["sensitivity_per_rad"] for m in row]) < 0)
-        assert np.all(np.diff([m["fov_straddle_deg"] for m in row]) > 0)
-        assert np.all(np.diff([m["area_mm2"] for m in row]) > 0)
+        assert np.all(np.diff([m.sensitivity_per_rad for m in row]) < 0)
+        assert np.all(np.diff([m.fov_straddle_deg for m in row]) > 0)
+        assert np.all(np.diff([m.area_mm2 for m in row]) > 0)
 
 
 def test_design_scene_follows_the_aperture_and_rejects_impossible_designs():
@@ -126,15 +127,19 @@ def test_run_design_small_grid(tmp_path):
                            steps=2, quick=True, realizations=2)
     res = D.run_design(SCENE, opts)
     assert res.grids["crlb_median_mm"].shape == (2, 2)
+    assert res.grids["crlb_median_mm"].dims == ("aperture.side", "aperture.height")
+    assert res.grids["crlb_median_mm"].attrs["units"] == "mm"
+    assert res.grids["aperture.side"].values.tolist() == pytest.approx([2.5, 3.0])      # scene unit [mm]
     paths = write_design(res, tmp_path)
     s = json.loads((tmp_path / "design.json").read_text())
     assert {p.name for p in paths} == {"design.json", "design.md", "design.csv", "index.html", "design_charts.png",
                                        "pareto.png", "tolerance.png"}
     assert len(s["designs"]) == 4 and s["noise_model"].startswith("physical")
     # each design is calibrated: λ absorbs the gap, λ = (l − g)/l for a thin plate
-    for d in s["designs"]:
-        l = d["values"]["aperture.side_mm"] * 1e-3
-        assert d["calibration"]["focal_scale"] == pytest.approx((l - G_) / l, rel=1e-6)
+    for d in res.designs:
+        l = d.values["aperture.side_mm"] * 1e-3
+        assert d.metrics.fitted.calibration.focal_scale == pytest.approx((l - G_) / l, rel=1e-6)
+    assert s["designs"][0]["calibration"]["focal_scale"] == res.designs[0].metrics.fitted.calibration.focal_scale
     # the bound at the centre pose falls with h at fixed l (same power, σ_x/h_ap ∝ 1/h)
     c = res.grids["crlb_centre_mm"]
     assert np.all(c[:, 1] < c[:, 0])
@@ -150,16 +155,15 @@ def test_mesh_apertures_through_the_ray_tracer(tmp_path):
         pytest.skip(f"ray tracer unavailable: {e}")
     opts = D.DesignOptions(quick=True, gammas_deg=(0.0,), realizations=0, engine=RaytraceOptions(samples=4096))
     cmp = D.compare_apertures(SCENE, [str(REPO_ROOT / "assets/apertures/round_d2p75_thin.ply")], opts, n_sweep=21)
-    res = cmp.summary
-    assert res["available"], res.get("reason")
-    sq, rd = res["apertures"]["square (scene)"], res["apertures"]["round_d2p75_thin"]
+    assert not isinstance(cmp, Unavailable), cmp
+    sq, rd = cmp.apertures["square (scene)"].sweep, cmp.apertures["round_d2p75_thin"].sweep
     l = d = 2.75e-3
-    assert sq["area_mm2"] == pytest.approx((l - G_) ** 2 * 1e6, rel=1e-2)
+    assert sq.area_mm2 == pytest.approx((l - G_) ** 2 * 1e6, rel=1e-2)
     # round hole minus the two gap strips: π d²/4 − 2 g d + g²
-    assert rd["area_mm2"] == pytest.approx((math.pi * d * d / 4 - 2 * G_ * d + G_**2) * 1e6, rel=1e-2)
+    assert rd.area_mm2 == pytest.approx((math.pi * d * d / 4 - 2 * G_ * d + G_**2) * 1e6, rel=1e-2)
     # small-shift slopes: square 2h/(l − g); disc spot ≈ 8h/(π d) — steeper for d = l
-    assert sq["sensitivity_per_rad"] == pytest.approx(2 * 2.55e-3 / (l - G_), rel=0.02)
-    assert rd["sensitivity_per_rad"] > sq["sensitivity_per_rad"]
+    assert sq.sensitivity_per_rad == pytest.approx(2 * 2.55e-3 / (l - G_), rel=0.02)
+    assert rd.sensitivity_per_rad > sq.sensitivity_per_rad
     names = {p.name for p in write_apertures(cmp, tmp_path, SCENE.name)}
     assert names == {"apertures.json", "apertures.md", "apertures.png"}
 
@@ -168,14 +172,14 @@ def test_round_holes_are_swept_and_judged_with_their_own_inverse():
     opts = D.DesignOptions(vary=[D.parse_vary("aperture.diameter=2.5..3mm")], steps=2, quick=True, realizations=0,
                            inverse="exact", tolerance_study=False)
     res = D.run_design(SCENE, opts)
-    for d in res.summary["designs"]:
-        assert d["noise_free_error_mm"] < 1e-4          # the exact inverse of the round-hole model (< 0.1 µm)
+    for d in res.designs:
+        assert d.metric("noise_free_error_mm") < 1e-4          # the exact inverse of the round-hole model (< 0.1 µm)
     eq3 = D.run_design(SCENE, opts.model_copy(update={"inverse": "eq3"}))
-    assert all(d["noise_free_error_mm"] > 10 for d in eq3.summary["designs"])   # eq. 3 cannot read a round hole
+    assert all(d.metric("noise_free_error_mm") > 10 for d in eq3.designs)   # eq. 3 cannot read a round hole
     # the slope of a thin round hole: 8h(d − g)/(π d² − 8gd) (docs/findings.md §6)
-    d0 = res.summary["designs"][0]
+    d0 = res.designs[0].metrics.optics
     dm, h, g = 2.5e-3, 2.55e-3, 42e-6
-    assert d0["sensitivity_per_rad"] == pytest.approx(8 * h * (dm - g) / (np.pi * dm**2 - 8 * g * dm), rel=2e-3)
+    assert d0.sensitivity_per_rad == pytest.approx(8 * h * (dm - g) / (np.pi * dm**2 - 8 * g * dm), rel=2e-3)
 
 
 # --------------------------------------------------------------------------- hoods and multipath
@@ -217,11 +221,11 @@ def test_hood_optics_follow_the_closed_forms():
     for h, s in ((4e-3, 4.5e-3), (8e-3, 12e-3)):
         assert 2.55e-3 * (s + l) / (2 * h) + l / 2 < R_
         m = D.optics_metrics(D.design_scene(SCENE, {"hood.height": h, "hood.inner_side": s}).receiver)
-        assert m["fov_any_deg"] == pytest.approx(math.degrees(math.atan((s + l) / (2 * h))), rel=1e-9)
+        assert m.fov_any_deg == pytest.approx(math.degrees(math.atan((s + l) / (2 * h))), rel=1e-9)
     m0 = D.optics_metrics(SCENE.receiver)
     m = D.optics_metrics(D.design_scene(SCENE, {"hood.height": 2e-3, "hood.inner_side": 8e-3}).receiver)
-    assert (8e-3 - l) / (2 * 2e-3) > math.tan(math.radians(m0["fov_straddle_deg"]))
-    assert m["fov_straddle_deg"] == pytest.approx(m0["fov_straddle_deg"], rel=1e-12)
+    assert (8e-3 - l) / (2 * 2e-3) > math.tan(math.radians(m0.fov_straddle_deg))
+    assert m.fov_straddle_deg == pytest.approx(m0.fov_straddle_deg, rel=1e-12)
 
 
 def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path):
@@ -245,21 +249,22 @@ def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path
     wide = ROOM.replace("receiver.hood.inner_side_mm", 8.0)       # onset 35°: every LED's light kept
     res = D.run_design(wide, opts)
     assert len(calls) == 1                                         # 2 designs + the reference, one build
-    s = res.summary
-    assert s["room"]["scene"] == "aparicio2021-room" and s["room"]["degree"] == 8
-    bare, hood = s["designs"]
-    assert bare["coverage"] == hood["coverage"] == 1.0
-    assert 0 < hood["mp_ratio_median"] < bare["mp_ratio_median"]
-    assert 0 < bare["mp_kappa"] < hood["mp_kappa"] < 1
-    assert hood["mp_bias_mm"] < bare["mp_bias_mm"]
-    assert bare["mp_bias_mm"] > 1000                               # reflected light ≈ 2.4× direct: metres
+    assert res.room.scene == "aparicio2021-room" and res.room.degree == 8
+    bare, hood = (d.metrics for d in res.designs)
+    assert bare.coverage == hood.coverage == 1.0
+    br, hr = bare.fitted.room, hood.fitted.room
+    assert 0 < hr.mp_ratio_median < br.mp_ratio_median
+    assert 0 < br.mp_kappa < hr.mp_kappa < 1
+    assert hr.mp_bias_mm < br.mp_bias_mm
+    assert br.mp_bias_mm > 1000                                    # reflected light ≈ 2.4× direct: metres
     for d in (bare, hood):
-        assert d["mp_bias_roomaware_mm"] < 1e-3 * d["mp_bias_mm"]
+        r = d.fitted.room
+        assert r.mp_bias_roomaware_mm < 1e-3 * r.mp_bias_mm
         # the direct-light bound by finite differences of the exact model ≈ the pinhole CRLB
-        assert d["mp_crlb_direct_mm"] == pytest.approx(d["crlb_median_mm"], rel=0.05)
-        assert 0 < d["mp_crlb_roomaware_mm"] < np.inf and d["mp_crlb_ratio"] > 0
-    assert s["reference"]["mp_bias_mm"] == pytest.approx(bare["mp_bias_mm"], rel=1e-12)   # h = 0 is the scene's
-    assert s["best_multipath"]["design"] == 1 and s["best_multipath"]["bias_reduction"] > 0
+        assert r.bound.mp_crlb_direct_mm == pytest.approx(d.fitted.crlb.crlb_median_mm, rel=0.05)
+        assert 0 < r.bound.mp_crlb_roomaware_mm < np.inf and r.bound.mp_crlb_ratio > 0
+    assert res.in_room.reference["mp_bias_mm"] == pytest.approx(br.mp_bias_mm, rel=1e-12)   # h = 0 is the scene's
+    assert res.in_room.best_multipath.design == 1 and res.in_room.best_multipath.bias_reduction > 0
     # the design in the room is the room scene with the design's receiver: the public engine agrees
     from qadasim import render
     from qadasim.analysis.common import grid_poses
@@ -268,7 +273,7 @@ def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path
     sd = D.design_scene(wide, {"hood.height": 3e-3})
     r = render(sd, poses, "hybrid", **TINY)
     f = r.multipath_tail_w.sum(-1) / r.direct_w.sum(-1)
-    assert hood["mp_ratio_median"] == pytest.approx(float(np.median(f)), rel=1e-9)
+    assert hr.mp_ratio_median == pytest.approx(float(np.median(f)), rel=1e-9)
     D.run_design(wide, opts)
     assert len(calls) == 1                                         # the cache serves the second run
     paths = {p.name for p in write_design(res, tmp_path)}
@@ -304,8 +309,9 @@ def test_room_option_none_and_mismatched_leds(tmp_path):
     opts = D.DesignOptions(vary=[D.parse_vary("hood.height=0..3mm")], steps=2, quick=True, realizations=0,
                            tolerance_study=False, room="none")
     res = D.run_design(ROOM, opts)
-    assert res.summary["room"] is None and "mp_bias_mm" not in res.summary["designs"][0]
-    assert D.run_design(SCENE, opts.model_copy(update={"room": None})).summary["room"] is None   # free space
+    assert res.room is None and res.designs[0].metrics.fitted.room is None
+    assert "mp_bias_mm" not in res.to_json()["designs"][0]
+    assert D.run_design(SCENE, opts.model_copy(update={"room": None})).room is None   # free space
     text = (REPO_ROOT / "scenes" / "aparicio2021-room.toml").read_text().replace("[0.6, 0.6, 3.4]", "[0.5, 0.6, 3.4]", 1)
     f = tmp_path / "moved.toml"
     f.write_text(text)

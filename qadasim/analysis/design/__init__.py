@@ -57,20 +57,30 @@ the lit area (l − g)² grows with l and does not depend on h. With σ_p fixed,
 noise σ_x/h_ap = (l − g)σ_p/(2h) makes the bound ∝ 1/h; in physical mode σ_p does not depend on h
 at normal incidence (same power), so at the centre pose the bound falls with h as well.
 
+The result is a tree of frozen dataclasses (:class:`DesignResult` → :class:`Design` →
+:class:`DesignMetrics` and its groups); its grids over the varied keys are an
+:class:`xarray.Dataset` (``DesignResult.grids``); ``to_json()`` writes design.json.
+
 Modules: :mod:`.options` (:class:`DesignOptions`, :class:`Vary`), :mod:`.metrics` (one design),
 :mod:`.run` (the grid, :func:`run_design`, the Pareto fronts), :mod:`.tolerance` (the best design
 ± stated tolerances, as built), :mod:`.apertures` (mesh apertures through the ray tracer). Round
 and chamfered holes are parametric (``--vary aperture.diameter=…``, ``aperture.chamfer``) and use
 their own exact analytic model, so ``--inverse exact`` judges them fairly. Files and charts are written by :mod:`qadasim.report.design`.
 """
-from .apertures import ApertureComparison, compare_apertures
-from .metrics import TABLE1_POINTS, design_scene, evaluate_design, mc_poses, optics_metrics
-from .multipath import MULTIPATH_METRICS, RoomContext, multipath_metrics, position_bound, room_context
-from .options import UNITS, VARY_KEYS, DesignOptions, Vary, parse_vary
-from .run import METRICS, PARETO, DesignResult, pareto_front, run_design
-from .tolerance import tolerance_study
-from .options import Tolerances
+from .apertures import ApertureComparison, ApertureMetrics, ApertureSweep, compare_apertures
+from .metrics import (TABLE1_POINTS, CalibrationSummary, Crlb, DesignMetrics, Fitted, MonteCarlo, Optics, Simulated,
+                      design_scene, evaluate_design, mc_poses, optics_metrics)
+from .multipath import (MULTIPATH_METRICS, RoomAwareBound, RoomContext, RoomInfo, RoomMetrics, multipath_metrics,
+                        position_bound, room_context)
+from .options import UNITS, VARY_KEYS, DesignOptions, Tolerances, Vary, parse_vary
+from .run import (METRICS, PARETO, Axis, BestDesign, BestInRoom, Design, DesignResult, InRoom, metric_units,
+                  pareto_front, run_design)
+from .tolerance import BuiltError, Perturbed, ToleranceRow, ToleranceStudy, tolerance_study
 
-__all__ = ["MULTIPATH_METRICS", "RoomContext", "multipath_metrics", "position_bound", "room_context", "ApertureComparison", "DesignOptions", "DesignResult", "METRICS", "PARETO", "Tolerances", "pareto_front", "tolerance_study", "TABLE1_POINTS", "UNITS", "VARY_KEYS",
-           "Vary", "compare_apertures", "design_scene", "evaluate_design", "mc_poses", "optics_metrics",
-           "parse_vary", "run_design"]
+__all__ = ["METRICS", "MULTIPATH_METRICS", "PARETO", "TABLE1_POINTS", "UNITS", "VARY_KEYS", "ApertureComparison",
+           "ApertureMetrics", "ApertureSweep", "Axis", "BestDesign", "BestInRoom", "BuiltError", "CalibrationSummary",
+           "Crlb", "Design", "DesignMetrics", "DesignOptions", "DesignResult", "Fitted", "InRoom", "MonteCarlo",
+           "Optics", "Perturbed", "RoomAwareBound", "RoomContext", "RoomInfo", "RoomMetrics", "Simulated",
+           "ToleranceRow", "ToleranceStudy", "Tolerances", "Vary", "compare_apertures", "design_scene",
+           "evaluate_design", "mc_poses", "metric_units", "multipath_metrics", "optics_metrics", "parse_vary",
+           "pareto_front", "position_bound", "room_context", "run_design", "tolerance_study"]

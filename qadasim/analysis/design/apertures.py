@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
@@ -45,23 +45,69 @@ from ...estimate.calibrate import calibrate_scene
 from ...estimate.crlb import image_sigma_from_ratio, pose_std_bound
 from ...pipeline import estimate
 from ...signal import predict_ratio_std
-from ..common import grid_poses, jsonable, odd_slope_fit, ratio_stderr, sweep_poses, unavailable
-from .metrics import mc_poses
+from ..common import DATA, FLAT, Part, Record, Unavailable, grid_poses, odd_slope_fit, ratio_stderr, sweep_poses
+from .metrics import CalibrationSummary, mc_poses
 from .options import DesignOptions
 
-__all__ = ["ApertureComparison", "compare_apertures"]
+__all__ = ["ApertureComparison", "ApertureMetrics", "ApertureSweep", "compare_apertures"]
 
 
-@dataclass
-class ApertureComparison:
-    """``summary`` (JSON-ready: per aperture its metrics) and ``curves`` aperture → sweep arrays
-    (``sweep_t``, ``sweep_px``, ``sweep_sigma_p`` [-], ``sweep_power_w`` [W])."""
+@dataclass(frozen=True)
+class ApertureSweep(Record):
+    """The ray-traced sweep of one aperture (module docstring): sensitivity ± s.e. [1/rad], FoVs
+    [deg] (None: not reached), linear range [deg], the outer sweep step [deg], lit area [mm²]; not
+    in the JSON: the swept tangents ``t`` [-], ``px`` and its ``sigma_p`` [-] and the collected
+    ``power_w`` [W] (n,)."""
 
-    summary: dict[str, Any]
-    curves: dict[str, dict[str, np.ndarray]]
+    sensitivity_per_rad: float
+    sensitivity_stderr: float
+    fov_straddle_deg: float | None
+    fov_any_deg: float | None
+    linear_range_deg: float
+    sweep_step_deg: float
+    area_mm2: float
+    t: np.ndarray = field(metadata=DATA)
+    px: np.ndarray = field(metadata=DATA)
+    sigma_p: np.ndarray = field(metadata=DATA)
+    power_w: np.ndarray = field(metadata=DATA)
 
-    def to_json(self) -> dict[str, Any]:
-        return self.summary
+
+@dataclass(frozen=True)
+class ApertureCrlb(Record):
+    """Median and p90 CRLB of the 3-D position over the covered grid poses [mm]."""
+
+    crlb_median_mm: float
+    crlb_p90_mm: float
+
+
+@dataclass(frozen=True)
+class ApertureSim(Record):
+    """Simulated RMS 3-D position error at the Monte Carlo poses [mm] (None: no estimate)."""
+
+    sim_rmse_mm: float | None
+
+
+@dataclass(frozen=True)
+class ApertureMetrics(Record):
+    """One aperture: its sweep, grid coverage [-], eq.-3 fit, CRLB (None: no covered pose) and
+    simulated error (None: not simulated)."""
+
+    sweep: ApertureSweep = field(metadata=FLAT)
+    coverage: float
+    calibration: CalibrationSummary
+    crlb: ApertureCrlb | None = field(default=None, metadata=FLAT)
+    sim: ApertureSim | None = field(default=None, metadata=FLAT)
+
+
+@dataclass(frozen=True)
+class ApertureComparison(Part):
+    """The scene's square hole and each mesh aperture through the ray tracer (``samples`` per
+    (pose, LED), ``seed``): per aperture its :class:`ApertureMetrics`; run time [s]."""
+
+    samples: int
+    seed: int
+    apertures: dict[str, ApertureMetrics]
+    time_s: float
 
 
 def _rt(scene: Scene, poses: np.ndarray, opts: DesignOptions):
@@ -74,7 +120,7 @@ def _first(cond: np.ndarray, t: np.ndarray) -> float | None:
     return None if i.size == 0 else math.degrees(math.atan(t[i[0]]))
 
 
-def _sweep_metrics(sd: Scene, opts: DesignOptions, n: int) -> dict[str, Any]:
+def _sweep_metrics(sd: Scene, opts: DesignOptions, n: int) -> ApertureSweep:
     rc = sd.receiver
     H = float(np.mean(sd.led_positions[:, 2]) - sd.grid.z_m)
     led = sd.leds[0].model_dump(mode="json") | {"position_m": [0.0, 0.0, H]}
@@ -99,19 +145,16 @@ def _sweep_metrics(sd: Scene, opts: DesignOptions, n: int) -> dict[str, Any]:
     bad = np.flatnonzero((t > 0) & ~ok)
     lin = t[bad[0] - 1] if bad.size and bad[0] > 0 else (t[-1] if not bad.size else 0.0)
     E = float(los_geometry(ss, sweep_poses(t[:1]))[1][0, 0])     # aperture-plane irradiance at θ = 0 [W/m²]
-    return {"sweep_t": t, "sweep_px": px, "sweep_sigma_p": sp, "sweep_power_w": pw.sum(-1),
-            "sensitivity_per_rad": float(abs(a)), "sensitivity_stderr": f[1],
-            "fov_straddle_deg": _first(np.min(pw, axis=1) <= 0, t),
-            "fov_any_deg": _first(pw.sum(-1) <= 0, t), "linear_range_deg": math.degrees(math.atan(lin)),
-            "sweep_step_deg": math.degrees(math.atan(t[-1]) - math.atan(t[-2])),
-            "area_mm2": float(pw[0].sum() / E * 1e6)}
+    return ApertureSweep(float(abs(a)), f[1], _first(np.min(pw, axis=1) <= 0, t), _first(pw.sum(-1) <= 0, t),
+                         math.degrees(math.atan(lin)), math.degrees(math.atan(t[-1]) - math.atan(t[-2])),
+                         float(pw[0].sum() / E * 1e6), t, px, sp, pw.sum(-1))
 
 
 def compare_apertures(scene: Scene, meshes: list[str], opts: DesignOptions, n_sweep: int = 41,
-                      log: Callable[[str], None] | None = None) -> ApertureComparison:
+                      log: Callable[[str], None] | None = None) -> ApertureComparison | Unavailable:
     """Ray-traced metrics of the scene's square hole and of each mesh aperture (module docstring),
-    with the ray tracer's options ``opts.engine``; a ray-tracer failure is reported as
-    ``{"available": False, "reason": …}`` in the summary."""
+    with the ray tracer's options ``opts.engine``; a ray-tracer failure (or an aperture that cannot
+    be calibrated) makes the comparison :class:`~qadasim.analysis.common.Unavailable`."""
     say = log or (lambda *_: None)
     t0 = time.perf_counter()
     poses, _, _ = grid_poses(scene, opts.gammas_deg, opts.quick)
@@ -120,35 +163,29 @@ def compare_apertures(scene: Scene, meshes: list[str], opts: DesignOptions, n_sw
     cases = {"square (scene)": scene}
     for m in meshes:
         cases[Path(m).stem] = scene.replace({"receiver.aperture.shape": "mesh", "receiver.aperture.mesh": str(m)})
-    out: dict[str, Any] = {"available": True, "samples": opts.engine.samples, "seed": opts.engine.seed,
-                           "apertures": {}}
-    curves: dict[str, dict[str, np.ndarray]] = {}
+    apertures: dict[str, ApertureMetrics] = {}
     try:
         for name, sd in cases.items():
             say(f"aperture {name}")
-            rec = _sweep_metrics(sd, opts, n_sweep)
-            curves[name] = {k: rec.pop(k) for k in ("sweep_t", "sweep_px", "sweep_sigma_p", "sweep_power_w")}
+            sweep = _sweep_metrics(sd, opts, n_sweep)
             resp = _rt(sd, poses, opts)
             px, py = resp.ratios()
             cov = np.all(resp.ok & (np.abs(px) < 1 - 1e-9) & (np.abs(py) < 1 - 1e-9), axis=1)
-            rec["coverage"] = float(cov.mean())
             sdc, f = calibrate_scene(sd, poses, px, py)
-            fit = f.as_dict()
-            rec["calibration"] = {k: fit[k] for k in ("focal_scale", "skew_rad", "center_mm", "residual_rms_um")}
             cal = sdc.calibration
+            crlb = sim = None
             if cov.any():
                 sx, sy = predict_ratio_std(resp.subset(cov), sdc, **kw)
                 sig = image_sigma_from_ratio(np.sqrt(0.5 * (sx**2 + sy**2)), cal.side, cal.focal_scale)
                 b = pose_std_bound(sdc.led_positions, poses[cov], cal.height, sig)["position"]
-                rec.update({"crlb_median_mm": float(np.median(b)) * 1e3, "crlb_p90_mm": float(np.percentile(b, 90)) * 1e3})
+                crlb = ApertureCrlb(float(np.median(b)) * 1e3, float(np.percentile(b, 90)) * 1e3)
             rm = _rt(sdc, mc, opts)
             if opts.realizations > 0 and rm.ok.all():
                 est = estimate(sdc, mc, algorithm=opts.algorithm, realizations=opts.realizations, seed=opts.seed,
                                response=rm, **kw)
                 e = est.errors["position"][est.ok]
-                rec["sim_rmse_mm"] = float(np.sqrt(np.mean(e**2))) * 1e3 if e.size else None
-            out["apertures"][name] = rec
+                sim = ApertureSim(float(np.sqrt(np.mean(e**2))) * 1e3 if e.size else None)
+            apertures[name] = ApertureMetrics(sweep, float(cov.mean()), CalibrationSummary.of(f), crlb, sim)
     except (BackendError, ValueError) as e:   # no backend, or an aperture that cannot be calibrated
-        return ApertureComparison(summary=unavailable(e), curves={})
-    out["time_s"] = time.perf_counter() - t0
-    return ApertureComparison(summary=jsonable(out), curves=curves)
+        return Unavailable.because(e)
+    return ApertureComparison(opts.engine.samples, opts.engine.seed, apertures, time.perf_counter() - t0)

@@ -1,8 +1,16 @@
 """Metrics of one aperture design: optics (FoVs, linear range, sensitivity, lit area) and
-positioning (coverage, CRLB, simulated error), and the design scene itself."""
+positioning (coverage, CRLB, simulated error), and the design scene itself.
+
+:class:`DesignMetrics` holds them as groups computed together (:class:`Optics`, :class:`Crlb`,
+:class:`~.multipath.RoomMetrics`, :class:`MonteCarlo`, …); a group that was not computed is None
+(no covered pose, no room, no realizations). Its JSON is one flat record of the metrics
+(:data:`qadasim.analysis.design.METRICS` names them), a missing group's keys left out.
+"""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -16,10 +24,120 @@ from ...pipeline import estimate, locate
 from ...sensor.laws import last_light, straddle_limit
 from ...sensor.qada import quadrant_areas, ratios_from_direction, spot_polygons
 from ...signal import predict_ratio_std
-from .multipath import RoomContext, multipath_metrics
+from ..common import FLAT, Failed, Record
+from .multipath import RoomContext, RoomMetrics, multipath_metrics
 from .options import UNITS, VARY_KEYS, DesignOptions
 
-__all__ = ["TABLE1_POINTS", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
+__all__ = ["TABLE1_POINTS", "CalibrationSummary", "Crlb", "DesignMetrics", "Fitted", "MonteCarlo", "Optics", "SimRmse",
+           "Simulated", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
+
+
+@dataclass(frozen=True)
+class Optics(Record):
+    """Optics of one receiver (module docstring of :mod:`qadasim.analysis.design`): |dp_x/dθ| at
+    normal incidence [1/rad], FoVs (all quadrants lit, any light) [deg], linear range (the smaller
+    of axis and diagonal, and each) [deg], lit area at normal incidence [mm²], disc margin [µm]."""
+
+    sensitivity_per_rad: float
+    fov_straddle_deg: float
+    fov_any_deg: float
+    linear_range_deg: float
+    linear_range_axis_deg: float
+    linear_range_diagonal_deg: float
+    area_mm2: float
+    disc_margin_um: float
+
+
+@dataclass(frozen=True)
+class CalibrationSummary(Record):
+    """An eq.-3 fit: focal scale λ [-], skew δ [rad], centre [mm], residual RMS [µm]."""
+
+    focal_scale: float
+    skew_rad: float
+    center_mm: tuple[float, float]
+    residual_rms_um: float
+
+    @classmethod
+    def of(cls, fit) -> "CalibrationSummary":
+        """From a :class:`~qadasim.estimate.calibrate.CalibrationFit`."""
+        d = fit.as_dict()
+        return cls(d["focal_scale"], d["skew_rad"], tuple(d["center_mm"]), d["residual_rms_um"])
+
+
+@dataclass(frozen=True)
+class Crlb(Record):
+    """The CRLB of the 3-D position over the covered grid poses: median, mean, p90, max [mm], and the
+    median image-point noise σ_x [µm]."""
+
+    crlb_median_mm: float
+    crlb_mean_mm: float
+    crlb_p90_mm: float
+    crlb_max_mm: float
+    image_sigma_median_um: float
+
+
+@dataclass(frozen=True)
+class SimRmse(Record):
+    """Simulated RMS 3-D position error ± its standard error [mm] and its ratio to the CRLB there [-]."""
+
+    sim_rmse_mm: float
+    sim_rmse_stderr_mm: float
+    sim_rmse_over_crlb: float
+
+
+@dataclass(frozen=True)
+class Simulated(Record):
+    """The Monte Carlo (:func:`qadasim.pipeline.estimate`): the rate of estimates found [-], the
+    samples of the error [-] and its RMS (None without a sample)."""
+
+    sim_ok_rate: float
+    sim_samples: int
+    rmse: SimRmse | None = field(default=None, metadata=FLAT)
+
+
+@dataclass(frozen=True)
+class MonteCarlo(Record):
+    """At the covered Monte Carlo poses: the RMS CRLB [mm], the CRLB at the pose under the LED
+    centre [mm] (None: no such pose), the noise-free error [mm] and the simulation (None without
+    realizations)."""
+
+    sim_crlb_mm: float
+    crlb_centre_mm: float | None
+    noise_free_error_mm: float
+    simulated: Simulated | None = field(default=None, metadata=FLAT)
+
+
+@dataclass(frozen=True)
+class Fitted(Record):
+    """What follows the design's eq.-3 calibration: the fit, the CRLB (None: no covered pose), the
+    room's metrics (None: no room or no covered pose), the covered Monte Carlo poses [-] and their
+    metrics (None: none covered)."""
+
+    calibration: CalibrationSummary
+    crlb: Crlb | None = field(default=None, metadata=FLAT)
+    room: RoomMetrics | None = field(default=None, metadata=FLAT)
+    mc_poses_covered: int = 0
+    mc: MonteCarlo | None = field(default=None, metadata=FLAT)
+
+
+@dataclass(frozen=True)
+class DesignMetrics(Record):
+    """All metrics of one design: its optics, the grid coverage (every LED straddling; direct light
+    from every LED) [-], and what follows its calibration, or why that failed (``error``)."""
+
+    optics: Optics = field(metadata=FLAT)
+    coverage: float
+    coverage_seen: float
+    fitted: Fitted | Failed = field(metadata=FLAT)
+
+    @cached_property
+    def flat(self) -> dict[str, Any]:
+        """The metrics by name (:data:`~qadasim.analysis.design.METRICS`), as in the JSON."""
+        return self.to_json()
+
+    def metric(self, name: str) -> float | None:
+        """The metric ``name``, None where it was not computed."""
+        return self.flat.get(name)
 
 #: the seed paper's Table 1 test points (first quadrant) [m]
 TABLE1_POINTS = [(0, 0), (0, 0.5), (0, 1), (0.5, 0), (0.5, 0.5), (0.5, 1), (1, 0), (1, 0.5), (1, 1)]
@@ -100,7 +218,7 @@ def _ratios_t(rcv: QADA, t, azimuth: float = 0.0) -> np.ndarray:
     return ratios_from_direction(rcv, uv)
 
 
-def optics_metrics(rcv: QADA, linearity: float = 0.01, n: int = 4000) -> dict[str, float]:
+def optics_metrics(rcv: QADA, linearity: float = 0.01, n: int = 4000) -> Optics:
     """FoVs, linear range, sensitivity and lit area of one receiver (module docstring).
 
     The linear range is the smaller of the ranges along the x axis and along the diagonal (where
@@ -127,13 +245,9 @@ def optics_metrics(rcv: QADA, linearity: float = 0.01, n: int = 4000) -> dict[st
     v = np.array([[t_d / math.sqrt(2), t_d / math.sqrt(2), 1.0]])
     poly = spot_polygons(rcv, v / np.linalg.norm(v))[0]
     margin = rcv.diode.radius - float(np.max(np.linalg.norm(poly, axis=1)))
-    return {"sensitivity_per_rad": float(abs(slope)),
-            "fov_straddle_deg": math.degrees(math.atan(straddle_limit(rcv))),
-            "fov_any_deg": math.degrees(math.atan(t_any)),
-            "linear_range_deg": math.degrees(math.atan(min(t_lin))),
-            "linear_range_axis_deg": math.degrees(math.atan(t_lin[0])),
-            "linear_range_diagonal_deg": math.degrees(math.atan(t_lin[1])),
-            "area_mm2": area0 / MM**2, "disc_margin_um": margin * 1e6}
+    return Optics(float(abs(slope)), math.degrees(math.atan(straddle_limit(rcv))), math.degrees(math.atan(t_any)),
+                  math.degrees(math.atan(min(t_lin))), math.degrees(math.atan(t_lin[0])),
+                  math.degrees(math.atan(t_lin[1])), area0 / MM**2, margin * 1e6)
 
 
 def mc_poses(scene: Scene, gamma_deg: float, quick: bool) -> np.ndarray:
@@ -156,29 +270,24 @@ def rmse_with_stderr(e: np.ndarray) -> tuple[float, float]:
 
 
 def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions,
-                    room: RoomContext | None = None) -> dict[str, Any]:
+                    room: RoomContext | None = None) -> DesignMetrics:
     """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``
     (the Monte Carlo poses; those where every LED straddles are simulated); with ``room`` (a
     :class:`~.multipath.RoomContext`) the multipath metrics at the covered grid poses too.
 
-    To add a metric: compute it here into the returned dict and name it in
+    To add a metric: compute it here into its group of :class:`DesignMetrics` and name it in
     :data:`qadasim.analysis.design.METRICS` (the charts and the CSV pick it up)."""
     rcv = sd.receiver
-    out: dict[str, Any] = optics_metrics(rcv, opts.linearity)
+    optics = optics_metrics(rcv, opts.linearity)
     resp = render(sd, poses)
     px, py = resp.ratios()
     strad = resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12)
     cov = np.all(strad, axis=1)
-    out["coverage"] = float(cov.mean())
-    out["coverage_seen"] = float(np.all(resp.ok, axis=1).mean())
+    coverage, coverage_seen = float(cov.mean()), float(np.all(resp.ok, axis=1).mean())
     try:
         sd, f = calibrate_scene(sd, poses, px, py)
     except ValueError as e:
-        out["error"] = f"calibration: {e}"
-        return out
-    fit = f.as_dict()
-    out["calibration"] = {"focal_scale": fit["focal_scale"], "skew_rad": fit["skew_rad"],
-                          "center_mm": fit["center_mm"], "residual_rms_um": fit["residual_rms_um"]}
+        return DesignMetrics(optics, coverage, coverage_seen, Failed(f"calibration: {e}"))
     cal = sd.calibration
     kw = {"noise": opts.noise}
     if opts.noise == "snr" and opts.snr_db is not None:
@@ -188,15 +297,14 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
         sx, sy = predict_ratio_std(response, sd, **kw)
         return image_sigma_from_ratio(np.sqrt(0.5 * (sx**2 + sy**2)), cal.side, cal.focal_scale)
 
-    b_grid = None
+    b_grid = crlb = room_m = mc = None
     if cov.any():
         sig = sigma_x(resp.subset(cov))
         b = b_grid = pose_std_bound(sd.led_positions, poses[cov], cal.height, sig)["position"]
-        out.update({"crlb_median_mm": float(np.median(b)) / MM, "crlb_mean_mm": float(np.mean(b)) / MM,
-                    "crlb_p90_mm": float(np.percentile(b, 90)) / MM, "crlb_max_mm": float(np.max(b)) / MM,
-                    "image_sigma_median_um": float(np.median(sig)) * 1e6})
+        crlb = Crlb(float(np.median(b)) / MM, float(np.mean(b)) / MM, float(np.percentile(b, 90)) / MM,
+                    float(np.max(b)) / MM, float(np.median(sig)) * 1e6)
     if room is not None and cov.any():
-        out.update(multipath_metrics(sd, room, poses[cov], opts))
+        room_m = multipath_metrics(sd, room, poses[cov], opts)
     # at the Monte Carlo poses: the bound, the noise-free bias and the simulated error (the grid's
     # render, coverage and bound again when the Monte Carlo poses are the grid)
     same = mc_poses is poses
@@ -206,25 +314,25 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
     else:
         pmx, pmy = rm.ratios()
         mc_ok = np.all(rm.ok & (np.abs(pmx) < 1 - 1e-12) & (np.abs(pmy) < 1 - 1e-12), axis=1)
-    out["mc_poses_covered"] = int(mc_ok.sum())
     if mc_ok.any():
         b = b_grid if same else pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height,
                                                sigma_x(rm.subset(mc_ok)))["position"]
-        out["sim_crlb_mm"] = float(np.sqrt(np.mean(b**2))) / MM
+        sim_crlb = float(np.sqrt(np.mean(b**2))) / MM
         r_xy = np.linalg.norm(mc_poses[mc_ok, :2], axis=1)      # the bound at the pose under the LED centre
-        out["crlb_centre_mm"] = float(b[int(np.argmin(r_xy))]) / MM if r_xy.min() < 1e-9 else None
         loc = locate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, inverse=opts.inverse,
                      response=rm.subset(mc_ok))
-        # the noise-free error: what eq. 3 (or the inverse) leaves with this design's calibration
-        out["noise_free_error_mm"] = float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM
+        simulated = None
         if opts.realizations > 0:
             est = estimate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, realizations=opts.realizations,
                            seed=opts.seed, inverse=opts.inverse, response=rm.subset(mc_ok), **kw)
             e = est.errors["position"][est.ok]
-            out["sim_ok_rate"] = float(est.ok.mean())
-            out["sim_samples"] = int(e.size)
+            rmse = None
             if e.size:
                 r, se = rmse_with_stderr(e)
-                out["sim_rmse_mm"], out["sim_rmse_stderr_mm"] = r / MM, se / MM
-                out["sim_rmse_over_crlb"] = out["sim_rmse_mm"] / out["sim_crlb_mm"]
-    return out
+                rmse = SimRmse(r / MM, se / MM, (r / MM) / sim_crlb)
+            simulated = Simulated(float(est.ok.mean()), int(e.size), rmse)
+        # the noise-free error: what eq. 3 (or the inverse) leaves with this design's calibration
+        mc = MonteCarlo(sim_crlb, float(b[int(np.argmin(r_xy))]) / MM if r_xy.min() < 1e-9 else None,
+                        float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM, simulated)
+    return DesignMetrics(optics, coverage, coverage_seen,
+                         Fitted(CalibrationSummary.of(f), crlb, room_m, int(mc_ok.sum()), mc))

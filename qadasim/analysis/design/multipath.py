@@ -47,8 +47,8 @@ mp_crlb_ratio              median over poses of their ratio: what the room's lig
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -61,8 +61,10 @@ from ...estimate.roomaware import STEPS, RoomModel, check_assumed, forward
 from ...pipeline import locate
 from ...sensor.qada import ratios
 from ...signal import predict_ratio_std
+from ..common import FLAT, Record
 
-__all__ = ["RoomContext", "room_context", "room_scene_for", "multipath_metrics", "position_bound", "MULTIPATH_METRICS", "HOOD_DEGREE"]
+__all__ = ["RoomContext", "RoomInfo", "RoomMetrics", "RoomAwareBound", "room_context", "room_scene_for",
+           "multipath_metrics", "position_bound", "MULTIPATH_METRICS", "HOOD_DEGREE"]
 
 #: the probes' harmonic degree when a design has a hood and none was given
 HOOD_DEGREE = 24
@@ -70,6 +72,51 @@ HOOD_DEGREE = 24
 #: the metrics of this module (in :data:`qadasim.analysis.design.METRICS` too)
 MULTIPATH_METRICS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_p90_mm", "mp_bias_xy_mm", "mp_bias_z_mm",
                      "mp_bias_roomaware_mm", "mp_crlb_roomaware_mm", "mp_crlb_direct_mm", "mp_crlb_ratio")
+
+
+@dataclass(frozen=True)
+class RoomInfo(Record):
+    """The room the designs were judged in: its scene's name, its probes' key and harmonic degree,
+    the probed heights [m], replicas [-], probe step [m], directions [-] and build time [s]."""
+
+    scene: str
+    probes: str
+    degree: int
+    heights_m: tuple[float, ...]
+    replicas: int
+    probe_step_m: float
+    directions: int
+    build_time_s: float | None
+
+
+@dataclass(frozen=True)
+class RoomAwareBound(Record):
+    """Median CRLB of the 3-D position for a room-aware estimator, with the room's light and with
+    the direct light only [mm], and the median of their ratio [-]."""
+
+    mp_crlb_roomaware_mm: float
+    mp_crlb_direct_mm: float
+    mp_crlb_ratio: float
+
+
+@dataclass(frozen=True)
+class RoomMetrics(Record):
+    """One design in the room (module docstring): reflected / direct power (median) [-], κ (and
+    1/(1 + f)) [-], the bias of its estimator (RMS, p90, horizontal RMS, mean z) [mm] with the poses
+    it failed [-], the room-aware bias [mm] and refusals [-], and the room-aware bound (None: no
+    pose where every LED is lit)."""
+
+    mp_ratio_median: float
+    mp_kappa: float
+    mp_kappa_from_ratio: float
+    mp_bias_mm: float | None
+    mp_bias_p90_mm: float | None
+    mp_failed: int
+    mp_bias_xy_mm: float | None
+    mp_bias_z_mm: float | None
+    mp_bias_roomaware_mm: float | None
+    mp_roomaware_failed: int
+    bound: RoomAwareBound | None = field(default=None, metadata=FLAT)
 
 
 @dataclass
@@ -87,13 +134,11 @@ class RoomContext:
     options: HybridOptions
     probes: ProbeSet
 
-    def describe(self) -> dict[str, Any]:
-        """JSON-ready: the room's name, its probes' key, degree, heights and options."""
+    def describe(self) -> RoomInfo:
+        """The room's name, its probes' key, degree, heights and options."""
         ps = self.probes
-        return {"scene": self.scene.name, "probes": ps.key, "degree": ps.degree,
-                "heights_m": [float(z) for z in ps.zs], "replicas": int(ps.coeffs.shape[0]),
-                "probe_step_m": self.options.probe_step_m, "directions": self.options.directions,
-                "build_time_s": ps.meta.get("time_s")}
+        return RoomInfo(self.scene.name, ps.key, ps.degree, tuple(float(z) for z in ps.zs), int(ps.coeffs.shape[0]),
+                        self.options.probe_step_m, self.options.directions, ps.meta.get("time_s"))
 
 
 def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], None] | None = None
@@ -166,11 +211,11 @@ def _rms(e: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(e**2))) if e.size else None
 
 
-def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) -> dict[str, Any]:
+def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) -> RoomMetrics | None:
     """The module's metrics for the calibrated design scene ``design`` at ``poses`` (its covered
-    grid poses), in the room ``ctx`` (module docstring)."""
+    grid poses), in the room ``ctx`` (module docstring); None without a pose."""
     if len(poses) == 0:
-        return {}
+        return None
     sc = room_scene_for(ctx, design)
     resp = render_hybrid(sc, poses, ctx.options, probes=ctx.probes, stderr=False)
     D, R = resp.direct_w, resp.multipath_tail_w
@@ -179,34 +224,27 @@ def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) 
     f = R.sum(-1)[ok] / d[ok]
     pd = np.stack(ratios(D), -1)[ok]
     pt = np.stack(resp.ratios(), -1)[ok]
-    out: dict[str, Any] = {"mp_ratio_median": float(np.median(f)),
-                           "mp_kappa": float(np.sum(pt * pd) / np.sum(pd * pd)),
-                           "mp_kappa_from_ratio": float(np.median(1.0 / (1.0 + f)))}
     loc = locate(sc, poses, algorithm=opts.algorithm, inverse=opts.inverse, response=resp)
     e = np.where(loc.ok, loc.errors["position"], np.nan)[:, 0] * 1e3
-    out["mp_bias_mm"] = _rms(e)
-    out["mp_bias_p90_mm"] = float(np.nanpercentile(e, 90)) if np.isfinite(e).any() else None
-    out["mp_failed"] = int((~np.isfinite(e)).sum())
     fin = np.isfinite(e)
     ex, ey, ez = (np.where(loc.ok, loc.errors[k], np.nan)[:, 0] * 1e3 for k in ("x", "y", "z"))
-    out["mp_bias_xy_mm"] = _rms(np.hypot(ex, ey))
-    out["mp_bias_z_mm"] = float(np.mean(ez[fin])) if fin.any() else None
     model = RoomModel(sc, ctx.options, ctx.probes)
     ra = locate(sc, poses, response=resp, room_model=model)
     er = np.where(ra.ok, ra.errors["position"], np.nan)[:, 0] * 1e3
-    out["mp_bias_roomaware_mm"] = _rms(er)
-    out["mp_roomaware_failed"] = int((~np.isfinite(er)).sum())
     # the room-aware estimator's precision: the bound with the room's light against the direct light's
     kw = {"noise": opts.noise} | ({"snr_db": opts.snr_db} if opts.noise == "snr" and opts.snr_db is not None else {})
     sub = resp.subset(ok.all(1))
+    bound = None
     if len(sub.poses):
         ps = poses[ok.all(1)]
         b_room = position_bound(model, ps, np.stack(predict_ratio_std(sub, sc, **kw), -1))
         direct = RoomModel(sc, ctx.options, None)
         b_dir = position_bound(direct, ps, np.stack(predict_ratio_std(render(sc, ps), sc, **kw), -1))
-        fin = np.isfinite(b_room) & np.isfinite(b_dir)
-        if fin.any():
-            out["mp_crlb_roomaware_mm"] = float(np.median(b_room[fin])) * 1e3
-            out["mp_crlb_direct_mm"] = float(np.median(b_dir[fin])) * 1e3
-            out["mp_crlb_ratio"] = float(np.median(b_room[fin] / b_dir[fin]))
-    return out
+        both = np.isfinite(b_room) & np.isfinite(b_dir)
+        if both.any():
+            bound = RoomAwareBound(float(np.median(b_room[both])) * 1e3, float(np.median(b_dir[both])) * 1e3,
+                                   float(np.median(b_room[both] / b_dir[both])))
+    return RoomMetrics(float(np.median(f)), float(np.sum(pt * pd) / np.sum(pd * pd)), float(np.median(1.0 / (1.0 + f))),
+                       _rms(e), float(np.nanpercentile(e, 90)) if fin.any() else None, int((~fin).sum()),
+                       _rms(np.hypot(ex, ey)), float(np.mean(ez[fin])) if fin.any() else None, _rms(er),
+                       int((~np.isfinite(er)).sum()), bound)

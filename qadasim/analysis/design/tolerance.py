@@ -18,7 +18,7 @@ so a change is the tolerance's own effect, not a Monte Carlo fluctuation.
 """
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,9 +26,48 @@ from ...config import DEG, MM, Scene
 from ...engines import render
 from ...errors import InputError
 from ...pipeline import image_points, solve
-from .options import DesignOptions
+from ..common import FLAT, Failed, Record
+from .options import DesignOptions, Tolerances
 
-__all__ = ["tolerance_study"]
+__all__ = ["BuiltError", "Perturbed", "ToleranceRow", "ToleranceStudy", "tolerance_study"]
+
+
+@dataclass(frozen=True)
+class BuiltError(Record):
+    """A receiver as built, read with the nominal model: coverage [-] and noise-free RMS 3-D
+    position error [mm]."""
+
+    coverage: float
+    noise_free_error_mm: float
+
+
+@dataclass(frozen=True)
+class Perturbed(BuiltError):
+    """A perturbed receiver: :class:`BuiltError` and the change of the error against the nominal [mm]."""
+
+    delta_mm: float
+
+
+@dataclass(frozen=True)
+class ToleranceRow(Record):
+    """One perturbation: the ``parameter`` (its ``label``), the signed ``change`` in ``unit``, and
+    its outcome, or why the scene refuses it."""
+
+    parameter: str
+    label: str
+    change: float
+    unit: str
+    outcome: Perturbed | Failed = field(metadata=FLAT)
+
+
+@dataclass(frozen=True)
+class ToleranceStudy(Record):
+    """The tolerance study of one design: the ``nominal`` design as built, one row per perturbation,
+    and the ``tolerances`` studied."""
+
+    nominal: BuiltError
+    rows: tuple[ToleranceRow, ...]
+    tolerances: Tolerances
 
 
 def _error(nominal: Scene, built: Scene, poses: np.ndarray, opts: DesignOptions) -> tuple[float, float]:
@@ -43,7 +82,7 @@ def _error(nominal: Scene, built: Scene, poses: np.ndarray, opts: DesignOptions)
     return cov, float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
 
 
-def tolerance_study(nominal: Scene, poses: np.ndarray, opts: DesignOptions) -> dict[str, Any]:
+def tolerance_study(nominal: Scene, poses: np.ndarray, opts: DesignOptions) -> ToleranceStudy:
     """Rows of the tolerance study for the calibrated design scene ``nominal`` (module docstring)."""
     t = opts.tolerances
     a = nominal.receiver.aperture
@@ -66,18 +105,15 @@ def tolerance_study(nominal: Scene, poses: np.ndarray, opts: DesignOptions) -> d
             try:
                 built = nominal.replace(upd(sgn))
             except InputError as e:          # an impossible perturbation is reported, not fatal
-                rows.append({"parameter": name, "label": label, "change": sgn * amount, "unit": unit,
-                             "error": str(e).splitlines()[-1]})
+                rows.append(ToleranceRow(name, label, sgn * amount, unit, Failed(str(e).splitlines()[-1])))
                 continue
             cov, err = _error(nominal, built, poses, opts)
-            rows.append({"parameter": name, "label": label, "change": sgn * amount, "unit": unit, "coverage": cov,
-                         "noise_free_error_mm": err / MM, "delta_mm": (err - err0) / MM})
+            rows.append(ToleranceRow(name, label, sgn * amount, unit, Perturbed(cov, err / MM, (err - err0) / MM)))
     if t.tilt_deg:
         for sgn in (-1, 1):
             p = np.array(poses, float)
             p[:, 3] += sgn * t.tilt_deg * DEG
             cov, err = _error(nominal, nominal, p, opts)
-            rows.append({"parameter": "tilt", "label": "receiver tilt α", "change": sgn * t.tilt_deg, "unit": "deg",
-                         "coverage": cov, "noise_free_error_mm": err / MM, "delta_mm": (err - err0) / MM})
-    return {"nominal": {"coverage": cov0, "noise_free_error_mm": err0 / MM}, "rows": rows,
-            "tolerances": t.model_dump()}
+            rows.append(ToleranceRow("tilt", "receiver tilt α", sgn * t.tilt_deg, "deg",
+                                     Perturbed(cov, err / MM, (err - err0) / MM)))
+    return ToleranceStudy(BuiltError(cov0, err0 / MM), tuple(rows), t)
