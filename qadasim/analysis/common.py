@@ -27,7 +27,7 @@ from ..sensor.qada import ratios
 __all__ = ["grid_poses", "sweep_poses", "odd_slope_fit", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
            "solve_ratios", "with_calibration", "finite", "jsonable", "json_value", "Record", "Part", "Unavailable",
            "Failed", "Spread", "PoseStats", "rms_of", "PoseVector", "CalibrationRecord", "pose_map", "OMIT", "FLAT", "DATA",
-           "EMPTY", "SAT", "truncation_json"]
+           "EMPTY", "SAT"]
 
 SAT = 1.0 - 1e-12       # |p| at or above this: the spot no longer straddles the gap
 
@@ -298,10 +298,3 @@ def pose_map(values: np.ndarray, poses: np.ndarray, name: str, units: str,
     if v.ndim > 1:
         coords["component"] = list(components or range(v.shape[1]))
     return xr.DataArray(out, dims=dims, coords=coords, name=name, attrs={"units": units})
-
-
-def truncation_json(resp: ChannelResponse) -> dict | None:
-    """What an all-orders response leaves out (the ray tracer's truncation), JSON-ready; None where
-    its engine reports none."""
-    tr = getattr(resp.diagnostics, "truncation", None)
-    return None if tr is None else tr.to_json()

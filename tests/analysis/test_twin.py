@@ -32,11 +32,11 @@ def test_three_sigma_rule_and_total_row():
     e = {k: rng.normal(0.01, 0.002, (3, n)) for k in ("x", "y", "z", "alpha", "beta", "gamma")}
     e["x"][1, 7] = 0.5                                        # one outlier, far beyond 3σ
     st = table2_stats(e, np.ones((3, n), bool), [np.array([0]), np.array([1]), np.array([2])], 3.0)
-    g1 = st["groups"][1]["x"]
-    assert g1["dropped"] >= 1
+    g1 = st.groups[1].x
+    assert g1.dropped >= 1
     keep = np.delete(e["x"][1], 7) * 100
-    assert g1["mean"] == pytest.approx(np.mean(np.abs(keep)), rel=0.02)
-    assert st["total"]["x"]["mean"] == pytest.approx(np.mean([g["x"]["mean"] for g in st["groups"]]))
+    assert g1.mean == pytest.approx(np.mean(np.abs(keep)), rel=0.02)
+    assert st.total.x.mean == pytest.approx(np.mean([g.x.mean for g in st.groups]))
 
 
 def test_paper_objective_recovers_a_known_calibration_and_cannot_see_the_skew():
@@ -63,13 +63,14 @@ def test_small_twin_run():
     opts = TwinOptions(reflectances=(0.5,), bounces=3, calibration_step_m=0.9, realizations=4, geometry_in_room=False,
                        engine=q.config.RaytraceOptions(samples=4096, paths=256))
     res = run_twin("aparicio2021-experiment-room", opts)
-    by = {c["case"]: c for c in res.cases}
-    lam = {k: v["calibration_paper_objective"]["focal_scale"] for k, v in by.items()}
+    by = {c.case: c for c in res.cases}
+    lam = {k: v.calibration_paper_objective.focal_scale for k, v in by.items()}
     g = 42e-6 / 2.75e-3
     assert lam["free space"] == pytest.approx(1 - g, abs=0.01)            # the gap: λ = (l − g)/l
     assert lam["aperture geometry"] == pytest.approx(1.25, abs=0.01)
     assert lam["multipath ρ = 0.5"] > 1.2                                  # reflections shrink p
-    assert by["multipath ρ = 0.5"]["multipath"]["reflected_over_direct_mean"] > 0.3
-    t = by["free space"]["table2"]["A"]
-    assert t["ok_rate"] == 1.0 and t["total"]["z"]["mean"] < 3.0
-    assert set(by["free space"]["table2"]) == {"A", "B (nearer the centre)", "C (nearer the walls)"}
+    assert by["multipath ρ = 0.5"].multipath.reflected_over_direct_mean > 0.3
+    assert by["free space"].multipath is None and res.to_json()["cases"][0]["multipath"] == {}
+    t = by["free space"].table2["A"]
+    assert t.ok_rate == 1.0 and t.table.total.z.mean < 3.0
+    assert set(by["free space"].table2) == {"A", "B (nearer the centre)", "C (nearer the walls)"}

@@ -33,41 +33,155 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass
-from typing import Any, Callable
+from dataclasses import dataclass, field
+from typing import Callable, Generic, TypeVar
 
 import numpy as np
 
-from ...channel import ChannelResponse
+from ...channel import ChannelResponse, Truncation
 from ...config import DEG, MM, Scene, load_scene
 from ...engines import engine_options
 from ...engines import render
 from ...errors import OptionsError
-from ...estimate.calibrate import fit_eq3, fit_eq3_pose
+from ...estimate.calibrate import CalibrationFit, fit_eq3, fit_eq3_pose
 from ...geometry import project
 from ...pipeline import estimate
 from ...signal.channel import responsivity
-from ..common import jsonable, truncation_json
+from ..common import EMPTY, FLAT, OMIT, Record
 from .options import PLACEMENTS, TwinOptions
 
-__all__ = ["TwinResult", "run_twin", "with_tail", "table2_stats", "QUANTITIES"]
+__all__ = ["ErrorStats", "FrontEnd", "MultipathScale", "PerQuantity", "PlacementTable", "Table2", "TotalStats",
+           "TwinCase", "TwinResult", "run_twin", "with_tail", "table2_stats", "QUANTITIES"]
 
 QUANTITIES = [("x", "x", 100.0, "cm"), ("y", "y", 100.0, "cm"), ("z", "z", 100.0, "cm"),
               ("alpha", "alpha", 1 / DEG, "deg"), ("beta", "beta", 1 / DEG, "deg"), ("gamma", "gamma", 1 / DEG, "deg")]
 
+T = TypeVar("T")
 
-@dataclass
-class TwinResult:
-    """``cases``: per case its calibration fits, Table 2 per placement (groups and total), the
-    multipath scale and run facts; ``options``; ``time_s``."""
 
-    options: dict[str, Any]
-    cases: list[dict[str, Any]]
+@dataclass(frozen=True)
+class PerQuantity(Record, Generic[T]):
+    """One value per pose quantity of :data:`QUANTITIES`: x, y, z [cm], α, β, γ [deg]."""
+
+    x: T
+    y: T
+    z: T
+    alpha: T
+    beta: T
+    gamma: T
+
+
+@dataclass(frozen=True)
+class ErrorStats(Record):
+    """|error| of one quantity over one group after the 3σ rule: mean, median, std (None: too few
+    values) [cm or deg], the values kept ``n`` and ``dropped`` [-]."""
+
+    mean: float | None
+    median: float | None
+    std: float | None
+    n: int
+    dropped: int
+
+
+@dataclass(frozen=True)
+class TotalStats(Record):
+    """Table 2's 'Total' row for one quantity: the mean over the groups of their mean, median and
+    std [cm or deg] (None: no group has one)."""
+
+    mean: float | None
+    median: float | None
+    std: float | None
+
+
+@dataclass(frozen=True)
+class Table2(Record):
+    """Table 2: per group (one point × γ) the :class:`ErrorStats` of each quantity, and the total row."""
+
+    groups: tuple[PerQuantity[ErrorStats], ...]
+    total: PerQuantity[TotalStats]
+
+
+@dataclass(frozen=True)
+class PlacementTable(Record):
+    """Table 2 at one placement of the three points (``points_m`` [m]), with the rate of estimates
+    found and of clipped samples [-] and the front end's gain [V/A]."""
+
+    table: Table2 = field(metadata=FLAT)
+    ok_rate: float
+    clipped_rate: float
+    gain_v_per_a: float
+    points_m: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class MultipathScale(Record):
+    """Reflected light at the evaluation poses: mean reflected / direct power [-], the p scale κ
+    (median and range) [-], the tail's share of the reflected power [-] (None: no tail added), the
+    traced ``bounces``, the mean order ratio of the added tail [-] and the engine's truncation."""
+
+    reflected_over_direct_mean: float
+    kappa_median: float
+    kappa_range: tuple[float, float]
+    tail_share_of_reflected: float | None
+    bounces: int | str
+    tail_ratio_mean: float | None
+    truncation: Truncation | None
+
+
+@dataclass(frozen=True)
+class FrontEnd(Record):
+    """The front end of the evaluation: transimpedance gain [V/A], difference gain [-], ambient
+    irradiance [W/m²] and the noise mode."""
+
+    gain_v_per_a: float
+    difference_gain: float
+    ambient_w_m2: float
+    noise: str
+
+
+@dataclass(frozen=True)
+class TwinCase(Record):
+    """One hypothesis, simulated and evaluated as the paper did.
+
+    ================================  =============================================================
+    case, engine, scene               its name, the engine and the scene simulated
+    room_reflectance                  the walls' reflectance [-] (None: free space)
+    calibration_closed_form           eq. (3) fitted in closed form
+    calibration_paper_objective       λ and the centre by the paper's objective (δ held)
+    skew_flatness                     the objective at δ ± the probe (``rms_m*`` [m], yaw shift [deg])
+    table2                            Table 2 per placement, with the fitted calibration
+    table2_with_paper_calibration     the same with the paper's published calibration
+    multipath                         reflected light at the evaluation poses (None: free space)
+    front_end                         the front end used
+    time_s                            run time [s]
+    led_errors_m                      the believed LED positions' errors (L, 3) [m] (LED case only)
+    ================================  =============================================================
+    """
+
+    case: str
+    engine: str
+    scene: str
+    room_reflectance: float | None
+    calibration_closed_form: CalibrationFit
+    calibration_paper_objective: CalibrationFit
+    skew_flatness: dict[str, float]
+    table2: dict[str, PlacementTable]
+    table2_with_paper_calibration: dict[str, PlacementTable]
+    multipath: MultipathScale | None = field(metadata=EMPTY)
+    front_end: FrontEnd
     time_s: float
+    led_errors_m: tuple[tuple[float, float, float], ...] | None = field(default=None, metadata=OMIT)
 
-    def to_json(self) -> dict[str, Any]:
-        return jsonable({"options": self.options, "placements": PLACEMENTS, "cases": self.cases,
-                         "time_s": self.time_s})
+
+@dataclass(frozen=True)
+class TwinResult(Record):
+    """Every case of :func:`run_twin` (:class:`TwinCase`), the options, the placements of the three
+    points [m] and the run time [s]; ``to_json()`` is twin.json."""
+
+    options: TwinOptions
+    placements: dict[str, tuple[tuple[float, float], ...]]
+    cases: tuple[TwinCase, ...]
+    time_s: float
 
 
 # ============================================================================ pieces
@@ -99,23 +213,24 @@ def _outliers(e: np.ndarray, k: float) -> np.ndarray:
     return f & (np.abs(e - m) <= k * s if s > 0 else f)
 
 
-def table2_stats(errors: dict[str, np.ndarray], ok: np.ndarray, groups: list[np.ndarray], k: float) -> dict[str, Any]:
+def table2_stats(errors: dict[str, np.ndarray], ok: np.ndarray, groups: list[np.ndarray], k: float) -> Table2:
     """Table 2: per group (pose index arrays) and quantity, the mean, median and std of |error|
     after the 3σ rule on the signed error; the total row is the mean over the groups."""
     rows = []
     for idx in groups:
-        row: dict[str, Any] = {}
+        row = {}
         for q, key, scale, _ in QUANTITIES:
             e = errors[key][idx].ravel() * scale
             e = np.where(ok[idx].ravel(), e, np.nan)
             keep = _outliers(e, k)
             a = np.abs(e[keep])
-            row[q] = {"mean": float(a.mean()) if a.size else None, "median": float(np.median(a)) if a.size else None,
-                      "std": float(a.std(ddof=1)) if a.size > 1 else None, "n": int(a.size),
-                      "dropped": int(np.isfinite(e).sum() - keep.sum())}
-        rows.append(row)
-    total = {q: {s: _mean_of([r[q][s] for r in rows]) for s in ("mean", "median", "std")} for q, *_ in QUANTITIES}
-    return {"groups": rows, "total": total}
+            row[q] = ErrorStats(float(a.mean()) if a.size else None, float(np.median(a)) if a.size else None,
+                                float(a.std(ddof=1)) if a.size > 1 else None, int(a.size),
+                                int(np.isfinite(e).sum() - keep.sum()))
+        rows.append(PerQuantity(**row))
+    total = {q: TotalStats(*(_mean_of([getattr(getattr(r, q), s) for r in rows]) for s in ("mean", "median", "std")))
+             for q, *_ in QUANTITIES}
+    return Table2(tuple(rows), PerQuantity(**total))
 
 
 def _mean_of(v):
@@ -131,7 +246,7 @@ def _grid(step: float, half: float = 0.9) -> np.ndarray:
 
 
 def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.ndarray,
-          believed: np.ndarray | None, log) -> dict[str, Any]:
+          believed: np.ndarray | None, log) -> TwinCase:
     t0 = time.perf_counter()
     cal_poses = np.array([[x, y, 0, 0, 0, g * DEG] for x, y in cal_xy for g in opts.calibration_gammas], float)
     ev = {pl: np.array([[x, y, 0, 0, 0, g * DEG] for (x, y) in pts for g in opts.gammas_deg], float)
@@ -174,15 +289,12 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
         for sc, store in ((fitted, tables), (scene, paper_cal)):
             e = estimate(sc, poses, algorithm=opts.algorithm, realizations=R, seed=opts.seed + 1,
                          response=resp.subset(idx), led_positions=bel)
-            st = table2_stats(e.errors, e.ok, groups, opts.outlier_sigmas)
-            st["ok_rate"] = float(e.ok.mean())
-            st["clipped_rate"] = float(e.measurement.clipped.mean())
-            st["gain_v_per_a"] = e.measurement.gain_v_per_a
-            st["points_m"] = [list(p) for p in PLACEMENTS[pl]]
-            store[pl] = st
+            store[pl] = PlacementTable(table2_stats(e.errors, e.ok, groups, opts.outlier_sigmas), float(e.ok.mean()),
+                                       float(e.measurement.clipped.mean()), e.measurement.gain_v_per_a,
+                                       tuple(tuple(p) for p in PLACEMENTS[pl]))
     # --------------------------------------------------------------- multipath scale at the evaluation poses
     sub = resp.subset(np.arange(nc, len(allp)))
-    mp: dict[str, Any] = {}
+    mp = None
     if resp.multipath_w is not None:
         tot, dr = sub.power_w.sum(-1), sub.direct_w.sum(-1)
         p_all = np.stack(sub.ratios(), -1)
@@ -190,23 +302,18 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
         p_dir = np.stack(d.ratios(), -1)
         kappa = np.linalg.norm(p_all, axis=-1) / np.linalg.norm(p_dir, axis=-1)
         ok = sub.status == 0
-        mp = {"reflected_over_direct_mean": float(np.mean((tot - dr)[ok] / dr[ok])),
-              "kappa_median": float(np.median(kappa[ok])), "kappa_range": [float(kappa[ok].min()), float(kappa[ok].max())],
-              "tail_share_of_reflected": (float(tail.sum() / (resp.power_w - resp.direct_w).sum())
-                                          if tail is not None else None),
-              "bounces": opts.bounces, "tail_ratio_mean": tail_ratio,
-              "truncation": truncation_json(resp)}
+        mp = MultipathScale(float(np.mean((tot - dr)[ok] / dr[ok])), float(np.median(kappa[ok])),
+                            (float(kappa[ok].min()), float(kappa[ok].max())),
+                            float(tail.sum() / (resp.power_w - resp.direct_w).sum()) if tail is not None else None,
+                            opts.bounces, tail_ratio, getattr(resp.diagnostics, "truncation", None))
     fe = meas.front_end_json()
     log(f"{name}: λ = {paper_obj.focal_scale:.4f}, δ = {paper_obj.skew_rad:+.4f} rad, "
-        f"z mean {tables['A']['total']['z']['mean']:.2f} cm ({time.perf_counter() - t0:.1f} s)")
-    return {"case": name, "engine": engine, "scene": scene.name,
-            "room_reflectance": None if scene.room is None else scene.room.materials.walls.reflectance,
-            "calibration_closed_form": closed.as_dict(), "calibration_paper_objective": paper_obj.as_dict(),
-            "skew_flatness": flat,
-            "table2": tables, "table2_with_paper_calibration": paper_cal, "multipath": mp,
-            "front_end": {"gain_v_per_a": fe["gain_v_per_a"], "difference_gain": fe["difference_gain"],
-                          "ambient_w_m2": scene.signal.noise.ambient_w_m2, "noise": fe["noise"]},
-            "time_s": time.perf_counter() - t0}
+        f"z mean {tables['A'].table.total.z.mean:.2f} cm ({time.perf_counter() - t0:.1f} s)")
+    return TwinCase(name, engine, scene.name, None if scene.room is None else scene.room.materials.walls.reflectance,
+                    closed, paper_obj, flat, tables, paper_cal, mp,
+                    FrontEnd(fe["gain_v_per_a"], fe["difference_gain"], scene.signal.noise.ambient_w_m2, fe["noise"]),
+                    time.perf_counter() - t0,
+                    None if believed is None else tuple(map(tuple, (believed - scene.led_positions).tolist())))
 
 
 # ============================================================================ driver
@@ -234,7 +341,5 @@ def run_twin(scene: Scene | str = "aparicio2021-experiment-room", opts: TwinOpti
                            opts, cal_xy, None, say))
     rng = np.random.default_rng(np.random.SeedSequence([opts.seed, 0x1ED]))
     believed = free.led_positions + rng.normal(0.0, opts.led_sigma_m, free.led_positions.shape)
-    c = _case(f"LED positions σ = {opts.led_sigma_m * 100:g} cm", free, "analytic", opts, cal_xy, believed, say)
-    c["led_errors_m"] = (believed - free.led_positions).tolist()
-    cases.append(c)
-    return TwinResult(options=opts.model_dump(mode="json"), cases=cases, time_s=time.perf_counter() - t0)
+    cases.append(_case(f"LED positions σ = {opts.led_sigma_m * 100:g} cm", free, "analytic", opts, cal_xy, believed, say))
+    return TwinResult(opts, PLACEMENTS, tuple(cases), time.perf_counter() - t0)
