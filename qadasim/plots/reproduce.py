@@ -42,14 +42,16 @@ def cdf_panels(quantiles: np.ndarray, groups: dict[str, dict[str, np.ndarray | N
     return fig
 
 
-def map_panels(xs: np.ndarray, ys: np.ndarray, maps: dict[str, np.ndarray], title: str = ""):
-    """Mean absolute error over the floor grid, one panel per quantity (the paper's Figs. 3–5)."""
+def map_panels(maps, title: str = ""):
+    """Mean absolute error over the floor grid, one panel per variable of ``maps`` (an
+    :class:`xarray.Dataset` over (y, x) [m]; the paper's Figs. 3–5)."""
     fig, axes = plt.subplots(2, 3, figsize=(12.6, 7.0), constrained_layout=True)
+    xs, ys = maps["x"].values, maps["y"].values
     dx = (xs[1] - xs[0]) / 2 if len(xs) > 1 else 0.05
     dy = (ys[1] - ys[0]) / 2 if len(ys) > 1 else 0.05
     ext = (xs[0] - dx, xs[-1] + dx, ys[0] - dy, ys[-1] + dy)
-    for ax, (name, m) in zip(axes.ravel(), maps.items()):
-        im = ax.imshow(m, origin="lower", extent=ext, cmap="viridis", aspect="equal")
+    for ax, (name, m) in zip(axes.ravel(), maps.data_vars.items()):
+        im = ax.imshow(m.transpose("y", "x").values, origin="lower", extent=ext, cmap="viridis", aspect="equal")
         ax.set_title(name)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")

@@ -43,30 +43,29 @@ def _figures(res: ReproduceResult, out: Path, all_figures: bool = True) -> list[
     # ratios of every stated figure, all references
     labels = [f"{c.algorithm} {c.quantity} {c.relation}{c.value:g} ({'F10' if c.study == 'fig10' else 'F6'})"
               for c in CLAIMS]
-    ratios = {_label(r): [row["ratio"] for row in res.claims if row["reference"] == r] for r in refs}
+    ratios = {_label(r): [row.ratio for row in res.claims if row.reference == r] for r in refs}
     figs.append(("ratios", lambda: pr.ratio_chart(labels, ratios, MATCH, "Stated figures: ours / paper at 10 dB "
                                                                          "(p90 for bounds, median for levels)")))
     for ref in refs[:2] if all_figures else []:
         cv = res.curves[ref]
         for alg in _ALGS:
-            m = cv["fig3-6"]["maps"].get(alg)
+            m = cv["fig3-6"].maps.get(alg)
             if m is not None:
                 figs.append((f"{ref}_fig3-5_{alg}", lambda m=m, alg=alg, ref=ref: pr.map_panels(
-                    m["xs"], m["ys"], m["maps"], f"Figs. 3–5, {alg.upper()}: mean absolute error, γ = 120° — "
-                                                  f"{_label(ref)}")))
+                    m, f"Figs. 3–5, {alg.upper()}: mean absolute error, γ = 120° — {_label(ref)}")))
         for alg in _ALGS:
             marks = {c.quantity: [(c.value, 0.9 if c.statistic == "p90" else 0.5, f"paper {c.relation}{c.value:g}")]
                      for c in CLAIMS if c.study == "fig3-6" and c.algorithm == alg}
             figs.append((f"{ref}_fig6_{alg}", lambda cv=cv, alg=alg, marks=marks, ref=ref: pr.cdf_panels(
-                cv["fig3-6"]["quantiles"], cv["fig3-6"]["cdf"][alg], marks,
+                cv["fig3-6"].quantiles, cv["fig3-6"].cdf[alg], marks,
                 f"Fig. 6, {alg.upper()}: CDF of the absolute errors — {_label(ref)}")))
             figs.append((f"{ref}_fig7-9_{alg}", lambda cv=cv, alg=alg, ref=ref: pr.cdf_panels(
-                cv["fig7-9"]["quantiles"], cv["fig7-9"]["cdf"][alg], None,
+                cv["fig7-9"].quantiles, cv["fig7-9"].cdf[alg], None,
                 f"Figs. 7–9, {alg.upper()}: Table 1 points — {_label(ref)}")))
         marks = {c.quantity: [(c.value, 0.9, f"paper IPPE <{c.value:g} (90 %)")] for c in CLAIMS if c.study == "fig10"}
-        groups = {alg: cv["fig10"]["cdf"][alg]["all γ"] for alg in _ALGS if alg in cv["fig10"]["cdf"]}
+        groups = {alg: cv["fig10"].cdf[alg]["all γ"] for alg in _ALGS if alg in cv["fig10"].cdf}
         figs.append((f"{ref}_fig10", lambda cv=cv, groups=groups, marks=marks, ref=ref: pr.cdf_panels(
-            cv["fig10"]["quantiles"], groups, marks, f"Fig. 10: LED L1 known to σ = 1 cm — {_label(ref)}")))
+            cv["fig10"].quantiles, groups, marks, f"Fig. 10: LED L1 known to σ = 1 cm — {_label(ref)}")))
     written = []
     for name, make in figs:       # one figure open at a time
         fig = make()
@@ -81,16 +80,17 @@ def reproduce_markdown(res: ReproduceResult, figures: list[tuple[str, Path]] | N
     refs = list(res.stats)
     o = res.options
     L = ["# The seed paper's simulations, reproduced (Aparicio-Esteve et al., Sensors 2021, §5)", "",
-         f"qadasim {__version__}; scene `aparicio2021` (free space, analytic engine); SNR {o['snr_db']:g} dB; "
-         f"{o['realizations']} realizations per pose; bundled studies `paper-fig3-6`, `paper-fig7-9`, `paper-fig10`; "
+         f"qadasim {__version__}; scene `aparicio2021` (free space, analytic engine); SNR {o.snr_db:g} dB; "
+         f"{o.realizations} realizations per pose; bundled studies `paper-fig3-6`, `paper-fig7-9`, `paper-fig10`; "
          f"command `qadasim reproduce aparicio2021 --out DIR --references {','.join(refs)}`.", "",
          "The paper adds Gaussian noise 'in order to have a SNR of 10 dB' without saying on what it measures the SNR. "
          "Each reference below is one reading (`signal.noise.snr_reference`, `qadasim.signal.noise`):", ""]
     for r in refs:
         rr = resolve_reference(r)
-        eq = res.equivalent_snr_db.get(r, {})
-        L.append(f"- **{_label(r)}**: {_DEFS[rr]} 10 dB here is {_f(eq.get('mean'), '.1f')} dB "
-                 f"({_f(eq.get('min'), '.1f')}–{_f(eq.get('max'), '.1f')} over the Table 1 points) in qadasim's "
+        eq = res.equivalent_snr_db.get(r)
+        mean, lo, hi = (None, None, None) if eq is None else (eq.mean, eq.min, eq.max)
+        L.append(f"- **{_label(r)}**: {_DEFS[rr]} 10 dB here is {_f(mean, '.1f')} dB "
+                 f"({_f(lo, '.1f')}–{_f(hi, '.1f')} over the Table 1 points) in qadasim's "
                  f"definition.")
     L += ["", "How a stated figure is compared (fixed before any run): a bound ('below 10 cm') with the 90th "
           "percentile of the absolute error, a level ('z is 3 cm') with the median, over every pose, orientation "
@@ -101,18 +101,17 @@ def reproduce_markdown(res: ReproduceResult, figures: list[tuple[str, Path]] | N
           "|---|---|---|---|---|"]
     for r in refs:
         v = res.verdict[r]
-        lo, hi = v["ratio_range_without_epnp"]
-        L.append(f"| {_label(r)} | {v['matched']} / {v['of']} | {v['matched_without_epnp']} / {v['of_without_epnp']} | "
-                 f"{_f(lo, '.2f')} – {_f(hi, '.2f')} | {100 * res.stats[r]['fig3-6']['ippe']['ok_rate']:.1f} % |")
+        lo, hi = v.ratio_range_without_epnp
+        L.append(f"| {_label(r)} | {v.matched} / {v.of} | {v.matched_without_epnp} / {v.of_without_epnp} | "
+                 f"{_f(lo, '.2f')} – {_f(hi, '.2f')} | {100 * res.stats[r]['fig3-6']['ippe'].ok_rate:.1f} % |")
     L += ["", "## Every stated figure (cm, deg)", "",
           "| figure | algorithm | quantity | paper | statistic | " + " | ".join(_label(r) for r in refs) + " |",
           "|---|---|---|---|---|" + "---|" * len(refs)]
     for c in CLAIMS:
         cells = []
         for r in refs:
-            row = next(x for x in res.claims if x["reference"] == r and x["figure"] == c.figure
-                       and x["algorithm"] == c.algorithm and x["quantity"] == c.quantity)
-            cells.append(f"{_f(row['ours'])} ({_f(row['ratio'], '.2f')}×){' ✓' if row['match'] else ''}")
+            row = next(x for x in res.claims if x.reference == r and x.claim == c)
+            cells.append(f"{_f(row.ours)} ({_f(row.ratio, '.2f')}×){' ✓' if row.match else ''}")
         L.append(f"| {c.figure} | {c.algorithm} | {c.quantity} | {c.relation} {c.value:g} {c.unit} | {c.statistic} | "
                  + " | ".join(cells) + " |")
     L += ["", "## The paper's qualitative statements", "", "| statement | " + " | ".join(_label(r) for r in refs) + " |",
@@ -120,23 +119,23 @@ def reproduce_markdown(res: ReproduceResult, figures: list[tuple[str, Path]] | N
     for key in ("corners", "points", "similar", "ippe_best"):
         cells = []
         for r in refs:
-            q = res.qualitative[r][key]
+            q = getattr(res.qualitative[r], key)
             if key in ("corners", "points"):
-                det = ", ".join(f"{a} {_f(v['ratio'], '.2f')}×" for a, v in q["by_algorithm"].items())
+                det = ", ".join(f"{a} {_f(v.ratio, '.2f')}×" for a, v in q.by_algorithm.items())
             elif key == "similar":
-                det = ", ".join(f"{a} {v:.2f}×" for a, v in q["median_ratio_fig79_over_fig6"].items())
+                det = ", ".join(f"{a} {v:.2f}×" for a, v in q.median_ratio_fig79_over_fig6.items())
             else:
-                det = "best at " + ", ".join(f"{p}: {a}" for p, a in q["best_per_point_fig79"].items())
-            cells.append(f"{'holds' if q['holds'] else 'does not hold'} ({det})")
-        L.append(f"| {res.qualitative[refs[0]][key]['statement']} | " + " | ".join(cells) + " |")
+                det = "best at " + ", ".join(f"{p}: {a}" for p, a in q.best_per_point_fig79.items())
+            cells.append(f"{'holds' if q.holds else 'does not hold'} ({det})")
+        L.append(f"| {getattr(res.qualitative[refs[0]], key).statement} | " + " | ".join(cells) + " |")
     L += ["", "## Median absolute errors per figure and algorithm (cm, deg)", "",
           "| reference | figure | algorithm | ok % | x | y | z | α | β | γ | position |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in refs:
         for fig, d in res.stats[r].items():
             for alg, s in d.items():
-                L.append(f"| {_label(r)} | {fig} | {alg} | {100 * s['ok_rate']:.1f} | "
-                         + " | ".join(_f(s[q]['median']) for q in ("x", "y", "z", "alpha", "beta", "gamma"))
-                         + f" | {_f(s['position_cm']['median'])} |")
+                L.append(f"| {_label(r)} | {fig} | {alg} | {100 * s.ok_rate:.1f} | "
+                         + " | ".join(_f(getattr(s, q).median) for q in ("x", "y", "z", "alpha", "beta", "gamma"))
+                         + f" | {_f(s.position_cm.median)} |")
     L += ["", "## Time", "", "| run | s |", "|---|---|"] + [f"| {k} | {v:.1f} |" for k, v in res.timing_s.items()]
     if figures:
         L += ["", "## Figures", ""] + [f"![{n}]({p.name})" for n, p in figures]

@@ -17,11 +17,12 @@ returns            :class:`ReproduceResult`
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ...config import load_scene
@@ -32,10 +33,11 @@ from ...signal import measure
 from ..spec import Study, load_study
 from ..store import read_results
 from ..sweep import run_study
-from .paper import CLAIMS, MATCH, QUALITATIVE
+from .paper import CLAIMS, MATCH, QUALITATIVE, Claim
 
-__all__ = ["ReproduceOptions", "ReproduceResult", "FIGURES", "run_reproduce", "figure_stats", "claim_rows",
-           "resolve_reference"]
+__all__ = ["AlgorithmStats", "ClaimRow", "Corners", "ErrorStat", "FigureCurves", "IppeBest", "Points", "Qualitative",
+           "ReproduceOptions", "ReproduceResult", "Similar", "SnrRange", "Verdict", "FIGURES", "run_reproduce",
+           "figure_stats", "claim_rows", "resolve_reference"]
 
 #: figure key → bundled study
 FIGURES = {"fig3-6": "paper-fig3-6", "fig7-9": "paper-fig7-9", "fig10": "paper-fig10"}
@@ -85,29 +87,200 @@ class ReproduceOptions(BaseModel):
         return tuple(out)
 
 
-@dataclass
-class ReproduceResult:
-    """``stats[ref][figure][algorithm]``: ok rate and mean / median / p90 per quantity (cm, deg);
-    ``claims``: one row per stated figure and reference; ``qualitative``: the paper's statements
-    checked; ``curves``: CDF quantiles and γ = 120° maps for the figures; ``equivalent_snr_db``:
-    the SNR each reference amounts to in the ``sum`` definition; ``timing_s``; ``paths``."""
+# The records below are plain frozen dataclasses written by :func:`_plain` (``dataclasses.asdict``):
+# the study layer does not import the analyses' ``Record``.
+@dataclass(frozen=True)
+class ErrorStat:
+    """An absolute error over the ok rows: count, mean, median, p90 and the mean's standard error
+    [cm or deg] (None: no row, or one for the s.e.)."""
 
-    options: dict[str, Any]
-    stats: dict[str, Any]
-    claims: list[dict[str, Any]]
-    verdict: dict[str, Any]
-    qualitative: dict[str, Any]
-    curves: dict[str, Any]
-    equivalent_snr_db: dict[str, Any]
+    n: int
+    mean: float | None
+    median: float | None
+    p90: float | None
+    mean_stderr: float | None
+
+
+@dataclass(frozen=True)
+class AlgorithmStats:
+    """One algorithm in one figure's campaign: rows [-], ok and clipped rates [-], the largest gain
+    [V/A] and ADC utilisation [-] (None: not recorded), and the :class:`ErrorStat` of x, y, z [cm],
+    α, β, γ [deg] and the 3-D position [cm]."""
+
+    rows: int
+    ok_rate: float
+    clipped_rate: float
+    gain_v_per_a: float | None
+    adc_utilisation_max: float | None
+    x: ErrorStat
+    y: ErrorStat
+    z: ErrorStat
+    alpha: ErrorStat
+    beta: ErrorStat
+    gamma: ErrorStat
+    position_cm: ErrorStat
+
+
+@dataclass(frozen=True)
+class ClaimRow:
+    """One stated figure under one SNR ``reference``: the paper's :class:`~.paper.Claim`, ours (its
+    statistic, median and p90 [cm or deg]; None: no row), ours / paper, matched, and whether a
+    bound holds (None for a level)."""
+
+    reference: str
+    claim: Claim
+    ours: float | None
+    ours_median: float | None
+    ours_p90: float | None
+    ratio: float | None
+    match: bool
+    bound_holds: bool | None
+
+    def to_json(self) -> dict[str, Any]:
+        d = {f: getattr(self, f) for f in ("ours", "ours_median", "ours_p90", "ratio", "match", "bound_holds")}
+        return {"reference": self.reference, **self.claim.to_json(), **d}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The stated figures matched under one reference, of all and without EPnP, and the range of
+    ours / paper without EPnP [-]."""
+
+    matched: int
+    of: int
+    matched_without_epnp: int
+    of_without_epnp: int
+    all_match: bool
+    all_match_without_epnp: bool
+    ratio_range_without_epnp: tuple[float | None, float | None]
+
+
+@dataclass(frozen=True)
+class CornerRatio:
+    """Mean absolute position error at the corners and at the centre [cm], and their ratio [-]."""
+
+    corner_mean_cm: float | None
+    centre_mean_cm: float | None
+    ratio: float | None
+
+
+@dataclass(frozen=True)
+class PointRatio:
+    """Median absolute position error over the corner and the centre Table 1 points [cm] and
+    their ratio [-]."""
+
+    corner_median_cm: float
+    centre_median_cm: float
+    ratio: float
+
+
+@dataclass(frozen=True)
+class Corners:
+    """Figs. 3–5: larger errors at the corners than at the centre (γ = 120°), per algorithm."""
+
+    statement: str
+    by_algorithm: dict[str, CornerRatio]
+    holds: bool
+
+
+@dataclass(frozen=True)
+class Points:
+    """Figs. 7–9: larger errors at the corner points, per algorithm; the median position error per
+    Table 1 point [cm]."""
+
+    statement: str
+    by_algorithm: dict[str, PointRatio]
+    holds: bool
+    median_position_cm: dict[str, list[float]]
+
+
+@dataclass(frozen=True)
+class Similar:
+    """Figs. 7–9 similar to Fig. 6: the ratio of their median position errors per algorithm [-]."""
+
+    statement: str
+    median_ratio_fig79_over_fig6: dict[str, float]
+    holds: bool
+
+
+@dataclass(frozen=True)
+class IppeBest:
+    """IPPE the best: the best algorithm per Table 1 point (Figs. 7–9) and the median position error
+    per algorithm in Fig. 10 [cm]."""
+
+    statement: str
+    best_per_point_fig79: dict[str, str]
+    median_position_cm_fig10: dict[str, float]
+    holds: bool
+
+
+@dataclass(frozen=True)
+class Qualitative:
+    """The paper's qualitative statements, checked under one reference."""
+
+    corners: Corners
+    points: Points
+    similar: Similar
+    ippe_best: IppeBest
+
+
+@dataclass(frozen=True)
+class SnrRange:
+    """The SNR one reference amounts to in qadasim's ``sum`` definition over the Table 1 points:
+    mean, min, max [dB]."""
+
+    mean: float
+    min: float
+    max: float
+
+
+@dataclass(frozen=True)
+class FigureCurves:
+    """The curves of one figure (not in the JSON): the CDF levels ``quantiles`` [-], per algorithm
+    and group the error quantiles per quantity [cm or deg] (None: no row), and for Figs. 3–5 per
+    algorithm the γ = 120° maps of the mean absolute error (a Dataset over (y, x) [m], one variable
+    per quantity)."""
+
+    quantiles: np.ndarray
+    cdf: dict[str, dict[str, dict[str, np.ndarray | None]]]
+    maps: dict[str, xr.Dataset] = field(default_factory=dict)
+
+
+def _plain(v: Any) -> Any:
+    """Records (dataclasses, also inside dicts) as plain containers for :func:`jsonable`."""
+    if hasattr(v, "to_json"):
+        return v.to_json()
+    if is_dataclass(v):
+        return asdict(v)
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+@dataclass(frozen=True)
+class ReproduceResult:
+    """``stats[ref][figure][algorithm]``: :class:`AlgorithmStats`; ``claims``: one :class:`ClaimRow`
+    per stated figure and reference; ``verdict[ref]``; ``qualitative[ref]``: the paper's statements
+    checked; ``curves[ref][figure]``: :class:`FigureCurves`; ``equivalent_snr_db[ref]``: the SNR each
+    reference amounts to in the ``sum`` definition; ``timing_s`` [s]; ``paths``. ``to_json()`` is
+    reproduce.json (less the curves)."""
+
+    options: ReproduceOptions
+    stats: dict[str, dict[str, dict[str, AlgorithmStats]]]
+    claims: tuple[ClaimRow, ...]
+    verdict: dict[str, Verdict]
+    qualitative: dict[str, Qualitative]
+    curves: dict[str, dict[str, FigureCurves]]
+    equivalent_snr_db: dict[str, SnrRange]
     timing_s: dict[str, float]
     paths: dict[str, str]
 
     def to_json(self) -> dict[str, Any]:
-        return jsonable({"options": self.options, "preset": {"paper": PAPER_SNR_REFERENCE},
-                         "stats": self.stats, "claims": self.claims, "verdict": self.verdict,
-                         "qualitative": self.qualitative, "equivalent_snr_db": self.equivalent_snr_db,
-                         "timing_s": self.timing_s, "paths": self.paths})
-
+        return jsonable({"options": self.options.model_dump(mode="json"), "preset": {"paper": PAPER_SNR_REFERENCE},
+                         **{k: _plain(getattr(self, k)) for k in ("stats", "claims", "verdict", "qualitative",
+                                                                  "equivalent_snr_db", "timing_s", "paths")}})
 
 
 # ============================================================================ statistics
@@ -125,32 +298,29 @@ def _abs(cols, sel, col, scale) -> np.ndarray:
     return e[np.isfinite(e)]
 
 
-def _stat(e: np.ndarray) -> dict[str, Any]:
+def _stat(e: np.ndarray) -> ErrorStat:
     if e.size == 0:
-        return {"n": 0, "mean": None, "median": None, "p90": None, "mean_stderr": None}
-    return {"n": int(e.size), "mean": float(e.mean()), "median": float(np.median(e)),
-            "p90": float(np.percentile(e, 90)),
-            "mean_stderr": float(e.std(ddof=1) / np.sqrt(e.size)) if e.size > 1 else None}
+        return ErrorStat(0, None, None, None, None)
+    return ErrorStat(int(e.size), float(e.mean()), float(np.median(e)), float(np.percentile(e, 90)),
+                     float(e.std(ddof=1) / np.sqrt(e.size)) if e.size > 1 else None)
 
 
-def figure_stats(cols: dict[str, np.ndarray]) -> dict[str, Any]:
+def figure_stats(cols: dict[str, np.ndarray]) -> dict[str, AlgorithmStats]:
     """Per algorithm: ok rate, and mean / median / p90 of each absolute error (cm, deg) over the ok rows."""
     out = {}
     for alg in dict.fromkeys(cols["algorithm"]):
         sel = cols["algorithm"] == alg
         ok = sel & cols["ok"]
-        d = {"rows": int(sel.sum()), "ok_rate": float(cols["ok"][sel].mean()),
-             "clipped_rate": float(cols["clipped"][sel].mean()),
-             "gain_v_per_a": float(np.nanmax(cols["gain_v_per_a"][sel])) if "gain_v_per_a" in cols else None,
-             "adc_utilisation_max": float(np.nanmax(cols["adc_utilisation"][sel])) if "adc_utilisation" in cols else None}
-        for q, col, scale, _ in QUANTITIES:
-            d[q] = _stat(_abs(cols, ok, col, scale))
-        d["position_cm"] = _stat(_abs(cols, ok, "err_position_m", 100.0))
-        out[alg] = d
+        out[alg] = AlgorithmStats(
+            int(sel.sum()), float(cols["ok"][sel].mean()), float(cols["clipped"][sel].mean()),
+            float(np.nanmax(cols["gain_v_per_a"][sel])) if "gain_v_per_a" in cols else None,
+            float(np.nanmax(cols["adc_utilisation"][sel])) if "adc_utilisation" in cols else None,
+            *(_stat(_abs(cols, ok, col, scale)) for _, col, scale, _ in QUANTITIES),
+            _stat(_abs(cols, ok, "err_position_m", 100.0)))
     return out
 
 
-def _curves(cols: dict[str, np.ndarray], fig: str) -> dict[str, Any]:
+def _curves(cols: dict[str, np.ndarray], fig: str) -> FigureCurves:
     """CDF quantiles per algorithm and group (γ, or Table 1 point), and γ = 120° maps (Figs. 3–5)."""
     cdf: dict[str, Any] = {}
     maps: dict[str, Any] = {}
@@ -177,9 +347,9 @@ def _curves(cols: dict[str, np.ndarray], fig: str) -> dict[str, Any]:
                 np.add.at(acc, (yi, xi), np.abs(cols[col][sel]) * s)
                 np.add.at(n, (yi, xi), 1)
                 with np.errstate(invalid="ignore"):
-                    mm[f"{q} [{unit}]"] = acc / n
-            maps[alg] = {"xs": xs, "ys": ys, "maps": mm}
-    return {"quantiles": _Q, "cdf": cdf, "maps": maps}
+                    mm[f"{q} [{unit}]"] = (("y", "x"), acc / n, {"units": unit})
+            maps[alg] = xr.Dataset(mm, coords={"x": ("x", xs, {"units": "m"}), "y": ("y", ys, {"units": "m"})})
+    return FigureCurves(_Q, cdf, maps)
 
 
 def _mean(e: np.ndarray) -> float | None:
@@ -192,8 +362,7 @@ def _median(e: np.ndarray) -> float:
     return float(np.median(e)) if e.size else np.nan
 
 
-def _qualitative(cols36, cols79, cols10) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _qualitative(cols36, cols79, cols10) -> Qualitative:
     # Figs. 3–5: corners against centre at γ = 120°, mean absolute position error per algorithm
     r = {}
     for alg in dict.fromkeys(cols36["algorithm"]):
@@ -202,9 +371,8 @@ def _qualitative(cols36, cols79, cols10) -> dict[str, Any]:
         corner, centre = ok & (ax >= 0.8 - 1e-9) & (ay >= 0.8 - 1e-9), ok & (ax <= 0.2 + 1e-9) & (ay <= 0.2 + 1e-9)
         e = cols36["err_position_m"] * 100
         a, b = _mean(e[corner]), _mean(e[centre])
-        r[alg] = {"corner_mean_cm": a, "centre_mean_cm": b, "ratio": a / b if a is not None and b else None}
-    out["corners"] = {"statement": QUALITATIVE["corners"], "by_algorithm": r,
-                      "holds": all(v["ratio"] is not None and v["ratio"] > 1 for v in r.values())}
+        r[alg] = CornerRatio(a, b, a / b if a is not None and b else None)
+    corners = Corners(QUALITATIVE["corners"], r, all(v.ratio is not None and v.ratio > 1 for v in r.values()))
     # Figs. 7–9: corner points against centre points, IPPE best at every point, similar to Fig. 6
     r, best, sim = {}, {}, {}
     med = {}
@@ -223,65 +391,58 @@ def _qualitative(cols36, cols79, cols10) -> dict[str, Any]:
                 np.nanmean(np.array(m, float)) if np.isfinite(m).any() else np.nan
             ok6 = (cols36["algorithm"] == alg) & cols36["ok"]
             sm = _median(e[ok]) / _median(cols36["err_position_m"][ok6] * 100)
-        r[alg] = {"corner_median_cm": cm, "centre_median_cm": mm, "ratio": cm / mm if mm else np.nan}
+        r[alg] = PointRatio(cm, mm, cm / mm if mm else np.nan)
         sim[alg] = sm
-    out["points"] = {"statement": QUALITATIVE["points"], "by_algorithm": r,
-                     "holds": all(v["ratio"] > 1 for v in r.values()), "median_position_cm": med}
-    out["similar"] = {"statement": QUALITATIVE["similar"], "median_ratio_fig79_over_fig6": sim,
-                      "holds": all(1 / MATCH <= v <= MATCH for v in sim.values())}
+    points = Points(QUALITATIVE["points"], r, all(v.ratio > 1 for v in r.values()), med)
+    similar = Similar(QUALITATIVE["similar"], sim, all(1 / MATCH <= v <= MATCH for v in sim.values()))
     algs = list(med)
     if "ippe" in med:
         best = {f"P{i + 1}": min(algs, key=lambda a: (np.nan_to_num(med[a][i], nan=np.inf))) for i in range(9)}
     ok10 = {alg: _median(cols10["err_position_m"][(cols10["algorithm"] == alg) & cols10["ok"]] * 100)
             for alg in dict.fromkeys(cols10["algorithm"])}
-    out["ippe_best"] = {"statement": QUALITATIVE["ippe_best"], "best_per_point_fig79": best,
-                        "median_position_cm_fig10": ok10,
-                        "holds": bool(best) and all(v == "ippe" for v in best.values())
-                        and min(ok10, key=lambda a: np.nan_to_num(ok10[a], nan=np.inf)) == "ippe"}
-    return out
+    ippe = IppeBest(QUALITATIVE["ippe_best"], best, ok10,
+                    bool(best) and all(v == "ippe" for v in best.values())
+                    and min(ok10, key=lambda a: np.nan_to_num(ok10[a], nan=np.inf)) == "ippe")
+    return Qualitative(corners, points, similar, ippe)
 
 
-def claim_rows(stats: dict[str, Any]) -> list[dict[str, Any]]:
+def claim_rows(stats: dict[str, dict[str, dict[str, AlgorithmStats]]]) -> list[ClaimRow]:
     """One row per stated figure and reference: the paper's number, ours, the ratio, matched."""
     rows = []
     for ref, figs in stats.items():
         for c in CLAIMS:
-            s = figs[c.study][c.algorithm][c.quantity]
-            ours = s.get(c.statistic)
+            s = getattr(figs[c.study][c.algorithm], c.quantity)
+            ours = getattr(s, c.statistic)
             ratio = None if ours is None else ours / c.value
-            rows.append({"reference": ref, **c.to_json(), "ours": ours, "ours_median": s.get("median"),
-                         "ours_p90": s.get("p90"), "ratio": ratio,
-                         "match": ratio is not None and 1 / MATCH <= ratio <= MATCH,
-                         "bound_holds": (ours is not None and ours <= c.value) if c.relation == "<" else None})
+            rows.append(ClaimRow(ref, c, ours, s.median, s.p90, ratio, ratio is not None and 1 / MATCH <= ratio <= MATCH,
+                                 (ours is not None and ours <= c.value) if c.relation == "<" else None))
     return rows
 
 
-def _range(v: list) -> list:
+def _range(v: list) -> tuple:
     v = [x for x in v if x is not None]
-    return [min(v), max(v)] if v else [None, None]
+    return (min(v), max(v)) if v else (None, None)
 
 
-def _verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
+def _verdict(rows: list[ClaimRow]) -> dict[str, Verdict]:
     out = {}
-    for ref in dict.fromkeys(r["reference"] for r in rows):
-        mine = [r for r in rows if r["reference"] == ref]
-        no_epnp = [r for r in mine if r["algorithm"] != "epnp"]
-        out[ref] = {"matched": sum(r["match"] for r in mine), "of": len(mine),
-                    "matched_without_epnp": sum(r["match"] for r in no_epnp), "of_without_epnp": len(no_epnp),
-                    "all_match": all(r["match"] for r in mine),
-                    "all_match_without_epnp": all(r["match"] for r in no_epnp),
-                    "ratio_range_without_epnp": _range([r["ratio"] for r in no_epnp])}
+    for ref in dict.fromkeys(r.reference for r in rows):
+        mine = [r for r in rows if r.reference == ref]
+        no_epnp = [r for r in mine if r.claim.algorithm != "epnp"]
+        out[ref] = Verdict(sum(r.match for r in mine), len(mine), sum(r.match for r in no_epnp), len(no_epnp),
+                           all(r.match for r in mine), all(r.match for r in no_epnp),
+                           _range([r.ratio for r in no_epnp]))
     return out
 
 
-def _equivalent_snr(ref: str, snr_db: float) -> dict[str, float]:
+def _equivalent_snr(ref: str, snr_db: float) -> SnrRange:
     """The SNR (``sum`` definition) that ``snr_db`` under reference ``ref`` amounts to, at the Table 1
     points (γ = 0), from the drawn noise: mean and range over the points [dB]."""
     sc = load_scene("aparicio2021")
     poses = np.array([[x, y, 0, 0, 0, 0] for x, y in TABLE1], float)
     m = measure(render(sc, poses), sc, realizations=64, seed=1, snr_db=snr_db, snr_reference=resolve_reference(ref))
     v = m.snr_db_measured.mean(1)
-    return {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+    return SnrRange(float(v.mean()), float(v.min()), float(v.max()))
 
 
 # ============================================================================ driver
@@ -290,10 +451,10 @@ def run_reproduce(out, opts: ReproduceOptions | None = None, log: Callable[[str]
     opts = opts or ReproduceOptions()
     say = log or (lambda *_: None)
     out = Path(out)
-    stats: dict[str, Any] = {}
-    curves: dict[str, Any] = {}
-    qual: dict[str, Any] = {}
-    eq: dict[str, Any] = {}
+    stats: dict[str, dict[str, dict[str, AlgorithmStats]]] = {}
+    curves: dict[str, dict[str, FigureCurves]] = {}
+    qual: dict[str, Qualitative] = {}
+    eq: dict[str, SnrRange] = {}
     timing: dict[str, float] = {}
     paths: dict[str, str] = {}
     for ref in opts.references:
@@ -325,5 +486,5 @@ def run_reproduce(out, opts: ReproduceOptions | None = None, log: Callable[[str]
         qual[ref] = _qualitative(cols["fig3-6"], cols["fig7-9"], cols["fig10"])
         eq[ref] = _equivalent_snr(ref, opts.snr_db)
     rows = claim_rows(stats)
-    return ReproduceResult(options=opts.model_dump(mode="json"), stats=stats, claims=rows, verdict=_verdict(rows),
+    return ReproduceResult(options=opts, stats=stats, claims=tuple(rows), verdict=_verdict(rows),
                            qualitative=qual, curves=curves, equivalent_snr_db=eq, timing_s=timing, paths=paths)
