@@ -24,7 +24,7 @@ STATUS = {
     2: "not_emitted",   # receiver outside the LED's emission pattern (I = 0)
     3: "outside_fov",   # LED above the horizon but the spot misses the diode
     4: "occluded",      # line of sight blocked by room geometry
-    5: "outside_room",  # the receiver lies outside the room box or under its floor (every engine)
+    5: "outside_room",  # the receiver lies outside the room box, under its floor or inside furniture
 }
 STATUS_CODE = {v: k for k, v in STATUS.items()}
 

@@ -179,7 +179,8 @@ class Estimate:
     room_aware        the room-aware fit that replaced PnP, or None
     nonlinear         (P, L) the LED is seen but its spot, at the true pose, leaves the linear
                       range (it saturates a quadrant pair or the diode's edge cuts it:
-                      :func:`~qadasim.sensor.qada.linear_range`), or None
+                      :func:`~qadasim.sensor.qada.linear_range`), or None (a mesh hole: no
+                      known outline)
     ================  ===============================================================
     """
 
@@ -491,8 +492,9 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
     xr, valid = image_points(scene, px, py, inverse)
     valid &= detected
     model = _room(scene, room_model, truth)
+    linear = linear_leds(scene, truth)
     common = dict(truth=truth, detected=detected, led_ids=scene.led_ids, engine=resp.engine, inverse=inverse,
-                  noise=noise, nonlinear=resp.ok & ~linear_leds(scene, truth))
+                  noise=noise, nonlinear=None if linear is None else resp.ok & ~linear)
     out: dict[str, Estimate] = {}
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
         sol, info = _solve_room(scene, truth, px, py, detected, model)
@@ -506,9 +508,12 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
     return Estimates(estimates=out, truth=truth, response=resp, measurement=measurement)
 
 
-def linear_leds(scene: Scene, poses: np.ndarray) -> np.ndarray:
+def linear_leds(scene: Scene, poses: np.ndarray) -> np.ndarray | None:
     """(P, L) True where the LED's spot, at the pose, lies in the receiver's linear range (on the
-    diode, straddling both gaps: :func:`~qadasim.sensor.qada.linear_range`)."""
+    diode, straddling both gaps: :func:`~qadasim.sensor.qada.linear_range`); None where the hole
+    has no known outline (a mesh aperture)."""
+    if not scene.receiver.aperture.analytic:
+        return None
     v, _, _ = los_geometry(scene, as_poses(poses))
     return linear_range(scene.receiver, v)
 

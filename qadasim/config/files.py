@@ -10,12 +10,13 @@ key's error).
 from __future__ import annotations
 
 import hashlib
+import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_room_xml", "mesh_bounds", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
+__all__ = ["check_mesh_file", "check_room_xml", "mesh_bounds", "mesh_contains", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -41,12 +42,56 @@ def check_mesh_file(path: str, what: str = "mesh") -> None:
         raise ValueError(f"{what} {path!r}: a face refers to a vertex that does not exist")
 
 
-def mesh_bounds(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) corners of the box of a mesh file's vertices [its unit]."""
+_MESHES: dict[tuple, tuple[np.ndarray, np.ndarray, bool]] = {}
+
+
+def _mesh(path: str) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(vertices, faces, watertight) of a mesh file, kept while the file is unchanged."""
     import trimesh
 
-    v = np.asarray(trimesh.load(path, force="mesh", process=False).vertices, float)
+    st = os.stat(path)
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _MESHES:
+        m = trimesh.load(path, force="mesh", process=False)
+        if len(_MESHES) >= 32:
+            _MESHES.clear()
+        _MESHES[key] = (np.asarray(m.vertices, float), np.asarray(m.faces, int),
+                        bool(trimesh.Trimesh(m.vertices, m.faces, process=True).is_watertight))
+    return _MESHES[key]
+
+
+def mesh_bounds(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) corners of the box of a mesh file's vertices [its unit]."""
+    v = _mesh(path)[0]
     return v.min(0), v.max(0)
+
+
+def mesh_contains(path: str, points: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """(N,) True for the ``points`` (N, 3) [the mesh's unit] inside a closed (watertight) mesh file:
+    an odd number of its triangles above a point along +z (Möller–Trumbore); all False for a mesh
+    that is not closed (it has no inside)."""
+    v, f, closed = _mesh(path)
+    p = np.asarray(points, float).reshape(-1, 3)
+    out = np.zeros(len(p), bool)
+    if not closed or not len(p):
+        return out
+    a, e1, e2 = v[f[:, 0]], v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
+    d = np.array([1e-7, 2e-7, 1.0])                   # +z, tilted off edges and vertices
+    d /= np.linalg.norm(d)
+    h = np.cross(d, e2)
+    det = np.einsum("tk,tk->t", e1, h)
+    live = np.abs(det) > 1e-15
+    a, e1, e2, h, det = a[live], e1[live], e2[live], h[live], det[live]
+    step = max(1, chunk // max(len(a), 1))
+    for i in range(0, len(p), step):
+        s = p[i:i + step, None, :] - a[None]
+        u = np.einsum("ntk,tk->nt", s, h) / det
+        q = np.cross(s, e1[None])
+        w = np.einsum("ntk,k->nt", q, d) / det
+        t = np.einsum("ntk,tk->nt", q, e2) / det
+        hit = (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 0)
+        out[i:i + step] = hit.sum(1) % 2 == 1
+    return out
 
 
 def check_room_xml(path: str) -> None:

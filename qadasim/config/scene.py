@@ -30,7 +30,7 @@ from ..errors import QadasimWarning, SceneError
 from .aperture import APERTURE_SHAPES, ROUND_SEGMENTS, Aperture, SquareHole, parse_aperture
 from .base import Strict
 from .paths import resolve_file
-from .files import check_mesh_file, check_room_xml, mesh_bounds
+from .files import check_mesh_file, check_room_xml, mesh_bounds, mesh_contains
 from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .types import Count, Finite, Flag, Vec2, Vec3
@@ -342,6 +342,17 @@ class MeshObject(Strict):
         t = np.asarray(self.translate_m, float)
         return lo * self.scale + t, hi * self.scale + t
 
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        """(N,) True for the world points ``p`` (N, 3) [m] inside the placed mesh (a closed mesh;
+        an open one, a surface, has no inside)."""
+        p = np.asarray(p, float).reshape(-1, 3)
+        lo, hi = self.bounds()
+        near = np.all((p >= lo) & (p <= hi), axis=1)
+        out = np.zeros(len(p), bool)
+        if near.any():
+            out[near] = mesh_contains(self.file, (p[near] - np.asarray(self.translate_m, float)) / self.scale)
+        return out
+
 
 class Room(Strict):
     """The room: a box (floor at z = 0) with its materials and furniture, or a Mitsuba XML scene."""
@@ -394,9 +405,21 @@ class Room(Strict):
         return lo, hi
 
     def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(…) True for the points ``p`` (…, 3) [m] in the box (``margin`` added), the furniture not
+        counted (:meth:`free`)."""
         p = np.asarray(p, float)
         lo, hi = self.bounds()
         return np.all((p >= lo - margin) & (p <= hi + margin), axis=-1)
+
+    def free(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(N,) True for the points ``p`` (N, 3) [m] where a receiver can be: in the box and not inside
+        any piece of furniture."""
+        p = np.asarray(p, float).reshape(-1, 3)
+        out = self.contains(p, margin)
+        for m in self.meshes:
+            if out.any():
+                out[out] &= ~m.contains(p[out])
+        return out
 
 
 # --------------------------------------------------------------------------- calibration, grid

@@ -47,8 +47,9 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     returns         ChannelResponse, with its ``options`` and ``diagnostics``
     ==============  ==========================================================
 
-    A receiver outside a box room (or under its floor) gets the status ``outside_room`` for every
-    LED and no light: the engine renders only the poses inside the room. Raises :class:`~qadasim.errors.OptionsError` for an
+    A receiver outside a box room, under its floor or inside a piece of its furniture gets the
+    status ``outside_room`` for every LED and no light: the engine renders only the poses in the
+    room's free space. Raises :class:`~qadasim.errors.OptionsError` for an
     unknown engine or an unknown or invalid option, :class:`~qadasim.errors.InputError` for
     non-finite poses or a scene the engine cannot render, :class:`~qadasim.errors.ResourceError`
     for a render beyond the engine's bounds, :class:`~qadasim.errors.ProbeError` for stale probes
@@ -77,11 +78,12 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
 
 
 def _inside_room(scene: Scene, poses: np.ndarray) -> np.ndarray:
-    """(P,) True where the receiver lies in the scene's box room (boundary included), or no box room."""
+    """(P,) True where the receiver lies in the scene's box room (boundary included) and not inside
+    its furniture, or there is no box room."""
     room = scene.room
     if room is None or room.kind != "box":
         return np.ones(len(poses), bool)
-    return room.contains(poses[:, :3], margin=1e-9)
+    return room.free(poses[:, :3], margin=1e-9)
 
 
 def prepare(scene: Scene, engine: str, options: EngineOptions, poses: np.ndarray, log=None) -> None:

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..channel import STATUS, ChannelResponse
 from ..geometry import POSE_COLUMNS
+from ..study.store import read_dataframe
 
 __all__ = ["write_response", "read_response", "write_study", "FORMATS", "STUDY_FORMATS"]
 
@@ -139,8 +140,6 @@ def write_study(study_dir, path) -> Path:
     """A finished study's table (``results.parquet``) as HDF5 (one dataset per column, its unit in
     ``units``; the study, the resolved scene and the provenance as root attributes), MATLAB (a
     struct of columns with ``units`` and ``attrs``) or CSV (a unit row under the header)."""
-    from ..study.store import read_dataframe
-
     path = Path(path)
     fmt = STUDY_FORMATS.get(path.suffix.lower())
     if fmt is None:

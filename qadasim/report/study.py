@@ -124,7 +124,7 @@ def is_paper_scene(scene: dict) -> bool:
 def quality(cols: dict[str, np.ndarray]) -> dict:
     """Per-row quality over the poses: the fraction whose seen LEDs are all in the receiver's linear
     range, the mean number outside it, missed (rendered, not detected) and clipped per realization."""
-    if "n_nonlinear" not in cols:
+    if "n_nonlinear" not in cols or np.any(cols["n_nonlinear"] < 0):     # absent, or a mesh hole: unknown
         return {}
     first = cols["algorithm"] == cols["algorithm"][0]          # one row per pose and realization
     return {"linear_all_fraction": float(np.mean(cols["n_nonlinear"][first] == 0)),
@@ -427,7 +427,7 @@ def _quality_maps(cols, groups, map_gammas, xs, ys, requirement_m, overlay) -> l
     out = []
     gsel = {g: np.isclose(cols["gamma_true_deg"], g) for g in map_gammas}
     first = cols["algorithm"] == cols["algorithm"][0]
-    if "n_nonlinear" in cols:
+    if "n_nonlinear" in cols and not np.any(cols["n_nonlinear"] < 0):
         n = cols["n_nonlinear"].astype(float)
         panels = [[(f"γ = {g:g}°", xs, ys, _cell_mean(cols, first & gsel[g], n[first & gsel[g]], xs, ys))
                    for g in map_gammas]]

@@ -22,7 +22,7 @@ reflected_over_direct``
 
 Per row, the LEDs: ``n_detected`` detected by the matched filter, ``n_nonlinear`` seen but outside
 the receiver's linear range at the true pose (a saturated quadrant pair or the diode's edge:
-:func:`qadasim.pipeline.linear_leds`), ``n_missed`` rendered but not detected, ``n_clipped``
+:func:`qadasim.pipeline.linear_leds`; −1: not known, a mesh hole has no outline), ``n_missed`` rendered but not detected, ``n_clipped``
 refused because the ADC clipped their record; ``reflected_over_direct`` the reflected light on the
 receiver over its direct light at the pose (all LEDs seen; 0 with a line-of-sight engine).
 

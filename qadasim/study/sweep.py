@@ -109,7 +109,7 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
                 "ok": e.ok.ravel(),
                 "reason": e.reason.ravel().astype(str).astype(object),
                 "n_detected": e.detected.sum(-1).ravel().astype(np.int8),
-                "n_nonlinear": rep(e.nonlinear.sum(-1)).astype(np.int8),
+                "n_nonlinear": (np.full(n, -1) if e.nonlinear is None else rep(e.nonlinear.sum(-1))).astype(np.int8),
                 "n_missed": (m.reason_code == REASON_CODE["undetected"]).sum(-1).ravel().astype(np.int8),
                 "n_clipped": (m.reason_code == REASON_CODE["clipped"]).sum(-1).ravel().astype(np.int8),
                 "clipped": np.asarray(m.clipped, bool).reshape(len(truth), R).ravel(),
