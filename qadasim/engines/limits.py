@@ -2,7 +2,8 @@
 
 The ray tracer's work is split into lanes of fixed size, so its memory does not grow with the
 sample counts; what grows is its time, and the delay histogram of the channel impulse response.
-:func:`check_raytrace` refuses, with :class:`~qadasim.errors.ResourceError` naming the option:
+:func:`check_raytrace` refuses a call's :class:`~qadasim.engines.raytrace.plan.Plan` (what it traces, resolved
+from the scene and the options), with :class:`~qadasim.errors.ResourceError` naming the option:
 
 ==================  ============================================================================
 bound               why
@@ -10,7 +11,8 @@ bound               why
 ``bounces`` ≤ 100   a reflection order beyond 100 carries < 0.8¹⁰⁰ ≈ 2·10⁻¹⁰ of the light in any
                     room with ρ ≤ 0.8, and each order costs one more pass (hours for thousands)
 rays ≤ 10¹²         the estimated rays of the call (direct: P·L·samples; multipath: 4·P·paths per
-                    order, times L + 1 for the next-event rays; photons: L·photons per order);
+                    order, times L + 1 for the next-event rays; photons: L·photons per order,
+                    when the plan traces them);
                     10¹² rays are about 14 h at 20 Mrays/s
 memory              the response (P·L·Q·(B + 3) floats) and the CIR histogram (P·L·Q·T bins,
                     T = :func:`cir_bins`, three 8-byte copies) against the
@@ -23,13 +25,17 @@ The counts themselves have upper bounds in :class:`~qadasim.config.RaytraceOptio
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..config import RaytraceOptions, Scene
+from ..config import Scene
 from ..config.options import MAX_BOUNCES
 from ..config.resources import check_memory
 from ..errors import ResourceError
+
+if TYPE_CHECKING:
+    from .raytrace.plan import Plan
 
 __all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost", "check_raytrace"]
 
@@ -56,38 +62,29 @@ def _extent(scene: Scene, poses: np.ndarray) -> float:
     return float(d.max()) if d.size else 0.0
 
 
-def _orders(o: RaytraceOptions, scene: Scene) -> tuple[int, bool]:
-    """Reflection orders traced one by one and whether a converged tail follows: ``bounces``, or
-    for ``"all"`` its ``orders`` and the tail."""
-    B = o.resolved_bounces(scene.room is not None)
-    if isinstance(B, (int, np.integer)) and not isinstance(B, bool):
-        return int(B), False
-    return int(getattr(o, "orders", 3)), True
-
-
-def raytrace_cost(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> dict[str, float]:
-    """Estimated ``rays``, ``cir_bins`` and ``memory_bytes`` of a ray-traced render (table above)."""
+def raytrace_cost(scene: Scene, poses: np.ndarray, plan: Plan) -> dict[str, float]:
+    """Estimated ``rays``, ``cir_bins`` and ``memory_bytes`` of a ray-traced render of ``plan``
+    (table above)."""
     P, L, Q = len(poses), len(scene.leds), scene.receiver.quadrants
-    traced, tail = _orders(o, scene)
-    B = traced + tail                                     # passes: the orders, and one for the tail
-    rays = P * L * o.samples
+    B = plan.passes
+    rays = P * L * plan.samples
     if B > 0:
-        rays += B * (4.0 * P * o.paths * (L + 1) + L * o.photons)
-    T = cir_bins(traced, _extent(scene, poses), o.cir_bin_s, tail)
+        rays += B * (P * plan.paths * (L + 1) + L * plan.photons * plan.multipath_replicas)
+    T = cir_bins(plan.orders, _extent(scene, poses), plan.cir_bin_s, plan.tail)
     mem = 8.0 * P * L * Q * (B + 3) + 3 * 8.0 * P * L * Q * T
     return {"rays": float(rays), "cir_bins": float(T), "memory_bytes": mem, "bounces": B}
 
 
-def check_raytrace(scene: Scene, poses: np.ndarray, o: RaytraceOptions) -> None:
-    """Refuse a ray-traced render whose cost is beyond the bounds (module docstring)."""
-    B = o.resolved_bounces(scene.room is not None)
-    if isinstance(B, (int, np.integer)) and B > MAX_BOUNCES:
+def check_raytrace(scene: Scene, poses: np.ndarray, plan: Plan) -> None:
+    """Refuse a ray-traced render of ``plan`` whose cost is beyond the bounds (module docstring)."""
+    B = plan.orders
+    if B > MAX_BOUNCES:
         raise ResourceError(f"bounces: {B} reflection orders is beyond the bound of {MAX_BOUNCES} "
                             "(each order costs a pass; beyond 100 the light left is < 1e-9 of it)")
-    c = raytrace_cost(scene, poses, o)
+    c = raytrace_cost(scene, poses, plan)
     if c["rays"] > MAX_RAYS:
         raise ResourceError(f"samples/paths/photons: this render would trace about {c['rays']:.2g} rays "
                             f"(bound {MAX_RAYS:.0e}, about 14 h at 20 Mrays/s); lower --samples, --paths, "
                             "--photons or --bounces, or render fewer poses per call")
     check_memory(c["memory_bytes"], f"the ray tracer's response and CIR ({c['cir_bins']:.3g} delay bins of "
-                 f"{o.cir_bin_s:g} s)", "raise --cir-bin-s, lower --bounces, or render fewer poses per call")
+                 f"{plan.cir_bin_s:g} s)", "raise --cir-bin-s, lower --bounces, or render fewer poses per call")

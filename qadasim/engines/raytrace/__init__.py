@@ -4,6 +4,9 @@
 module             what it does
 =================  ==============================================================================
 engine             the engine as the rest of qadasim sees it (options, checks, seeds); no Mitsuba
+plan               what a call traces, resolved once from scene, pose count and options (orders,
+                   multipath mode, angular response, photons, replicas); read by the cost check,
+                   the tracer and its diagnostics; no Mitsuba
 backend            variant, LLVM discovery, threads, kernel cache, ``qadasim doctor``; no Mitsuba
 env                sets Dr.Jit's environment; imported first by every module below
 receiver_mesh      the receiver assembly as trimesh meshes (plate, hole, housing, window, pads)

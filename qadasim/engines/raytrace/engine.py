@@ -11,6 +11,7 @@ from ...errors import OptionsError
 from ...seeds import derive_seed
 from ..base import MITSUBA, Engine
 from ..limits import check_raytrace
+from .plan import resolve
 
 __all__ = ["RaytraceEngine"]
 
@@ -27,9 +28,11 @@ class RaytraceEngine(Engine):
     gain_coverage = "extremes"      # costly per pose: the brightest grid pose, the centre, the corners
 
     def check(self, scene: Scene, poses: np.ndarray, opts: RaytraceOptions) -> None:
+        """The receiver's type, then the call's plan (:mod:`.plan`: an OptionsError for a
+        multipath mode or angular table the scene cannot have) against the cost bounds."""
         if not isinstance(scene.receiver, (QADA, Photodiode)):
             raise OptionsError(f"engine 'raytrace': receiver.type {scene.receiver.type!r} is not supported")
-        check_raytrace(scene, poses, opts)
+        check_raytrace(scene, poses, resolve(scene, len(poses), opts))
 
     def render(self, scene: Scene, poses: np.ndarray, opts: RaytraceOptions, log=None) -> ChannelResponse:
         from .tracer import render_raytrace   # Mitsuba

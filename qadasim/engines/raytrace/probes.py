@@ -38,7 +38,8 @@ from .. import sh
 from .angular import build_table, lookup_table
 from .backend import configure
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
-from .radiance_cache import build_cache, interpolate, usable
+from .plan import cache_applies
+from .radiance_cache import build_cache, interpolate
 from .receiver_mesh import build_receiver
 from .scenes import diffuse_table, receiver_scene, room_scene
 
@@ -120,7 +121,7 @@ def build_probes(scene: Scene, opts: HybridOptions, xs: np.ndarray, ys: np.ndarr
     harmonics. Raises ProbeError for a room the cache cannot represent."""
     configure()
     room = room_scene(scene)
-    if room is None or not usable(scene, room):
+    if room is None or not cache_applies(scene):
         raise ProbeError("room: light probes need a box room with diffuse (or black) materials and no meshes; "
                          "use engine 'raytrace' for this room")
     t0 = time.perf_counter()

@@ -59,7 +59,7 @@ from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .sampling import lattice_next, lattice_start, lattice_uv, mix32, rank1_lattice, shift2
 from .scenes import box_faces
 
-__all__ = ["RadianceCache", "build_cache", "usable"]
+__all__ = ["RadianceCache", "build_cache"]
 
 
 
@@ -104,14 +104,6 @@ class RadianceCache:
     extrapolated: np.ndarray | None = None
     error: np.ndarray | None = None
     converged: bool = True
-
-
-def usable(scene, room) -> bool:
-    """True for a box room without extra meshes whose six materials are all diffuse."""
-    if scene.room is None or scene.room.kind != "box" or scene.room.meshes:
-        return False
-    m = scene.room.materials
-    return all(x.bsdf in ("diffuse", "black") for x in (m.walls, m.ceiling, m.floor))
 
 
 def _faces(scene):

@@ -45,23 +45,19 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from ...channel import STATUS_CODE, ChannelResponse, RaytraceDiagnostics, Truncation
+from ...channel import STATUS_CODE, ChannelResponse, Truncation
 from ...config import Photodiode, RaytraceOptions, Scene
-from ...errors import OptionsError
 from ...geometry import as_poses
 from ...sensor.photodiode import photodiode_power
-from .angular import PhotodiodeResponse, applies
+from .angular import PhotodiodeResponse
 from .backend import configure
 from .direct import los, occlusion, trace_direct
 from .multipath import SPEED_OF_LIGHT, trace_multipath
-from .radiance_cache import usable
+from .plan import REPLICAS, Plan, resolve
 from .receiver_mesh import build_receiver
 from .scenes import diffuse_table, receiver_scene, room_scene
 
 __all__ = ["render_raytrace", "REPLICAS"]
-
-#: replicas (independent randomisations) when the options leave them unset
-REPLICAS = {"direct": 4, "multipath": 8}
 
 
 def _progress(total: int, enabled: bool | None, desc: str):
@@ -83,15 +79,10 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     poses = as_poses(poses)
     P, L = poses.shape[0], len(scene.leds)
     Q = rcv.quadrants
-    samples, paths, photons, seed, cir_bin_s, source = o.samples, o.paths, o.photons, o.seed, o.cir_bin_s, o.source
-    multipath, angular, progress = o.multipath, o.angular, o.progress
-    bounces = o.resolved_bounces(scene.room is not None)
-    all_orders = bounces == "all"
-    k_dir = o.replicas or REPLICAS["direct"]
-    k_mp = o.replicas or REPLICAS["multipath"]
-
     rs = None if pd else receiver_scene(build_receiver(rcv))
     room = room_scene(scene)
+    diffuse = diffuse_table(room)
+    plan = resolve(scene, P, o, diffuse=diffuse is not None)
     g = los(scene, poses)
 
     # ---- status and visibility (one ray per pose and LED)
@@ -100,9 +91,7 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     occ, n_vis = occlusion(room, g, front & emitted)
     lit = front & emitted & ~occ
 
-    do_mp = room is not None and (all_orders or bounces > 0)
-    B = (o.orders if all_orders else bounces) if do_mp else 0
-    bar = _progress((0 if pd else k_dir) + (k_mp if do_mp else 0), progress, "raytrace")
+    bar = _progress(plan.direct_replicas + plan.multipath_replicas, o.progress, "raytrace")
     step = (lambda: bar.update(1)) if bar is not None else None
     t0 = time.perf_counter()
     if pd:      # a point detector: the closed form, exactly (no Monte Carlo)
@@ -111,7 +100,8 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
         direct = np.where(lit[..., None], photodiode_power(rcv, g.v, e_plane), 0.0)
         direct_se, d_rays, d_samples = np.zeros_like(direct), 0, 0
     else:
-        d = trace_direct(rs, scene, g, lit, samples=samples, replicas=k_dir, seed=seed, source=source, step=step)
+        d = trace_direct(rs, scene, g, lit, samples=plan.samples, replicas=plan.direct_replicas, seed=plan.seed,
+                         source=plan.source, step=step)
         direct, direct_se, d_rays, d_samples = d.power_w, d.stderr_w, d.rays, d.samples
     t_direct = time.perf_counter() - t0
     rays = d_rays + n_vis
@@ -119,56 +109,39 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     # ---- multipath
     tail = tail_se = None
     truncation = None
-    if do_mp:
+    if plan.multipath:
         t0 = time.perf_counter()
-        convex = scene.room.kind == "box" and not scene.room.meshes   # no shadow rays needed
-        # the cache costs ~2·10⁷ rays per call whatever the pose count: worth it from ~16 poses
-        use_cache = multipath == "cache" or (multipath == "auto" and usable(scene, room) and P >= 16)
-        if use_cache and not usable(scene, room):
-            raise OptionsError("multipath: 'cache' needs a box room with diffuse materials and no meshes")
-        mp_mode = "cache" if use_cache else "path"
-        if pd:
-            response, use_table = PhotodiodeResponse(rcv.area_mm2, np.radians(rcv.fov_deg)), True
-        else:
-            response = None
-            if angular == "table" and not applies(rs.assembly):
-                raise OptionsError("angular: 'table' needs a receiver with one entry face (housing enabled)")
-            use_table = angular != "rays" and applies(rs.assembly)
-        diffuse = diffuse_table(room)
-        lt = use_table and diffuse is not None and photons > 0
-        cache_opts = {"tolerance": o.tolerance} if all_orders else {}
-        # a receiver on a wall of a box gathers from 1 mm inside it: from the wall's plane the rays
-        # towards it start on it and slip through, losing the wall's light (as the cache's rim nodes)
+        response = PhotodiodeResponse(rcv.area_mm2, np.radians(rcv.fov_deg)) if pd else None
         t_room = g.t
-        if scene.room.kind == "box":
+        if plan.wall_margin_m is not None:
             lo, hi = scene.room.bounds()
-            t_room = np.clip(g.t, lo + 1e-3, hi - 1e-3)
-        m = trace_multipath(rs, room, scene, g.R, t_room, paths=4 * paths, bounces=B, replicas=k_mp,
-                            seed=seed, cir_bin_s=cir_bin_s, convex=convex, diffuse=diffuse,
-                            cache=cache_opts if use_cache else None, angular={} if use_table and not pd else None,
-                            photons=-(-photons // k_mp) if lt else None, tail=all_orders, max_orders=MAX_ORDERS,
-                            response=response,
-                            step=step)
+            t_room = np.clip(g.t, lo + plan.wall_margin_m, hi - plan.wall_margin_m)
+        cache = ({"tolerance": plan.tolerance} if plan.tail else {}) if plan.mode == "cache" else None
+        m = trace_multipath(rs, room, scene, g.R, t_room, paths=plan.paths, bounces=plan.orders,
+                            replicas=plan.multipath_replicas, seed=plan.seed, cir_bin_s=plan.cir_bin_s,
+                            convex=plan.convex, diffuse=diffuse, cache=cache,
+                            angular={} if plan.angular == "table" else None, photons=plan.photons or None,
+                            tail=plan.tail, max_orders=MAX_ORDERS, response=response, step=step)
         t_mp = time.perf_counter() - t0
         multipath, mp_se, mp_tse, cir = m.power_w, m.stderr_w, m.total_se_w, m.cir_w
         tail, tail_se = m.tail_w, m.tail_se_w
         rays += m.rays
-        paths_used = m.paths
-        if all_orders:
-            truncation = _truncation(m, mp_mode, o)
+        paths_used, photons_used = m.paths, m.photons
+        if plan.tail:
+            truncation = _truncation(m, plan)
     else:
-        t_mp, mp_mode, use_table, lt = 0.0, None, False, False
+        t_mp, photons_used = 0.0, 0
         multipath = np.zeros((P, L, Q, 0))
         mp_se = np.zeros((P, L, Q, 0))
         mp_tse = np.zeros((P, L, Q))
-        T = int(np.ceil(np.max(g.dist) / SPEED_OF_LIGHT / cir_bin_s)) + 1
+        T = int(np.ceil(np.max(g.dist) / SPEED_OF_LIGHT / o.cir_bin_s)) + 1
         cir = np.zeros((P, L, Q, T))
         paths_used = 0
     if bar is not None:
         bar.close()
 
     # direct light into the delay bin of its distance (grow the CIR if needed)
-    tb = np.floor(g.dist / SPEED_OF_LIGHT / cir_bin_s).astype(int)
+    tb = np.floor(g.dist / SPEED_OF_LIGHT / o.cir_bin_s).astype(int)
     if tb.max() >= cir.shape[-1]:
         cir = np.concatenate([cir, np.zeros(cir.shape[:-1] + (tb.max() + 1 - cir.shape[-1],))], axis=-1)
     pi, li = np.indices((P, L))
@@ -182,19 +155,17 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     status[~emitted] = STATUS_CODE["not_emitted"]
     status[~front] = STATUS_CODE["behind"]
     resp_a_w = rcv.responsivity_a_per_w if pd else rcv.diode.responsivity_a_per_w
-    diag = RaytraceDiagnostics(
-        variant=info.variant, threads=info.threads, receiver=rcv.type, source=None if pd else source, seed=seed,
-        samples=d_samples, direct_replicas=0 if pd else k_dir, bounces="all" if all_orders and do_mp else B,
-        orders_traced=B, paths_per_pose=paths_used, photons_per_led=m.photons if lt else 0,
-        multipath_replicas=k_mp if do_mp else 0, multipath_mode=mp_mode,
-        angular=("exact" if pd else "table" if use_table else "rays") if do_mp else None,
+    do_mp = plan.multipath
+    diag = plan.diagnostics(
+        variant=info.variant, threads=info.threads, receiver=rcv.type, samples=d_samples, paths=paths_used,
+        photons=photons_used,
         rays_by_scene={"receiver": int(d_rays + (m.rays_receiver if do_mp else 0)),
                        "room": int(n_vis + (m.rays - m.rays_receiver if do_mp else 0))},
         truncation=truncation,
         time_s={"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start})
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp_a_w * power,
                            status=status, direct_w=direct, multipath_w=multipath if do_mp else None,
-                           multipath_tail_w=tail, stderr_w=stderr, cir_w=cir, cir_bin_s=cir_bin_s,
+                           multipath_tail_w=tail, stderr_w=stderr, cir_w=cir, cir_bin_s=o.cir_bin_s,
                            engine="raytrace", rays_traced=int(rays),
                            led_power_w=np.array([led.power_w for led in scene.leds]),
                            direct_stderr_w=direct_se, multipath_stderr_w=mp_se if do_mp else None,
@@ -202,13 +173,13 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
                            options=o, diagnostics=diag)
 
 
-def _truncation(m, mode: str, o: RaytraceOptions) -> Truncation:
+def _truncation(m, plan: Plan) -> Truncation:
     """What the all-orders result leaves out, and how sure that is."""
-    if mode == "cache":
+    if plan.mode == "cache":
         cs = m.caches or []
         return Truncation(method="radiance cache to convergence + geometric tail",
-                          orders=int(max(c.orders for c in cs)) if cs else o.orders,
-                          tolerance=o.tolerance, converged=bool(all(c.converged for c in cs)),
+                          orders=int(max(c.orders for c in cs)) if cs else plan.orders,
+                          tolerance=plan.tolerance, converged=bool(all(c.converged for c in cs)),
                           ratio_per_order=np.mean([c.ratio for c in cs], axis=0).tolist() if cs else None,
                           extrapolated_fraction=np.mean([c.extrapolated for c in cs], axis=0).tolist() if cs else None,
                           error_fraction=np.max([c.error for c in cs], axis=0).tolist() if cs else None)
