@@ -109,23 +109,31 @@ def test_photon_weights_integrate_to_the_led_power():
         assert abs(np.mean(cos > np.cos(np.radians(30))) - frac) < 1e-3, led.id
 
 
+def _multipath(sc, poses, **opts):
+    """The multipath tracer on its own (no direct light), with the plan of these options."""
+    from qadasim.config import RaytraceOptions
+    from qadasim.engines.raytrace.device import Receiver, Room
+    from qadasim.engines.raytrace.direct import los
+    from qadasim.engines.raytrace.multipath import MultipathTracer
+    from qadasim.engines.raytrace.plan import resolve
+
+    room = Room(sc)
+    plan = resolve(sc, len(poses), RaytraceOptions(**opts), diffuse=room.diffuse is not None)
+    g = los(sc, poses)
+    return MultipathTracer(plan, Receiver(sc.receiver), room, sc, g.R, g.t).run()
+
+
 @pytest.fixture(scope="module")
 def estimators(backend, random_poses):
     """Six poses (some 0.1–0.3 m from a wall): a converged gathering reference (per-path receiver
     rays, 2¹⁸ paths), table gathering, and photons + gathering (MIS) at the default budget."""
-    from qadasim.engines.raytrace.direct import los
-    from qadasim.engines.raytrace.multipath import trace_multipath
-    from qadasim.engines.raytrace.scenes import diffuse_table, room_scene
-
-    sc, rs = _receiver("aparicio2021-room")
-    room = room_scene(sc)
+    sc = load_scene("aparicio2021-room")
     poses = random_poses(24, seed=4, z=0.01, xy=0.9, tilt=0.1)[[16, 10, 19, 14, 0, 5]]
-    g = los(sc, poses)
-    kw = dict(bounces=2, replicas=8, convex=True, diffuse=diffuse_table(room), cache={})
+    kw = dict(bounces=2, replicas=8, multipath="cache")
     return {
-        "ref": trace_multipath(rs, room, sc, g.R, g.t, seed=1, paths=1 << 18, **kw),
-        "table": trace_multipath(rs, room, sc, g.R, g.t, seed=2, paths=8192, angular={}, **kw),
-        "mis": trace_multipath(rs, room, sc, g.R, g.t, seed=3, paths=8192, angular={}, photons=8192, **kw),
+        "ref": _multipath(sc, poses, seed=1, paths=1 << 16, angular="rays", **kw),
+        "table": _multipath(sc, poses, seed=2, paths=2048, angular="table", photons=0, **kw),
+        "mis": _multipath(sc, poses, seed=3, paths=2048, angular="table", photons=8192 * 8, **kw),
     }
 
 
@@ -171,7 +179,6 @@ def test_light_tracing_alone_matches_gathering(backend, random_poses):
     from qadasim.engines.raytrace.angular import build_table
     from qadasim.engines.raytrace.direct import los
     from qadasim.engines.raytrace.lighttrace import connect, emit_photons
-    from qadasim.engines.raytrace.multipath import trace_multipath
     from qadasim.engines.raytrace.scenes import diffuse_table, room_scene
 
     sc, rs = _receiver("aparicio2021-room")
@@ -187,8 +194,8 @@ def test_light_tracing_alone_matches_gathering(backend, random_poses):
                                                                                   + rs.assembly.entry[0].e2)) * 1e-3)
         lt.append(connect(ph, tab, g.R, t_rx, 4, room=room)[0].sum(1))   # shadow rays on: same answer here
     lt = np.array(lt)
-    m = trace_multipath(rs, room, sc, g.R, g.t, paths=32768, bounces=1, replicas=8, seed=6, convex=True,
-                        diffuse=dt, angular={})
+    m = _multipath(sc, poses, paths=8192, bounces=1, replicas=8, seed=6, multipath="path", angular="table",
+                   photons=0)
     gath = m.power_w[..., 0].sum(1)
     se = np.sqrt(lt.std(0, ddof=1) ** 2 / len(lt) + (m.stderr_w[..., 0] ** 2).sum(1))
     z = (lt.mean(0) - gath) / se

@@ -11,6 +11,8 @@ backend            variant, LLVM discovery, threads, kernel cache, ``qadasim doc
 env                sets Dr.Jit's environment; imported first by every module below
 receiver_mesh      the receiver assembly as trimesh meshes (plate, hole, housing, window, pads)
 scenes             Mitsuba scenes: the room (world frame) and the receiver (body frame)
+device             the receiver (scene, entry faces, angular tables) and the room (scene, diffuse
+                   table, box bounds) on the device, built once per call
 sampling           rank-1 lattices, Kronecker sequences and hashing kernels
 leds               LED intensity tables on the device
 receiver_trace     rays through the plate, housing and window (Snell + Fresnel) onto the pads
@@ -18,10 +20,11 @@ direct             line of sight: visibility and rays from the LEDs through the 
 angular            the receiver's traced angular response, shared by all poses and paths
 lighttrace         first-bounce photons from every LED, combined with gathering by MIS
 radiance_cache     bounces ≥ 2 from a node grid on the walls of diffuse box rooms
-multipath          reflected light per LED, order and delay bin, with standard errors
+multipath          reflected light per LED, order and delay bin, with standard errors: a tracer
+                   whose stages (NEE, scattering, roulette, room paths, cache, CIR) are methods
 irradiance_map     the diode-plane irradiance image (preview data)
 preview            a Mitsuba picture of the room with the LEDs and the receiver (preview data)
-tracer             the engine's render: scene + poses → ChannelResponse
+tracer             the engine's render: plan, direct, multipath → ChannelResponse
 =================  ==============================================================================
 
 Importing this package imports neither Dr.Jit nor Mitsuba; the modules that do import :mod:`.env`

@@ -19,7 +19,21 @@ Pipeline (one module per algorithm):
   pose, combined with gathering by the balance heuristic;
 * :mod:`~qadasim.engines.raytrace.receiver_trace` — plate, housing, window (Snell + Fresnel), pads.
 
-Options: :class:`~qadasim.config.RaytraceOptions` (one default per option, documented there).
+Options: :class:`~qadasim.config.RaytraceOptions` (one default per option, documented there),
+resolved once into a :class:`~qadasim.engines.raytrace.plan.Plan` (orders, multipath mode, angular
+response, photons, replicas), which the cost check and the diagnostics read too.
+
+==============  ==========================================================================
+stage           what it does
+==============  ==========================================================================
+set-up          the plan, the receiver and the room on the device (:mod:`.device`), the
+                line-of-sight geometry
+visibility      status per (pose, LED): one room ray each
+direct          the traced direct light (:mod:`.direct`), or a photodiode's closed form
+multipath       :class:`~qadasim.engines.raytrace.multipath.MultipathTracer`
+response        power, standard errors, the CIR with the direct light in its delay bin,
+                the status and the plan's diagnostics
+==============  ==========================================================================
 
 Reflection orders (``bounces``): an integer N traces exactly N orders; ``"all"`` (the default in
 a room) traces ``orders`` of them one by one and adds every further order as ``multipath_tail_w``:
@@ -49,13 +63,11 @@ from ...channel import STATUS_CODE, ChannelResponse, Truncation
 from ...config import Photodiode, RaytraceOptions, Scene
 from ...geometry import as_poses
 from ...sensor.photodiode import photodiode_power
-from .angular import PhotodiodeResponse
 from .backend import configure
-from .direct import los, occlusion, trace_direct
-from .multipath import SPEED_OF_LIGHT, trace_multipath
+from .device import Receiver, Room
+from .direct import LOS, los, occlusion, trace_direct
+from .multipath import MAX_ORDERS, SPEED_OF_LIGHT, MultipathResult, MultipathTracer
 from .plan import REPLICAS, Plan, resolve
-from .receiver_mesh import build_receiver
-from .scenes import diffuse_table, receiver_scene, room_scene
 
 __all__ = ["render_raytrace", "REPLICAS"]
 
@@ -71,75 +83,71 @@ def _progress(total: int, enabled: bool | None, desc: str):
 def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None) -> ChannelResponse:
     """Render the optical channel by ray tracing (module docstring; options: :class:`RaytraceOptions`)."""
     o = options if options is not None else RaytraceOptions()
-    rcv = scene.receiver
-    pd = isinstance(rcv, Photodiode)
     info = configure(o.variant, o.threads)
-
     t_start = time.perf_counter()
     poses = as_poses(poses)
-    P, L = poses.shape[0], len(scene.leds)
-    Q = rcv.quadrants
-    rs = None if pd else receiver_scene(build_receiver(rcv))
-    room = room_scene(scene)
-    diffuse = diffuse_table(room)
-    plan = resolve(scene, P, o, diffuse=diffuse is not None)
+    receiver = Receiver(scene.receiver)
+    room = Room(scene)
+    plan = resolve(scene, poses.shape[0], o, diffuse=room.diffuse is not None)
     g = los(scene, poses)
 
     # ---- status and visibility (one ray per pose and LED)
     front = g.v[..., 2] > 1e-12
     emitted = g.I > 0
-    occ, n_vis = occlusion(room, g, front & emitted)
-    lit = front & emitted & ~occ
+    occ, n_vis = occlusion(room.scene, g, front & emitted)
 
     bar = _progress(plan.direct_replicas + plan.multipath_replicas, o.progress, "raytrace")
     step = (lambda: bar.update(1)) if bar is not None else None
     t0 = time.perf_counter()
-    if pd:      # a point detector: the closed form, exactly (no Monte Carlo)
-        cos_psi = g.v[..., 2]
-        e_plane = np.where(cos_psi > 0, g.I * cos_psi / g.dist**2, 0.0)
-        direct = np.where(lit[..., None], photodiode_power(rcv, g.v, e_plane), 0.0)
-        direct_se, d_rays, d_samples = np.zeros_like(direct), 0, 0
-    else:
-        d = trace_direct(rs, scene, g, lit, samples=plan.samples, replicas=plan.direct_replicas, seed=plan.seed,
-                         source=plan.source, step=step)
-        direct, direct_se, d_rays, d_samples = d.power_w, d.stderr_w, d.rays, d.samples
+    direct, direct_se, d_rays, d_samples = _direct(plan, receiver, scene, g, front & emitted & ~occ, step)
     t_direct = time.perf_counter() - t0
-    rays = d_rays + n_vis
-
-    # ---- multipath
-    tail = tail_se = None
-    truncation = None
+    m, t_mp = None, 0.0
     if plan.multipath:
         t0 = time.perf_counter()
-        response = PhotodiodeResponse(rcv.area_mm2, np.radians(rcv.fov_deg)) if pd else None
-        t_room = g.t
-        if plan.wall_margin_m is not None:
-            lo, hi = scene.room.bounds()
-            t_room = np.clip(g.t, lo + plan.wall_margin_m, hi - plan.wall_margin_m)
-        cache = ({"tolerance": plan.tolerance} if plan.tail else {}) if plan.mode == "cache" else None
-        m = trace_multipath(rs, room, scene, g.R, t_room, paths=plan.paths, bounces=plan.orders,
-                            replicas=plan.multipath_replicas, seed=plan.seed, cir_bin_s=plan.cir_bin_s,
-                            convex=plan.convex, diffuse=diffuse, cache=cache,
-                            angular={} if plan.angular == "table" else None, photons=plan.photons or None,
-                            tail=plan.tail, max_orders=MAX_ORDERS, response=response, step=step)
+        m = MultipathTracer(plan, receiver, room, scene, g.R, room.inside(g.t, plan.wall_margin_m)).run(step)
         t_mp = time.perf_counter() - t0
-        multipath, mp_se, mp_tse, cir = m.power_w, m.stderr_w, m.total_se_w, m.cir_w
-        tail, tail_se = m.tail_w, m.tail_se_w
-        rays += m.rays
-        paths_used, photons_used = m.paths, m.photons
-        if plan.tail:
-            truncation = _truncation(m, plan)
-    else:
-        t_mp, photons_used = 0.0, 0
-        multipath = np.zeros((P, L, Q, 0))
-        mp_se = np.zeros((P, L, Q, 0))
-        mp_tse = np.zeros((P, L, Q))
-        T = int(np.ceil(np.max(g.dist) / SPEED_OF_LIGHT / o.cir_bin_s)) + 1
-        cir = np.zeros((P, L, Q, T))
-        paths_used = 0
     if bar is not None:
         bar.close()
 
+    status = np.zeros(occ.shape, np.int8)
+    status[direct.sum(-1) <= 0] = STATUS_CODE["outside_fov"]
+    status[occ] = STATUS_CODE["occluded"]
+    status[~emitted] = STATUS_CODE["not_emitted"]
+    status[~front] = STATUS_CODE["behind"]
+    rx = m.rays_receiver if m is not None else 0
+    diag = plan.diagnostics(
+        variant=info.variant, threads=info.threads, receiver=scene.receiver.type, samples=d_samples,
+        paths=m.paths if m is not None else 0, photons=m.photons if m is not None else 0,
+        rays_by_scene={"receiver": int(d_rays + rx), "room": int(n_vis + (m.rays - rx if m is not None else 0))},
+        truncation=_truncation(m, plan) if plan.tail else None,
+        time_s={"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start})
+    return _response(scene, poses, o, g, direct, direct_se, status, m, d_rays + n_vis, diag)
+
+
+def _direct(plan: Plan, receiver: Receiver, scene: Scene, g: LOS, lit: np.ndarray, step):
+    """Direct light where ``lit`` (P, L): (power (P, L, Q) [W], standard error [W], rays, samples)."""
+    if plan.photodiode:     # a point detector: the closed form, exactly (no Monte Carlo)
+        cos_psi = g.v[..., 2]
+        e_plane = np.where(cos_psi > 0, g.I * cos_psi / g.dist**2, 0.0)
+        direct = np.where(lit[..., None], photodiode_power(scene.receiver, g.v, e_plane), 0.0)
+        return direct, np.zeros_like(direct), 0, 0
+    d = trace_direct(receiver.rs, scene, g, lit, samples=plan.samples, replicas=plan.direct_replicas,
+                     seed=plan.seed, source=plan.source, step=step)
+    return d.power_w, d.stderr_w, d.rays, d.samples
+
+
+def _response(scene: Scene, poses: np.ndarray, o: RaytraceOptions, g: LOS, direct: np.ndarray,
+              direct_se: np.ndarray, status: np.ndarray, m: MultipathResult | None, rays: int,
+              diag) -> ChannelResponse:
+    """The ChannelResponse: direct light, multipath ``m`` (or none), the CIR with the direct
+    light in the delay bin of its distance."""
+    P, L, Q = direct.shape
+    if m is not None:
+        multipath, mp_se, mp_tse, cir, tail = m.power_w, m.stderr_w, m.total_se_w, m.cir_w, m.tail_w
+        rays += m.rays
+    else:
+        multipath, mp_se, mp_tse, tail = np.zeros((P, L, Q, 0)), np.zeros((P, L, Q, 0)), np.zeros((P, L, Q)), None
+        cir = np.zeros((P, L, Q, int(np.ceil(np.max(g.dist) / SPEED_OF_LIGHT / o.cir_bin_s)) + 1))
     # direct light into the delay bin of its distance (grow the CIR if needed)
     tb = np.floor(g.dist / SPEED_OF_LIGHT / o.cir_bin_s).astype(int)
     if tb.max() >= cir.shape[-1]:
@@ -148,32 +156,20 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     cir[pi, li, :, tb] += direct
 
     power = direct + multipath.sum(-1) + (tail if tail is not None else 0.0)
-    stderr = np.sqrt(direct_se**2 + mp_tse**2)
-    status = np.zeros((P, L), np.int8)
-    status[direct.sum(-1) <= 0] = STATUS_CODE["outside_fov"]
-    status[occ] = STATUS_CODE["occluded"]
-    status[~emitted] = STATUS_CODE["not_emitted"]
-    status[~front] = STATUS_CODE["behind"]
-    resp_a_w = rcv.responsivity_a_per_w if pd else rcv.diode.responsivity_a_per_w
-    do_mp = plan.multipath
-    diag = plan.diagnostics(
-        variant=info.variant, threads=info.threads, receiver=rcv.type, samples=d_samples, paths=paths_used,
-        photons=photons_used,
-        rays_by_scene={"receiver": int(d_rays + (m.rays_receiver if do_mp else 0)),
-                       "room": int(n_vis + (m.rays - m.rays_receiver if do_mp else 0))},
-        truncation=truncation,
-        time_s={"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start})
+    rcv = scene.receiver
+    resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
+    mp = m is not None
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp_a_w * power,
-                           status=status, direct_w=direct, multipath_w=multipath if do_mp else None,
-                           multipath_tail_w=tail, stderr_w=stderr, cir_w=cir, cir_bin_s=o.cir_bin_s,
-                           engine="raytrace", rays_traced=int(rays),
+                           status=status, direct_w=direct, multipath_w=multipath if mp else None,
+                           multipath_tail_w=tail, stderr_w=np.sqrt(direct_se**2 + mp_tse**2), cir_w=cir,
+                           cir_bin_s=o.cir_bin_s, engine="raytrace", rays_traced=int(rays),
                            led_power_w=np.array([led.power_w for led in scene.leds]),
-                           direct_stderr_w=direct_se, multipath_stderr_w=mp_se if do_mp else None,
-                           multipath_tail_stderr_w=tail_se, reflected_stderr_w=mp_tse if do_mp else None,
-                           options=o, diagnostics=diag)
+                           direct_stderr_w=direct_se, multipath_stderr_w=mp_se if mp else None,
+                           multipath_tail_stderr_w=m.tail_se_w if mp else None,
+                           reflected_stderr_w=mp_tse if mp else None, options=o, diagnostics=diag)
 
 
-def _truncation(m, plan: Plan) -> Truncation:
+def _truncation(m: MultipathResult, plan: Plan) -> Truncation:
     """What the all-orders result leaves out, and how sure that is."""
     if plan.mode == "cache":
         cs = m.caches or []
@@ -185,7 +181,3 @@ def _truncation(m, plan: Plan) -> Truncation:
                           error_fraction=np.max([c.error for c in cs], axis=0).tolist() if cs else None)
     return Truncation(method="path tracing with Russian roulette (unbiased; its variance is in the standard error)",
                       orders=int(MAX_ORDERS), tolerance=None, converged=True, error_fraction=0.0)
-
-
-#: the longest path of the Russian-roulette tail [vertices]; the bias of the cut is below ρ^MAX_ORDERS
-MAX_ORDERS = 256
