@@ -139,6 +139,71 @@ class DirectResult:
     samples: int
 
 
+@dataclass
+class _Groups:
+    """The (pose, LED, face) groups of a call: a lit (pose, LED) × an entry face the light can
+    cross, with their parameters on the device (SoA: component k of group i at k·G + i).
+
+    ==========  ==========================================================
+    G, C        groups, and distinct (pose, LED) pairs among them [-]
+    uniq        (C,) flat p·L + l of each pair; ``pair`` (G,) its index per group
+    data        name → mi.Float SoA of o, e1, e2, n, dir, axis (body frame)
+    w0, led     per group: weight per point [W or m²], LED index
+    gid         (G,) host id (p·L + l)·8 + face (≤ 8 faces): seeds the shifts
+    key         mi.UInt32 of ``gid``: seeds a reflective hood's bounces
+    lift        per group: the face's ``lift_mm`` [mm]; ``lifted``: any > 0
+    ==========  ==========================================================
+    """
+
+    G: int
+    C: int
+    uniq: np.ndarray
+    pair: np.ndarray
+    data: dict
+    w0: object
+    led: object
+    gid: np.ndarray
+    key: object
+    lift: object
+    lifted: bool
+
+    def vec(self, name: str, idx):
+        a = self.data[name]
+        return mi.Vector3f(dr.gather(mi.Float, a, idx), dr.gather(mi.Float, a, idx + self.G),
+                           dr.gather(mi.Float, a, idx + 2 * self.G))
+
+
+def _groups(faces, g: LOS, lit: np.ndarray, M: int, source: str) -> _Groups | None:
+    """The groups of the lit (pose, LED) pairs (None: none), M lattice points each."""
+    L = lit.shape[1]
+    nf = np.array([f.normal for f in faces])
+    p_i, l_i = np.nonzero(lit)
+    cos_f = np.einsum("nk,fk->nf", g.v[p_i, l_i], nf)                   # (n, F)
+    gi, fi = np.nonzero(cos_f > 1e-9)
+    if len(gi) == 0:
+        return None
+    pl = (p_i * L + l_i)[gi]                                             # compact pair → flat (p, l)
+    uniq, pair = np.unique(pl, return_inverse=True)
+    f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+    origin = np.array([f.origin for f in faces])[fi]
+    e1 = np.array([f.e1 for f in faces])[fi]
+    e2 = np.array([f.e2 for f in faces])[fi]
+    area_m2 = np.array([f.area_mm2 for f in faces])[fi] * 1e-6
+    pp, ll = p_i[gi], l_i[gi]
+    if source == "parallel":
+        w0 = g.I[pp, ll] / g.dist[pp, ll] ** 2 * area_m2 * cos_f[gi, fi] / M
+        dirs = -g.v[pp, ll]
+    else:
+        w0 = area_m2 / M
+        dirs = g.led_body[pp, ll] * 1e3                                  # LED position [mm]
+    data = {k: f32(a.T.ravel()) for k, a in (("o", origin), ("e1", e1), ("e2", e2), ("n", nf[fi]),
+                                                ("dir", dirs), ("axis", g.axis_body[pp, ll]))}
+    gid = (pp * L + ll) * 8 + fi                           # stable per (pose, LED, face): ≤ 8 faces
+    lift = np.array([f.lift_mm for f in faces])[fi]
+    return _Groups(len(gi), len(uniq), uniq, pair, data, f32(w0), mi.UInt32(np.ascontiguousarray(ll, np.uint32)),
+                   gid, mi.UInt32(np.ascontiguousarray(gid, np.uint32)), f32(lift), bool(np.any(lift > 0)))
+
+
 def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, replicas: int = 4,
                  seed: int = 0, source: str = "point", lanes_target: int | None = None,
                  pads: str = "plane", step: Callable[[], None] | None = None) -> DirectResult:
@@ -149,123 +214,88 @@ def trace_direct(rs, scene, g: LOS, lit: np.ndarray, *, samples: int = 98304, re
     K = max(int(replicas), 2)
     M, gen = rank1_lattice(int(np.ceil(samples / K)))
     P, L = lit.shape
-    faces = rs.assembly.entry
     out = np.zeros((P, L, K, 4))
-    rays = 0
-
-    # ---- groups: lit (pose, LED) × entry faces that the light can cross
-    nf = np.array([f.normal for f in faces])
-    p_i, l_i = np.nonzero(lit)
-    cos_f = np.einsum("nk,fk->nf", g.v[p_i, l_i], nf)                   # (n, F)
-    gi, fi = np.nonzero(cos_f > 1e-9)
-    if len(gi) == 0:
+    grp = _groups(rs.assembly.entry, g, lit, M, source)
+    if grp is None:
         for _ in range(K):
             step and step()
         return DirectResult(out.sum(2) / K, np.zeros((P, L, 4)), out, 0, M * K)
-    pl = (p_i * L + l_i)[gi]                                             # compact pair → flat (p, l)
-    uniq, c_of_group = np.unique(pl, return_inverse=True)
-    C = len(uniq)
-    G = len(gi)
-
-    # ---- per-group parameters on the device
-    f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
-    u32 = lambda a: mi.UInt32(np.ascontiguousarray(a, np.uint32))
-    origin = np.array([f.origin for f in faces])[fi]
-    e1 = np.array([f.e1 for f in faces])[fi]
-    e2 = np.array([f.e2 for f in faces])[fi]
-    area_m2 = np.array([f.area_mm2 for f in faces])[fi] * 1e-6
-    nrm = nf[fi]
-    pp, ll = p_i[gi], l_i[gi]
-    if source == "parallel":
-        w0 = g.I[pp, ll] / g.dist[pp, ll] ** 2 * area_m2 * cos_f[gi, fi] / M
-        dirs = -g.v[pp, ll]
-    else:
-        w0 = area_m2 / M
-        dirs = g.led_body[pp, ll] * 1e3                                  # LED position [mm]
-    table = f32(intensity_table(scene.leds).ravel())
-    gdata = {k: f32(a.T.ravel()) for k, a in (("o", origin), ("e1", e1), ("e2", e2), ("n", nrm),
-                                                 ("dir", dirs), ("axis", g.axis_body[pp, ll]))}
-    g_w0 = f32(w0)
-    g_led = u32(ll)
-    g_id = (pp * L + ll) * 8 + fi                          # stable per (pose, LED, face): ≤ 8 faces
-    g_key = u32(g_id)                                      # seeds a reflective hood's bounces
-    lift = np.array([f.lift_mm for f in faces])[fi]
-    lifted = bool(np.any(lift > 0))                        # rays start above a black hood
-    g_lift = f32(lift)
-    Mo = dr.opaque(mi.UInt32, M)
-    Go = dr.opaque(mi.UInt32, gen)
-
-    def vec(name, idx):
-        a = gdata[name]
-        n = dr.width(a) // 3
-        return mi.Vector3f(dr.gather(mi.Float, a, idx), dr.gather(mi.Float, a, idx + n),
-                           dr.gather(mi.Float, a, idx + 2 * n))
-
+    table = mi.Float(np.ascontiguousarray(intensity_table(scene.leds).ravel(), np.float32))
     # each lane sums the lattice points i = s, s + S, s + 2S, … of its group in registers: no
     # atomics (a fixed seed reproduces bit for bit) and no per-sample memory traffic
     if lanes_target is None:
         lanes_target = 1 << 20 if is_cuda() else 1 << 15
-    Sl = int(min(M, max(1, -(-lanes_target // G))))
-    So = dr.opaque(mi.UInt32, Sl)
-    dj = dr.opaque(mi.UInt32, (Sl * gen) % M)                 # lattice index step of the second coordinate
-    inv_M = dr.opaque(mi.Float, 1.0 / M)
+    Sl = int(min(M, max(1, -(-lanes_target // grp.G))))
+    rays = 0
     for r in range(K):
-        sh = shifts(seed, r, P * L * 8)[g_id]
-        g_su, g_sv = f32(sh[:, 0]), f32(sh[:, 1])
-        idx = dr.arange(mi.UInt32, G * Sl)
-        grp = idx // So
-        i0 = idx - grp * So
-        su, sv = dr.gather(mi.Float, g_su, grp), dr.gather(mi.Float, g_sv, grp)
+        sh = shifts(seed, r, P * L * 8)[grp.gid]
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x9E3779B1 + int(r) * 0x85EBCA77 + 0x2C1B3C6D) & 0xFFFFFFFF)
-        k_grp = mix32(dr.gather(mi.UInt32, g_key, grp), salt)
-        o_f, e1_f, e2_f = vec("o", grp), vec("e1", grp), vec("e2", grp)
-        w0 = dr.gather(mi.Float, g_w0, grp)
-        dir_g = vec("dir", grp)
-        if source == "point" or lifted:
-            n_f = vec("n", grp)
-        if source == "point":
-            axis_f = vec("axis", grp)
-            led_g = dr.gather(mi.UInt32, g_led, grp)
-        if lifted:
-            lift_g = dr.gather(mi.Float, g_lift, grp)
-
-        def body(i, j, a0, a1, a2, a3, cnt):
-            u, v = lattice_uv(i, j, inv_M, su, sv)
-            y = mi.Point3f(o_f + u * e1_f + v * e2_f)
-            if source == "parallel":
-                d, w = dir_g, w0
-            else:
-                dv = y - dir_g                                           # LED → point [mm]
-                rr = dr.norm(dv)
-                d = dv / rr
-                cos_t = dr.maximum(-dr.dot(d, n_f), 0.0)
-                I = lookup(table, TABLE_NODES, led_g, angle_between(d, axis_f))
-                w = w0 * I * cos_t / dr.square(rr * 1e-3)
-            back = 1e-4 + lift_g / dr.maximum(-dr.dot(d, n_f), 1e-6) if lifted else 1e-4   # just outside
-            quad, wt, _, _, _, c = trace_receiver(rs, y - back * d, d, mi.Bool(True), pads=pads,
-                                                  key=mix32(k_grp, i))
-            val = w * wt
-            a0 += dr.select(quad == 0, val, 0.0)
-            a1 += dr.select(quad == 1, val, 0.0)
-            a2 += dr.select(quad == 2, val, 0.0)
-            a3 += dr.select(quad == 3, val, 0.0)
-            return i + So, lattice_next(j, dj, Mo), a0, a1, a2, a3, cnt + c
-
-        z = dr.zeros(mi.Float, G * Sl)
-        _, _, a0, a1, a2, a3, cnt = dr.while_loop((mi.UInt32(i0), lattice_start(i0, Mo, Go), z, mi.Float(z),
-                                                   mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, G * Sl)),
-                                                  lambda i, *_: i < Mo, body, label="qadasim_direct")
-        n_rays = dr.sum(mi.UInt64(cnt))
-        dr.eval(a0, a1, a2, a3, n_rays)
-        per_lane = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=1)
-        per_group = per_lane.reshape(G, Sl, 4).sum(axis=1)                  # fixed order
-        a = np.zeros((C, 4))
-        np.add.at(a, c_of_group, per_group)
+        per_group, n = _launch(rs, table, grp, sh, salt, M, gen, Sl, source, pads)
+        a = np.zeros((grp.C, 4))
+        np.add.at(a, grp.pair, per_group)
         flat = out.reshape(P * L, K, 4)
-        flat[uniq, r] = a
-        rays += int(n_rays[0])
+        flat[grp.uniq, r] = a
+        rays += n
         if step:
             step()
     mean = out.mean(axis=2)
     se = out.std(axis=2, ddof=1) / np.sqrt(K)
     return DirectResult(mean, se, out, rays, M * K)
+
+
+def _launch(rs, table, grp: _Groups, sh: np.ndarray, salt, M: int, gen: int, Sl: int, source: str, pads: str):
+    """One replica: lattice (M, gen) shifted by ``sh`` (G, 2), Sl lanes per group; (G, 4) power
+    per group [W] and the rays cast."""
+    G = grp.G
+    f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+    Mo, Go = dr.opaque(mi.UInt32, M), dr.opaque(mi.UInt32, gen)
+    So = dr.opaque(mi.UInt32, Sl)
+    dj = dr.opaque(mi.UInt32, (Sl * gen) % M)                 # lattice index step of the second coordinate
+    inv_M = dr.opaque(mi.Float, 1.0 / M)
+    g_su, g_sv = f32(sh[:, 0]), f32(sh[:, 1])
+    idx = dr.arange(mi.UInt32, G * Sl)
+    gi = idx // So
+    i0 = idx - gi * So
+    su, sv = dr.gather(mi.Float, g_su, gi), dr.gather(mi.Float, g_sv, gi)
+    k_grp = mix32(dr.gather(mi.UInt32, grp.key, gi), salt)
+    o_f, e1_f, e2_f = grp.vec("o", gi), grp.vec("e1", gi), grp.vec("e2", gi)
+    w0 = dr.gather(mi.Float, grp.w0, gi)
+    dir_g = grp.vec("dir", gi)
+    lifted = grp.lifted
+    if source == "point" or lifted:
+        n_f = grp.vec("n", gi)
+    if source == "point":
+        axis_f = grp.vec("axis", gi)
+        led_g = dr.gather(mi.UInt32, grp.led, gi)
+    if lifted:
+        lift_g = dr.gather(mi.Float, grp.lift, gi)
+
+    def body(i, j, a0, a1, a2, a3, cnt):
+        u, v = lattice_uv(i, j, inv_M, su, sv)
+        y = mi.Point3f(o_f + u * e1_f + v * e2_f)
+        if source == "parallel":
+            d, w = dir_g, w0
+        else:
+            dv = y - dir_g                                           # LED → point [mm]
+            rr = dr.norm(dv)
+            d = dv / rr
+            cos_t = dr.maximum(-dr.dot(d, n_f), 0.0)
+            I = lookup(table, TABLE_NODES, led_g, angle_between(d, axis_f))
+            w = w0 * I * cos_t / dr.square(rr * 1e-3)
+        back = 1e-4 + lift_g / dr.maximum(-dr.dot(d, n_f), 1e-6) if lifted else 1e-4   # just outside
+        quad, wt, _, _, _, c = trace_receiver(rs, y - back * d, d, mi.Bool(True), pads=pads, key=mix32(k_grp, i))
+        val = w * wt
+        a0 += dr.select(quad == 0, val, 0.0)
+        a1 += dr.select(quad == 1, val, 0.0)
+        a2 += dr.select(quad == 2, val, 0.0)
+        a3 += dr.select(quad == 3, val, 0.0)
+        return i + So, lattice_next(j, dj, Mo), a0, a1, a2, a3, cnt + c
+
+    z = dr.zeros(mi.Float, G * Sl)
+    _, _, a0, a1, a2, a3, cnt = dr.while_loop((mi.UInt32(i0), lattice_start(i0, Mo, Go), z, mi.Float(z),
+                                               mi.Float(z), mi.Float(z), dr.zeros(mi.UInt32, G * Sl)),
+                                              lambda i, *_: i < Mo, body, label="qadasim_direct")
+    n_rays = dr.sum(mi.UInt64(cnt))
+    dr.eval(a0, a1, a2, a3, n_rays)
+    per_lane = np.stack([np.asarray(x, float) for x in (a0, a1, a2, a3)], axis=1)
+    return per_lane.reshape(G, Sl, 4).sum(axis=1), int(n_rays[0])                  # fixed order
