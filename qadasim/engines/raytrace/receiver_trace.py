@@ -71,26 +71,26 @@ def _fresnel(cos_i, n1, n2):
     return rs, rp, cos_t, tir
 
 
-def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = "plane", key=None):
-    if pads not in ("plane", "mesh"):
-        raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
-    asm = rs.assembly
-    rho_hood = float(getattr(asm, "hood_reflectance", 0.0))
-    has_hood = rho_hood > 0
-    if max_events is None:
-        max_events = 32 if has_hood else 8
-    plane = pads == "plane"
-    scene, roles = (rs.occluders, rs.occ_roles) if plane else (rs.scene, rs.roles)
-    R_d, g_d, rot_d, off_d = asm.diode
-    z_d = float(asm.diode_z)
-    c_rot, s_rot = math.cos(rot_d), math.sin(rot_d)
-    n_glass = float(asm.window_n) if asm.window_n is not None else 1.0
-    fresnel = bool(asm.fresnel) and asm.window_n is not None
-    has_window = asm.window_n is not None
+class _Assembly:
+    """The assembly's constants for the tracer and its stages per event (module docstring)."""
 
-    def pad_of(p):
+    def __init__(self, rs, pads: str):
+        asm = rs.assembly
+        self.rho_hood = float(getattr(asm, "hood_reflectance", 0.0))
+        self.has_hood = self.rho_hood > 0
+        self.plane = pads == "plane"
+        self.scene, self.roles = (rs.occluders, rs.occ_roles) if self.plane else (rs.scene, rs.roles)
+        self.R_d, self.g_d, rot_d, self.off_d = asm.diode
+        self.z_d = float(asm.diode_z)
+        self.c_rot, self.s_rot = math.cos(rot_d), math.sin(rot_d)
+        self.n_glass = float(asm.window_n) if asm.window_n is not None else 1.0
+        self.fresnel = bool(asm.fresnel) and asm.window_n is not None
+        self.has_window = asm.window_n is not None
+
+    def pad_of(self, p):
         """Pad under the point p of the diode plane: (on a pad, quadrant index)."""
-        bx, by = p.x + off_d[0], p.y + off_d[1]             # body → diode frame: Rot(−rotation)·(p + offset)
+        c_rot, s_rot, R_d, g_d = self.c_rot, self.s_rot, self.R_d, self.g_d
+        bx, by = p.x + self.off_d[0], p.y + self.off_d[1]   # body → diode frame: Rot(−rotation)·(p + offset)
         x = c_rot * bx + s_rot * by
         y = -s_rot * bx + c_rot * by
         on = (x * x + y * y <= R_d * R_d) & (dr.abs(x) >= 0.5 * g_d) & (dr.abs(y) >= 0.5 * g_d)
@@ -98,52 +98,37 @@ def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = 
                       dr.select(y > 0, mi.UInt32(1), mi.UInt32(2)))
         return on, q
 
-    if plane and not has_window and not has_hood:
-        # straight lines only: any occluder before the diode plane blocks the ray, so one
-        # any-hit query decides it (no closest hit, no loop)
+    def straight(self, o, d, active):
+        """Straight lines only (no window, no reflective hood, pads in the plane): any occluder
+        before the diode plane blocks the ray, so one any-hit query decides it (no closest hit, no
+        loop); the tracer's outputs."""
         o, d, active = mi.Point3f(o), mi.Vector3f(d), mi.Bool(active)
         down = d.z < 0
-        t_d = dr.select(down, dr.maximum((z_d - o.z) / d.z, 0.0), dr.largest(mi.Float))
+        t_d = dr.select(down, dr.maximum((self.z_d - o.z) / d.z, 0.0), dr.largest(mi.Float))
         ray = mi.Ray3f(o, d)
         ray.maxt = t_d
-        free = active & ~scene.ray_test(ray, active)
+        free = active & ~self.scene.ray_test(ray, active)
         p = dr.select(free & down, ray(t_d), o)
-        on, q = pad_of(p)
+        on, q = self.pad_of(p)
         hit = free & down & on
         return (dr.select(hit, q, NO_QUADRANT), dr.select(hit, 1.0, 0.0), p, d, free & ~down,
                 dr.select(active, mi.UInt32(1), mi.UInt32(0)))
 
-    ws = dr.full(mi.Float, 1.0, dr.width(active))
-    wp = dr.full(mi.Float, 1.0, dr.width(active))
-    in_glass = dr.full(mi.Bool, False, dr.width(active))
-    quad = dr.full(mi.UInt32, NO_QUADRANT, dr.width(active))
-    weight = dr.zeros(mi.Float, dr.width(active))
-    escaped = dr.full(mi.Bool, False, dr.width(active))
-    count = dr.zeros(mi.UInt32, dr.width(active))
-    o = mi.Point3f(o)
-    d = mi.Vector3f(d)
-    active = mi.Bool(active)
-    if has_hood:
-        key = dr.arange(mi.UInt32, dr.width(active)) if key is None else mi.UInt32(key)
-        rho_o = dr.opaque(mi.Float, rho_hood)
-    max_events = dr.opaque(mi.UInt32, int(max_events))
-
-    def cond(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
-        return active & (count < max_events)
-
-    def body(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
+    def hit(self, o, d, escaped, count, active):
+        """The next event: (ray, preliminary hit, valid, role, point, escaped); ``count`` + 1 on
+        the active lanes. In the plane mode a ray that reaches the diode plane lands on its pad."""
         ray = mi.Ray3f(o, d)
-        if plane:                                   # stop at the diode plane; land on the exact pads
-            t_d = dr.select(d.z < 0, (z_d - o.z) / d.z, dr.inf)
+        if self.plane:                              # stop at the diode plane; land on the exact pads
+            t_d = dr.select(d.z < 0, (self.z_d - o.z) / d.z, dr.inf)
             ray.maxt = dr.select(d.z < 0, dr.maximum(t_d, 0.0), dr.largest(mi.Float))
-        pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
+        pi = self.scene.ray_intersect_preliminary(ray, coherent=False, active=active)
         count[active] += 1
         valid = active & pi.is_valid()
-        role = dr.gather(mi.UInt32, roles, dr.reinterpret_array(mi.UInt32, pi.shape), valid)
-        if plane:
+        role = dr.gather(mi.UInt32, self.roles, dr.reinterpret_array(mi.UInt32, pi.shape), valid)
+        if self.plane:
             land = active & ~valid & (d.z < 0)
             p = ray(dr.select(land, t_d, pi.t))
-            on, q_of = pad_of(p)
+            on, q_of = self.pad_of(p)
             on &= land
             role = dr.select(on, q_of + ROLE_PAD, role)
             valid |= on
@@ -151,12 +136,15 @@ def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = 
         else:
             escaped |= active & ~valid
             p = ray(pi.t)
+        return ray, pi, valid, role, p, escaped
 
-        # ---- pad: record, with the window's bottom interface if the ray is in the glass
+    def record(self, d, valid, role, p, in_glass, ws, wp, quad, weight, o) -> None:
+        """A pad hit: its quadrant, the weight (with the window's bottom interface if the ray is in
+        the glass) and the end point, into ``quad``, ``weight``, ``o``."""
         pad = valid & (role >= ROLE_PAD) & (role < ROLE_PAD + 4) & (d.z < 0)
-        if has_window:
-            rs_b, rp_b, _, tir_b = _fresnel(dr.abs(d.z), n_glass, 1.0)
-            if fresnel:
+        if self.has_window:
+            rs_b, rp_b, _, tir_b = _fresnel(dr.abs(d.z), self.n_glass, 1.0)
+            if self.fresnel:
                 ts = dr.select(in_glass, 1.0 - rs_b, 1.0)
                 tp = dr.select(in_glass, 1.0 - rp_b, 1.0)
             else:
@@ -167,45 +155,78 @@ def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = 
         weight[pad] = 0.5 * (ws * ts + wp * tp)
         o[pad] = p
 
-        # ---- window: refract (or reflect on TIR) and go on
-        if has_window:
-            win = valid & (role == ROLE_WINDOW)
-            si = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, win)
-            n = si.n
-            c = -dr.dot(d, n)
-            entering = c > 0
-            nf = dr.select(entering, n, -n)
-            c = dr.abs(c)
-            n1 = dr.select(entering, 1.0, n_glass)
-            n2 = dr.select(entering, n_glass, 1.0)
-            r_s, r_p, cos_t, tir = _fresnel(c, n1, n2)
-            eta = n1 / n2
-            d_t = eta * d + (eta * c - cos_t) * nf
-            d_r = d + 2.0 * c * nf
-            d_new = dr.normalize(dr.select(tir, d_r, d_t))
-            if fresnel:
-                ws[win & ~tir] = ws * (1.0 - r_s)
-                wp[win & ~tir] = wp * (1.0 - r_p)
-            in_glass[win & ~tir] = entering
-            o[win] = si.spawn_ray(d_new).o
-            d[win] = d_new
-            keep = win
-        else:
-            keep = mi.Bool(False)
+    def refract(self, ray, pi, valid, role, o, d, ws, wp, in_glass):
+        """A window face: refract (or reflect on TIR) with the s and p Fresnel factors, in place;
+        the lanes that go on."""
+        win = valid & (role == ROLE_WINDOW)
+        si = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, win)
+        n = si.n
+        c = -dr.dot(d, n)
+        entering = c > 0
+        nf = dr.select(entering, n, -n)
+        c = dr.abs(c)
+        n1 = dr.select(entering, 1.0, self.n_glass)
+        n2 = dr.select(entering, self.n_glass, 1.0)
+        r_s, r_p, cos_t, tir = _fresnel(c, n1, n2)
+        eta = n1 / n2
+        d_t = eta * d + (eta * c - cos_t) * nf
+        d_r = d + 2.0 * c * nf
+        d_new = dr.normalize(dr.select(tir, d_r, d_t))
+        if self.fresnel:
+            ws[win & ~tir] = ws * (1.0 - r_s)
+            wp[win & ~tir] = wp * (1.0 - r_p)
+        in_glass[win & ~tir] = entering
+        o[win] = si.spawn_ray(d_new).o
+        d[win] = d_new
+        return win
 
-        # ---- reflective hood: Lambertian reflection, weight × ρ
-        if has_hood:
-            hood = valid & (role == ROLE_HOOD)
-            si_h = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, hood)
-            n_h = dr.select(dr.dot(d, si_h.n) < 0, si_h.n, -si_h.n)
-            a, b = mi.sample_tea_32(key, count, 6)
-            u = mi.Point2f(mi.Float(a >> 8) * (2.0**-24), mi.Float(b >> 8) * (2.0**-24))
-            d_h = mi.Frame3f(n_h).to_world(mi.warp.square_to_cosine_hemisphere(u))
-            ws[hood] = ws * rho_o
-            wp[hood] = wp * rho_o
-            o[hood] = si_h.spawn_ray(d_h).o
-            d[hood] = d_h
-            keep = keep | hood
+    def reflect(self, ray, pi, valid, role, o, d, ws, wp, key, count, rho):
+        """A reflective hood's wall: Lambertian reflection (random numbers from ``key`` and the
+        event count), weight × ρ, in place; the lanes that go on."""
+        hood = valid & (role == ROLE_HOOD)
+        si_h = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, hood)
+        n_h = dr.select(dr.dot(d, si_h.n) < 0, si_h.n, -si_h.n)
+        a, b = mi.sample_tea_32(key, count, 6)
+        u = mi.Point2f(mi.Float(a >> 8) * (2.0**-24), mi.Float(b >> 8) * (2.0**-24))
+        d_h = mi.Frame3f(n_h).to_world(mi.warp.square_to_cosine_hemisphere(u))
+        ws[hood] = ws * rho
+        wp[hood] = wp * rho
+        o[hood] = si_h.spawn_ray(d_h).o
+        d[hood] = d_h
+        return hood
+
+
+def trace_receiver(rs, o, d, active, max_events: int | None = None, pads: str = "plane", key=None):
+    if pads not in ("plane", "mesh"):
+        raise ValueError(f"pads: {pads!r}; choose 'plane' or 'mesh'")
+    asm = _Assembly(rs, pads)
+    if max_events is None:
+        max_events = 32 if asm.has_hood else 8
+    if asm.plane and not asm.has_window and not asm.has_hood:
+        return asm.straight(o, d, active)
+
+    n = dr.width(active)
+    ws, wp = dr.full(mi.Float, 1.0, n), dr.full(mi.Float, 1.0, n)
+    in_glass = dr.full(mi.Bool, False, n)
+    quad = dr.full(mi.UInt32, NO_QUADRANT, n)
+    weight = dr.zeros(mi.Float, n)
+    escaped = dr.full(mi.Bool, False, n)
+    count = dr.zeros(mi.UInt32, n)
+    o, d, active = mi.Point3f(o), mi.Vector3f(d), mi.Bool(active)
+    if asm.has_hood:
+        key = dr.arange(mi.UInt32, n) if key is None else mi.UInt32(key)
+        rho_o = dr.opaque(mi.Float, asm.rho_hood)
+    max_events = dr.opaque(mi.UInt32, int(max_events))
+
+    def cond(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
+        return active & (count < max_events)
+
+    def body(o, d, ws, wp, in_glass, quad, weight, escaped, count, active):
+        ray, pi, valid, role, p, escaped = asm.hit(o, d, escaped, count, active)
+        asm.record(d, valid, role, p, in_glass, ws, wp, quad, weight, o)
+        keep = asm.refract(ray, pi, valid, role, o, d, ws, wp, in_glass) if asm.has_window else mi.Bool(False)
+        if asm.has_hood:
+            keep = keep | asm.reflect(ray, pi, valid, role, o, d, ws, wp, key, count, rho_o)
         active &= keep
         return o, d, ws, wp, in_glass, quad, weight, escaped, count, active
 
