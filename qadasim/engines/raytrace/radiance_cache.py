@@ -134,54 +134,20 @@ def build_cache(scene, room, levels: int, *, tail: bool = False, tolerance: floa
 
     faces = _faces(scene)
     L = len(scene.leds)
-    f32 = lambda a: mi.Float(np.ascontiguousarray(np.asarray(a, float).ravel(), np.float32))
-    u32 = lambda a: mi.UInt32(np.ascontiguousarray(np.asarray(a).ravel(), np.uint32))
-
-    # ---- shape id → face index (the box faces are separate shapes, matched by their normal)
-    ids = {}
-    for sh in room.shapes():
-        sid = int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))[0])
-        bb = sh.bbox()
-        c = 0.5 * (np.asarray(bb.min, float) + np.asarray(bb.max, float))
-        k = int(np.argmin([np.linalg.norm(c - f[1]) for f in faces]))
-        ids[sid] = k
-    table_face = np.full(max(ids) + 1, 6, np.uint32)
-    for sid, k in ids.items():
-        table_face[sid] = k
-
     cells = np.array([[max(1, int(round(2 * f[5] / node_spacing_m))), max(1, int(round(2 * f[6] / node_spacing_m)))]
                       for f in faces])
     counts = (cells[:, 0] + 1) * (cells[:, 1] + 1)
     offset = np.concatenate([[0], np.cumsum(counts)[:-1]])
     N = int(counts.sum())
-    # node positions, normals, albedo (host)
-    P_nodes, N_nodes, rho_nodes = [], [], []
-    for k, (name, c, u, v, n, a, b, rho) in enumerate(faces):
-        # nodes on a face's rim gather from 1 mm inside it: from the rim itself, rays towards the
-        # adjacent face would start on its plane and slip through
-        gu = np.clip(np.linspace(-1, 1, cells[k, 0] + 1) * a, -a + 1e-3, a - 1e-3)
-        gv = np.clip(np.linspace(-1, 1, cells[k, 1] + 1) * b, -b + 1e-3, b - 1e-3)
-        U, V = np.meshgrid(gu, gv, indexing="ij")
-        P_nodes.append(c + U.ravel()[:, None] * u + V.ravel()[:, None] * v)
-        N_nodes.append(np.broadcast_to(n, (counts[k], 3)))
-        rho_nodes.append(np.full(counts[k], rho))
-    P_nodes, N_nodes, rho_nodes = np.vstack(P_nodes), np.vstack(N_nodes), np.concatenate(rho_nodes)
-    face_rho = f32([f[7] for f in faces] + [0.0])
-    face_n = f32(np.array([f[4] for f in faces] + [[0, 0, 1]]).T)
-    cache = RadianceCache(face_of_id=u32(table_face), centre=f32(np.array([f[1] for f in faces]).T),
-                          uax=f32(np.array([f[2] for f in faces]).T), vax=f32(np.array([f[3] for f in faces]).T),
-                          half=f32(np.array([[f[5], f[6]] for f in faces]).T), cells=u32(cells.T),
-                          offset=u32(offset), rad=None, tau=None, levels=levels, nodes=N, n_leds=L)
-    table = f32(intensity_table(scene.leds))
-    lp = f32(scene.led_positions.T)
-    la = f32(np.array([l.pointing for l in scene.leds], float).T)
-    led_pos = [mi.Point3f(*[dr.gather(mi.Float, lp, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)]) for l in range(L)]
-    led_axis = [mi.Vector3f(*[dr.gather(mi.Float, la, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)]) for l in range(L)]
-    inv_c = 1.0 / SPEED_OF_LIGHT
+    P_nodes, N_nodes, rho_nodes = _nodes(faces, cells, counts)
+    cache = RadianceCache(face_of_id=_u32(_face_of_id(room, faces)), centre=_f32(np.array([f[1] for f in faces]).T),
+                          uax=_f32(np.array([f[2] for f in faces]).T), vax=_f32(np.array([f[3] for f in faces]).T),
+                          half=_f32(np.array([[f[5], f[6]] for f in faces]).T), cells=_u32(cells.T),
+                          offset=_u32(offset), rad=None, tau=None, levels=levels, nodes=N, n_leds=L)
+    gather = _Gather(scene, room, cache, faces, P_nodes, N_nodes)
 
     rad_all, tau_all = [], []
     rays = 0
-    pn, nn = f32(P_nodes.T), f32(N_nodes.T)
     # convergence bookkeeping (all orders): area weights per node, ΣL̄ per LED
     w_node = np.concatenate([np.full(counts[k], 4 * f[5] * f[6] / counts[k]) for k, f in enumerate(faces)])
     mean = lambda a: a @ w_node                                   # (L, N) → (L,) area-weighted sums
@@ -194,62 +160,15 @@ def build_cache(scene, room, levels: int, *, tail: bool = False, tolerance: floa
         if not tail and lev >= levels:
             break
         # the orders folded into the rest are smooth fields and a small share of the power
-        Mr, gr = rank1_lattice(rays_per_node if lev < levels else tail_rays_per_node)
-        S = int(min(sub_lanes, Mr))
+        M = rays_per_node if lev < levels else tail_rays_per_node
         salt = dr.opaque(mi.UInt32, (int(seed) * 0x2545F491 + replica * 0x9E3779B9 + lev * 0x632BE5AB + 7) & 0xFFFFFFFF)
-        idx = dr.arange(mi.UInt32, N * S)
-        node = idx // dr.opaque(mi.UInt32, S)
-        sub = idx - node * S
-        x = mi.Point3f(*[dr.gather(mi.Float, pn, node + k * N) for k in range(3)])
-        nx = mi.Vector3f(*[dr.gather(mi.Float, nn, node + k * N) for k in range(3)])
-        su, sv = shift2(mix32(node, salt), salt)
-        frame = mi.Frame3f(nx)
-        prev = None if lev == 0 else (mi.Float(np.ascontiguousarray(rad_all[lev - 1].ravel(), np.float32)),
-                                      mi.Float(np.ascontiguousarray(tau_all[lev - 1].ravel(), np.float32)))
-
-        Mro = dr.opaque(mi.UInt32, Mr)
-        dj = dr.opaque(mi.UInt32, (S * gr) % Mr)
-        inv_M = dr.opaque(mi.Float, 1.0 / Mr)
-
-        def body(i, j, cnt, *acc):
-            u, v = lattice_uv(i, j, inv_M, su, sv)
-            w = frame.to_world(mi.warp.square_to_cosine_hemisphere(mi.Point2f(u, v)))
-            ray = mi.Ray3f(x + 1e-4 * nx, w)
-            si = room.ray_intersect(ray, mi.RayFlags.Minimal, False)
-            ok = si.is_valid()
-            acc = list(acc)
-            if lev == 0:
-                f = dr.gather(mi.UInt32, cache.face_of_id, dr.reinterpret_array(mi.UInt32, si.shape), ok)
-                rho_y = dr.gather(mi.Float, face_rho, f, ok)
-                ny = mi.Vector3f(*[dr.gather(mi.Float, face_n, f + k * 7, ok) for k in range(3)])
-                for l in range(L):
-                    to = led_pos[l] - si.p
-                    d = dr.norm(to)
-                    wl = to / d
-                    I = lookup(table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, led_axis[l]))
-                    val = dr.select(ok, rho_y * dr.inv_pi * I * dr.maximum(dr.dot(ny, wl), 0.0) / dr.square(d), 0.0)
-                    acc[2 * l] += val
-                    acc[2 * l + 1] += dr.select(ok, val * (d + si.t) * inv_c, 0.0)   # misses: t = ∞
-            else:
-                vals, taus = interpolate(cache, prev, si, ok, L, 0)
-                for l in range(L):
-                    acc[2 * l] += vals[l]
-                    acc[2 * l + 1] += dr.select(ok, vals[l] * (taus[l] + si.t * inv_c), 0.0)
-            return (i + S, lattice_next(j, dj, Mro), cnt + mi.UInt32(1), *acc)
-
-        z = dr.zeros(mi.Float, N * S)
-        state = (mi.UInt32(sub), lattice_start(sub, Mro, dr.opaque(mi.UInt32, gr)), dr.zeros(mi.UInt32, N * S),
-                 *[mi.Float(z) for _ in range(2 * L)])
-        res = dr.while_loop(state, lambda i, *_: i < Mr, body, label="qadasim_cache")[1:]   # drop i
-        cnt = dr.sum(mi.UInt64(res[1]))
-        dr.eval(*res[2:], cnt)
-        rays += int(cnt[0])
+        prev = None if lev == 0 else (_f32(rad_all[lev - 1]), _f32(tau_all[lev - 1]))
+        s_val, s_tau, M, n = gather.level(M, sub_lanes, salt, prev)
+        rays += n
         rad_l, tau_l = np.zeros((L, N)), np.zeros((L, N))
         for l in range(L):
-            s_val = np.asarray(res[2 + 2 * l], float).reshape(N, S).sum(1)
-            s_tau = np.asarray(res[3 + 2 * l], float).reshape(N, S).sum(1)
-            rad_l[l] = rho_nodes * s_val / Mr                          # cosine-weighted: ρ · mean L_in
-            tau_l[l] = np.where(s_val > 0, s_tau / np.where(s_val > 0, s_val, 1), 0.0)
+            rad_l[l] = rho_nodes * s_val[l] / M                        # cosine-weighted: ρ · mean L_in
+            tau_l[l] = np.where(s_val[l] > 0, s_tau[l] / np.where(s_val[l] > 0, s_val[l], 1), 0.0)
         rad_all.append(rad_l)
         tau_all.append(tau_l)
         if not tail:
@@ -263,9 +182,125 @@ def build_cache(scene, room, levels: int, *, tail: bool = False, tolerance: floa
     rad_all, tau_all = np.array(rad_all), np.array(tau_all)
     if tail:
         rad_all, tau_all = _with_rest(cache, rad_all, tau_all, levels, hist, total)
-    cache.rad = mi.Float(np.ascontiguousarray(rad_all.ravel(), np.float32))
-    cache.tau = mi.Float(np.ascontiguousarray(tau_all.ravel(), np.float32))
+    cache.rad = _f32(rad_all)
+    cache.tau = _f32(tau_all)
     return cache, rays
+
+
+def _f32(a):
+    return mi.Float(np.ascontiguousarray(np.asarray(a, float).ravel(), np.float32))
+
+
+def _u32(a):
+    return mi.UInt32(np.ascontiguousarray(np.asarray(a).ravel(), np.uint32))
+
+
+def _face_of_id(room, faces) -> np.ndarray:
+    """Shape id → face index (6: not a face); the box faces are separate shapes, matched by their
+    centre."""
+    ids = {}
+    for sh in room.shapes():
+        sid = int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))[0])
+        bb = sh.bbox()
+        c = 0.5 * (np.asarray(bb.min, float) + np.asarray(bb.max, float))
+        ids[sid] = int(np.argmin([np.linalg.norm(c - f[1]) for f in faces]))
+    table = np.full(max(ids) + 1, 6, np.uint32)
+    for sid, k in ids.items():
+        table[sid] = k
+    return table
+
+
+def _nodes(faces, cells: np.ndarray, counts: np.ndarray):
+    """Node positions (N, 3) [m], normals (N, 3) and albedos (N,) of the faces' grids (host)."""
+    P_nodes, N_nodes, rho_nodes = [], [], []
+    for k, (name, c, u, v, n, a, b, rho) in enumerate(faces):
+        # nodes on a face's rim gather from 1 mm inside it: from the rim itself, rays towards the
+        # adjacent face would start on its plane and slip through
+        gu = np.clip(np.linspace(-1, 1, cells[k, 0] + 1) * a, -a + 1e-3, a - 1e-3)
+        gv = np.clip(np.linspace(-1, 1, cells[k, 1] + 1) * b, -b + 1e-3, b - 1e-3)
+        U, V = np.meshgrid(gu, gv, indexing="ij")
+        P_nodes.append(c + U.ravel()[:, None] * u + V.ravel()[:, None] * v)
+        N_nodes.append(np.broadcast_to(n, (counts[k], 3)))
+        rho_nodes.append(np.full(counts[k], rho))
+    return np.vstack(P_nodes), np.vstack(N_nodes), np.concatenate(rho_nodes)
+
+
+class _Gather:
+    """One level of the recursion on the device: cosine-weighted rays from every node, the
+    radiance arriving along them (the LEDs' first bounce, or the level below, bilinear)."""
+
+    def __init__(self, scene, room, cache: RadianceCache, faces, P_nodes: np.ndarray, N_nodes: np.ndarray):
+        L = self.L = len(scene.leds)
+        self.room, self.cache, self.N = room, cache, len(P_nodes)
+        self.face_rho = _f32([f[7] for f in faces] + [0.0])
+        self.face_n = _f32(np.array([f[4] for f in faces] + [[0, 0, 1]]).T)
+        self.table = _f32(intensity_table(scene.leds))
+        lp = _f32(scene.led_positions.T)
+        la = _f32(np.array([l.pointing for l in scene.leds], float).T)
+        self.led_pos = [mi.Point3f(*[dr.gather(mi.Float, lp, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)])
+                        for l in range(L)]
+        self.led_axis = [mi.Vector3f(*[dr.gather(mi.Float, la, dr.opaque(mi.UInt32, l + k * L)) for k in range(3)])
+                         for l in range(L)]
+        self.pn, self.nn = _f32(P_nodes.T), _f32(N_nodes.T)
+
+    def level(self, M: int, sub_lanes: int, salt, prev):
+        """Sums over each node's M rays (a shifted rank-1 lattice; M rounded to it) of the
+        radiance and the radiance-weighted delay per LED, (L, N) each; M; rays cast. ``prev``:
+        the level below (rad, tau), or None for the first cached bounce."""
+        N, L = self.N, self.L
+        Mr, gr = rank1_lattice(M)
+        S = int(min(sub_lanes, Mr))
+        idx = dr.arange(mi.UInt32, N * S)
+        node = idx // dr.opaque(mi.UInt32, S)
+        sub = idx - node * S
+        x = mi.Point3f(*[dr.gather(mi.Float, self.pn, node + k * N) for k in range(3)])
+        nx = mi.Vector3f(*[dr.gather(mi.Float, self.nn, node + k * N) for k in range(3)])
+        su, sv = shift2(mix32(node, salt), salt)
+        frame = mi.Frame3f(nx)
+        Mro = dr.opaque(mi.UInt32, Mr)
+        dj = dr.opaque(mi.UInt32, (S * gr) % Mr)
+        inv_M = dr.opaque(mi.Float, 1.0 / Mr)
+
+        def body(i, j, cnt, *acc):
+            u, v = lattice_uv(i, j, inv_M, su, sv)
+            w = frame.to_world(mi.warp.square_to_cosine_hemisphere(mi.Point2f(u, v)))
+            ray = mi.Ray3f(x + 1e-4 * nx, w)
+            si = self.room.ray_intersect(ray, mi.RayFlags.Minimal, False)
+            acc = self._arriving(si, si.is_valid(), prev, list(acc))
+            return (i + S, lattice_next(j, dj, Mro), cnt + mi.UInt32(1), *acc)
+
+        z = dr.zeros(mi.Float, N * S)
+        state = (mi.UInt32(sub), lattice_start(sub, Mro, dr.opaque(mi.UInt32, gr)), dr.zeros(mi.UInt32, N * S),
+                 *[mi.Float(z) for _ in range(2 * L)])
+        res = dr.while_loop(state, lambda i, *_: i < Mr, body, label="qadasim_cache")[1:]   # drop i
+        cnt = dr.sum(mi.UInt64(res[1]))
+        dr.eval(*res[2:], cnt)
+        s_val = [np.asarray(res[2 + 2 * l], float).reshape(N, S).sum(1) for l in range(L)]
+        s_tau = [np.asarray(res[3 + 2 * l], float).reshape(N, S).sum(1) for l in range(L)]
+        return s_val, s_tau, Mr, int(cnt[0])
+
+    def _arriving(self, si, ok, prev, acc: list) -> list:
+        """Add the radiance arriving from ``si`` and its delay since emission [s] per LED into
+        ``acc`` (value, value × delay): the exact first bounce ρ/π·E_l, or the level ``prev``."""
+        inv_c = 1.0 / SPEED_OF_LIGHT
+        if prev is None:
+            f = dr.gather(mi.UInt32, self.cache.face_of_id, dr.reinterpret_array(mi.UInt32, si.shape), ok)
+            rho_y = dr.gather(mi.Float, self.face_rho, f, ok)
+            ny = mi.Vector3f(*[dr.gather(mi.Float, self.face_n, f + k * 7, ok) for k in range(3)])
+            for l in range(self.L):
+                to = self.led_pos[l] - si.p
+                d = dr.norm(to)
+                wl = to / d
+                I = lookup(self.table, TABLE_NODES, mi.UInt32(l), angle_between(-wl, self.led_axis[l]))
+                val = dr.select(ok, rho_y * dr.inv_pi * I * dr.maximum(dr.dot(ny, wl), 0.0) / dr.square(d), 0.0)
+                acc[2 * l] += val
+                acc[2 * l + 1] += dr.select(ok, val * (d + si.t) * inv_c, 0.0)   # misses: t = ∞
+        else:
+            vals, taus = interpolate(self.cache, prev, si, ok, self.L, 0)
+            for l in range(self.L):
+                acc[2 * l] += vals[l]
+                acc[2 * l + 1] += dr.select(ok, vals[l] * (taus[l] + si.t * inv_c), 0.0)
+        return acc
 
 
 def _ratios(hist: list[np.ndarray], n: int = 3) -> list[np.ndarray]:
