@@ -315,7 +315,6 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
         raise TypeError("the ray tracer models QADA receivers only (receiver.type = 'qada')")
     a, dio, hs = rcv.aperture, rcv.diode, rcv.housing
     h = a.height_mm
-    T = a.thickness_mm
     off = np.asarray(a.offset_mm, float)
     parts: dict[str, trimesh.Trimesh] = {}
     roles: dict[str, int] = {}
@@ -323,75 +322,28 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
     # ---- plate
     if a.analytic:
         plate, entry_top = parametric_plate(a)
-        z_top, z_plate_bot = 0.5 * T, -0.5 * T
+        z_top, z_plate_bot = 0.5 * a.thickness_mm, -0.5 * a.thickness_mm
         half_outer, plate_rot = 0.5 * a.plate_side_mm, a.plate_rotation
     else:
         plate, entry_top, z_top, z_plate_bot, half_outer = _mesh_plate(a.mesh)
         plate_rot = 0.0
     parts["plate"] = plate
     roles["plate"] = ROLE_ABSORBER
-
-    # ---- hood (a square tube on the plate's top face, centred on the hole, body axes)
     hd = rcv.hood
     if hd.enabled:                          # (the scene refuses a hood over a mesh hole)
-        sh = hd.inner_side_mm if hd.inner_side_mm is not None else a.extent_mm
-        w, zb, zt = hd.wall_mm, z_top, z_top + hd.height_mm
-        parts["hood"] = trimesh.util.concatenate(
-            [_box([sh / 2, -sh / 2 - w, zb], [sh / 2 + w, sh / 2 + w, zt]),
-             _box([-sh / 2 - w, -sh / 2 - w, zb], [-sh / 2, sh / 2 + w, zt]),
-             _box([-sh / 2, sh / 2, zb], [sh / 2, sh / 2 + w, zt]),
-             _box([-sh / 2, -sh / 2 - w, zb], [sh / 2, -sh / 2, zt])])
-        if hd.reflectance > 0:
-            # light reflected by the walls enters the hole from anywhere in the tube: sample the
-            # hood's top opening, which every ray into the hole crosses
-            roles["hood"] = ROLE_HOOD
-            entry_top = EntryFace(np.array([-sh / 2, -sh / 2, zt]), np.array([sh, 0.0, 0.0]),
-                                  np.array([0.0, sh, 0.0]), np.array([0.0, 0, 1]))
-        else:
-            # black: straight rays only, so sample the hole and start each ray above the hood's
-            # top, where the walls can block it ((l/s)² fewer wasted samples than the opening)
-            roles["hood"] = ROLE_ABSORBER
-            entry_top = EntryFace(entry_top.origin, entry_top.e1, entry_top.e2, entry_top.normal,
-                                  lift_mm=hd.height_mm + 1e-3)
+        parts["hood"], roles["hood"], entry_top = _hood(hd, a.extent_mm, z_top, entry_top)
     entry = [entry_top]
-
-    # ---- housing (centred on the diode, turned with it)
-    dc = -off  # diode centre in body xy
     if hs.enabled:
-        si, w = hs.inner_side_mm, hs.wall_mm
-        zb, zt = -h, z_plate_bot
-        walls = [_box([si / 2, -si / 2 - w, zb], [si / 2 + w, si / 2 + w, zt]),
-                 _box([-si / 2 - w, -si / 2 - w, zb], [-si / 2, si / 2 + w, zt]),
-                 _box([-si / 2, si / 2, zb], [si / 2, si / 2 + w, zt]),
-                 _box([-si / 2, -si / 2 - w, zb], [si / 2, -si / 2, zt])]
-        housing = trimesh.util.concatenate(walls)
-        M = np.eye(4)
-        cr, sr = math.cos(dio.rotation), math.sin(dio.rotation)
-        M[:2, :2] = [[cr, -sr], [sr, cr]]
-        M[:2, 3] = dc
-        housing.apply_transform(M)
-        parts["housing"] = housing
+        parts["housing"] = _housing(hs, dio.rotation, -off, -h, z_plate_bot)
         roles["housing"] = ROLE_ABSORBER
     else:
-        # open sides under the plate: vertical faces of the bounding box, from the diode plane up
-        c, s = math.cos(plate_rot), math.sin(plate_rot)
-        ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
-        H = z_plate_bot - (-h)
-        zdir = np.array([0, 0, H])
-        for nrm, tang in ((ex, ey), (ey, -ex), (-ex, -ey), (-ey, ex)):
-            centre = half_outer * nrm + np.array([0, 0, -h])
-            entry.append(EntryFace(centre - half_outer * tang, 2 * half_outer * tang, zdir, nrm))
+        entry += _open_sides(plate_rot, half_outer, -h, z_plate_bot)
 
     # ---- window (glass slab on the diode; bottom face not meshed, see module doc)
     window_n = None
     if rcv.window is not None:
         side = (hs.inner_side_mm if hs.enabled else 2 * half_outer) - 2e-3  # clear of the walls
-        tw = rcv.window.thickness_mm
-        box = _box([-side / 2, -side / 2, -h], [side / 2, side / 2, -h + tw])
-        keep = ~np.isclose(box.triangles_center[:, 2], -h)
-        win = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
-        win.apply_translation([dc[0], dc[1], 0.0])
-        parts["window"] = win
+        parts["window"] = _window(side, rcv.window.thickness_mm, -off, -h)
         roles["window"] = ROLE_WINDOW
         window_n = rcv.window.refractive_index
 
@@ -400,8 +352,7 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
     areas = np.zeros(4)
     for j, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
         V, F = pad_mesh(R, g, sx, sy, arc_segments)
-        body = _to_body(V, dio.rotation, off)
-        parts[f"pad{j + 1}"] = _flat(body, -h, F)
+        parts[f"pad{j + 1}"] = _flat(_to_body(V, dio.rotation, off), -h, F)
         areas[j] = float(parts[f"pad{j + 1}"].area)
         roles[f"pad{j + 1}"] = ROLE_PAD + j
 
@@ -409,6 +360,68 @@ def build_receiver(rcv: QADA, arc_segments: int = 256) -> ReceiverAssembly:
                             fresnel=bool(rcv.window.fresnel) if rcv.window is not None else True,
                             pad_area_mm2=areas, diode=(R, g, dio.rotation, tuple(float(x) for x in off)),
                             hood_reflectance=float(hd.reflectance) if hd.enabled else 0.0)
+
+
+def _walls(inner: float, wall: float, zb: float, zt: float) -> trimesh.Trimesh:
+    """Four boxes of thickness ``wall`` around a square of side ``inner``, from zb to zt [mm]."""
+    s, w = inner, wall
+    return trimesh.util.concatenate(
+        [_box([s / 2, -s / 2 - w, zb], [s / 2 + w, s / 2 + w, zt]),
+         _box([-s / 2 - w, -s / 2 - w, zb], [-s / 2, s / 2 + w, zt]),
+         _box([-s / 2, s / 2, zb], [s / 2, s / 2 + w, zt]),
+         _box([-s / 2, -s / 2 - w, zb], [s / 2, -s / 2, zt])])
+
+
+def _hood(hd, extent_mm: float, z_top: float, entry_top: EntryFace) -> tuple[trimesh.Trimesh, int, EntryFace]:
+    """A square tube on the plate's top face, centred on the hole, body axes: (mesh, role, the
+    entry face it makes)."""
+    sh = hd.inner_side_mm if hd.inner_side_mm is not None else extent_mm
+    zt = z_top + hd.height_mm
+    mesh = _walls(sh, hd.wall_mm, z_top, zt)
+    if hd.reflectance > 0:
+        # light reflected by the walls enters the hole from anywhere in the tube: sample the
+        # hood's top opening, which every ray into the hole crosses
+        return mesh, ROLE_HOOD, EntryFace(np.array([-sh / 2, -sh / 2, zt]), np.array([sh, 0.0, 0.0]),
+                                          np.array([0.0, sh, 0.0]), np.array([0.0, 0, 1]))
+    # black: straight rays only, so sample the hole and start each ray above the hood's top, where
+    # the walls can block it ((l/s)² fewer wasted samples than the opening)
+    return mesh, ROLE_ABSORBER, EntryFace(entry_top.origin, entry_top.e1, entry_top.e2, entry_top.normal,
+                                          lift_mm=hd.height_mm + 1e-3)
+
+
+def _housing(hs, rotation: float, centre: np.ndarray, z_diode: float, z_plate_bot: float) -> trimesh.Trimesh:
+    """The housing's four walls from the diode plane to the plate, centred on the diode
+    (``centre``, body xy) and turned with it [mm]."""
+    housing = _walls(hs.inner_side_mm, hs.wall_mm, z_diode, z_plate_bot)
+    M = np.eye(4)
+    cr, sr = math.cos(rotation), math.sin(rotation)
+    M[:2, :2] = [[cr, -sr], [sr, cr]]
+    M[:2, 3] = centre
+    housing.apply_transform(M)
+    return housing
+
+
+def _open_sides(plate_rot: float, half_outer: float, z_diode: float, z_plate_bot: float) -> list[EntryFace]:
+    """Without a housing: the vertical faces of the bounding box under the plate, from the diode
+    plane up, as entry faces."""
+    c, s = math.cos(plate_rot), math.sin(plate_rot)
+    ex, ey = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+    zdir = np.array([0, 0, z_plate_bot - z_diode])
+    out = []
+    for nrm, tang in ((ex, ey), (ey, -ex), (-ex, -ey), (-ey, ex)):
+        centre = half_outer * nrm + np.array([0, 0, z_diode])
+        out.append(EntryFace(centre - half_outer * tang, 2 * half_outer * tang, zdir, nrm))
+    return out
+
+
+def _window(side: float, thickness: float, centre: np.ndarray, z_diode: float) -> trimesh.Trimesh:
+    """A glass slab of ``side`` × ``thickness`` on the diode, centred on it, without its bottom
+    face [mm]."""
+    box = _box([-side / 2, -side / 2, z_diode], [side / 2, side / 2, z_diode + thickness])
+    keep = ~np.isclose(box.triangles_center[:, 2], z_diode)
+    win = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
+    win.apply_translation([centre[0], centre[1], 0.0])
+    return win
 
 
 def export(assembly: ReceiverAssembly, out_dir: str | Path, fmt: str = "ply") -> list[Path]:
