@@ -187,23 +187,12 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
     P, L, N, T = R.shape[0], int(n_leds), ph.N, int(bins)
     Q = getattr(tab, "quadrants", 4)
     S = int(max(1, min(N, -(-lanes_target // (P * L)))))  # sub-lanes per (pose, LED)
-    f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
-    Rf = f32(R.reshape(P, 9).T.ravel())
-    tf = f32(t_rx.T.ravel())
-    n_all = L * N
     So, No = dr.opaque(mi.UInt32, S), dr.opaque(mi.UInt32, N)
-    nA = dr.opaque(mi.UInt32, n_all)
+    nA = dr.opaque(mi.UInt32, L * N)
     inv_c_bin = dr.opaque(mi.Float, 1.0 / (SPEED_OF_LIGHT * cir_bin_s))
     last = dr.opaque(mi.Float, T - 1)
     No_f, Ng_f = dr.opaque(mi.Float, N), dr.opaque(mi.Float, max(int(n_gather), 0))
-
-    lane = dr.arange(mi.UInt32, P * L * S)
-    pl = lane // So
-    s0 = lane - pl * So
-    p = pl // dr.opaque(mi.UInt32, L)
-    l = pl - p * dr.opaque(mi.UInt32, L)
-    Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
-    r_w = mi.Point3f(*[dr.gather(mi.Float, tf, p + k * P) for k in range(3)])
+    lane, s0, l, Rm, r_w = _lanes(R, t_rx, L, S)
     cir = dr.zeros(mi.Float, P * L * S * Q * T)
     cbase = lane * (Q * T)
 
@@ -248,3 +237,21 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
     power = np.stack([np.asarray(a, float) for a in acc], axis=-1).reshape(P, L, S, Q).sum(2)
     hist = np.asarray(cir, float).reshape(P, L, S, Q, T).sum(2)
     return power, hist, int(n_rays[0])
+
+
+def _lanes(R: np.ndarray, t_rx: np.ndarray, L: int, S: int):
+    """Lanes (pose, LED, sub-lane): lane index, first photon, LED, the pose's rotation (9 Floats)
+    and receiver point (world) [m]."""
+    P = R.shape[0]
+    f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+    Rf = f32(R.reshape(P, 9).T.ravel())
+    tf = f32(t_rx.T.ravel())
+    So = dr.opaque(mi.UInt32, S)
+    lane = dr.arange(mi.UInt32, P * L * S)
+    pl = lane // So
+    s0 = lane - pl * So
+    p = pl // dr.opaque(mi.UInt32, L)
+    l = pl - p * dr.opaque(mi.UInt32, L)
+    Rm = [dr.gather(mi.Float, Rf, p + k * P) for k in range(9)]
+    r_w = mi.Point3f(*[dr.gather(mi.Float, tf, p + k * P) for k in range(3)])
+    return lane, s0, l, Rm, r_w
