@@ -25,6 +25,19 @@ The pads are found as regions of the diode plane (``pads="plane"``, exact outlin
 as meshes, and without a window one any-hit query per ray decides whether the plate or the
 housing blocks it (timings: ``benchmarks/README_raytrace.md``).
 
+==============  ==========================================================================
+stage           what it does
+==============  ==========================================================================
+los             line-of-sight geometry per (pose, LED), host side (:class:`LOS`)
+occlusion       one room ``ray_test`` per (pose, LED)
+_groups         the lit (pose, LED) × entry-face groups and their parameters on the device
+_launch         one replica: every group's shifted lattice, traced into the receiver and
+                summed in registers
+trace_direct    the replicas: mean and standard error per (pose, LED, quadrant)
+==============  ==========================================================================
+
+``trace_direct``:
+
 ==============  ==========================================================
 rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene`
 geom            :class:`LOS` (per pose and LED, host side)

@@ -91,8 +91,10 @@ import mitsuba as mi
 from ..limits import SPEED_OF_LIGHT, cir_bins
 from .angular import face_areas, lookup_table
 from .backend import is_cuda
+from .device import Receiver, Room
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
+from .plan import Plan
 from .radiance_cache import build_cache, interpolate
 from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
 
@@ -148,10 +150,11 @@ def _vec3(arr, n: int, idx):
 class MultipathTracer:
     """Reflected light per pose, LED, pad and order (module docstring; stages as methods)."""
 
-    def __init__(self, plan, receiver, room, scene, R: np.ndarray, t: np.ndarray, *, spot_samples: int = 8,
+    def __init__(self, plan: Plan, receiver: Receiver, room: Room, scene, R: np.ndarray, t: np.ndarray, *,
+                 spot_samples: int = 8,
                  max_orders: int = MAX_ORDERS, max_lanes: int = 1 << 20):
         self.plan, self.receiver, self.room, self.scene = plan, receiver, room, scene
-        self.R, self.t = R, t
+        self.R = R
         P, B = R.shape[0], int(plan.orders)
         self.P, self.L, self.B = P, len(scene.leds), B
         self.K = max(int(plan.multipath_replicas), 2)

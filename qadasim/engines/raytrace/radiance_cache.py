@@ -30,6 +30,19 @@ reflected radiance L̄_1 + … + L̄_K + tail (area-weighted over the room, per 
 exactly, at the nodes): that bound is the stated truncation error. ``max_levels`` caps it (a room with ρ → 1 does
 not converge; :attr:`RadianceCache.converged` says so).
 
+==============  ==========================================================================
+stage           what it does
+==============  ==========================================================================
+_face_of_id     the room's shape ids → box faces
+_nodes          the node grid of each face, 1 mm inside its rim (host)
+_Gather.level   one order: cosine-weighted rays from every node (a shifted lattice), the
+                radiance arriving along them (:meth:`_Gather._arriving`)
+build_cache     the orders one by one, the convergence test and the rest (all orders)
+interpolate     a level at surface points (bilinear), for the tracers
+==============  ==========================================================================
+
+``build_cache``:
+
 ==============  ==========================================================
 scene           qadasim Scene with a box room, all materials diffuse
 room            its ``mi.Scene`` (six separate rectangles, see scenes.room_scene)

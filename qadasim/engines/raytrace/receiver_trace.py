@@ -29,6 +29,19 @@ Two ways to find the pad (``pads``):
 * ``"mesh"``: rays hit the pad meshes (256-segment arcs, area-exact to 2·10⁻⁸). The two agree
   to the mesh's arc sagitta (``test_pads_in_the_diode_plane_match_the_pad_meshes``).
 
+Stages (methods of one ``_Assembly``, the assembly's constants; one loop iteration is one event):
+
+==============  ==========================================================================
+straight        straight lines only (no window, no reflective hood): one any-hit query
+hit             the next event: closest occluder, or the landing on the diode plane
+pad_of          the pad under a point of the diode plane (exact outline)
+record          a pad hit: quadrant, Fresnel-weighted weight, end point
+refract         a window face: Snell refraction or total internal reflection
+reflect         a reflective hood's wall: Lambertian reflection, weight × ρ
+==============  ==========================================================================
+
+``trace_receiver``:
+
 ==============  ==========================================================
 rs              :class:`~qadasim.engines.raytrace.scenes.ReceiverScene`
 o, d            ray origins [mm] and unit directions (body frame)
