@@ -91,7 +91,8 @@ COMMANDS: list[tuple[str, list[str], str | None]] = [
     ("estimate_rpnp", ["estimate", "aparicio2021", *P, "--algorithm", "rpnp", "--realizations", "10", "--json"], None),
     ("estimate_sqpnp", ["estimate", "aparicio2021", *P, "--algorithm", "sqpnp", "--realizations", "10", "--json"],
      None),
-    ("estimate_physical", ["estimate", "aparicio2021-experiment-room", *P, "--realizations", "10", "--json"], None),
+    ("estimate_physical", ["estimate", "aparicio2021-experiment-room", *P, "--engine", "analytic", "--realizations", "10",
+                           "--json"], None),
     ("estimate_round_physical", ["estimate", "{round}", *P, "--algorithm", "lm", "--inverse", "exact",
                                  "--realizations", "10", "--json"], None),
     ("estimate_paper_ref", ["estimate", "aparicio2021", *P, "--snr-reference", "paper", "--ratio-rule", "paper-max",
@@ -160,6 +161,27 @@ def _diff(a, b, path: str = "") -> list[str]:
     return [] if a == b else [f"{path}: {a!r} → {b!r}"]
 
 
+def _same_column(a, b) -> bool:
+    """Bit for bit, NaN equal to NaN (pyarrow's equals counts NaN unequal)."""
+    import numpy as np
+
+    x, y = a.to_numpy(zero_copy_only=False), b.to_numpy(zero_copy_only=False)
+    if x.dtype.kind == "f" and y.dtype.kind == "f":
+        return x.dtype == y.dtype and np.array_equal(x.view(np.uint8), y.view(np.uint8))
+    return x.dtype == y.dtype and np.array_equal(x, y)
+
+
+def _table_diff(ta, tb) -> list[str]:
+    """The differences of two tables (schema metadata ignored: it holds the run's provenance); the
+    columns only the new one has are listed apart (a table may grow columns)."""
+    if ta.num_rows != tb.num_rows:
+        return [f"{ta.num_rows} vs {tb.num_rows} rows"]
+    out = [f"column {c}: only in old" for c in ta.column_names if c not in tb.column_names]
+    out += [f"column {c}: differs" for c in ta.column_names if c in tb.column_names and not _same_column(ta[c], tb[c])]
+    out += [f"column {c}: only in new (added)" for c in tb.column_names if c not in ta.column_names]
+    return out
+
+
 def compare(old: Path, new: Path) -> int:
     import numpy as np
 
@@ -192,9 +214,7 @@ def compare(old: Path, new: Path) -> int:
             import pyarrow.parquet as pq
 
             ta, tb = pq.read_table(f), pq.read_table(g)
-            ta, tb = ta.replace_schema_metadata(None), tb.replace_schema_metadata(None)
-            d = [] if ta.equals(tb) else [f"tables differ ({ta.num_rows} vs {tb.num_rows} rows; columns "
-                                          f"{[c for c in ta.column_names if c not in tb.column_names or not ta[c].equals(tb[c])]})"]
+            d = _table_diff(ta, tb)
         if d:
             bad += 1
             print(f"{rel}: {len(d)} difference(s)")

@@ -49,10 +49,7 @@ _DIFFUSE = ("diffuse", "black")
 def cache_applies(scene: Scene) -> bool:
     """True for a box room without extra meshes whose six materials are all diffuse (the
     radiance cache's room)."""
-    if scene.room is None or scene.room.kind != "box" or scene.room.meshes:
-        return False
-    m = scene.room.materials
-    return all(x.bsdf in _DIFFUSE for x in (m.walls, m.ceiling, m.floor))
+    return scene.room is not None and scene.room.diffuse_box
 
 
 def diffuse_materials(scene: Scene) -> bool:
