@@ -51,11 +51,14 @@ def cmd_export(args):
     from ..report.export import STUDY_FORMATS, write_study
     from ..study.store import check_results
 
-    check_out_file(args.out)
-    if Path(args.out).suffix.lower() not in STUDY_FORMATS:
-        raise CLIError(f"--out: unknown format {Path(args.out).suffix!r}; use {', '.join(STUDY_FORMATS)}")
+    out = Path(args.out)
+    if args.format and out.suffix.lower() not in STUDY_FORMATS:
+        out = out.with_name(out.name + f".{args.format}")
+    check_out_file(str(out))
+    if not args.format and out.suffix.lower() not in STUDY_FORMATS:
+        raise CLIError(f"--out: unknown format {out.suffix!r}; use {', '.join(STUDY_FORMATS)} or --format")
     check_results(Path(args.dir))
-    print(write_study(Path(args.dir), args.out))
+    print(write_study(Path(args.dir), out, args.format))
 
 
 def add_commands(sub) -> None:
@@ -81,7 +84,9 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_report)
 
     p = add_subcommand(sub, "export", ["qadasim export results/quick --out quick.h5",
-                                       "qadasim export results/quick --out quick.mat"])
+                                       "qadasim export results/quick --out quick --format mat"])
     p.add_argument("dir", metavar="DIR", help="a study output folder with results.parquet")
     p.add_argument("--out", required=True, metavar="FILE", help="the file: .h5/.hdf5 (HDF5), .mat (MATLAB) or .csv")
+    p.add_argument("--format", choices=("h5", "hdf5", "mat", "csv"),
+                   help="the format, where --out's suffix does not say it (default: from the suffix)")
     p.set_defaults(func=cmd_export)

@@ -517,7 +517,8 @@ class Grid(Strict):
                 raise ValueError(f"{k}: reversed range {[lo, hi]} (give [low, high])")
         n = self.size
         if n > MAX_GRID_POINTS:
-            raise ValueError(f"step_m: {self.step_m} m gives {n:.3g} grid points (at most {MAX_GRID_POINTS:,}); "
+            many = f"{float(n):.3g}" if n < 1e300 else "over 1e300"        # 1e-300 m steps: too big a float
+            raise ValueError(f"step_m: {self.step_m} m gives {many} grid points (at most {MAX_GRID_POINTS:,}); "
                              "use a larger step")
         return self
 

@@ -136,12 +136,14 @@ def _shape(dims: dict, n: str, store) -> tuple[int, ...]:
 STUDY_FORMATS = {".h5": "hdf5", ".hdf5": "hdf5", ".mat": "mat", ".csv": "csv"}
 
 
-def write_study(study_dir, path) -> Path:
+def write_study(study_dir, path, fmt: str | None = None) -> Path:
     """A finished study's table (``results.parquet``) as HDF5 (one dataset per column, its unit in
     ``units``; the study, the resolved scene and the provenance as root attributes), MATLAB (a
-    struct of columns with ``units`` and ``attrs``) or CSV (a unit row under the header)."""
+    struct of columns with ``units`` and ``attrs``) or CSV (a unit row under the header).
+
+    ``fmt`` ("h5", "hdf5", "mat" or "csv") overrides the file's suffix."""
     path = Path(path)
-    fmt = STUDY_FORMATS.get(path.suffix.lower())
+    fmt = STUDY_FORMATS.get(f".{fmt.lower()}" if fmt else path.suffix.lower())
     if fmt is None:
         raise ValueError(f"{path}: unknown format; use {', '.join(STUDY_FORMATS)}")
     df = read_dataframe(Path(study_dir))

@@ -111,6 +111,7 @@ def test_tiny_lambertian_half_angle(tmp_path, cli):
 @pytest.mark.parametrize("grid, needle", [
     ({"x_m": [1.0, -1.0], "y_m": [-1.0, 1.0], "step_m": 0.1}, "grid.x_m"),           # reversed
     ({"x_m": [-1.0, 1.0], "y_m": [-1.0, 1.0], "step_m": 1e-6}, "grid.step_m"),       # 4e12 points
+    ({"x_m": [-1.0, 1.0], "y_m": [-1.0, 1.0], "step_m": 1e-300}, "grid.step_m"),     # points overflow a float
 ])
 def test_bad_grids(tmp_path, cli, grid, needle):
     d = set_key(bundled_scene(), "grid", grid)

@@ -133,6 +133,8 @@ def test_exports_carry_units_and_the_whole_table(office_study, tmp_path):
     assert lines[0].split(",")[:2] == ["pose_id", "x_true_m"] and lines[1].split(",")[:2] == ["1", "m"]
     assert len(lines) == len(t) + 2
     assert main(["export", str(office_study), "--out", str(tmp_path / "t.xls")]) == 2
+    assert main(["export", str(office_study), "--out", str(tmp_path / "m"), "--format", "mat", "--quiet"]) == 0
+    assert loadmat(tmp_path / "m.mat", simplify_cells=True)["units"]["err_position_m"] == "m"
 
 
 def test_a_map_cell_without_a_pose_is_grey_not_a_crash():
