@@ -94,6 +94,33 @@ def mesh_contains(path: str, points: np.ndarray, chunk: int = 1 << 20) -> np.nda
     return out
 
 
+def mesh_blocks(path: str, a: np.ndarray, b: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """(N,) True where the segment from ``a`` (N, 3) to ``b`` (N, 3) [the mesh's unit] crosses a
+    triangle of the mesh file strictly between its ends (Möller–Trumbore, one direction per segment)."""
+    v, f, _ = _mesh(path)
+    a = np.asarray(a, float).reshape(-1, 3)
+    d = np.asarray(b, float).reshape(-1, 3) - a                 # t in (0, 1) along d: between the ends
+    out = np.zeros(len(a), bool)
+    if not len(a) or not len(f):
+        return out
+    t0, e1, e2 = v[f[:, 0]], v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]
+    step = max(1, chunk // len(f))
+    for i in range(0, len(a), step):
+        di = d[i:i + step, None, :]
+        h = np.cross(di, e2[None])
+        det = np.einsum("ntk,tk->nt", h, e1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(np.abs(det) > 1e-15, 1.0 / det, np.nan)   # parallel to a face: no hit
+            s = a[i:i + step, None, :] - t0[None]
+            u = np.einsum("ntk,ntk->nt", s, h) * inv
+            q = np.cross(s, e1[None])
+            w = np.einsum("ntk,ntk->nt", q, di) * inv
+            t = np.einsum("ntk,tk->nt", q, e2) * inv
+            hit = (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 1e-9) & (t < 1 - 1e-9)
+        out[i:i + step] = hit.any(1)
+    return out
+
+
 def check_room_xml(path: str) -> None:
     """Check a Mitsuba room XML without Mitsuba (module docstring)."""
     try:

@@ -30,7 +30,7 @@ from ..errors import QadasimWarning, SceneError
 from .aperture import APERTURE_SHAPES, ROUND_SEGMENTS, Aperture, SquareHole, parse_aperture
 from .base import Strict
 from .paths import resolve_file
-from .files import check_mesh_file, check_room_xml, mesh_bounds, mesh_contains
+from .files import check_mesh_file, check_room_xml, mesh_bounds, mesh_blocks, mesh_contains
 from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
 from .types import Count, Finite, Flag, Vec2, Vec3
@@ -353,6 +353,17 @@ class MeshObject(Strict):
             out[near] = mesh_contains(self.file, (p[near] - np.asarray(self.translate_m, float)) / self.scale)
         return out
 
+    def blocks(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(N,) True where the placed mesh crosses the segment from ``a`` (N, 3) to ``b`` (N, 3) [m]."""
+        a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+        lo, hi = self.bounds()
+        near = np.all((np.minimum(a, b) <= hi) & (np.maximum(a, b) >= lo), axis=1)   # boxes overlap
+        out = np.zeros(len(a), bool)
+        if near.any():
+            t, s = np.asarray(self.translate_m, float), self.scale
+            out[near] = mesh_blocks(self.file, (a[near] - t) / s, (b[near] - t) / s)
+        return out
+
 
 class Room(Strict):
     """The room: a box (floor at z = 0) with its materials and furniture, or a Mitsuba XML scene."""
@@ -421,6 +432,17 @@ class Room(Strict):
                 out[out] &= ~m.contains(p[out])
         return out
 
+    def shadowed(self, p: np.ndarray, leds: np.ndarray) -> np.ndarray:
+        """(N, L) True where furniture stands between the points ``p`` (N, 3) and the LEDs ``leds``
+        (L, 3) [m]: the straight line is blocked, so no direct light (bar a penumbra at its edges)."""
+        p, leds = np.asarray(p, float).reshape(-1, 3), np.asarray(leds, float).reshape(-1, 3)
+        a = np.repeat(p, len(leds), axis=0)
+        b = np.tile(leds, (len(p), 1))
+        out = np.zeros(len(a), bool)
+        for m in self.meshes:
+            out |= m.blocks(a, b)
+        return out.reshape(len(p), len(leds))
+
 
 # --------------------------------------------------------------------------- calibration, grid
 class Calibration(Strict):
@@ -439,8 +461,8 @@ class Calibration(Strict):
     height_mm: Finite | None = Field(None, gt=0, description="h_ap used as focal length by PnP [mm] (default: "
                                      "the aperture's height)")
     derived: tuple[Literal["side_mm", "height_mm"], ...] = ()
-    measured: Flag = Field(False, description="fitted on a real receiver: the scene's model of it need not "
-                           "agree (no warning when it does not)")
+    fitted: Flag = Field(False, description="fitted to data (a real receiver's, or the model's by qadasim calibrate "
+                         "or design --write-scene): it need not agree with the aperture's nominal one (no warning)")
 
     def _need(self, key: str) -> float:
         v = getattr(self, key)
@@ -569,7 +591,7 @@ class Scene(Strict):
         square spot inside the diode). Beyond :data:`CALIBRATION_MISMATCH` apart, every image point
         is mis-scaled by as much."""
         rcv, c = self.receiver, self.calibration
-        if not isinstance(rcv, QADA) or c.measured or set(c.derived) == {"side_mm", "height_mm"}:
+        if not isinstance(rcv, QADA) or c.fitted or set(c.derived) == {"side_mm", "height_mm"}:
             return None
         a = rcv.aperture
         given = c.side_mm * c.focal_scale * math.hypot(1.0, c.skew_rad) / c.height_mm

@@ -34,7 +34,7 @@ from ..channel import ChannelResponse, HybridDiagnostics, ProbeUse
 from ..config import QADA, HybridOptions, Photodiode, RaytraceOptions, Scene
 from ..geometry import as_poses
 from ..sensor.photodiode import photodiode_power
-from ..sensor.qada import quadrant_powers
+from ..sensor.qada import mirror_symmetric, quadrant_powers
 from . import sh
 from .analytic import check_receiver, render_analytic
 from .base import MITSUBA, Engine, backend_errors
@@ -116,7 +116,11 @@ def response_coeffs(scene: Scene, degree: int, mode: str = "analytic", seed: int
     up = v[:, 2] > 0
     Q = rcv.quadrants
     K = np.zeros((len(v), Q))
-    if mode == "analytic":
+    # the polygon model's symmetric receivers (a round hole) on a quarter of the azimuths; the
+    # square hole's closed form is cheap and stays bitwise as it was
+    if mode == "analytic" and isinstance(rcv, QADA) and not rcv.aperture.axis_aligned and mirror_symmetric(rcv):
+        K = _mirrored_response(rcv, v, nt, 2 * nt)
+    elif mode == "analytic":
         cos = v[up, 2]
         # e_plane = cos θ gives area × cos θ [m²]
         K[up] = quadrant_powers(rcv, v[up], cos) if isinstance(rcv, QADA) else photodiode_power(rcv, v[up], cos)
@@ -129,6 +133,31 @@ def response_coeffs(scene: Scene, degree: int, mode: str = "analytic", seed: int
         _CACHE.clear()
     _CACHE[key] = k
     return k
+
+
+#: the quadrants under the mirrors x → −x (Q1 ↔ Q2, Q3 ↔ Q4) and y → −y (Q1 ↔ Q4, Q2 ↔ Q3)
+_MIRROR_X, _MIRROR_Y = [1, 0, 3, 2], [3, 2, 1, 0]
+
+
+def _mirrored_response(rcv: QADA, v: np.ndarray, n_theta: int, n_phi: int) -> np.ndarray:
+    """K_j on the quadrature (n_theta·n_phi, 4) of a receiver symmetric under both mirrors: traced
+    on the first quarter of azimuths (φ ∈ [0, π/2]), the rest by the mirrors (φ → π − φ, φ → −φ
+    are nodes too, n_phi a multiple of 4): a quarter of the work."""
+    grid = v.reshape(n_theta, n_phi, 3)
+    quarter = grid[:, : n_phi // 4 + 1].reshape(-1, 3)
+    Kq = np.zeros((len(quarter), 4))
+    up = quarter[:, 2] > 0
+    Kq[up] = quadrant_powers(rcv, quarter[up], quarter[up, 2])       # e_plane = cos θ: area × cos θ [m²]
+    Kq = Kq.reshape(n_theta, -1, 4)
+    K = np.empty((n_theta, n_phi, 4))
+    k = np.arange(n_phi)
+    first = k <= n_phi // 4
+    K[:, first] = Kq[:, k[first]]
+    second = (k > n_phi // 4) & (k <= n_phi // 2)
+    K[:, second] = Kq[:, n_phi // 2 - k[second]][..., _MIRROR_X]
+    rest = k > n_phi // 2
+    K[:, rest] = K[:, n_phi - k[rest]][..., _MIRROR_Y]
+    return K.reshape(-1, 4)
 
 
 def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,

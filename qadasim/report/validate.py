@@ -108,7 +108,9 @@ def conclusions(r: ValidationResult) -> list[str]:
     gr = r.raytrace.grid
     if not isinstance(gr, Unavailable):
         dv = gr.direct_vs_analytic
-        out.append(f"Direct light on the grid: ray tracer vs analytic model RMS z-score {_f(dv.z_rms, '.2f')}"
+        shade = (f" (over the LEDs in view: furniture shadows {dv.shadowed_pairs} (pose, LED) pairs, which the "
+                 "analytic model does not know)") if dv.shadowed_pairs else ""
+        out.append(f"Direct light on the grid: ray tracer vs analytic model RMS z-score {_f(dv.z_rms, '.2f')}{shade}"
                    + (" (agreement)." if (dv.z_rms or 0) <= Z_LIMIT else
                       " — a disagreement beyond the tracer's stated error (point source vs parallel rays)."))
         ps = gr.point_source_effect
@@ -120,9 +122,10 @@ def conclusions(r: ValidationResult) -> list[str]:
         last = mp.last
         what = "all orders" if mp.all_orders else f"{last.order} bounces"
         cal = mp.calibrated.get("all_orders")
-        txt = (f"Multipath ({what}) adds {last.power_ratio_to_direct - 1:.3g}× the direct power, "
-               f"shrinks p by κ = {last.p_scale:.4f} and moves the receiver by a mean Δz of "
-               f"{last.dz_mean_mm:.4g} ± {_f(last.dz_mean_stderr_mm, '.2g')} mm")
+        gain = None if last.power_ratio_to_direct is None else last.power_ratio_to_direct - 1
+        txt = (f"Multipath ({what}) adds {_f(gain, '.3g')}× the direct power (over the LEDs in direct view), "
+               f"shrinks p by κ = {_f(last.p_scale, '.4f')} and moves the receiver by a mean Δz of "
+               f"{_f(last.dz_mean_mm, '.4g')} ± {_f(last.dz_mean_stderr_mm, '.2g')} mm")
         after = rms_of(cal.error_vs_truth, "position_mm") if isinstance(cal, CalibratedOrders) else None
         if after is not None:
             txt += f"; after an eq.-3 calibration fitted to these ratios {after:.4g} mm RMS |Δposition| remains"
@@ -234,8 +237,8 @@ def validation_page(r: ValidationResult, figures: list[str], conclusions_: list[
         pt = rt.pattern
         if pt is not None and not isinstance(pt, Unavailable):
             par.append(f"LED pattern: with a {pt.half_angle_deg:g}° half angle the multipath power is "
-                       f"{pt.power_ratio_to_direct:.4g}× direct, κ = {pt.p_scale:.5f}, mean Δz = "
-                       f"{pt.dz_mean_mm:.5g} ± {pt.dz_mean_stderr_mm:.2g} mm.")
+                       f"{_f(pt.power_ratio_to_direct, '.4g')}× direct, κ = {_f(pt.p_scale, '.5f')}, mean Δz = "
+                       f"{_f(pt.dz_mean_mm, '.5g')} ± {_f(pt.dz_mean_stderr_mm, '.2g')} mm.")
         sections.append(Section("Multipath by bounce order (ray tracer, room)", paragraphs=par, tables=[Table(
             ["order ≤", "power / direct", "κ pooled", "± s.e.", "κ per-pose median", "mean |Δp|", "mean Δz [mm]",
              "± s.e. [mm]", "median Δz [mm]", "Δz at centre [mm]", "RMS Δx [mm]", "RMS Δy [mm]"], rows, digits=5)],

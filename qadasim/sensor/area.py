@@ -7,6 +7,11 @@ Two independent exact methods (the tests check one against the other):
 * :func:`polygon_disc_area` — any convex polygon (after :func:`clip_halfplane`) ∩ disc, as a sum of
   signed triangle/sector pieces per edge.
 
+:func:`quadrant_areas_of` — a convex polygon ∩ each of the four quadrants beyond a gap (∩ a
+disc), by Green's theorem over the polygon's edges clipped to the quadrant (Liang–Barsky) and the
+quadrant's sides inside the polygon: no clipped polygon is built, a few array passes per polygon
+(the quadrant areas of a spot; the tests check it against clipping and :func:`polygon_disc_area`).
+
 Polygons are ``(B, K, 2)`` arrays; shorter polygons are padded by repeating their last vertex
 (zero-length edges add nothing); an empty polygon is all zeros.
 """
@@ -14,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rect_disc_area", "clip_halfplane", "polygon_disc_area", "polygon_area"]
+__all__ = ["rect_disc_area", "clip_halfplane", "polygon_disc_area", "polygon_area", "quadrant_areas_of",
+           "QUADRANTS"]
 
 
 def _g(x: np.ndarray, y: np.ndarray, r: float) -> np.ndarray:
@@ -89,8 +95,12 @@ def polygon_area(poly: np.ndarray) -> np.ndarray:
 
 def polygon_disc_area(poly: np.ndarray, r: float) -> np.ndarray:
     """Exact area of (B, K, 2) polygons ∩ disc(0, r) [m²] (signed edge pieces: triangle inside, sector outside)."""
-    a = poly
-    b = np.roll(poly, -1, axis=1)
+    return np.abs(_pieces(poly, np.roll(poly, -1, axis=1), r).sum(axis=-1))
+
+
+def _pieces(a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
+    """(…) signed area of triangle(0, a, b) ∩ disc(0, r) for directed segments a → b (…, 2):
+    summed over a closed boundary, its area ∩ the disc (any order of the segments)."""
     d = b - a
     A = np.einsum("...j,...j->...", d, d)
     Bq = 2.0 * np.einsum("...j,...j->...", a, d)
@@ -115,5 +125,81 @@ def polygon_disc_area(poly: np.ndarray, r: float) -> np.ndarray:
     def sector(u, v):
         return 0.5 * r * r * np.arctan2(cross(u, v), np.einsum("...j,...j->...", u, v))
 
-    tot = sector(a, p1) + 0.5 * cross(p1, p2) + sector(p2, b)
-    return np.abs(tot.sum(axis=-1))
+    return sector(a, p1) + 0.5 * cross(p1, p2) + sector(p2, b)
+
+
+def _chord(p: np.ndarray, q: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest second coordinate where the edges p → q (B, K, 2) cross the line
+    (first coordinate) = c; (+inf, −inf) where none does (half-open rule: a vertex on the line
+    counts once)."""
+    hit = (p[..., 0] < c) != (q[..., 0] < c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (c - p[..., 0]) / (q[..., 0] - p[..., 0])
+        y = p[..., 1] + t * (q[..., 1] - p[..., 1])
+    return np.where(hit, y, np.inf).min(-1), np.where(hit, y, -np.inf).max(-1)
+
+
+def _ccw(poly: np.ndarray) -> np.ndarray:
+    """The polygons with their clockwise ones reversed (counter-clockwise)."""
+    q = np.roll(poly, -1, axis=1)
+    cw = np.sum(poly[..., 0] * q[..., 1] - q[..., 0] * poly[..., 1], axis=-1) < 0
+    return np.where(cw[:, None, None], poly[:, ::-1], poly) if cw.any() else poly
+
+
+#: the quadrants Q1 … Q4 as (sign of x, sign of y)
+QUADRANTS = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+
+
+def quadrant_areas_of(poly: np.ndarray, g: float, r: float | None = None) -> np.ndarray:
+    """Exact areas (B, 4) of convex (B, K, 2) polygons (either orientation, padded) ∩ each quadrant
+    {s_x·x ≥ g, s_y·y ≥ g} of :data:`QUADRANTS` (∩ disc(0, r) when ``r`` is given) [m²].
+
+    Green's theorem around each clipped region, A = ½∮(x dy − y dx), without building it: each
+    edge p → q clipped to the quadrant (Liang–Barsky, t ∈ [t₀, t₁] ⊂ [0, 1]) adds ½ (t₁ − t₀) p × q,
+    and the quadrant's two sides inside the polygon (its chords on x = ±g and y = ±g, shared by
+    two quadrants each) add −½ g·(their lengths), whichever way they run. With ``r`` the same
+    boundary, as directed segments in no order, is summed in the disc pieces of
+    :func:`polygon_disc_area`."""
+    p = _ccw(poly)
+    q = np.roll(p, -1, axis=1)
+    d = q - p
+    cross = p[..., 0] * q[..., 1] - q[..., 0] * p[..., 1]
+    # per line s·x = g (x or y, s = ±1): where each edge enters and leaves s·x ≥ g
+    enter, leave = {}, {}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in (0, 1):
+            dk, pk = d[..., k], p[..., k]
+            for sg in (1, -1):
+                tc = (sg * g - pk) / dk
+                enter[k, sg] = np.where(sg * dk > 0, tc, 0.0)
+                lv = np.where(sg * dk < 0, tc, 1.0)
+                lv[(dk == 0) & (sg * pk < g)] = 0.0             # parallel to the line and beyond it
+                leave[k, sg] = lv
+    chord = {(0, sg): _chord(p, q, sg * g) for sg in (1, -1)}                  # on x = ±g: (y_lo, y_hi)
+    chord |= {(1, sg): _chord(p[..., ::-1], q[..., ::-1], sg * g) for sg in (1, -1)}   # on y = ±g: x
+    out = np.empty(p.shape[:1] + (4,))
+    for j, (sx, sy) in enumerate(QUADRANTS):
+        t0 = np.maximum(np.maximum(enter[0, sx], enter[1, sy]), 0.0)
+        t1 = np.minimum(np.minimum(leave[0, sx], leave[1, sy]), 1.0)
+        # the sides: on x = s_x·g the chord's part with s_y·y ≥ g, on y = s_y·g the part with s_x·x ≥ g
+        (ylo, yhi), (xlo, xhi) = chord[0, sx], chord[1, sy]
+        ya, yb = (np.maximum(ylo, g), yhi) if sy > 0 else (ylo, np.minimum(yhi, -g))
+        xa, xb = (np.maximum(xlo, g), xhi) if sx > 0 else (xlo, np.minimum(xhi, -g))
+        if r is None:
+            edges = 0.5 * np.sum(np.maximum(t1 - t0, 0.0) * cross, axis=-1)
+            out[:, j] = edges - 0.5 * g * (np.maximum(yb - ya, 0.0) + np.maximum(xb - xa, 0.0))
+            continue
+        live = (t1 > t0)[..., None]
+        s = np.where(live, p + t0[..., None] * d, 0.0)
+        e = np.where(live, p + t1[..., None] * d, 0.0)
+        on_x, on_y = yb > ya, xb > xa
+        X, Y = sx * g, sy * g
+        # counter-clockwise around the region: x = +g runs down, x = −g up; y = +g right, y = −g left
+        y_from, y_to = (yb, ya) if sx > 0 else (ya, yb)
+        x_from, x_to = (xa, xb) if sy > 0 else (xb, xa)
+        sides_s = np.stack([np.stack([np.where(on_x, X, 0.0), np.where(on_x, y_from, 0.0)], -1),
+                            np.stack([np.where(on_y, x_from, 0.0), np.where(on_y, Y, 0.0)], -1)], 1)
+        sides_e = np.stack([np.stack([np.where(on_x, X, 0.0), np.where(on_x, y_to, 0.0)], -1),
+                            np.stack([np.where(on_y, x_to, 0.0), np.where(on_y, Y, 0.0)], -1)], 1)
+        out[:, j] = np.abs(_pieces(s, e, r).sum(axis=-1) + _pieces(sides_s, sides_e, r).sum(axis=-1))
+    return out

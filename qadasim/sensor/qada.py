@@ -36,9 +36,9 @@ import numpy as np
 
 from ..config import QADA
 from ..errors import OptionsError
-from .area import clip_halfplane, polygon_disc_area, rect_disc_area
+from .area import QUADRANTS, clip_halfplane, quadrant_areas_of, rect_disc_area
 
-__all__ = ["quadrant_powers", "spot_polygons", "linear_range", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
+__all__ = ["mirror_symmetric", "quadrant_powers", "spot_polygons", "linear_range", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
            "window_transmittance", "hole_vertices", "check_analytic"]
 
 #: (sign_x, sign_y) of each quadrant Q1..Q4
@@ -91,6 +91,21 @@ def _hood(rcv: QADA, v: np.ndarray) -> tuple[np.ndarray, float] | None:
     if not hd.enabled:
         return None
     return _shift(rcv, v, rcv.hood_z) + rcv.aperture.offset, 0.5 * hd.inner_side_of(rcv.aperture)
+
+
+def mirror_symmetric(rcv: QADA) -> bool:
+    """The receiver is its own mirror image in x → −x and in y → −y (quadrants swapped): a centred
+    hole whose outlines are (to rounding), an unrotated diode; a hood is centred on the hole."""
+    a = rcv.aperture
+    if rcv.diode.rotation or np.any(np.asarray(a.offset) != 0):
+        return False
+    for o in (a.outline(), a.outline(bottom=True)):
+        tol = 1e-12 * np.max(np.abs(o))
+        for m in ((-1.0, 1.0), (1.0, -1.0)):
+            d = np.linalg.norm((o * m)[:, None] - o[None], axis=-1)
+            if np.max(np.min(d, axis=1)) > tol:
+                return False
+    return True
 
 
 def _axis_aligned(rcv: QADA) -> bool:
@@ -154,11 +169,17 @@ def _quadrant_areas_rect(rcv: QADA, v: np.ndarray) -> np.ndarray:
 def _quadrant_areas_poly(rcv: QADA, v: np.ndarray) -> np.ndarray:
     poly = spot_polygons(rcv, v)
     r, g2 = rcv.diode.radius, 0.5 * rcv.diode.gap
-    out = np.empty((v.shape[0], 4))
-    for j, (sx, sy) in enumerate(QUADRANT_SIGNS):
-        q = clip_halfplane(poly, np.array([-sx, 0.0]), -g2)  # sx·x ≥ g/2
-        q = clip_halfplane(q, np.array([0.0, -sy]), -g2)
-        out[:, j] = polygon_disc_area(q, r)
+    out = np.zeros((v.shape[0], 4))
+    # a spot wholly on the disc needs no disc clipping; one wholly off it gets nothing (its
+    # bounding circle about the vertices' mean misses the disc); the rest is clipped to the disc
+    inside = np.max(np.einsum("bkj,bkj->bk", poly, poly), axis=1) <= r * r
+    m = poly.mean(axis=1)
+    reach = np.sqrt(np.max(np.sum((poly - m[:, None]) ** 2, axis=-1), axis=1))
+    edge = ~inside & (np.linalg.norm(m, axis=1) - reach < r)
+    if inside.any():
+        out[inside] = quadrant_areas_of(poly[inside], g2)
+    if edge.any():
+        out[edge] = quadrant_areas_of(poly[edge], g2, r)
     return out
 
 

@@ -77,6 +77,32 @@ def test_furniture_outside_the_room_is_refused(tmp_path):
         q.load_scene(_scene(tmp_path, room.format(x=1.5), "out.toml"))          # through the wall x = 2
 
 
+def _slab(lo, hi, a, b):
+    """Segments a → b crossing the box [lo, hi] (the slab method: an independent closed form)."""
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - a) / d, (hi - a) / d
+    tmin, tmax = np.nanmax(np.minimum(t1, t2), 1), np.nanmin(np.maximum(t1, t2), 1)
+    return (tmin < tmax) & (tmin < 1) & (tmax > 0)
+
+
+def test_furniture_blocks_the_line_of_sight_and_holds_its_inside():
+    sc = q.load_scene("scenes/office.toml")                  # a cabinet and a desk, both closed boxes
+    leds = np.array([led.position_m for led in sc.leds])
+    a = np.random.default_rng(1).uniform([0, 0, 0], [4, 3, 1.9], (2000, 3))
+    b = np.tile(leds, (500, 1))
+    for m in sc.room.meshes:
+        lo, hi = m.bounds()
+        inside = np.all((a > lo) & (a < hi), axis=1)
+        np.testing.assert_array_equal(m.contains(a), inside)
+        np.testing.assert_array_equal(m.blocks(a, b)[~inside], _slab(lo, hi, a, b)[~inside])
+        assert m.blocks(a, b)[inside].all()                      # out of a closed box: through a face
+        assert 10 < _slab(lo, hi, a, b)[~inside].sum() < 1900     # the sample crosses both ways
+    sh = sc.room.shadowed(a[:10], leds)
+    assert sh.shape == (10, 4) and np.array_equal(sh.ravel(), np.any(
+        [m.blocks(np.repeat(a[:10], 4, 0), np.tile(leds, (10, 1))) for m in sc.room.meshes], axis=0))
+
+
 def test_the_scene_reference_is_generated_and_up_to_date():
     text = scene_reference()
     assert (REPO_ROOT / "docs" / "scene.md").read_text() == text, "regenerate: qadasim scene --reference > docs/scene.md"

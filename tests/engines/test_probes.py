@@ -81,12 +81,12 @@ def test_probes_are_built_once_and_rebuilt_when_the_room_changes(backend, probe_
     get_probes(sc, o, log=said.append)
     assert len(said) == 1                                                    # reused, no message
     get_probes(_room(floor=0.5), o, log=said.append)
-    assert len(said) == 2 and "changed" in said[1]
+    assert len(said) == 2 and "differ in the room" in said[1]
     get_probes(sc, o, log=said.append, poses=np.array([[0, 0, 0.5, 0, 0, 0]]))
     assert len(said) == 3 and "new height" in said[2]
     # a probes file named explicitly must match the scene, else the error names what differs
     f = next(probe_dir.glob("aparicio2021-room-*z+0.000000.npz"))
-    with pytest.raises(ProbeError, match="^probes: .* built for another scene or options \\(room differ\\)"):
+    with pytest.raises(ProbeError, match="^probes: .* does not match this scene and these options: it differs in the room"):
         get_probes(_room(walls=0.5), HybridOptions(**TINY, probes=str(f)))
     assert load_probes(f).key == probe_identity(sc, o)["key"]
 

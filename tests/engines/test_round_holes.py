@@ -74,3 +74,21 @@ def test_exact_inverse_judges_round_holes_fairly(backend):
 def test_bad_parametric_holes_name_the_key(upd, needle):
     with pytest.raises(SceneError, match=needle):
         SCENE.replace(upd)
+
+
+def test_a_symmetric_receivers_response_from_a_quarter_of_the_azimuths():
+    # the hybrid engine traces a mirror-symmetric receiver's response on φ ∈ [0, π/2] and mirrors
+    # it; the whole quadrature, quadrant by quadrant, is the independent check
+    from qadasim.engines import hybrid, sh
+    from qadasim.sensor.qada import mirror_symmetric, quadrant_powers
+
+    sc = SCENE.replace(ROUND)
+    assert mirror_symmetric(sc.receiver) and not mirror_symmetric(SCENE.replace(
+        ROUND | {"receiver.aperture.offset_mm": [0.1, 0.0]}).receiver)
+    n = 48
+    v, _ = sh.quadrature(n, 2 * n)
+    full = np.zeros((len(v), 4))
+    up = v[:, 2] > 0
+    full[up] = quadrant_powers(sc.receiver, v[up], v[up, 2])
+    np.testing.assert_allclose(hybrid._mirrored_response(sc.receiver, v, n, 2 * n), full, rtol=0,
+                               atol=1e-12 * full.max())

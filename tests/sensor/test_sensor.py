@@ -7,7 +7,8 @@ import pytest
 import qadasim as q
 from qadasim.config import parse_scene
 from qadasim.emission import intensity
-from qadasim.sensor.area import polygon_disc_area, rect_disc_area
+from qadasim.sensor.area import (QUADRANTS, clip_halfplane, polygon_area, polygon_disc_area, quadrant_areas_of,
+                                  rect_disc_area)
 from qadasim.sensor.qada import quadrant_areas, ratios, window_transmittance
 
 H, L, G = 2.55e-3, 2.75e-3, 42e-6
@@ -41,6 +42,35 @@ def test_disc_area_primitives():
     assert rect_disc_area(0.5, 2, -2, 2, r) == pytest.approx(seg)
     sq = np.array([[[0.5, -2], [2, -2], [2, 2], [0.5, 2]]], float)
     assert polygon_disc_area(sq, r)[0] == pytest.approx(seg)
+
+
+def test_quadrant_areas_by_greens_theorem_equal_clipping():
+    # an independent method (clip the polygon, then its shoelace or disc area) on random convex
+    # polygons of either orientation, padded, with gaps through vertices, with and without the disc
+    rng = np.random.default_rng(0)
+    for i in range(300):
+        K = rng.integers(3, 12)
+        ang = np.sort(rng.uniform(0, 2 * np.pi, K))
+        pts = np.stack([np.cos(ang), np.sin(ang)], 1) * rng.uniform(0.5, 2) + rng.normal(0, 1, 2)
+        pts = pts[::-1] if i % 2 else pts
+        pts = np.concatenate([pts, np.repeat(pts[-1:], 3, 0)]) if i % 3 == 0 else pts
+        g = 0.0 if i % 7 == 0 else abs(pts[0, i % 2]) if i % 4 == 0 else rng.uniform(0, 0.5)
+        r = None if i % 2 == 0 else rng.uniform(0.3, 3)
+        want = []
+        for sx, sy in QUADRANTS:
+            c = clip_halfplane(clip_halfplane(pts[None], np.array([-sx, 0.0]), -g), np.array([0.0, -sy]), -g)
+            want.append(polygon_area(c)[0] if r is None else polygon_disc_area(c, r)[0])
+        np.testing.assert_allclose(quadrant_areas_of(pts[None], g, r)[0], want, rtol=0, atol=1e-12)
+    # a fine polygon of a disc (radius 1, centre c) on the quadrants of a gap-free diode: the
+    # disc's own quadrant areas in closed form (the rectangle primitive, shifted)
+    n = 4096
+    a = np.arange(n) * 2 * np.pi / n
+    circ = np.stack([np.cos(a), np.sin(a)], 1) * math.sqrt((2 * np.pi / n) / math.sin(2 * np.pi / n))
+    for c in ([0.3, -0.2], [1.5, 0.4]):
+        got = quadrant_areas_of(circ[None] + np.array(c), 0.0, 5.0)[0]
+        want = [rect_disc_area(*(((0, 9) if sx > 0 else (-9, 0)) - np.array(c[0])),
+                               *(((0, 9) if sy > 0 else (-9, 0)) - np.array(c[1])), 1.0) for sx, sy in QUADRANTS]
+        np.testing.assert_allclose(got, np.ravel(want), atol=2e-6)
 
 
 def test_linear_law_with_gap():

@@ -89,11 +89,13 @@ class SweepsResult(Part):
 @dataclass(frozen=True)
 class DirectVsAnalytic(Record):
     """(d): the traced direct light against the analytic model, per ratio: RMS z-score [-], max |Δp|
-    [-] and the median σ_p [-]."""
+    [-] and the median σ_p [-], over the (pose, LED) pairs that furniture does not shadow (the
+    analytic model has no furniture); ``shadowed_pairs`` counts the others."""
 
     z_rms: float | None
     max_abs_dp: float | None
     median_sigma_p: float | None
+    shadowed_pairs: int = 0
 
 
 @dataclass(frozen=True)
@@ -341,10 +343,16 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
     pd = np.stack(d_resp.ratios(), -1)
     pa = np.stack(an.ratios(), -1)
     sd = np.stack(ratio_stderr(rt.direct_w, dse), -1)
-    z = (pd - pa) / sd
-    good = np.isfinite(z) & (sd > 0)
+    shade = scene.room.shadowed(truth[:, :3], np.array([led.position_m for led in scene.leds])) \
+        if has_room else np.zeros(pd.shape[:2], bool)
+    with np.errstate(divide="ignore", invalid="ignore"):    # σ = 0 where a ratio saturates or no light
+        z = (pd - pa) / sd
+    seen = ~shade[..., None]
+    good = np.isfinite(z) & (sd > 0) & seen
+    dp = np.where(seen, np.abs(pd - pa), np.nan)
     dva = DirectVsAnalytic(finite(np.sqrt(np.mean(z[good] ** 2))) if good.any() else None,
-                           finite(np.nanmax(np.abs(pd - pa))), finite(np.nanmedian(sd)))
+                           finite(np.nanmax(dp)) if np.isfinite(dp).any() else None,
+                           finite(np.nanmedian(np.where(seen, sd, np.nan))), int(shade.sum()))
     point = None
     # the same direct light with parallel rays (the analytic model's assumption): the tracer must
     # then agree with the analytic model to its stated error; point − parallel is the effect of the
@@ -387,7 +395,13 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
     p0 = np.stack(ratios(rt.direct_w), -1)
     est0, _ = solve_ratios(scene, p0[..., 0], p0[..., 1], ok, opts.algorithm)
     P_dir = rt.direct_w.sum(-1)
+    lit = P_dir > 0                  # furniture can shadow an LED: no direct light to compare with there
     centre = int(np.argmin(np.linalg.norm(truth[:, :2], axis=1)))
+
+    def over_direct(pw) -> float | None:
+        """Mean power ratio to the direct light over the lit (pose, LED) pairs [-]."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return finite(np.nanmean(np.where(lit, pw.sum(-1) / P_dir, np.nan))) if lit.any() else None
 
     def stage(order, pw, se):
         p = np.stack(ratios(pw), -1)
@@ -409,7 +423,7 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         den = np.nansum(np.where(m, p0 * p0, 0.0), axis=(1, 2))
         with np.errstate(divide="ignore", invalid="ignore"):
             kap_pose = num / den
-        rec = dict(order=order, power_ratio_to_direct=finite(np.nanmean(pw.sum(-1) / P_dir)) if order != 0 else 1.0,
+        rec = dict(order=order, power_ratio_to_direct=over_direct(pw) if order != 0 else 1.0,
                    p_scale=kappa, p_scale_stderr=kse,
                    dp_mean_abs=finite(np.mean(np.abs(dp))) if dp.size else None,
                    dp_max_abs=finite(np.max(np.abs(dp))) if dp.size else None,
@@ -439,14 +453,14 @@ def multipath_orders(scene: Scene, truth: np.ndarray, rt: ChannelResponse, opts:
         est, _ = solve_ratios(sc_c, p[..., 0], p[..., 1], ok, opts.algorithm)
         calibrated[name] = CalibratedOrders(sc_c.calibration.focal_scale, pose_stats(pose_shift(est, truth)))
 
-    per_order = [float(np.nanmean(mp[..., k].sum(-1) / P_dir)) for k in range(B)]
+    per_order = [over_direct(mp[..., k]) for k in range(B)]
     all_orders, geo = None, None
     if tail is not None:                               # every order: the engine's converged tail
         rec, d = stage("all", rt.power_w, rt.stderr_w)
-        all_orders = AllOrders(**rec, tail_power_ratio=float(np.nanmean(tail.sum(-1) / P_dir)),
+        all_orders = AllOrders(**rec, tail_power_ratio=over_direct(tail),
                                truncation=getattr(rt.diagnostics, "truncation", None))
         dz.append(d)
-    elif B >= 2 and per_order[-2] > 0:
+    elif B >= 2 and per_order[-2] and per_order[-1] is not None:
         q = per_order[-1] / per_order[-2]
         if 0 < q < 1:
             geo = GeometricTail(q, per_order[-1] * q / (1 - q))
