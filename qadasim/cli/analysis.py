@@ -53,7 +53,9 @@ def cmd_validate(args) -> None:
 
 
 def cmd_design(args) -> None:
-    from ..analysis.design import DesignOptions, compare_apertures, parse_vary, run_design
+    from ..analysis.design import (VARIANTS, Checkpoint, DesignOptions, best_scene, compare_apertures, parse_vary,
+                                   run_design)
+    from ..config.dump import scene_toml
     from ..config import QADA, RaytraceOptions, load_scene
     from ..errors import InputError
     from ..report.design import write_apertures, write_design
@@ -76,11 +78,22 @@ def cmd_design(args) -> None:
     probes = options_from_flags(args, "hybrid")
     probe_only = [k for k in engine_flags_given(args) if k not in RaytraceOptions.model_fields]
     gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
+    compare = tuple(x.strip() for x in args.compare.split(",")) if args.compare else ()
+    bad = next((x for x in compare if x not in VARIANTS), None)
+    if bad is not None:
+        raise CLIError(f"--compare: unknown receiver {bad!r}; choose two or three of {', '.join(VARIANTS)}")
+    if args.write_scene:
+        if not args.vary:
+            raise CLIError("--write-scene: needs a --vary sweep (its best design is written)")
+        ws = Path(args.write_scene)
+        if ws.suffix.lower() != ".toml":
+            raise CLIError(f"--write-scene: {args.write_scene!r} must end in .toml")
+        check_out_dir(str(ws.parent), "--write-scene")
     opts = _options(DesignOptions, vary=vary, steps=args.steps, gammas_deg=gammas, quick=args.quick,
                     noise=args.noise, snr_db=args.snr_db, ambient_w_m2=args.ambient_w_m2,
                     realizations=args.realizations, algorithm=args.algorithm, linearity=args.linearity,
                     seed=args.seed or 0, ideal_adc=args.ideal_adc, inverse=args.inverse, engine=engine, mc=args.mc,
-                    tolerance_study=not args.no_tolerance, room=args.room, probes=probes)
+                    tolerance_study=not args.no_tolerance, room=args.room, probes=probes, compare=compare)
     check_out_dir(args.out)
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
@@ -99,13 +112,29 @@ def cmd_design(args) -> None:
     say = stage_log(args, "design")
     out = Path(args.out)
     if opts.vary:
+        try:
+            ckpt = Checkpoint.open(out / ".design", scene, opts.effective(), args.resume)
+        except InputError as e:
+            raise CLIError(f"--out {args.out}: {e}") from None
+        if ckpt.done():
+            say(f"resuming: {ckpt.done()} design(s) finished before are read from {ckpt.folder}")
         bar = Progress(args, "design")
         try:
-            res = run_design(scene, opts, log=say, progress=bar)
+            res = run_design(scene, opts, log=say, progress=bar, checkpoint=ckpt)
         finally:
             bar.close()
         for p in write_design(res, out):
             print(p)
+        if args.write_scene:
+            try:
+                chosen = best_scene(scene, res)
+            except (InputError, ValueError) as e:
+                raise CLIError(f"--write-scene: {str(e).splitlines()[-1]}") from None
+            Path(args.write_scene).write_text(scene_toml(chosen, (
+                f"{chosen.description}\nwritten by qadasim design from {args.scene}; eq. 3 fitted to the design's "
+                "noise-free ratios over the grid poses\n")))
+            print(args.write_scene)
+        ckpt.remove()
     if args.mesh:
         res = compare_apertures(scene, args.mesh, opts.effective(), n_sweep=21 if opts.quick else 41, log=say)
         for p in write_apertures(res, out, scene.name):
@@ -114,7 +143,7 @@ def cmd_design(args) -> None:
 
 def add_commands(sub) -> None:
     """Register ``validate`` and ``design``."""
-    from ..analysis.design.options import VARY_KEYS
+    from ..analysis.design.options import VARIANTS, VARY_KEYS
 
     p = add_subcommand(sub, "validate", ["qadasim validate aparicio2021 --out runs/validate --quick",
                         "qadasim validate aparicio2021-room --out runs/validate-room --bounces 5"])
@@ -163,8 +192,18 @@ def add_commands(sub) -> None:
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=solver_choices(), default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--linearity", type=finite_float, default=0.01, help="relative tolerance of the linear range [-] (default 0.01)")
-    p.add_argument("--inverse", choices=INVERSES, default="eq3",
-                   help="ratios → image points for the simulated error (default eq3)")
+    p.add_argument("--inverse", choices=("auto", *INVERSES), default="auto",
+                   help="ratios → image points for the simulated error: eq3 (calibrated eq. 3), exact (the analytic "
+                        "model's exact inverse), auto (default: exact for round or turned holes, where eq. 3 leaves "
+                        "≈ 0.5 m of bias, eq3 for a square or a mesh)")
+    p.add_argument("--compare", metavar="R1,R2[,R3]",
+                   help=f"compare receivers over one sweep: two or three of {', '.join(VARIANTS)} (the scene's hole "
+                        "as a square, a round hole as wide, the square under a black hood); one --vary key they all "
+                        "have (aperture.side is the round hole's diameter)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a killed run in --out (its finished designs are kept in OUT/.design)")
+    p.add_argument("--write-scene", dest="write_scene", metavar="FILE.toml",
+                   help="write the best design as a ready scene, with its fitted eq.-3 calibration")
     p.add_argument("--ideal-adc", dest="ideal_adc", action="store_true",
                    help="no ADC quantization/clipping (the CRLB ignores quantization)")
     add_engine_args(p, engine_choice=False)

@@ -2,9 +2,9 @@
 ``grids`` an :class:`xarray.Dataset` over the varied keys); no physics here.
 
 :func:`design_charts` draws one panel per metric (the multipath panels when the designs were
-judged in a room): filled contours over a 2-D design grid (the
-scene's nominal design starred, the best design ringed), or curves for a 1-D grid. Grey cells are
-infeasible designs or metrics that are undefined there (e.g. no covered pose).
+judged in a room): cells over a 2-D design grid (the scene's nominal design starred, the best
+design ringed, disc-clipping designs hatched), or curves for a 1-D grid, one per compared receiver.
+Grey cells are infeasible designs or metrics that are undefined there (e.g. no covered pose).
 """
 from __future__ import annotations
 
@@ -41,21 +41,30 @@ PANELS = {
 #: the panels of the multipath metrics (drawn when the summary names a room)
 ROOM_PANELS = ("mp_ratio_median", "mp_kappa", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm", "mp_crlb_ratio")
 
-_LOG = {"sim_rmse_mm", "noise_free_error_mm", "mp_bias_mm", "mp_bias_xy_mm", "mp_bias_roomaware_mm"}
+
+
+def _cell_edges(v: np.ndarray) -> np.ndarray:
+    """Cell edges around sample values (midpoints, the ends extended by half a step)."""
+    v = np.asarray(v, float)
+    if len(v) == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def _flat(g: np.ndarray) -> bool:
+    """No finite value, or the same everywhere to round-off: a panel that shows nothing."""
+    fin = g[np.isfinite(g)]
+    return fin.size == 0 or float(np.ptp(fin)) <= 1e-9 * max(1.0, float(np.max(np.abs(fin))))
 
 
 def _boundaries(ax, xs, ys, grids, top_coverage):
-    """The constraint boundaries on a 2-D panel: full coverage and disc clipping (margin 0)."""
-    handles = []
+    """The full-coverage boundary on a 2-D panel, where samples are dense enough to place it."""
     cov = np.asarray(grids["coverage"], float)
-    if np.isfinite(cov).sum() >= 4 and np.nanmin(cov) < top_coverage - 1e-9 < np.nanmax(cov):
+    if min(len(xs), len(ys)) >= 6 and np.isfinite(cov).all() and np.nanmin(cov) < top_coverage - 1e-9 < np.nanmax(cov):
         ax.contour(xs, ys, cov.T, levels=[top_coverage - 1e-6], colors="r", linewidths=1.6, linestyles="--")
-        handles.append(("r", "--", f"coverage = {top_coverage:.3g}"))
-    dm = np.asarray(grids["disc_margin_um"], float)
-    if np.isfinite(dm).sum() >= 4 and np.nanmin(dm) < 0 < np.nanmax(dm):
-        ax.contour(xs, ys, dm.T, levels=[0.0], colors="m", linewidths=1.6, linestyles=":")
-        handles.append(("m", ":", "disc clips (margin 0)"))
-    return handles
+        return [("r", "--", f"coverage = {top_coverage:.3g}")]
+    return []
 
 
 def close(fig) -> None:
@@ -63,12 +72,23 @@ def close(fig) -> None:
 
 
 def design_charts(res):
-    """One panel per metric of ``res.grids`` (:data:`PANELS`): curves over a 1-D design grid, filled
-    contours over a 2-D one."""
+    """One panel per metric of ``res.grids`` (:data:`PANELS`) on linear scales: curves over a 1-D
+    design grid (one per compared receiver), cells over a 2-D one (grey: not computed; hatched:
+    disc margin < 0, never chosen as best). Panels with nothing to show (no value, or one value
+    everywhere) are left out and named in a footnote."""
     vary, grids = res.vary, res.grids
-    names = [k for k in PANELS if k in grids and (res.room or k not in ROOM_PANELS)]
-    cols = 4
-    rows = -(-len(names) // cols)
+    cand = [k for k in PANELS if k in grids and (res.room or k not in ROOM_PANELS)]
+    names, skipped = [], []
+    for k in cand:
+        g = np.asarray(grids[k], float)
+        if _flat(g):
+            fin = g[np.isfinite(g)]
+            skipped.append(f"{PANELS[k][0]}: " + (f"{fin[0]:.4g} {PANELS[k][1]} for every design" if fin.size else
+                                                  "not computed"))
+        else:
+            names.append(k)
+    cols = min(4, max(1, len(names)))
+    rows = max(1, -(-len(names) // cols))
     fig, axs = plt.subplots(rows, cols, figsize=(4.3 * cols, 3.7 * rows), constrained_layout=True, squeeze=False)
     xs = np.asarray(vary[0].values, float)
     xlab = f"{vary[0].key} [{vary[0].unit}]"
@@ -76,35 +96,52 @@ def design_charts(res):
     best = res.best.values if res.best else None
     bm = res.in_room.best_multipath if res.in_room else None
     best_mp = bm.values if bm else None
+    designs = res.designs
+    variants = list(grids["variant"].values) if "variant" in grids.dims else [None]
     for ax, k in zip(axs.ravel(), names):
         title, unit = PANELS[k]
         g = np.asarray(grids[k], float)
-        if k in _LOG and len(vary) == 2 and np.isfinite(g).any() and np.nanmin(g) > 0:
-            g, unit = np.log10(g), f"log10 {unit}"   # errors span decades (disc clipping, bias)
         if len(vary) == 1:
-            ax.plot(xs, g, "o-")
+            kx = vary[0].label
+            for j, v in enumerate(variants):
+                gv = g[j] if v is not None else g
+                line, = ax.plot(xs, gv, "o-", label=v or "design")
+                bad = [d for d in designs if d.variant == v and (d.metric("disc_margin_um") or 0) < 0]
+                for d in bad:
+                    y = d.metric(k)
+                    if y is not None:
+                        ax.plot(d.values[kx], y, "o", mfc="w", mec="m", ms=8, mew=1.5)
+                inf = [d for d in designs if d.variant == v and d.infeasible is not None]
+                if inf:
+                    ax.plot([d.values[kx] for d in inf], [np.nanmin(g)] * len(inf), "x", color=line.get_color(), ms=7)
+            if best and res.best.values.get(kx) is not None:
+                bd = designs[res.best.design]
+                if bd.metric(k) is not None:
+                    ax.plot(best[kx], bd.metric(k), "o", mfc="none", mec="r", ms=12, mew=2)
             ax.set_xlabel(xlab)
             ax.set_ylabel(unit)
+            ax.grid(alpha=0.3)
+            if len(variants) > 1:
+                ax.legend(fontsize=7)
         else:
             ys = np.asarray(vary[1].values, float)
             ax.set_facecolor("0.85")
-            fin = np.isfinite(g)
-            if fin.sum() >= 4 and np.nanmax(g) > np.nanmin(g):
-                cs = ax.contourf(xs, ys, g.T, levels=12, cmap="viridis")
-                ax.contour(cs, colors="k", linewidths=0.4)
-                fig.colorbar(cs, ax=ax, shrink=0.85, label=unit)
-            elif fin.any():
-                ax.text(0.5, 0.5, f"{np.nanmin(g):.4g} {unit} everywhere", transform=ax.transAxes, ha="center")
-            ax.set_xlim(xs[0], xs[-1])
-            ax.set_ylim(ys[0], ys[-1])
+            cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+            m = ax.pcolormesh(_cell_edges(xs), _cell_edges(ys), np.ma.masked_invalid(g.T), cmap=cmap, shading="flat")
+            fig.colorbar(m, ax=ax, shrink=0.85, label=unit)
             ax.set_xlabel(xlab)
             ax.set_ylabel(f"{vary[1].key} [{vary[1].unit}]")
             kx, ky = vary[0].label, vary[1].label
-            X, Y = np.meshgrid(xs, ys, indexing="ij")
-            feas = np.isfinite(np.asarray(grids["fov_any_deg"], float))
-            ax.plot(X[feas], Y[feas], ".", color="k", ms=3, label="computed design")
-            if (~feas).any():
-                ax.plot(X[~feas], Y[~feas], "x", color="k", ms=5, label="infeasible")
+            ex, ey = _cell_edges(xs), _cell_edges(ys)
+            for d in designs:
+                i, j = d.index
+                if d.infeasible is not None:
+                    ax.plot(xs[i], ys[j], "x", color="k", ms=6)
+                elif (d.metric("disc_margin_um") or 0) < 0:
+                    ax.add_patch(plt.Rectangle((ex[i], ey[j]), ex[i + 1] - ex[i], ey[j + 1] - ey[j], fill=False,
+                                               hatch="//", ec="m", lw=0))
+            ax.plot([], [], "x", color="k", label="infeasible")
+            ax.add_patch(plt.Rectangle((0, 0), 0, 0, fill=False, hatch="//", ec="m", lw=0, label="disc margin < 0"))
             cov = np.asarray(grids["coverage"], float)
             top = float(np.nanmax(cov)) if np.isfinite(cov).any() else 1.0
             for col, ls, lab in _boundaries(ax, xs, ys, grids, top):
@@ -119,9 +156,15 @@ def design_charts(res):
         ax.set_title(title, fontsize=10)
     for ax in axs.ravel()[len(names):]:
         ax.axis("off")
-    if len(vary) == 2:
+    if len(vary) == 2 and names:
         h, lab = axs.ravel()[0].get_legend_handles_labels()
         fig.legend(h, lab, loc="lower center", ncol=len(lab), fontsize=8, bbox_to_anchor=(0.5, -0.04))
+    elif names:
+        fig.text(0.5, -0.02, "red ring: best design; hollow magenta: disc margin < 0 (never best); ×: infeasible",
+                 ha="center", fontsize=8)
+    if skipped:
+        fig.text(0.01, -0.06 if len(vary) == 2 else -0.05, "Not drawn — " + "; ".join(skipped), fontsize=7,
+                 wrap=True, va="top")
     room = res.room.scene if res.room else None
     fig.suptitle(f"aperture design — {res.scene} — noise: {res.noise_model.split(':')[0]}"
                  + (f" — multipath in {room} (light probes)" if room else ""))

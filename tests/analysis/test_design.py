@@ -14,7 +14,7 @@ from qadasim.analysis import design as D
 from qadasim.analysis.common import Unavailable
 from qadasim.cli import main
 from qadasim.config import REPO_ROOT, RaytraceOptions, load_scene
-from qadasim.report.design import write_apertures, write_design
+from qadasim.report.design import design_conclusions, write_apertures, write_design
 
 SCENE = load_scene("aparicio2021")
 G_, R_ = 42e-6, 3.9e-3           # the scene's dead gap and diode radius [m]
@@ -352,3 +352,116 @@ def test_cli_design_in_a_room_hands_the_probe_flags_to_the_probes(tmp_path, prob
     assert all(d.get("mp_kappa") is not None for d in s["designs"])
     header = (out / "design.csv").read_text().splitlines()[0]
     assert "mp_bias_mm" in header and "mp_kappa" in header
+
+
+# --------------------------------------------------------------------------- choice of the best, variants, resume
+def _small(**kw):
+    return D.DesignOptions(**({"steps": 2, "quick": True, "realizations": 0, "tolerance_study": False} | kw))
+
+
+def test_a_hood_of_height_zero_is_one_design_however_wide():
+    res = D.run_design(SCENE, _small(vary=[D.parse_vary("hood.height=0..4mm"), D.parse_vary("hood.inner_side=6..9mm")]))
+    by = {d.index: d for d in res.designs}
+    # (0, 1): no hood at another inner side — the same receiver as (0, 0), not evaluated again
+    assert by[(0, 0)].duplicate_of is None and by[(0, 1)].duplicate_of == res.designs.index(by[(0, 0)])
+    assert by[(0, 1)].metrics is by[(0, 0)].metrics
+    assert by[(1, 0)].duplicate_of is None and by[(1, 1)].duplicate_of is None       # real hoods differ
+    assert res.best.excluded.get("duplicate") == 1
+    assert res.best.design != res.designs.index(by[(0, 1)])
+
+
+def test_the_best_design_meets_the_constraints_and_its_edge_is_named():
+    # at the diagonal straddle limit a thin square hole's spot covers [0, l]², its far corner √2·l
+    # from the centre: past the disc's radius R (margin < 0) for l = 3 and 4 mm, not for 2 mm
+    res = D.run_design(SCENE, _small(vary=[D.parse_vary("aperture.side=2..4mm")], steps=3))
+    clipped = [d for d in res.designs if math.sqrt(2) * d.values["aperture.side_mm"] * 1e-3 > R_]
+    assert len(clipped) == 2 and all(d.metric("disc_margin_um") < 0 for d in clipped)
+    assert res.best.excluded == {D.CONSTRAINTS[0][0]: 2}
+    b = res.designs[res.best.design]
+    assert b.values["aperture.side_mm"] == 2.0               # the one design left, at the low end
+    assert res.best.on_edge == {"aperture.side_mm": "low"}
+    assert any("low end of the aperture.side sweep" in c for c in design_conclusions(res))
+
+
+def test_square_round_and_hooded_receivers_in_one_run(tmp_path):
+    opts = _small(vary=[D.parse_vary("aperture.side=2.5..3mm")], compare=("square", "round", "hooded"))
+    res = D.run_design(SCENE, opts)
+    assert res.grids["coverage"].dims == ("variant", "aperture.side")
+    assert [d.variant for d in res.designs] == ["square"] * 2 + ["round"] * 2 + ["hooded"] * 2
+    rd = [d for d in res.designs if d.variant == "round"]
+    assert all(d.inverse == "exact" for d in rd)              # auto: a round hole is read with the exact inverse
+    assert all(d.inverse == "eq3" for d in res.designs if d.variant != "round")
+    # the round hole's lit area at 0°: π d²/4 less the two gap strips, d the swept side
+    for d in rd:
+        dm = d.values["aperture.side_mm"] * 1e-3
+        assert d.metric("area_mm2") == pytest.approx((math.pi * dm * dm / 4 - 2 * G_ * dm + G_**2) * 1e6, rel=1e-3)
+    # the hood starts cutting at the straddle limit: the same straddle FoV as the bare square
+    sq = [d for d in res.designs if d.variant == "square"]
+    hd = [d for d in res.designs if d.variant == "hooded"]
+    for a, b in zip(sq, hd):
+        assert b.metric("fov_straddle_deg") == pytest.approx(a.metric("fov_straddle_deg"), abs=0.6)
+        assert b.metric("fov_any_deg") < a.metric("fov_any_deg") - 5        # beyond it, the hood cuts
+    names = {p.name for p in write_design(res, tmp_path)}
+    assert "design_charts.png" in names
+    with pytest.raises(ValidationError, match="one varied key"):
+        _small(vary=[D.parse_vary("hood.height=0..4mm")], compare=("square", "round"))
+
+
+def test_the_hooded_variant_starts_cutting_at_the_straddle_limit():
+    h, l, hap = 5.0, SCENE.receiver.aperture.side_mm, SCENE.receiver.aperture.height_mm
+    hooded = D.variant_scene(SCENE, "hooded")
+    assert hooded.receiver.hood.inner_side_mm == pytest.approx(l * (1 + h / hap))
+
+
+def test_killed_design_resumes_without_redoing_finished_designs(tmp_path, monkeypatch):
+    import qadasim.analysis.design.run as run_mod
+
+    opts = _small(vary=[D.parse_vary("aperture.side=2.5..3mm")], steps=3)
+    full = D.run_design(SCENE, opts)
+    ck = D.Checkpoint.open(tmp_path / "ck", SCENE, opts.effective(), resume=False)
+    calls = []
+    real = run_mod.evaluate_design
+
+    def dies_on_the_third(*a, **k):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(run_mod, "evaluate_design", dies_on_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        D.run_design(SCENE, opts, checkpoint=ck)
+    assert ck.done() == 2
+    monkeypatch.setattr(run_mod, "evaluate_design", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    with pytest.raises(Exception, match="--resume"):
+        D.Checkpoint.open(tmp_path / "ck", SCENE, opts.effective(), resume=False)
+    with pytest.raises(Exception, match="options differ"):
+        D.Checkpoint.open(tmp_path / "ck", SCENE, opts.model_copy(update={"seed": 1}).effective(), resume=True)
+    again = D.run_design(SCENE, opts, checkpoint=D.Checkpoint.open(tmp_path / "ck", SCENE, opts.effective(), True))
+    assert len(calls) == 4                                     # only the third design evaluated again
+    assert [d.metric("crlb_median_mm") for d in again.designs] == [d.metric("crlb_median_mm")
+                                                                      for d in full.designs]
+
+
+def test_write_scene_is_the_best_design_ready_to_use(tmp_path, capsys):
+    from qadasim.pipeline import locate
+
+    out = tmp_path / "o"
+    f = tmp_path / "best.toml"
+    argv = ["design", "aparicio2021", "--vary", "aperture.side=2.5..3mm", "--steps", "2", "--quick",
+            "--realizations", "0", "--no-tolerance", "--out", str(out), "--write-scene", str(f)]
+    assert main(argv) == 0
+    assert not (out / ".design").exists()                     # finished: the checkpoint is gone
+    s = json.loads((out / "design.json").read_text())
+    best = load_scene(f)
+    b = s["designs"][s["best"]["design"]]
+    assert best.receiver.aperture.side_mm == pytest.approx(b["values"]["aperture.side_mm"])
+    assert best.calibration.fitted and best.calibration.derived == ()
+    # λ = (l − g)/l for a thin plate (the dead gap), fitted, not the nominal 1
+    l = best.receiver.aperture.side
+    assert best.calibration.focal_scale == pytest.approx((l - G_) / l, rel=1e-6)
+    # noise-free, the written scene puts a receiver where it is (eq. 3 of a square hole is exact
+    # for a thin plate once λ absorbs the gap)
+    truth = np.array([[0.4, -0.3, 0.0, 0.0, 0.0, 0.3]])
+    est = locate(best, truth, algorithm="lm")
+    assert np.max(np.abs(est.poses[..., :3] - truth[:, :3])) < 1e-6

@@ -61,23 +61,33 @@ The result is a tree of frozen dataclasses (:class:`DesignResult` → :class:`De
 :class:`DesignMetrics` and its groups); its grids over the varied keys are an
 :class:`xarray.Dataset` (``DesignResult.grids``); ``to_json()`` writes design.json.
 
+The best design is chosen among the designs that meet :data:`CONSTRAINTS` (a non-negative disc
+margin), counting a repeated receiver once (a hood of height 0 is one design whatever its inner
+side); it is flagged when it sits at an end of the sweep (the optimum may lie beyond). With a
+room, the least-biased design's reduction is stated like for like, on the grid poses both it and
+the scene's receiver cover. ``compare`` (``--compare square,round,hooded``) sweeps one key for
+several receivers in one run (:func:`variant_scene`).
+
 Modules: :mod:`.options` (:class:`DesignOptions`, :class:`Vary`), :mod:`.metrics` (one design),
-:mod:`.run` (the grid, :func:`run_design`, the Pareto fronts), :mod:`.tolerance` (the best design
-± stated tolerances, as built), :mod:`.apertures` (mesh apertures through the ray tracer). Round
-and chamfered holes are parametric (``--vary aperture.diameter=…``, ``aperture.chamfer``) and use
-their own exact analytic model, so ``--inverse exact`` judges them fairly. Files and charts are written by :mod:`qadasim.report.design`.
+:mod:`.run` (the grid, :func:`run_design`, the Pareto fronts), :mod:`.checkpoint` (finished designs
+on disk: a killed run resumes), :mod:`.tolerance` (the best design ± stated tolerances, as built),
+:mod:`.apertures` (mesh apertures through the ray tracer). Round and chamfered holes are parametric
+(``--vary aperture.diameter=…``, ``aperture.chamfer``) and use their own exact analytic model; the
+default ``inverse = "auto"`` reads them with its exact inverse (eq. 3 leaves a round hole ≈ 0.5 m of
+bias) and a square hole with eq. 3. Files and charts are written by :mod:`qadasim.report.design`.
 """
 from .apertures import ApertureComparison, ApertureMetrics, ApertureSweep, compare_apertures
 from .metrics import (TABLE1_POINTS, CalibrationSummary, Crlb, DesignMetrics, Fitted, MonteCarlo, Optics, Simulated,
                       design_scene, evaluate_design, mc_poses, optics_metrics)
 from .multipath import (MULTIPATH_METRICS, RoomAwareBound, RoomContext, RoomInfo, RoomMetrics, multipath_metrics,
                         position_bound, room_context)
-from .options import UNITS, VARY_KEYS, DesignOptions, Tolerances, Vary, parse_vary
-from .run import (METRICS, PARETO, Axis, BestDesign, BestInRoom, Design, DesignResult, InRoom, metric_units,
-                  pareto_front, run_design)
+from .options import COMPARE_KEYS, UNITS, VARIANTS, VARY_KEYS, DesignOptions, Tolerances, Vary, parse_vary
+from .checkpoint import Checkpoint
+from .run import (CONSTRAINTS, METRICS, PARETO, Axis, BestDesign, BestInRoom, Design, DesignResult, InRoom,
+                  best_scene, metric_units, pareto_front, run_design, variant_scene)
 from .tolerance import BuiltError, Perturbed, ToleranceRow, ToleranceStudy, tolerance_study
 
-__all__ = ["METRICS", "MULTIPATH_METRICS", "PARETO", "TABLE1_POINTS", "UNITS", "VARY_KEYS", "ApertureComparison",
+__all__ = ["COMPARE_KEYS", "VARIANTS", "CONSTRAINTS", "Checkpoint", "best_scene", "variant_scene", "METRICS", "MULTIPATH_METRICS", "PARETO", "TABLE1_POINTS", "UNITS", "VARY_KEYS", "ApertureComparison",
            "ApertureMetrics", "ApertureSweep", "Axis", "BestDesign", "BestInRoom", "BuiltError", "CalibrationSummary",
            "Crlb", "Design", "DesignMetrics", "DesignOptions", "DesignResult", "Fitted", "InRoom", "MonteCarlo",
            "Optics", "Perturbed", "RoomAwareBound", "RoomContext", "RoomInfo", "RoomMetrics", "Simulated",

@@ -24,12 +24,12 @@ from ...pipeline import estimate, locate
 from ...sensor.laws import last_light, straddle_limit
 from ...sensor.qada import quadrant_areas, ratios_from_direction, spot_polygons
 from ...signal import predict_ratio_std
-from ..common import FLAT, Failed, Record
+from ..common import DATA, FLAT, Failed, Record
 from .multipath import RoomContext, RoomMetrics, multipath_metrics
 from .options import UNITS, VARY_KEYS, DesignOptions
 
 __all__ = ["TABLE1_POINTS", "CalibrationSummary", "Crlb", "DesignMetrics", "Fitted", "MonteCarlo", "Optics", "SimRmse",
-           "Simulated", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
+           "Simulated", "calibrated", "covered", "design_scene", "optics_metrics", "mc_poses", "evaluate_design"]
 
 
 @dataclass(frozen=True)
@@ -123,12 +123,14 @@ class Fitted(Record):
 @dataclass(frozen=True)
 class DesignMetrics(Record):
     """All metrics of one design: its optics, the grid coverage (every LED straddling; direct light
-    from every LED) [-], and what follows its calibration, or why that failed (``error``)."""
+    from every LED) [-], and what follows its calibration, or why that failed (``error``). Not in
+    the JSON: ``covered`` (P,) the grid poses it covers."""
 
     optics: Optics = field(metadata=FLAT)
     coverage: float
     coverage_seen: float
     fitted: Fitted | Failed = field(metadata=FLAT)
+    covered: np.ndarray | None = field(default=None, metadata=DATA, compare=False)
 
     @cached_property
     def flat(self) -> dict[str, Any]:
@@ -269,6 +271,18 @@ def rmse_with_stderr(e: np.ndarray) -> tuple[float, float]:
     return r, se
 
 
+def covered(resp) -> np.ndarray:
+    """(P,) the poses of a response where every LED straddles (all four quadrants lit)."""
+    px, py = resp.ratios()
+    return np.all(resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12), axis=1)
+
+
+def calibrated(sd: Scene, poses: np.ndarray) -> Scene:
+    """The design scene with eq. 3 fitted to its noise-free ratios at ``poses`` (ValueError: no fit)."""
+    px, py = render(sd, poses).ratios()
+    return calibrate_scene(sd, poses, px, py)[0]
+
+
 def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: DesignOptions,
                     room: RoomContext | None = None) -> DesignMetrics:
     """All metrics of one design scene ``sd`` over the grid ``poses`` (P, 6) and ``mc_poses``
@@ -281,13 +295,12 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
     optics = optics_metrics(rcv, opts.linearity)
     resp = render(sd, poses)
     px, py = resp.ratios()
-    strad = resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12)
-    cov = np.all(strad, axis=1)
+    cov = covered(resp)
     coverage, coverage_seen = float(cov.mean()), float(np.all(resp.ok, axis=1).mean())
     try:
         sd, f = calibrate_scene(sd, poses, px, py)
     except ValueError as e:
-        return DesignMetrics(optics, coverage, coverage_seen, Failed(f"calibration: {e}"))
+        return DesignMetrics(optics, coverage, coverage_seen, Failed(f"calibration: {e}"), cov)
     cal = sd.calibration
     kw = {"noise": opts.noise}
     if opts.noise == "snr" and opts.snr_db is not None:
@@ -309,22 +322,18 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
     # render, coverage and bound again when the Monte Carlo poses are the grid)
     same = mc_poses is poses
     rm = resp if same else render(sd, mc_poses)
-    if same:
-        mc_ok = cov
-    else:
-        pmx, pmy = rm.ratios()
-        mc_ok = np.all(rm.ok & (np.abs(pmx) < 1 - 1e-12) & (np.abs(pmy) < 1 - 1e-12), axis=1)
+    mc_ok = cov if same else covered(rm)
     if mc_ok.any():
         b = b_grid if same else pose_std_bound(sd.led_positions, mc_poses[mc_ok], cal.height,
                                                sigma_x(rm.subset(mc_ok)))["position"]
         sim_crlb = float(np.sqrt(np.mean(b**2))) / MM
         r_xy = np.linalg.norm(mc_poses[mc_ok, :2], axis=1)      # the bound at the pose under the LED centre
-        loc = locate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, inverse=opts.inverse,
+        loc = locate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, inverse=opts.inverse_for(rcv),
                      response=rm.subset(mc_ok))
         simulated = None
         if opts.realizations > 0:
             est = estimate(sd, mc_poses[mc_ok], algorithm=opts.algorithm, realizations=opts.realizations,
-                           seed=opts.seed, inverse=opts.inverse, response=rm.subset(mc_ok), **kw)
+                           seed=opts.seed, inverse=opts.inverse_for(rcv), response=rm.subset(mc_ok), **kw)
             e = est.errors["position"][est.ok]
             rmse = None
             if e.size:
@@ -335,4 +344,4 @@ def evaluate_design(sd: Scene, poses: np.ndarray, mc_poses: np.ndarray, opts: De
         mc = MonteCarlo(sim_crlb, float(b[int(np.argmin(r_xy))]) / MM if r_xy.min() < 1e-9 else None,
                         float(np.sqrt(np.nanmean(loc.errors["position"] ** 2))) / MM, simulated)
     return DesignMetrics(optics, coverage, coverage_seen,
-                         Fitted(CalibrationSummary.of(f), crlb, room_m, int(mc_ok.sum()), mc))
+                         Fitted(CalibrationSummary.of(f), crlb, room_m, int(mc_ok.sum()), mc), cov)

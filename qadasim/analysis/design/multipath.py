@@ -63,7 +63,7 @@ from ...sensor.qada import ratios
 from ...signal import predict_ratio_std
 from ..common import FLAT, Record
 
-__all__ = ["RoomContext", "RoomInfo", "RoomMetrics", "RoomAwareBound", "room_context", "room_scene_for",
+__all__ = ["RoomContext", "RoomInfo", "RoomMetrics", "RoomAwareBound", "room_context", "room_scene_for", "room_scene_of", "unprobed_reason",
            "multipath_metrics", "position_bound", "MULTIPATH_METRICS", "HOOD_DEGREE"]
 
 #: the probes' harmonic degree when a design has a hood and none was given
@@ -141,26 +141,46 @@ class RoomContext:
                         self.options.probe_step_m, self.options.directions, ps.meta.get("time_s"))
 
 
+def room_scene_of(scene: Scene, opts) -> Scene | None:
+    """The scene whose room judges the designs (``opts.room``; None: ``scene``'s own; ``"none"``:
+    no room), or None. Raises OptionsError naming ``room`` when it has no room or other LEDs."""
+    if opts.room == "none":
+        return None
+    if opts.room is None:
+        return scene if scene.room is not None else None
+    room = load_scene(opts.room)
+    if room.room is None:
+        raise OptionsError(f"room: scene {room.name!r} has no room (give one with a [room] table, or 'none')")
+    try:
+        return check_assumed(scene, room)
+    except InputError as e:
+        raise OptionsError("room: " + str(e).removeprefix("room_model: ")) from None
+
+
+def unprobed_reason(room: Scene | None) -> str | None:
+    """Why the light probes cannot represent ``room``'s room (None: they can, or no room): they
+    need an empty box of diffuse (or black) materials, as the radiance cache does."""
+    if room is None or room.room.diffuse_box:
+        return None
+    r = room.room
+    why = ([f"{len(r.meshes)} mesh(es) (furniture)"] if r.meshes else []) + \
+          ([f"room kind {r.kind!r}"] if r.kind != "box" else []) + \
+          [f"{n} material {getattr(r.materials, n).bsdf!r}" for n in ("walls", "ceiling", "floor")
+           if getattr(r.materials, n).bsdf not in ("diffuse", "black")]
+    return (f"room {room.name!r}: its {', '.join(why)} are beyond the light probes (an empty diffuse box), so the "
+            "designs are judged in free space; judge the chosen one in the room with "
+            "qadasim validate or the ray tracer (engine 'raytrace')")
+
+
 def room_context(scene: Scene, opts, poses: np.ndarray, log: Callable[[str], None] | None = None
                  ) -> RoomContext | None:
     """The room of ``opts.room`` (None: ``scene``'s own room; ``"none"``: no room) for the design
     scene ``scene`` and its grid ``poses``, with its probes built or read once; None without a
     room. Raises :class:`~qadasim.errors.InputError` naming ``room`` when it has no room or other
     LEDs than the design scene."""
-    if opts.room == "none":
+    room = room_scene_of(scene, opts)
+    if room is None or unprobed_reason(room):
         return None
-    if opts.room is None:
-        if scene.room is None:
-            return None
-        room = scene
-    else:
-        room = load_scene(opts.room)
-        if room.room is None:
-            raise OptionsError(f"room: scene {room.name!r} has no room (give one with a [room] table, or 'none')")
-        try:
-            room = check_assumed(scene, room)
-        except InputError as e:
-            raise OptionsError("room: " + str(e).removeprefix("room_model: ")) from None
     base = room.replace({"grid": scene.grid.model_dump(mode="json")})
     popts = opts.probes
     hooded = scene.receiver.hood.enabled or any(v.key.startswith("hood.") for v in opts.vary)
@@ -224,7 +244,7 @@ def multipath_metrics(design: Scene, ctx: RoomContext, poses: np.ndarray, opts) 
     f = R.sum(-1)[ok] / d[ok]
     pd = np.stack(ratios(D), -1)[ok]
     pt = np.stack(resp.ratios(), -1)[ok]
-    loc = locate(sc, poses, algorithm=opts.algorithm, inverse=opts.inverse, response=resp)
+    loc = locate(sc, poses, algorithm=opts.algorithm, inverse=opts.inverse_for(sc.receiver), response=resp)
     e = np.where(loc.ok, loc.errors["position"], np.nan)[:, 0] * 1e3
     fin = np.isfinite(e)
     ex, ey, ez = (np.where(loc.ok, loc.errors[k], np.nan)[:, 0] * 1e3 for k in ("x", "y", "z"))

@@ -13,7 +13,8 @@ from ...config import HybridOptions, RaytraceOptions
 from ...estimate.solvers import Algorithm
 from ...estimate.imagepoints import INVERSES
 
-__all__ = ["VARY_KEYS", "ZERO_OK", "UNITS", "Vary", "parse_vary", "DesignOptions", "Tolerances"]
+__all__ = ["VARY_KEYS", "ZERO_OK", "UNITS", "VARIANTS", "COMPARE_KEYS", "HOODED_HEIGHT_MM", "Vary", "parse_vary",
+           "DesignOptions", "Tolerances"]
 
 #: varied key → (receiver sub-table, scene key, unit of the scene key)
 VARY_KEYS = {
@@ -30,6 +31,17 @@ VARY_KEYS = {
 }
 #: the varied keys whose range may start at 0 (0: no plate thickness, gap, chamfer or hood)
 ZERO_OK = ("aperture.thickness", "diode.gap", "aperture.chamfer", "hood.height")
+
+#: receivers compared in one run (``compare``): the scene's hole as a square, a round hole as wide
+#: (diameter = the square's side), and the square under a black hood that starts to cut at the
+#: straddle limit (:func:`~qadasim.analysis.design.variant_scene`)
+VARIANTS = ("square", "round", "hooded")
+#: the varied keys every variant has (``aperture.side`` is a round hole's diameter)
+COMPARE_KEYS = ("aperture.side", "aperture.height", "aperture.thickness", "diode.diameter", "diode.gap",
+                "window.thickness")
+#: the hooded variant's hood height where the scene has no hood [mm] (an assumption: about twice
+#: the paper's aperture height, enough to cut the walls' light beyond ≈ 30° from the hole)
+HOODED_HEIGHT_MM = 5.0
 UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
 
 
@@ -120,9 +132,13 @@ class DesignOptions(BaseModel):
     algorithm           PnP algorithm of the Monte Carlo (default ``lm``, maximum likelihood)
     linearity           relative tolerance of the linear range [-]
     seed                Monte Carlo seed
-    inverse             ratios → image points in the simulated error: ``eq3`` (calibrated eq. 3) or
+    inverse             ratios → image points in the simulated error: ``eq3`` (calibrated eq. 3),
                         ``exact`` (exact inverse of the analytic model: removes the thick-plate,
-                        window and disc-edge nonlinearity that eq. 3 leaves as bias)
+                        window and disc-edge nonlinearity that eq. 3 leaves as bias) or ``auto``
+                        (the default: ``exact`` for holes other than an unturned square — eq. 3
+                        leaves a round hole ≈ 0.5 m of bias —, ``eq3`` for a square or a mesh)
+    compare             receivers compared over the same sweep (:data:`VARIANTS`: square, round,
+                        hooded), one ``vary`` key of :data:`COMPARE_KEYS`; empty: the scene's own
     ideal_adc           disable the ADC's quantization and clipping
     engine              the ray tracer's options for mesh apertures (:class:`RaytraceOptions`)
     room                the scene (file or bundled name) whose room and LEDs judge each design's
@@ -150,7 +166,8 @@ class DesignOptions(BaseModel):
     linearity: float = Field(0.01, gt=0, lt=1)
     seed: int = Field(0, ge=0)
     ideal_adc: bool = False
-    inverse: Literal[INVERSES] = "eq3"
+    inverse: Literal[("auto", *INVERSES)] = "auto"
+    compare: tuple[Literal[VARIANTS], ...] = ()
     engine: RaytraceOptions = RaytraceOptions()
     room: str | None = None
     probes: HybridOptions = HybridOptions()
@@ -163,7 +180,19 @@ class DesignOptions(BaseModel):
             raise ValueError("snr_db: only with noise = 'snr'")
         if self.ambient_w_m2 is not None and self.noise != "physical":
             raise ValueError("ambient_w_m2: only with noise = 'physical'")
+        if self.compare:
+            if len(set(self.compare)) != len(self.compare) or len(self.compare) < 2:
+                raise ValueError(f"compare: two or three different receivers of {', '.join(VARIANTS)}")
+            if len(self.vary) != 1 or self.vary[0].key not in COMPARE_KEYS:
+                raise ValueError(f"compare: needs one varied key every receiver has ({', '.join(COMPARE_KEYS)})")
         return self
+
+    def inverse_for(self, receiver) -> str:
+        """The inverse a design with ``receiver`` is read with (``auto`` resolved)."""
+        if self.inverse != "auto":
+            return self.inverse
+        a = receiver.aperture
+        return "eq3" if a.axis_aligned or a.shape == "mesh" else "exact"
 
     def effective(self) -> "DesignOptions":
         """The options with the ``quick`` preset applied."""

@@ -76,7 +76,7 @@ def _error(nominal: Scene, built: Scene, poses: np.ndarray, opts: DesignOptions)
     px, py = resp.ratios()
     strad = resp.ok & (np.abs(px) < 1 - 1e-12) & (np.abs(py) < 1 - 1e-12)
     cov = float(np.all(strad, axis=1).mean())
-    xr, valid = image_points(nominal, px, py, opts.inverse)
+    xr, valid = image_points(nominal, px, py, opts.inverse_for(nominal.receiver))
     est = solve(nominal, xr, valid & resp.ok, opts.algorithm, truth=poses)
     e = est.errors["position"][est.ok]
     return cov, float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
