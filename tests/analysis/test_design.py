@@ -122,6 +122,7 @@ def test_design_scene_follows_the_aperture_and_rejects_impossible_designs():
 
 
 # --------------------------------------------------------------------------- end to end
+@pytest.mark.slow
 def test_run_design_small_grid(tmp_path):
     opts = D.DesignOptions(vary=[D.parse_vary("aperture.side=2.5..3mm"), D.parse_vary("aperture.height=2..3mm")],
                            steps=2, quick=True, realizations=2)
@@ -146,6 +147,7 @@ def test_run_design_small_grid(tmp_path):
     assert np.all(np.isfinite(res.grids["sim_rmse_mm"]))
 
 
+@pytest.mark.slow
 def test_mesh_apertures_through_the_ray_tracer(tmp_path):
     try:
         from qadasim.engines.raytrace.backend import configure
@@ -168,6 +170,7 @@ def test_mesh_apertures_through_the_ray_tracer(tmp_path):
     assert names == {"apertures.json", "apertures.md", "apertures.png"}
 
 
+@pytest.mark.slow
 def test_round_holes_are_swept_and_judged_with_their_own_inverse():
     opts = D.DesignOptions(vary=[D.parse_vary("aperture.diameter=2.5..3mm")], steps=2, quick=True, realizations=0,
                            inverse="exact", tolerance_study=False)
@@ -228,6 +231,7 @@ def test_hood_optics_follow_the_closed_forms():
     assert m.fov_straddle_deg == pytest.approx(m0.fov_straddle_deg, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_multipath_panels_use_probes_built_once(probe_dir, monkeypatch, tmp_path):
     """A hood sweep in the paper's room: the probes are built once for all designs (and the
     reference), read from the cache on a second run; a hood that keeps the coverage cuts the
@@ -305,6 +309,7 @@ def test_position_bound_without_a_room_is_the_pinhole_crlb():
                                rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_room_option_none_and_mismatched_leds(tmp_path):
     opts = D.DesignOptions(vary=[D.parse_vary("hood.height=0..3mm")], steps=2, quick=True, realizations=0,
                            tolerance_study=False, room="none")
@@ -334,6 +339,7 @@ def test_cli_room_arguments(tmp_path, capsys, argv, name):
     assert name in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_cli_design_in_a_room_hands_the_probe_flags_to_the_probes(tmp_path, probe_dir, capsys):
     try:
         from qadasim.engines.raytrace.backend import configure
@@ -383,6 +389,7 @@ def test_the_best_design_meets_the_constraints_and_its_edge_is_named():
     assert any("low end of the aperture.side sweep" in c for c in design_conclusions(res))
 
 
+@pytest.mark.slow
 def test_square_round_and_hooded_receivers_in_one_run(tmp_path):
     opts = _small(vary=[D.parse_vary("aperture.side=2.5..3mm")], compare=("square", "round", "hooded"))
     res = D.run_design(SCENE, opts)

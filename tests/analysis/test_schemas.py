@@ -142,7 +142,11 @@ def _raytracer() -> str | None:
     return None
 
 
-@pytest.mark.parametrize("name", list(CASES))
+#: the cases that trace rooms or run whole analyses (CI runs them; -m "not slow" skips them)
+HEAVY = {"validate_analytic", "validate_free", "validate_room", "validate_room_all", "design_grid", "design_room", "twin"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in HEAVY else n for n in CASES])
 def test_json_keeps_its_schema(name, tmp_path, monkeypatch):
     make, needs_rt = CASES[name]
     if needs_rt and (why := _raytracer()):

@@ -59,6 +59,7 @@ def test_paper_objective_recovers_a_known_calibration_and_cannot_see_the_skew():
     assert flat["rms_m_skew_plus"] == pytest.approx(3.4 * (1 - 1 / k), rel=0.05)
 
 
+@pytest.mark.slow
 def test_small_twin_run():
     opts = TwinOptions(reflectances=(0.5,), bounces=3, calibration_step_m=0.9, realizations=4, geometry_in_room=False,
                        engine=q.config.RaytraceOptions(samples=4096, paths=256))

@@ -154,6 +154,7 @@ def test_thickness_and_window_centre_shifts(effects):
 
 
 # --------------------------------------------------------------------------- driver, report, CLI
+@pytest.mark.slow
 def test_run_validation_analytic_writes_report(tmp_path):
     res = V.run_validation(SCENE, V.ValidateOptions(quick=True, raytrace=False, gammas_deg=(0.0,)))
     assert res.raytrace.grid == Unavailable("ray tracing disabled (--no-raytrace)")
@@ -172,6 +173,7 @@ def test_run_validation_analytic_writes_report(tmp_path):
     assert "Exact laws" in (tmp_path / "summary.md").read_text()
 
 
+@pytest.mark.slow
 def test_raytrace_failure_is_reported_not_raised(monkeypatch, tmp_path):
     from qadasim.analysis.validate import raytraced
 

@@ -101,7 +101,8 @@ STUDY = ('name = "pty"\nscene = "aparicio2021"\nrealizations = 2\nalgorithms = [
          '[noise]\nmode = "snr"\nsnr_db = [20.0]\n')
 
 
-@pytest.mark.parametrize("kind", ["design", "validate", "study"])
+@pytest.mark.parametrize("kind", [pytest.param("design", marks=pytest.mark.slow),
+                                  pytest.param("validate", marks=pytest.mark.slow), "study"])
 def test_progress_bar_with_eta_on_a_terminal_and_quiet(tmp_path, kind):
     if kind == "design":          # the optics and bound stages only: the bar is what is tested
         argv = ["design", "aparicio2021", "--vary", "aperture.side=2..3mm", "--vary", "aperture.height=2..3mm",

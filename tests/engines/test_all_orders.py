@@ -55,6 +55,7 @@ def test_every_cached_order_carries_rho_times_the_flux_in_a_uniform_box(backend)
     assert np.allclose(flux / (power * rho**4 / (1 - rho)), 1.0, atol=0.01)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["cache", "path"])
 def test_all_orders_equal_a_long_fixed_series(backend, random_poses, mode):
     """ρ = 0.3: 16 orders leave 0.3¹⁶ ≈ 4e-9 of the reflected power, so they are 'all' orders."""
@@ -183,6 +184,7 @@ def test_delay_statistics_of_a_hand_made_cir():
     assert np.isnan(delay_statistics(np.zeros(4), b)["mean"])
 
 
+@pytest.mark.slow
 def test_channel_command_and_exports(backend, pd_scene, tmp_path):
     assert main(["channel", PD_SCENE, "--engine", "raytrace", "--step", "0.5", "--paths", "64", "--bounces", "2",
                  "--out", str(tmp_path / "ch")]) == 0

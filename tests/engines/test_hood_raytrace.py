@@ -132,6 +132,7 @@ def _beam(rs, theta: float, n: int, seed: int, max_events=None, face=None):
     return np.array([wn[qn == j].sum() for j in range(4)]) * per_ray
 
 
+@pytest.mark.slow
 def test_reflective_hood_first_reflection_matches_a_wall_quadrature(backend):
     """A Lambertian hood (ρ = 0.3, s = 4 mm, H = 4 mm), beam at 35° along x: the tracer's light
     after exactly one wall reflection (at most two events: the wall, the pad; the black hood's
@@ -212,6 +213,7 @@ def test_angular_table_range_bounds_the_light_with_a_hood(backend):
     assert out.any() and Ar[out].max() > 0 and Ar[~out].max() > 0
 
 
+@pytest.mark.slow
 def test_response_etendue_with_a_hood_matches_the_closed_form(backend):
     """Σ_j k_00,j = Y00 ∫ ΣA cos θ dω. For a big gap-free diode under a black hood A = w(t_x) w(t_y),
     w = clip((s + l)/2 − H|t|, 0, l), and cos θ dω = dt_x dt_y/(1 + t²)² — a 2-D quadrature
@@ -235,6 +237,7 @@ def test_response_etendue_with_a_hood_matches_the_closed_form(backend):
 
 
 # --------------------------------------------------------------------------- hybrid engine
+@pytest.mark.slow
 def test_a_hood_cuts_the_reflected_light_but_not_the_direct(backend, probe_dir):
     """Hybrid engine in the paper's room: a black hood (s = 7 mm, H = 3 mm: onset 35°) keeps every
     LED's direct light on a grid of the floor (none beyond 34°), and removes part of the

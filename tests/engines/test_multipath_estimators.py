@@ -137,6 +137,7 @@ def estimators(backend, random_poses):
     }
 
 
+@pytest.mark.slow
 def test_mis_agrees_with_the_converged_reference(estimators):
     """Per LED, quadrant and bounce within the combined standard error; totals within 0.3 %."""
     a, b = estimators["ref"], estimators["mis"]
@@ -174,6 +175,7 @@ def test_light_tracing_cuts_the_first_bounce_error(estimators):
     assert b.photons == 8192 * 8
 
 
+@pytest.mark.slow
 def test_light_tracing_alone_matches_gathering(backend, random_poses):
     """Photons without MIS weights (pure light tracing) against gathering, first bounce, LED-summed."""
     from qadasim.engines.raytrace.angular import build_table

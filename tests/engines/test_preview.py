@@ -23,6 +23,7 @@ def test_labels_land_on_the_glowing_leds(backend):
     assert 0 < u < 240 and 0 < v < 180 and im.denoised
 
 
+@pytest.mark.slow
 def test_one_pair_of_pictures_per_pose(backend, tmp_path):
     from qadasim.report.preview import write_preview
 

@@ -71,6 +71,7 @@ def test_parseval_product_integral():
 
 
 # --------------------------------------------------------------------------- identity, cache, errors
+@pytest.mark.slow
 def test_probes_are_built_once_and_rebuilt_when_the_room_changes(backend, probe_dir):
     sc = q.load_scene("aparicio2021-room")
     o = HybridOptions(**TINY)

@@ -320,6 +320,7 @@ def test_status_codes_and_room_occlusion(backend, tmp_path, bundled_dict):
     assert 3 in r.status[2][sure]
 
 
+@pytest.mark.slow
 def test_fixed_seed_reproduces_exactly(backend, random_poses):
     sc = load_scene("aparicio2021-room")
     poses = random_poses(6, seed=2, z=0.3, xy=0.8)
@@ -352,6 +353,7 @@ def test_first_bounce_matches_the_wall_quadrature(room_run, wall_sum):
         assert np.sqrt(np.mean(((got - ref) / se) ** 2)) < 2.5      # consistent with the stated stderr
 
 
+@pytest.mark.slow
 def test_radiance_cache_agrees_with_path_tracing(backend, random_poses):
     """Bounces 2, 3 from the shared cache vs full path tracing (unbiased), same poses."""
     sc = load_scene("aparicio2021-room")
@@ -396,6 +398,7 @@ def test_multipath_matches_mitsuba_path_integrator(backend, mitsuba_reference):
         assert np.all(np.abs(got.sum(1) - ref_mean.sum(1)) / ref_mean.sum(1) < 0.02), mode  # per bounce
 
 
+@pytest.mark.slow
 def test_preview_writes_pngs(backend, tmp_path):
     from qadasim.engines.raytrace.irradiance_map import irradiance_map
     from qadasim.engines.raytrace.preview import room_image

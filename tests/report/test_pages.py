@@ -20,6 +20,8 @@ from qadasim.study import load_study, run_study
 
 from chromium import chromium, inspect_page
 
+pytestmark = pytest.mark.slow          # a heavy end-to-end check: CI runs it, -m 'not slow' skips it
+
 STUDY = """
 name = "pages"
 description = "report-page test: 0.5 m grid, 3 orientations, 4 realizations"

@@ -114,6 +114,7 @@ def test_study_table_round_trips(tmp_path):
     pd.testing.assert_frame_equal(a, b)
 
 
+@pytest.mark.slow
 def test_api_tour_runs(tmp_path):
     r = subprocess.run([sys.executable, str(REPO_ROOT / "docs/examples/api_tour.py"), str(tmp_path)],
                        capture_output=True, text=True, timeout=300)

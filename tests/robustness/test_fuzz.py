@@ -162,6 +162,7 @@ def mutated_scene(draw):
     return d
 
 
+@pytest.mark.slow
 @fuzz("scene")
 @given(mutated_scene())
 def test_fuzz_scene_toml(d):
@@ -208,6 +209,7 @@ def mutated_study(draw):
     return d
 
 
+@pytest.mark.slow
 @fuzz("study")
 @given(mutated_study())
 def test_fuzz_study_toml(d):
@@ -287,6 +289,7 @@ def mutated_csv(draw):
     return fmt, raw
 
 
+@pytest.mark.slow
 @fuzz("csv")
 @given(mutated_csv())
 def test_fuzz_csv_inputs(case):

@@ -50,6 +50,7 @@ def test_brightest_record_fills_the_stated_fraction(scene):
     assert abs(measure(r, sc, noise="none").gain_v_per_a / m.gain_v_per_a - 0.5) < 1e-9
 
 
+@pytest.mark.slow
 def test_no_clipping_on_the_paper_grid_at_any_studied_yaw(scene):
     g = scene.grid.points()[::3]
     poses = np.concatenate([np.c_[g, np.zeros((len(g), 2)), np.full(len(g), np.radians(a))]

@@ -41,6 +41,7 @@ def test_claims_use_p90_for_bounds_and_median_for_levels():
     assert r.to_json()["figure"] == r.claim.figure and r.to_json()["ours"] == r.ours      # the claim's keys inline
 
 
+@pytest.mark.slow
 def test_small_run_writes_the_page(tmp_path):
     # 'matched' at 10 dB detects no LED at all: the page must say so, not fail
     res = run_reproduce(tmp_path, ReproduceOptions(references=("sum", "matched"), realizations=2, quick=True))

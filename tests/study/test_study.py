@@ -94,6 +94,7 @@ def test_existing_dir_needs_resume(tmp_path):
         run_study(q, tmp_path / "run", resume=True)
 
 
+@pytest.mark.slow
 def test_workers_1_vs_2_bitwise(tmp_path):
     p = _write(tmp_path, C=3)
     run_study(p, tmp_path / "w1", workers=1)
@@ -101,6 +102,7 @@ def test_workers_1_vs_2_bitwise(tmp_path):
     assert _table(tmp_path / "w1").equals(_table(tmp_path / "w2"))
 
 
+@pytest.mark.slow
 def test_kill_and_resume(tmp_path):
     p = _write(tmp_path, R=20, C=2, step=0.25)      # 81 points × 2 γ in 81 chunks
     ref = tmp_path / "ref"
@@ -127,6 +129,7 @@ def test_kill_and_resume(tmp_path):
     assert _table(out).equals(_table(ref))                 # nothing lost, nothing duplicated
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_chunks(tmp_path):
     # 221 chunks: long enough that a loaded machine cannot finish it between the poll and the signal
     p = _write(tmp_path, R=20, C=2, step=0.1)

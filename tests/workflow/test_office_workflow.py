@@ -48,7 +48,7 @@ samples = 1024
 paths = 64
 """
 
-pytestmark = pytest.mark.raytrace
+pytestmark = [pytest.mark.raytrace, pytest.mark.slow]    # minutes of end to end: CI runs it
 
 
 def _raytracer() -> str | None:
@@ -129,7 +129,6 @@ def test_exports_hold_the_studys_table(run, tmp_path):
     assert len((tmp_path / "t.csv").read_text().splitlines()) == len(t) + 2           # header and units rows
 
 
-@pytest.mark.slow
 def test_validate_quick_in_the_furnished_room(run, tmp_path):
     out = run["root"] / "validate"
     assert main(["validate", str(OFFICE), "--quick", "--out", str(out), "--quiet"]) == 0
