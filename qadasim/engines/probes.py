@@ -186,9 +186,8 @@ def _why_build(scene: Scene, ident: dict) -> str:
     best = None
     for f in sorted(d.glob(f"{scene.name}-*.npz"))[:64] if d.is_dir() else []:
         try:
-            with np.load(f, allow_pickle=False) as z:
-                old = json.loads(str(z["info"]))["identity"]
-        except (OSError, ValueError, KeyError):
+            old = _info(_npz_arrays(f, ("info",))["info"], str(f))["identity"]
+        except ProbeError:
             continue
         why = _what_differs(old, ident)
         if best is None or why.count(",") < best.count(","):
@@ -214,7 +213,8 @@ _LOADED: dict[tuple, ProbeSet] = {}
 
 
 def load_probes(path: str | Path) -> ProbeSet:
-    """Read a probes file (ProbeError in one line when it is missing or not a probes file); kept
+    """Read a probes file (ProbeError in one line naming the file and the reason when it is missing,
+    empty, truncated, damaged or not a probes file: every array is read and its shape checked); kept
     in memory while the file is unchanged, so repeated renders do not re-read it."""
     path = Path(path)
     if not path.is_file():
@@ -228,15 +228,105 @@ def load_probes(path: str | Path) -> ProbeSet:
     return _LOADED[key]
 
 
-def _read(path: Path) -> ProbeSet:
+#: the arrays of a probes file
+_ARRAYS = ("xs", "ys", "zs", "coeffs", "info")
+
+
+def _npz_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The arrays ``names`` of the ``.npz`` at ``path``, each read in full (decompressed, its CRC
+    checked) in one guarded step: ProbeError naming the file and what is wrong (empty, not a zip
+    archive, truncated or damaged, a plain .npy, arrays missing)."""
+    what = f"probes: {path} is not a probes file"
     try:
-        with np.load(path, allow_pickle=False) as z:
-            info = json.loads(str(z["info"]))
-            return ProbeSet(xs=z["xs"], ys=z["ys"], zs=z["zs"], degree=int(info["degree"]),
-                            coeffs=z["coeffs"], led_ids=list(info["led_ids"]), identity=info["identity"],
-                            meta=info["meta"])
-    except (OSError, ValueError, KeyError) as e:
-        raise ProbeError(f"probes: {path} is not a probes file ({type(e).__name__})") from None
+        if path.stat().st_size == 0:
+            raise ProbeError(f"{what}: the file is empty")
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":
+                raise ProbeError(f"{what}: not an .npz (zip) archive")
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ProbeError(f"{what}: a single .npy array, not an .npz archive")
+        with z:
+            missing = [k for k in names if k not in z.files]
+            if missing:
+                has = ", ".join(map(repr, z.files[:8])) or "none"
+                raise ProbeError(f"{what}: missing array(s) {', '.join(missing)} (it has {has})")
+            return {k: z[k] for k in names}
+    except ProbeError:
+        raise
+    except Exception as e:     # only the file is read here: whatever a damaged one raises (zipfile, zlib, the
+        # .npy header's parser, numpy's reader, an absurd shape's allocation) says the file is bad
+        why = " ".join(str(e).split())[:160] or type(e).__name__
+        raise ProbeError(f"{what}: truncated or damaged ({type(e).__name__}: {why})") from None
+
+
+def _info(raw: np.ndarray, what: str) -> dict:
+    """The JSON header of a probes file, checked: degree, led_ids, identity (with its key), meta."""
+    if raw.ndim != 0 or raw.dtype.kind not in "US":
+        raise ProbeError(f"{what}: 'info' is a {raw.dtype} array of shape {raw.shape}, not a JSON string")
+    try:
+        info = json.loads(str(raw))
+    except ValueError:
+        raise ProbeError(f"{what}: 'info' is not valid JSON") from None
+    if not isinstance(info, dict):
+        raise ProbeError(f"{what}: 'info' is a JSON {type(info).__name__}, not an object")
+    missing = [k for k in ("degree", "led_ids", "identity", "meta") if k not in info]
+    if missing:
+        raise ProbeError(f"{what}: 'info' lacks {', '.join(missing)}")
+    d = info["degree"]
+    if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= 64:
+        raise ProbeError(f"{what}: info.degree = {d!r} is not a harmonic degree (an integer 0…64)")
+    ids = info["led_ids"]
+    if not isinstance(ids, list) or not ids or not all(isinstance(i, str) for i in ids):
+        raise ProbeError(f"{what}: info.led_ids is not a non-empty list of LED ids")
+    ident = info["identity"]
+    if not isinstance(ident, dict) or not isinstance(ident.get("key"), str):
+        raise ProbeError(f"{what}: info.identity is not an identity with its key")
+    meta = info["meta"]
+    if not isinstance(meta, dict):
+        raise ProbeError(f"{what}: info.meta is not an object")
+    def num(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    def nums(v) -> bool:            # a (nested) list of numbers, e.g. per replica and LED
+        return isinstance(v, list) and all(num(x) or nums(x) for x in v)
+
+    for k in ("time_s", "rays", "points"):
+        if meta.get(k) is not None and not num(meta[k]):
+            raise ProbeError(f"{what}: info.meta.{k} = {meta[k]!r} is not a number")
+    for k in ("cache_orders", "truncation_error"):
+        if meta.get(k) is not None and not nums(meta[k]):
+            raise ProbeError(f"{what}: info.meta.{k} is not a list of numbers")
+    return info
+
+
+def _read(path: Path) -> ProbeSet:
+    """A probes file, every array read and checked (ProbeError naming the file and what is wrong)."""
+    what = f"probes: {path} is not a probes file"
+    a = _npz_arrays(path, _ARRAYS)
+    info = _info(a["info"], what)
+    axes = {}
+    for k in ("xs", "ys", "zs"):
+        v = a[k]
+        if v.ndim != 1 or len(v) == 0 or v.dtype.kind not in "fiu":
+            raise ProbeError(f"{what}: {k} is a {v.dtype} array of shape {v.shape}, not a 1-D axis of numbers")
+        v = v.astype(np.float64)
+        if not np.all(np.isfinite(v)) or np.any(np.diff(v) <= 0):
+            raise ProbeError(f"{what}: {k} is not an increasing axis of finite numbers")
+        axes[k] = v
+    c = a["coeffs"]
+    S = (info["degree"] + 1) ** 2
+    want = ("K", len(axes["zs"]), len(axes["ys"]), len(axes["xs"]), len(info["led_ids"]), S)
+    if c.ndim != 6 or c.shape[0] < 1 or c.shape[1:] != want[1:]:
+        raise ProbeError(f"{what}: coeffs has shape {c.shape}; expected (replicas, z, y, x, LEDs, (degree+1)²) = "
+                         f"({', '.join(map(str, want))}) from its axes, LEDs and degree")
+    if c.dtype.kind != "f":
+        raise ProbeError(f"{what}: coeffs are {c.dtype}, not floating-point numbers")
+    if not np.all(np.isfinite(c)):
+        raise ProbeError(f"{what}: coeffs hold NaN or infinite values")
+    return ProbeSet(xs=axes["xs"], ys=axes["ys"], zs=axes["zs"], degree=info["degree"],
+                    coeffs=c.astype(np.float32, copy=False), led_ids=list(info["led_ids"]),
+                    identity=info["identity"], meta=info["meta"])
 
 
 def stack(planes: list[ProbeSet]) -> ProbeSet:
@@ -269,7 +359,10 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
     planes, missing = [], []
     for z in probe_heights(scene, opts, poses):
         path = plane_path(scene, ident, float(z))
-        ps = load_probes(path) if path.is_file() else None
+        try:
+            ps = load_probes(path) if path.is_file() else None
+        except ProbeError:          # a damaged cache file is built again (and replaced)
+            ps = None
         if ps is not None and ps.key == ident["key"]:
             planes.append(ps)
         else:
