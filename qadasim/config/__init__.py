@@ -7,7 +7,7 @@ from .load import bundled, load_scene, parse_scene, read_toml, scene_to_si
 from .options import AnalyticOptions, EngineOptions, HybridOptions, RaytraceOptions
 from .aperture import (APERTURE_SHAPES, Aperture, ChamferHole, MeshHole, PolygonHole, RoundHole, SquareHole,
                        register_shape)
-from .paths import REPO_ROOT, resolve_file
+from .paths import REPO_ROOT, file_stem, resolve_file
 from .scene import (
     LED,
     QADA,
@@ -39,5 +39,5 @@ __all__ = [
     "RoomMaterials", "Scene", "SceneError", "SignalSettings", "TablePattern", "UM", "Window",
     "arange_inclusive", "bundled", "format_error", "load_scene", "one_line", "parse_scene",
     "read_toml",
-    "resolve_file", "scene_to_si",
+    "file_stem", "resolve_file", "scene_to_si",
 ]

@@ -40,6 +40,7 @@ import numpy as np
 
 from ..config import HybridOptions, Scene
 from ..config.files import file_hash
+from ..config.paths import file_stem
 from ..errors import ProbeError
 from ..geometry import rotation_matrix
 from ..version import __version__
@@ -181,10 +182,11 @@ def _what_differs(old: dict, new: dict) -> str:
 def _why_build(scene: Scene, ident: dict) -> str:
     """Why a plane is built: first use, a new height, or what differs from the nearest cached probes."""
     d = cache_dir()
-    if d.is_dir() and any(d.glob(f"{scene.name}-{ident['key']}-z*.npz")):
+    stem = file_stem(scene.name)
+    if d.is_dir() and any(d.glob(f"{stem}-{ident['key']}-z*.npz")):
         return "a new height"
     best = None
-    for f in sorted(d.glob(f"{scene.name}-*.npz"))[:64] if d.is_dir() else []:
+    for f in sorted(d.glob(f"{stem}-*.npz"))[:64] if d.is_dir() else []:
         try:
             old = _info(_npz_arrays(f, ("info",))["info"], str(f))["identity"]
         except ProbeError:
@@ -205,8 +207,9 @@ def cache_dir() -> Path:
 
 
 def plane_path(scene: Scene, ident: dict, z: float) -> Path:
-    """The cache file of one probe plane."""
-    return cache_dir() / f"{scene.name}-{ident['key']}-z{z:+.6f}.npz"
+    """The cache file of one probe plane: in :func:`cache_dir` whatever the scene's name (made a
+    file name by :func:`~qadasim.config.paths.file_stem`)."""
+    return cache_dir() / f"{file_stem(scene.name)}-{ident['key']}-z{z:+.6f}.npz"
 
 
 _LOADED: dict[tuple, ProbeSet] = {}
