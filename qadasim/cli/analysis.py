@@ -6,7 +6,8 @@ from pathlib import Path
 
 from ..estimate.imagepoints import INVERSES
 from .common import (CLIError, Progress, add_engine_args, add_subcommand, check_out_dir, engine_flags_given,
-                     engine_from_args, finite_float, options_from_flags, solver_choices, stage_log)
+                     engine_from_args, finite_float, options_from_flags, solver_choices, stage_log,
+                     writing)
 
 __all__ = ["add_commands"]
 
@@ -48,7 +49,9 @@ def cmd_validate(args) -> None:
         res = run_validation(scene, opts, log=stage_log(args, "validate"), progress=bar)
     finally:
         bar.close()
-    for p in write_validation(res, Path(args.out)):
+    with writing(args.out):
+        files = write_validation(res, Path(args.out))
+    for p in files:
         print(p)
 
 
@@ -123,21 +126,27 @@ def cmd_design(args) -> None:
             res = run_design(scene, opts, log=say, progress=bar, checkpoint=ckpt)
         finally:
             bar.close()
-        for p in write_design(res, out):
+        with writing(args.out):
+            files = write_design(res, out)
+        for p in files:
             print(p)
         if args.write_scene:
             try:
                 chosen = best_scene(scene, res)
             except (InputError, ValueError) as e:
                 raise CLIError(f"--write-scene: {str(e).splitlines()[-1]}") from None
-            Path(args.write_scene).write_text(scene_toml(chosen, (
+            text = scene_toml(chosen, (
                 f"{chosen.description}\nwritten by qadasim design from {args.scene}; eq. 3 fitted to the design's "
-                "noise-free ratios over the grid poses\n")))
+                "noise-free ratios over the grid poses\n"))
+            with writing(args.write_scene, "--write-scene"):
+                Path(args.write_scene).write_text(text)
             print(args.write_scene)
         ckpt.remove()
     if args.mesh:
         res = compare_apertures(scene, args.mesh, opts.effective(), n_sweep=21 if opts.quick else 41, log=say)
-        for p in write_apertures(res, out, scene.name):
+        with writing(args.out):
+            files = write_apertures(res, out, scene.name)
+        for p in files:
             print(p)
 
 

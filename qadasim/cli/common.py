@@ -1,14 +1,17 @@
 """What every command shares: the error type, CSV readers, pose arguments, engine flags generated
-from the options model, JSON output and output-path checks (before any work starts)."""
+from the options model, JSON output, output-path checks (before any work starts) and the guard of
+every write (:func:`writing`: a failed write is one line naming the flag)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
 import math
 import os
 import sys
+import tempfile
 import types
 import typing
 from pathlib import Path
@@ -23,7 +26,8 @@ if typing.TYPE_CHECKING:
     from ..config.options import EngineOptions
 
 __all__ = ["CLIError", "EXIT_USAGE", "read_csv", "read_poses_csv", "MAX_CSV_BYTES", "poses_from_args", "dump", "plain",
-           "check_out_file", "check_out_dir", "finite_float", "length", "add_pose_args", "add_engine_args", "engine_flags",
+           "check_out_file", "check_out_dir", "writing", "PLOT_SUFFIXES", "finite_float", "length", "add_pose_args",
+           "add_engine_args", "engine_flags",
            "engine_from_args", "engine_flags_given", "light_line", "options_from_flags", "flag_models", "flag_fields", "solver_choices",
            "progress_default", "add_subcommand", "Progress", "stage_log",
            "add_front_end_args", "front_end_from_args", "front_end_text"]
@@ -131,42 +135,104 @@ def plain(v, digits: int = 6) -> str:
     return s if "e" not in s else f"{s.split('e')[0]}e{int(s.split('e')[1])}"
 
 
-def dump(obj, out=None) -> None:
-    """Print ``obj`` as JSON, or write it to the file ``out``."""
+def dump(obj, out=None, flag: str = "--out") -> None:
+    """Print ``obj`` as JSON, or write it to the file ``out`` (a failed write names ``flag``)."""
     text = json.dumps(obj, indent=2, allow_nan=False)
     if out:
-        Path(out).write_text(text + "\n")
+        with writing(out, flag):
+            Path(out).write_text(text + "\n")
     else:
         print(text)
 
 
-def check_out_file(path: str | None, flag: str = "--out") -> None:
-    """A file can be written at ``path`` (its folder exists and is writable, it is not a folder)."""
+#: the figure formats ``--plot`` accepts, by suffix (any case)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".eps", ".jpg", ".jpeg", ".tif", ".tiff")
+
+
+def _reason(e: OSError) -> str:
+    return e.strerror or str(e) or type(e).__name__
+
+
+@contextlib.contextmanager
+def writing(path, flag: str = "--out"):
+    """Turn a failed write in the block (a full disk, a device or folder that refuses, a name the
+    file system refuses) into one line naming ``flag``, the path and the system's reason. Wrap
+    the writing only, never the work before it."""
+    try:
+        yield
+    except OSError as e:
+        raise CLIError(f"{flag} {path}: cannot write ({_reason(e)})") from None
+
+
+def _no_nul(path: str, flag: str) -> None:
+    if "\x00" in str(path):
+        raise CLIError(f"{flag}: {str(path)!r} holds a NUL byte; give a file name")
+
+
+def check_out_file(path: str | None, flag: str = "--out", suffixes: tuple[str, ...] | None = None) -> str | None:
+    """A file can be written at ``path``, checked before any work: its suffix is one of
+    ``suffixes`` (any case; None: any), its folder exists, it is not a folder, and the system lets
+    it be created or appended to (tried: a new file is made and removed; root passes every
+    permission test, so only a try tells). Returns the suffix in lower case."""
     if path is None:
-        return
+        return None
+    _no_nul(path, flag)
     p = Path(path)
-    if p.is_dir():
-        raise CLIError(f"{flag}: {path!r} is a directory; give a file name")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise CLIError(f"{flag}: folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise CLIError(f"{flag}: {path!r} is not writable")
+    suffix = p.suffix.lower()
+    try:
+        if p.is_dir():
+            raise CLIError(f"{flag}: {path!r} is a directory; give a file name")
+        if suffixes is not None and suffix not in suffixes:
+            what = "has no suffix" if not suffix else f"unknown format {p.suffix!r}"
+            raise CLIError(f"{flag} {path}: {what}; name the file with one of {', '.join(suffixes)}")
+        parent = p.parent if str(p.parent) else Path(".")
+        if parent.exists() and not parent.is_dir():
+            raise CLIError(f"{flag}: {str(parent)!r} is a file, not a folder")
+        if not parent.is_dir():
+            raise CLIError(f"{flag}: folder {str(parent)!r} does not exist")
+        if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+            raise CLIError(f"{flag}: {path!r} is not writable")
+        if p.is_file():
+            open(p, "ab").close()                  # neither truncates nor changes it
+        elif not p.exists() and not p.is_symlink():     # (a device or a pipe is not opened here)
+            open(p, "xb").close()
+            p.unlink()
+    except OSError as e:                           # a name too long, a folder that refuses
+        raise CLIError(f"{flag} {path}: cannot write ({_reason(e)})") from None
+    return suffix
 
 
 def check_out_dir(path: str, flag: str = "--out") -> None:
-    """``path`` is a writable folder or can be made one (its nearest existing ancestor is a
-    writable folder)."""
+    """``path`` is a writable folder or can be made one, checked before any work: its nearest
+    existing ancestor is a folder, and the folders can be made and a file written in them (tried;
+    the folders made for the try are removed again)."""
+    _no_nul(path, flag)
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise CLIError(f"{flag}: {path!r} exists and is not a directory")
-    q = p.absolute()
-    while not q.exists():
-        q = q.parent
-    if not q.is_dir():
-        raise CLIError(f"{flag}: {str(q)!r} is a file; {path!r} cannot be made a folder")
-    if not os.access(q, os.W_OK | os.X_OK):
-        raise CLIError(f"{flag}: {str(q)!r} is not writable")
+    made: list[Path] = []
+    try:
+        if p.exists() and not p.is_dir():
+            raise CLIError(f"{flag}: {path!r} exists and is not a directory")
+        q = p.absolute()
+        while not q.exists():
+            q = q.parent
+        if not q.is_dir():
+            raise CLIError(f"{flag}: {str(q)!r} is a file; {path!r} cannot be made a folder")
+        if not os.access(q, os.W_OK | os.X_OK):
+            raise CLIError(f"{flag}: {str(q)!r} is not writable")
+        for d in reversed([p.absolute(), *p.absolute().parents]):
+            if not d.exists():
+                d.mkdir()
+                made.append(d)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as e:                           # a name too long, a folder that refuses
+        raise CLIError(f"{flag} {path}: cannot write there ({_reason(e)})") from None
+    finally:
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
 
 
 # --------------------------------------------------------------------------- arguments

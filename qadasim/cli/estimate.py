@@ -10,10 +10,9 @@ import numpy as np
 
 from ..config.signal import SNR_REFERENCES
 from ..estimate.imagepoints import INVERSES
-from .common import (CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand, check_out_file,
-                     dump, engine_from_args, finite_float, front_end_from_args, front_end_text, light_line,
-                     poses_from_args,
-                     progress_default, read_csv, solver_choices)
+from .common import (PLOT_SUFFIXES, CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand,
+                     check_out_file, dump, engine_from_args, finite_float, front_end_from_args, front_end_text,
+                     light_line, poses_from_args, progress_default, read_csv, solver_choices, writing)
 
 __all__ = ["add_commands"]
 
@@ -50,14 +49,15 @@ def cmd_solve(args):
         vals = [q[0], q[1], q[2], *np.degrees(q[3:])]
         rows.append([pid, *("" if math.isnan(v) else f"{v:.9g}" for v in vals), "" if math.isnan(rms) else f"{rms:.6g}",
                      "true" if est.ok[a, 0] else "false", est.reason[a, 0]])
-    fh = open(args.out, "w", newline="") if args.out else sys.stdout
-    try:
+    if not args.out:
+        w = csv.writer(sys.stdout)
+        w.writerow(cols)
+        w.writerows(rows)
+        return
+    with writing(args.out), open(args.out, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         w.writerows(rows)
-    finally:
-        if args.out:
-            fh.close()
 
 
 def cmd_locate(args):
@@ -90,7 +90,7 @@ def cmd_estimate(args):
     from ..engines import resolve_engine
     from ..pipeline import estimate, summarize
 
-    check_out_file(args.plot, "--plot")
+    plot_format = check_out_file(args.plot, "--plot", PLOT_SUFFIXES)
     if args.realizations < 1:
         raise CLIError(f"--realizations: must be ≥ 1, got {args.realizations}")
     sc = front_end_from_args(load_scene(args.scene), args)
@@ -108,7 +108,9 @@ def cmd_estimate(args):
 
         tr = trace(res.response.subset([0]), sc, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
                    snr_reference=args.snr_reference)
-        plot_acquisition(tr).savefig(args.plot, dpi=130)
+        fig = plot_acquisition(tr)
+        with writing(args.plot, "--plot"):
+            fig.savefig(args.plot, dpi=130, format=plot_format[1:])
     if args.json:
         dump({"scene": sc.name} | est.to_json() | {"summary": summ, "front_end": m.front_end_json()})
         return
@@ -219,7 +221,8 @@ def add_commands(sub) -> None:
                    help="peak-lag: signed correlations at the sum channel's peak; paper-max: max(r)/max(s) as "
                         "eqs. 1–2 literally (default: the scene's)")
     p.add_argument("--realizations", type=int, default=50, help="noise realizations per pose (default 50)")
-    p.add_argument("--plot", metavar="FILE.png", help="figure of the acquired signals of the first pose")
+    p.add_argument("--plot", metavar="FILE.png", help="figure of the acquired signals of the first pose "
+                   f"({', '.join(PLOT_SUFFIXES)})")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'estimate JSON')")
     p.set_defaults(func=cmd_estimate)
 

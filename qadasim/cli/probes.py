@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .common import CLIError, add_subcommand, check_out_file, dump, engine_flags, progress_default
+from .common import CLIError, add_subcommand, check_out_file, dump, engine_flags, progress_default, writing
 
 __all__ = ["add_commands", "PROBE_FLAGS"]
 
@@ -50,7 +50,8 @@ def cmd_build(args):
     t0 = time.perf_counter()
     if args.out:
         ps = build(sc, opts, probe_heights(sc, opts), ident)
-        path = ps.save(args.out)
+        with writing(args.out):
+            path = ps.save(args.out)
     else:
         ps = get_probes(sc, opts, log=None if not args.quiet else (lambda m: None))
         path = cache_dir()

@@ -3,10 +3,9 @@ the scene's floor grid)."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from .common import (CLIError, add_engine_args, add_pose_args, add_subcommand, check_out_dir, check_out_file, dump,
-                     engine_from_args, finite_float, light_line, plain, poses_from_args, progress_default)
+                     engine_from_args, finite_float, light_line, plain, poses_from_args, progress_default, writing)
 
 __all__ = ["add_commands"]
 
@@ -17,11 +16,8 @@ def cmd_render(args):
     from ..config import load_scene
     from ..engines import render, resolve_engine
 
-    check_out_file(args.out)
-    suffix = Path(args.out).suffix.lower() if args.out else ".json"
     known = (".json", *dict.fromkeys((*EXPORT_SUFFIXES, *FORMATS)))
-    if suffix not in known:
-        raise CLIError(f"--out: unknown format {suffix!r}; use {', '.join(known)}")
+    suffix = check_out_file(args.out, suffixes=known) or ".json"
     sc = load_scene(args.scene)
     engine = resolve_engine(args.engine, sc)
     opts = engine_from_args(args, engine, progress=progress_default(args))
@@ -31,12 +27,14 @@ def cmd_render(args):
     if suffix in FORMATS:          # .mat, .h5, .hdf5: named dims and units, read back by read_response
         from ..report.export import write_response
 
-        print(write_response(resp, args.out))
+        with writing(args.out):
+            print(write_response(resp, args.out))
         return
     if suffix != ".json":
         from ..report.channel import write_channel
 
-        print(write_channel(resp, args.out))
+        with writing(args.out):
+            print(write_channel(resp, args.out))
         return
     out = resp.document(sc.name, cir=args.cir)
     if args.json or args.out:
@@ -57,7 +55,7 @@ def cmd_render(args):
 def cmd_channel(args):
     from ..config import load_scene
     from ..engines import resolve_engine
-    from ..report.channel import channel_map
+    from ..report.channel import channel_grid, write_channel_map
 
     check_out_dir(args.out)
     if args.step is not None and not (args.step > 0 and math.isfinite(args.step)):
@@ -65,7 +63,10 @@ def cmd_channel(args):
     sc = load_scene(args.scene)
     engine = resolve_engine(args.engine, sc)
     opts = engine_from_args(args, engine, progress=progress_default(args))
-    for f in channel_map(sc, args.out, step_m=args.step, height_m=args.height, engine=engine, options=opts):
+    resp, xs, ys = channel_grid(sc, step_m=args.step, height_m=args.height, engine=engine, options=opts)
+    with writing(args.out):
+        files = write_channel_map(resp, xs, ys, args.out, sc.name)
+    for f in files:
         print(f)
 
 

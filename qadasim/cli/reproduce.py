@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ..config.signal import SNR_REFERENCES
-from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args, finite_float
+from .common import CLIError, add_engine_args, add_subcommand, check_out_dir, engine_from_args, finite_float, writing
 
 __all__ = ["add_commands"]
 
@@ -31,7 +31,8 @@ def cmd_reproduce(args) -> None:
     check_out_dir(args.out)
     t0 = time.perf_counter()
     res = run_reproduce(Path(args.out), opts, log=lambda m: print(f"reproduce: {m}", file=sys.stderr))
-    files = write_reproduce(res, Path(args.out))
+    with writing(args.out):
+        files = write_reproduce(res, Path(args.out))
     print(files[0])
     print(f"reproduce: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
 
@@ -67,7 +68,9 @@ def cmd_twin(args) -> None:
     if scene.room is None:
         raise CLIError(f"SCENE {args.scene}: the twin needs a room (e.g. aparicio2021-experiment-room)")
     res = run_twin(scene, opts, log=lambda m: print(f"twin: {m}", file=sys.stderr))
-    for p in write_twin(res, Path(args.out)):
+    with writing(args.out):
+        files = write_twin(res, Path(args.out))
+    for p in files:
         print(p)
 
 

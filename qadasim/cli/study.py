@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import CLIError, add_subcommand, check_out_dir, check_out_file, finite_float, length, progress_default
+from .common import (CLIError, add_subcommand, check_out_dir, check_out_file, finite_float, length, progress_default,
+                     writing)
 
 __all__ = ["add_commands"]
 
@@ -58,7 +59,8 @@ def cmd_export(args):
     if not args.format and out.suffix.lower() not in STUDY_FORMATS:
         raise CLIError(f"--out: unknown format {out.suffix!r}; use {', '.join(STUDY_FORMATS)} or --format")
     check_results(Path(args.dir))
-    print(write_study(Path(args.dir), out, args.format))
+    with writing(out):
+        print(write_study(Path(args.dir), out, args.format))
 
 
 def add_commands(sub) -> None:

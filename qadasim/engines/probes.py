@@ -94,10 +94,14 @@ class ProbeSet:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")     # concurrent builders never share one
-        np.savez_compressed(tmp, xs=self.xs, ys=self.ys, zs=self.zs, coeffs=self.coeffs,
-                            info=json.dumps({"degree": self.degree, "led_ids": self.led_ids,
-                                             "identity": self.identity, "meta": self.meta}))
-        os.replace(tmp, path)
+        try:
+            np.savez_compressed(tmp, xs=self.xs, ys=self.ys, zs=self.zs, coeffs=self.coeffs,
+                                info=json.dumps({"degree": self.degree, "led_ids": self.led_ids,
+                                                 "identity": self.identity, "meta": self.meta}))
+            os.replace(tmp, path)
+        except BaseException:           # a full disk, a refused folder: no half-written file left behind
+            tmp.unlink(missing_ok=True)
+            raise
         return path
 
 

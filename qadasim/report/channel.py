@@ -20,7 +20,7 @@ from ..channel import STATUS, ChannelResponse, delay_statistics
 from ..config import Scene
 from ..engines import render
 
-__all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map", "channel_map"]
+__all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map", "channel_grid", "channel_map"]
 
 EXPORT_SUFFIXES = (".npz", ".csv")     # .mat and .h5: qadasim.report.export
 
@@ -56,7 +56,8 @@ def write_channel(resp: ChannelResponse, path: str | Path) -> Path:
     suffix = path.suffix.lower()
     if suffix == ".npz":
         arrays = _arrays(resp)
-        np.savez_compressed(path, units=json.dumps({k: UNITS.get(k, "") for k in arrays}), **arrays)
+        with path.open("wb") as fh:     # a file, not a name: numpy would add ".npz" to "r.NPZ"
+            np.savez_compressed(fh, units=json.dumps({k: UNITS.get(k, "") for k in arrays}), **arrays)
     elif suffix == ".csv":
         _write_csv(resp, path)
     else:
@@ -123,15 +124,21 @@ def write_channel_map(resp: ChannelResponse, xs: np.ndarray, ys: np.ndarray, out
     return files
 
 
-def channel_map(scene: Scene, out_dir: str | Path, step_m: float | None = None, height_m: float | None = None,
-                engine: str = "analytic", options=None) -> list[Path]:
+def channel_grid(scene: Scene, step_m: float | None = None, height_m: float | None = None,
+                 engine: str = "analytic", options=None) -> tuple[ChannelResponse, np.ndarray, np.ndarray]:
     """The VLC channel over the scene's floor grid (its step, or ``step_m`` [m]; its height, or
-    ``height_m`` [m]), receivers level and unturned, rendered by ``engine`` and written by
-    :func:`write_channel_map`."""
+    ``height_m`` [m]), receivers level and unturned, rendered by ``engine``: the response and the
+    grid's axes xs, ys [m] (x fastest)."""
     g = scene.grid if step_m is None else scene.grid.model_copy(update={"step_m": step_m})
     z = g.z_m if height_m is None else height_m
     pts = g.points()
     xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
     poses = np.column_stack([pts[:, :2], np.full(len(pts), z), np.zeros((len(pts), 3))])
-    resp = render(scene, poses, engine=engine, options=options)
+    return render(scene, poses, engine=engine, options=options), xs, ys
+
+
+def channel_map(scene: Scene, out_dir: str | Path, step_m: float | None = None, height_m: float | None = None,
+                engine: str = "analytic", options=None) -> list[Path]:
+    """:func:`channel_grid` written by :func:`write_channel_map`."""
+    resp, xs, ys = channel_grid(scene, step_m, height_m, engine, options)
     return write_channel_map(resp, xs, ys, out_dir, scene.name)

@@ -2,7 +2,6 @@
 file inside its folder and short enough: ``../escaped/probe``, a NUL or a 300-character name is
 neither a file written elsewhere nor a ValueError or ``OSError: File name too long`` (issue 23.2)."""
 import json
-import os
 
 import pytest
 

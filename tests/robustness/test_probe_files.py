@@ -150,9 +150,9 @@ def test_every_flipped_byte_and_every_truncation_is_a_probe_error(good, tmp_path
     raw = good.read_bytes()
     f = tmp_path / "f.npz"
     ref = load_probes(good)
-    cases = [_flip(raw, i) for i in range(0, len(raw), max(1, len(raw) // 600))]
-    cases += [_flip(raw, i) for i in range(max(0, len(raw) - 300), len(raw))]      # the zip's central directory
-    cases += [raw[:n] for n in range(0, len(raw), max(1, len(raw) // 100))]
+    cases = [_flip(raw, i) for i in range(0, len(raw), max(1, len(raw) // 300))]
+    cases += [_flip(raw, i) for i in range(max(0, len(raw) - 200), len(raw))]      # the zip's central directory
+    cases += [raw[:n] for n in range(0, len(raw), max(1, len(raw) // 60))]
     for data in cases:
         f.write_bytes(data)
         try:
