@@ -150,6 +150,7 @@ def test_mis_agrees_with_the_converged_reference(estimators):
         assert abs(b.power_w[..., k].sum() / a.power_w[..., k].sum() - 1) < 3e-3
 
 
+@pytest.mark.slow
 def test_table_gathering_agrees_with_receiver_rays(estimators):
     """The interpolated angular table is unbiased to < 0.5 % (LED-summed, per quadrant and bounce)."""
     a, b = estimators["ref"], estimators["table"]

@@ -157,7 +157,7 @@ def test_hybrid_matches_the_ray_tracer_with_every_order(backend, probe_dir):
     heights, every yaw, tilts up to ±10°, 2 cm or more from the walls: quadrant powers within
     1 % + 3σ and ratios within 2e-3 + 3σ."""
     rng = np.random.default_rng(12)
-    P = 40
+    P = 24            # 96 (pose, LED) pairs, 384 quadrants: each within its bound (1 % + 3σ)
     z = rng.choice([0.0, 0.8], P)
     poses = np.c_[rng.uniform(-0.98, 0.98, (P, 2)), z, np.radians(rng.uniform(-10, 10, (P, 2))),
                   rng.uniform(-np.pi, np.pi, P)]

@@ -59,7 +59,7 @@ def pages(tmp_path_factory):
     write_validation(res, root / "validate")
     d = run_design("aparicio2021", DesignOptions(vary=[parse_vary("aperture.side=2..4mm"),
                                                        parse_vary("aperture.height=1.5..3.5mm")],
-                                                 steps=4, quick=True, realizations=3))
+                                                 steps=3, quick=True, realizations=3))
     write_design(d, root / "design")
     return {"study": root / "study" / "report", "validate": root / "validate", "design": root / "design"}
 

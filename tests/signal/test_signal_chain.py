@@ -75,6 +75,7 @@ def test_noise_free_ratios_equal_rendered(scene, grid_response, variant):
     assert np.nanmax(np.abs(m.py[:, 0] - py0)[ok]) < 1e-6
 
 
+@pytest.mark.slow
 def test_very_high_snr_and_fine_adc(scene, grid_response):
     r = grid_response.subset(slice(0, None, 5))
     px0, py0 = r.ratios()

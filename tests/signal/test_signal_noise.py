@@ -46,6 +46,7 @@ def closed_form_std(scene, resp, snr_db):
     return sn * np.sqrt(1 + px ** 2) / sk, sn * np.sqrt(1 + py ** 2) / sk
 
 
+@pytest.mark.slow
 def test_snr_measured_on_generated_signals(scene, resp):
     """SNR = in-band AC power of noise-free V_sum / noise power in V_sum: measured from the records."""
     sc = scene.replace({"signal.adc.enabled": False})
