@@ -247,7 +247,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
             tick(n + 1, n_steps, "design")
     vary = tuple(Axis(v.key, v.unit, tuple(v.to_scene_unit(a).tolist())) for v, a in zip(opts.vary, axes))
     nominal = {v.key: _nominal(scene, v) for v in opts.vary}
-    best, no_best = _best(designs, shape)
+    best, no_best = _best(designs, shape, opts.vary)
     in_room = None
     if room is not None:
         say("the scene's own receiver in the room (reference)")
@@ -389,14 +389,18 @@ def _eligible(designs: list[Design]) -> tuple[list[Design], dict[str, int]]:
     return ok, excluded
 
 
-def _edges(d: Design, shape: tuple[int, ...]) -> dict[str, str]:
-    """The varied keys at whose sweep end ``d`` sits: "low" or "high"."""
+def _edges(d: Design, shape: tuple[int, ...], vary: list[Vary]) -> dict[str, str]:
+    """The varied keys at whose sweep end ``d`` sits: "low" or "high" — not where the end is a
+    physical bound (a sweep from 0: no thickness, gap or hood) or the key changes nothing there
+    (a hood's inner side without a hood)."""
     keys = list(d.values)
+    no_hood = d.values.get("hood.height_mm") == 0.0
     return {keys[k]: ("low" if i == 0 else "high") for k, (i, n) in enumerate(zip(d.index, shape))
-            if n > 1 and i in (0, n - 1)}
+            if n > 1 and i in (0, n - 1) and not (i == 0 and vary[k].lo == 0)
+            and not (no_hood and vary[k].key == "hood.inner_side")}
 
 
-def _best(designs: list[Design], shape: tuple[int, ...]) -> tuple[BestDesign | None, str | None]:
+def _best(designs: list[Design], shape: tuple[int, ...], vary: list[Vary]) -> tuple[BestDesign | None, str | None]:
     """Among the eligible designs (:func:`_eligible`) with the highest coverage, the lowest simulated
     RMSE (the Monte Carlo includes the calibration residual the CRLB does not see); without a Monte
     Carlo, the lowest median CRLB. None and why when no design qualifies."""
@@ -412,7 +416,7 @@ def _best(designs: list[Design], shape: tuple[int, ...]) -> tuple[BestDesign | N
     b = min(by_sim or cand, key=lambda d: d.metric(key))
     return BestDesign(f"lowest {key} at coverage {top:.3g}", designs.index(b), b.values, b.variant, b.metrics.coverage,
                       b.metric("crlb_median_mm"), b.metric("sim_rmse_mm"), b.metric("sim_rmse_stderr_mm"),
-                      _edges(b, shape), excluded), None
+                      _edges(b, shape, vary), excluded), None
 
 
 def _best_multipath(designs: list[Design], ref: DesignMetrics, own: Scene, scene_of, poses: np.ndarray,
