@@ -40,11 +40,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import SceneError
+
 __all__ = ["PatternTable", "read_pattern", "read_csv", "read_ies", "read_ldt", "PhotometryError"]
 
 
-class PhotometryError(ValueError):
+class PhotometryError(SceneError):
     """A pattern file that cannot be used (the message names the file, the line and the reason)."""
+
+
+#: the largest intensity a table may hold, in whatever unit it uses (cd, cd/klm, mW/sr, %): only
+#: the shape is used, and values beyond this overflow the ray tracer's single precision once scaled
+MAX_VALUE = 1e12
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,9 @@ def _finish(c_deg, g_deg, f, source: str) -> PatternTable:
         raise PhotometryError(f"pattern file {name}: C-planes must increase within 0…360° (found {list(np.asarray(c_deg))})")
     if f.max() <= 0:
         raise PhotometryError(f"pattern file {name}: every intensity is 0")
+    if f.max() > MAX_VALUE:
+        raise PhotometryError(f"pattern file {name}: intensity {f.max():g} is absurd (more than {MAX_VALUE:g} in any "
+                              "unit); only the shape is used, so rescale the table")
     per_plane = _gamma_integral(g, f)
     omega = float(per_plane[0] * 2 * math.pi) if len(c) == 1 else float(np.sum(_c_weights(c) * per_plane))
     if not omega > 0:
@@ -225,10 +235,20 @@ def _take(it, count: int, name: str, what: str) -> list[float]:
         except StopIteration:
             raise PhotometryError(f"pattern file {name}: ends before all {what} ({len(out)} of {count})") from None
         try:
-            out.append(float(tok))
+            x = float(tok)
         except ValueError:
             raise PhotometryError(f"pattern file {name}: line {n}: {tok!r} is not a number ({what})") from None
+        if not math.isfinite(x):
+            raise PhotometryError(f"pattern file {name}: line {n}: {tok!r} is not a finite number ({what})")
+        out.append(x)
     return out
+
+
+def _count(x: float, name: str, what: str, least: int = 0) -> int:
+    """A count read as a number: an integer ≥ ``least`` (and not absurdly large)."""
+    if x != int(x) or x < least or x > 1e7:
+        raise PhotometryError(f"pattern file {name}: {what} = {x:g} must be a whole number ≥ {least}")
+    return int(x)
 
 
 def read_ies(path: str) -> PatternTable:
@@ -247,13 +267,14 @@ def read_ies(path: str) -> PatternTable:
     it = _tokens(lines, tilt + 1)
     if mode == "INCLUDE":
         _take(it, 1, name, "the TILT lamp geometry")
-        n_t = int(_take(it, 1, name, "the TILT angle count")[0])
+        n_t = _count(_take(it, 1, name, "the TILT angle count")[0], name, "the TILT angle count", 1)
         _take(it, 2 * n_t, name, "the TILT angles and factors")
     elif mode != "NONE":
         raise PhotometryError(f"pattern file {name}: line {tilt + 1}: TILT={mode} (a separate tilt file) is not supported; "
                               "use TILT=NONE")
     head = _take(it, 13, name, "the 13 header numbers")
-    n_v, n_h, ptype = int(head[3]), int(head[4]), int(head[5])
+    n_v, n_h = _count(head[3], name, "the number of vertical angles"), _count(head[4], name, "the number of horizontal angles")
+    ptype = _count(head[5], name, "the photometric type")
     if ptype != 1:
         raise PhotometryError(f"pattern file {name}: photometric type {ptype} (only Type C, 1, is supported)")
     if n_v < 2 or n_h < 1:
@@ -310,18 +331,22 @@ def read_ldt(path: str) -> PatternTable:
         if i >= len(lines):
             raise PhotometryError(f"pattern file {name}: ends at line {len(lines)}, before {what} (line {i + 1})")
         try:
-            return float(lines[i].replace(",", "."))
+            x = float(lines[i].replace(",", "."))
         except ValueError:
             raise PhotometryError(f"pattern file {name}: line {i + 1}: {lines[i]!r} is not a number ({what})") from None
+        if not math.isfinite(x):
+            raise PhotometryError(f"pattern file {name}: line {i + 1}: {lines[i]!r} is not a finite number ({what})")
+        return x
 
-    isym = int(num(2, "Isym"))
-    mc, ng = int(num(3, "Mc")), int(num(5, "Ng"))
-    num(4, "Dc"), num(6, "Dg")        # present and numeric (the angle lists below are what counts)
+    isym = num(2, "Isym")
     if isym not in (0, 1, 2, 3, 4):
-        raise PhotometryError(f"pattern file {name}: line 3: symmetry indicator Isym = {isym} (must be 0…4)")
+        raise PhotometryError(f"pattern file {name}: line 3: symmetry indicator Isym = {isym:g} (must be 0…4)")
+    isym = int(isym)
+    mc, ng = _count(num(3, "Mc"), name, "Mc (line 4)"), _count(num(5, "Ng"), name, "Ng (line 6)")
+    num(4, "Dc"), num(6, "Dg")        # present and numeric (the angle lists below are what counts)
     if ng < 2 or mc < 1:
         raise PhotometryError(f"pattern file {name}: Mc = {mc}, Ng = {ng}; need Mc ≥ 1 and Ng ≥ 2")
-    n_sets = int(num(25, "the number of lamp sets"))
+    n_sets = _count(num(25, "the number of lamp sets"), name, "the number of lamp sets (line 26)")
     i = 26 + 6 * n_sets + 10          # lamp sets, then 10 direct ratios
     c = np.array([num(i + k, "C angles") for k in range(mc)])
     i += mc
@@ -339,23 +364,31 @@ def read_ldt(path: str) -> PatternTable:
         raise PhotometryError(f"pattern file {name}: C angles must start at 0 and increase")
     if isym == 0:
         return _finish(c, g, vals, path)
-    full = np.empty((mc, ng))
-    cm = np.mod(c, 360.0)
-    idx = lambda ang: int(np.argmin(np.abs((cm - np.mod(ang, 360.0) + 180) % 360 - 180)))
-    if isym == 2:                     # C0…C180 stored; I(C) = I(360 − C)
-        for k in range(stored):
-            full[idx(c[k])] = vals[k]
-            full[idx(360 - c[k])] = vals[k]
-    elif isym == 3:                   # C270…C90 stored (through 0); I(C) = I(180 − C)
-        start = idx(270)
-        for k in range(stored):
-            ang = cm[(start + k) % mc]
-            full[idx(ang)] = vals[k]
-            full[idx(180 - ang)] = vals[k]
-    else:                             # C0…C90 stored; mirrored about both planes
-        for k in range(stored):
-            for ang in (c[k], 180 - c[k], 180 + c[k], 360 - c[k]):
-                full[idx(ang)] = vals[k]
+    # the stored half (Isym 2, 3) or quarter (Isym 4) of the C-planes, as angles that increase
+    # through the stored range, and every C-plane folded into that range by the symmetry
+    if isym == 3:                     # C270…C90 stored (through 0); I(C) = I(180 − C)
+        signed = (c + 180.0) % 360.0 - 180.0                          # −180…180
+        start = int(np.flatnonzero(np.isclose(c, 270.0))[0]) if np.any(np.isclose(c, 270.0)) else None
+        have = None if start is None else signed[(start + np.arange(stored)) % mc]
+        span, what = (-90.0, 90.0), "C270…C90"
+        fold = np.where(np.abs(signed) > 90, np.sign(signed) * 180 - signed, signed)
+    else:
+        have = c[:stored]
+        span, what = ((0.0, 180.0), "C0…C180") if isym == 2 else ((0.0, 90.0), "C0…C90")
+        fold = np.where(c > 180, 360 - c, c) if isym == 2 else np.abs((c + 90) % 180 - 90)
+    if (have is None or not np.isclose(have[0], span[0]) or not np.isclose(have[-1], span[1])
+            or np.any(np.diff(have) <= 0)):
+        got = "no C270 plane" if have is None else f"the {stored} stored planes span C{have[0]:g}…C{have[-1]:g}"
+        raise PhotometryError(f"pattern file {name}: Isym = {isym} stores {what}, but {got}; the C angles do not "
+                              f"fit that symmetry (give every C-plane with Isym = 0)")
+    # each C-plane from the stored planes at its folded angle (the stored planes themselves exactly;
+    # a plane whose mirror image is not a stored angle by linear interpolation between its neighbours)
+    k = np.clip(np.searchsorted(have, fold, side="right") - 1, 0, stored - 2) if stored > 1 else np.zeros(mc, int)
+    if stored > 1:
+        w = np.clip((fold - have[k]) / (have[k + 1] - have[k]), 0.0, 1.0)[:, None]
+        full = (1 - w) * vals[k] + w * vals[k + 1]
+    else:
+        full = np.repeat(vals, mc, axis=0)
     return _finish(c, g, full, path)
 
 
