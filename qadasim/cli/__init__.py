@@ -26,6 +26,7 @@ common        shared readers, flags (generated from the options models), checks
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 import warnings
@@ -65,9 +66,23 @@ TIMED = ("probes", "render", "locate", "estimate", "study", "report", "validate"
          "channel")
 
 
+#: what argparse takes for a negative number rather than an option: argparse's own pattern (-3,
+#: -0.5) misses the exponent form (-1e-3, -1E6) and -inf / -nan, so ``--pose 0.3 0.2 -1e-3 …`` or
+#: ``--snr-db -1e6`` failed with "expected one argument"; -inf and -nan then reach the argument's
+#: type, which names the flag and says the value is not finite. (No qadasim option looks like a
+#: negative number, so nothing is lost.)
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: ``qadasim <cmd>: error: …`` and exit code 2 (no usage dump;
-    ``--help`` still shows it)."""
+    ``--help`` still shows it), and negative numbers in any float syntax read as values
+    (:data:`NEGATIVE_NUMBER`). Every subcommand's parser is a ``_Parser`` (argparse makes a
+    subparser of its parent's class)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
 
     def error(self, message: str):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
