@@ -101,6 +101,11 @@ def cmd_design(args) -> None:
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
         raise CLIError(f"SCENE {args.scene}: design needs a QADA receiver")
+    for m in args.mesh:                  # the scene's own check of an aperture mesh, before any work
+        try:
+            scene.replace({"receiver.aperture.shape": "mesh", "receiver.aperture.mesh": str(m)})
+        except InputError as e:          # its last line names the key and the reason
+            raise CLIError(f"--mesh {m}: {str(e).splitlines()[-1].strip()}") from None
     no_room = args.room == "none" or (args.room is None and scene.room is None)
     if probe_only and no_room:
         raise CLIError(f"--{probe_only[0].replace('_', '-')}: a light-probe option, only meaningful with a room "

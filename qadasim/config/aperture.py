@@ -49,7 +49,7 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from .base import Strict
-from .files import check_mesh_file
+from .files import check_aperture_mesh
 from .paths import resolve_file
 from .types import Finite, Vec2
 from .units import DEG, MM
@@ -378,7 +378,7 @@ class MeshHole(Aperture):
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
         path = resolve_file(v, info.context, "aperture mesh")
-        check_mesh_file(path, "aperture mesh")
+        check_aperture_mesh(path, "aperture mesh")   # a plate with an opening, in mm (issue 23)
         return path
 
     @property

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_room_xml", "mesh_bounds", "mesh_contains", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
+__all__ = ["check_mesh_file", "check_aperture_mesh", "aperture_mesh_opening", "check_room_xml", "mesh_bounds", "mesh_contains", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -40,6 +40,101 @@ def check_mesh_file(path: str, what: str = "mesh") -> None:
     f = np.asarray(faces)
     if f.min() < 0 or f.max() >= len(v):
         raise ValueError(f"{what} {path!r}: a face refers to a vertex that does not exist")
+
+
+#: an aperture plate whose footprint is smaller than this [its unit] is taken for a file in metres
+MIN_APERTURE_EXTENT_MM = 0.05
+
+
+def aperture_mesh_opening(v: np.ndarray, f: np.ndarray, n: int = 96) -> tuple[float, float]:
+    """(open area, footprint area) of a plate mesh seen along its z axis [its unit²]: the part of
+    its xy bounding box that no triangle covers and that is enclosed by the plate (not connected to
+    the box's border, so the corners of a round plate do not count), on an ``n`` × ``n`` grid of
+    cell centres plus the axis (x = y = 0: a pinhole on the axis finer than the grid)."""
+    lo, hi = v[:, :2].min(0), v[:, :2].max(0)
+    size = hi - lo
+    xs = lo[0] + (np.arange(n) + 0.5) * size[0] / n
+    ys = lo[1] + (np.arange(n) + 0.5) * size[1] / n
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.c_[X.ravel(), Y.ravel()]
+    axis_in = bool(np.all(lo < 0) and np.all(hi > 0))
+    if axis_in:
+        pts = np.vstack([pts, [0.0, 0.0]])
+    tri = v[f][:, :, :2]                                   # (F, 3, 2) projected triangles
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    d = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    keep = np.abs(d) > 1e-12 * max(float(size.max()), 1e-300) ** 2   # edge-on walls cover nothing
+    a, b, c, d = a[keep], b[keep], c[keep], d[keep]
+    covered = np.zeros(len(pts), bool)
+    step = max(1, 2_000_000 // max(len(pts), 1))
+    for k in range(0, len(a), step):                       # test only points not yet covered
+        todo = np.flatnonzero(~covered)
+        if len(todo) == 0:
+            break
+        q = pts[todo][None]                                # (1, P, 2)
+        A, B, C, D = a[k:k + step, None], b[k:k + step, None], c[k:k + step, None], d[k:k + step, None]
+        u = ((B[..., 0] - q[..., 0]) * (C[..., 1] - q[..., 1]) - (C[..., 0] - q[..., 0]) * (B[..., 1] - q[..., 1])) / D
+        w = ((C[..., 0] - q[..., 0]) * (A[..., 1] - q[..., 1]) - (A[..., 0] - q[..., 0]) * (C[..., 1] - q[..., 1])) / D
+        inside = (u >= -1e-9) & (w >= -1e-9) & (1 - u - w >= -1e-9)
+        covered[todo[inside.any(0)]] = True
+    grid_open = ~covered[:n * n].reshape(n, n)
+    outside = np.zeros_like(grid_open)                     # open cells connected to the border
+    outside[[0, -1], :] = grid_open[[0, -1], :]
+    outside[:, [0, -1]] |= grid_open[:, [0, -1]]
+    while True:
+        grown = outside.copy()
+        grown[1:] |= outside[:-1]
+        grown[:-1] |= outside[1:]
+        grown[:, 1:] |= outside[:, :-1]
+        grown[:, :-1] |= outside[:, 1:]
+        grown &= grid_open
+        if np.array_equal(grown, outside):
+            break
+        outside = grown
+    enclosed = grid_open & ~outside
+    cell = float(size[0] * size[1]) / (n * n)
+    area = float(enclosed.sum()) * cell
+    if area == 0 and axis_in and not covered[-1]:          # a pinhole on the axis between the grid points
+        i, j = np.clip(((0.0 - lo) / size * n).astype(int), 0, n - 1)
+        if not outside[i, j]:
+            area = 1e-3 * cell                             # smaller than a cell: only that it is open is known
+    return area, float(size[0] * size[1])
+
+
+def check_aperture_mesh(path: str, what: str = "aperture mesh") -> None:
+    """An aperture plate [mm] must have triangles of non-zero area, a footprint of plausible size
+    in millimetres and an opening (a part of its footprint, seen along z, that no triangle covers
+    and the plate surrounds): a plate without a hole, a degenerate mesh, a piece of furniture or a
+    plate in metres is refused here rather than failing or rendering nothing later."""
+    check_mesh_file(path, what)
+    st = os.stat(path)
+    key = (str(path), st.st_mtime_ns, st.st_size, what)
+    if key in _APERTURES_OK:                               # a scene is re-validated by every variant
+        return
+    v, f, _ = _mesh(path)
+    name = Path(path).name
+    tri = v[f]
+    area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+    ext = v.max(0) - v.min(0)
+    if not area > 0:
+        raise ValueError(f"{what} {name}: every triangle has zero area")
+    if float(ext[:2].max()) < MIN_APERTURE_EXTENT_MM:
+        raise ValueError(f"{what} {name}: the plate spans only {float(ext[:2].max()):.3g} × {float(ext[:2].min()):.3g} "
+                         "in x and y; the mesh looks like metres; aperture meshes are in mm")
+    if float(ext[:2].min()) <= 0:
+        raise ValueError(f"{what} {name}: the plate has no extent in x or y (seen along z, the axis through the "
+                         "hole, it covers no area)")
+    opening, _ = aperture_mesh_opening(v, f)
+    if not opening > 0:
+        raise ValueError(f"{what} {name}: no opening: seen along z (the axis through the hole to the diode) "
+                         f"the mesh covers its whole {ext[0]:.3g} × {ext[1]:.3g} mm footprint; an aperture is a "
+                         "plate with a hole")
+    if len(_APERTURES_OK) >= 32:
+        _APERTURES_OK.clear()
+    _APERTURES_OK.add(key)
+
+
+_APERTURES_OK: set[tuple] = set()
 
 
 _MESHES: dict[tuple, tuple[np.ndarray, np.ndarray, bool]] = {}
