@@ -67,9 +67,9 @@ q validate office.toml --quick --out val --quiet 2>&1 | tail -2
 echo "== 3 aperture 2.5 mm at 1.0 mm, no [calibration]: locate at the room centre"
 q locate office_ap.toml --pose 2.0 1.5 0 0 0 0 --engine analytic 2>&1 | tail -3
 echo "== 4 locate in the office: the default engine"
-q locate office.toml --pose 1.6 1.2 0 0 0 0 2>&1 | tail -4
+q locate office.toml --pose 1.6 1.2 0 0 0 0 2>&1 | tail -5
 echo "== 5 the study page: the paper's section"
-grep -c "Against the paper" study/report/index.html 2>/dev/null || echo "(no page)"
+if [ -f study/report/index.html ]; then grep -c "Against the paper" study/report/index.html; else echo "(no page)"; fi
 echo "== 6 per-row counts"
 p -c "import pyarrow.parquet as pq; t=pq.read_table('study/results.parquet'); print([c for c in t.column_names if c.startswith('n_')])" 2>&1 | tail -1
 echo "== 7 design: a hood sweep from 0 in the empty office"
