@@ -33,7 +33,7 @@ PY
 export PATH="$PWD/.venv/bin:$PATH"
 
 if [ "$job" = test ]; then
-  exec python -m pytest -q
+  exec python -m pytest -q --durations=15     # the 15 slowest tests listed at the end
 fi
 # main job: the paper's Figs. 3-6 study on a coarse grid, end to end through the signal chain, and
 # its report (figures, tables, HTML) in results/quick/report (see README)
