@@ -124,7 +124,7 @@ def cmd_design(args) -> None:
             ckpt = Checkpoint.open(out / ".design", scene, opts.effective(), args.resume)
         except InputError as e:
             raise CLIError(f"--out {args.out}: {e}") from None
-        if ckpt.done():
+        if ckpt.done() and say:
             say(f"resuming: {ckpt.done()} design(s) finished before are read from {ckpt.folder}")
         bar = Progress(args, "design")
         try:

@@ -472,3 +472,32 @@ def test_write_scene_is_the_best_design_ready_to_use(tmp_path, capsys):
     truth = np.array([[0.4, -0.3, 0.0, 0.0, 0.0, 0.3]])
     est = locate(best, truth, algorithm="lm")
     assert np.max(np.abs(est.poses[..., :3] - truth[:, :3])) < 1e-6
+
+
+@pytest.mark.slow
+def test_a_design_killed_with_sigkill_resumes_to_the_same_result(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = ["design", "aparicio2021", "--vary", "aperture.side=2.2..3mm", "--steps", "6", "--quick",
+            "--realizations", "0", "--no-tolerance", "--quiet"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO_ROOT), os.environ.get("PYTHONPATH", "")]))
+    killed = tmp_path / "k"
+    p = subprocess.Popen([sys.executable, "-m", "qadasim", *argv, "--out", str(killed)], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while len(list((killed / ".design").glob("design-*.pkl"))) < 2 and p.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    done = len(list((killed / ".design").glob("design-*.pkl")))
+    assert 2 <= done < 6 and not (killed / "design.json").exists()
+    assert main([*argv, "--out", str(killed)]) == 2                 # a folder with a run in it: not without --resume
+    assert main([*argv, "--out", str(killed), "--resume"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    a, b = (json.loads((d / "design.json").read_text())["designs"] for d in (killed, tmp_path / "whole"))
+    assert a == b                                                    # bitwise the same designs
+    assert not (killed / ".design").exists()
