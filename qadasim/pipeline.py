@@ -15,6 +15,7 @@ import numpy as np
 
 from .channel import STATUS, ChannelResponse
 from .config import QADA, Scene, load_scene
+from .config.types import SNR_DB_RANGE
 from .config.args import choice, count, finite
 from .config.resources import check_memory
 from .engines import render
@@ -571,6 +572,9 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     realizations = count("realizations", realizations, 1, MAX_REALIZATIONS)
     seed = count("seed", seed, 0)
     snr_db = finite("snr_db", snr_db, optional=True)
+    if snr_db is not None and not SNR_DB_RANGE[0] <= snr_db <= SNR_DB_RANGE[1]:
+        raise OptionsError(f"snr_db: {snr_db:g} dB is outside {SNR_DB_RANGE[0]:g} … {SNR_DB_RANGE[1]:g} dB "
+                           "(10^(SNR/10) would overflow or vanish)")
     choice("noise", noise, NOISE_MODES, optional=True)
     choice("ratio_rule", ratio_rule, RATIO_RULES, optional=True)
     truth = as_poses(poses)

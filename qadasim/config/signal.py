@@ -62,7 +62,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .types import Count, Finite, Flag
+from .types import Count, Finite, Flag, SnrDb
 
 
 #: upper bounds of the record length (a record has length · samples_per_chip · periods samples per
@@ -116,7 +116,7 @@ PAPER_SNR_REFERENCE = "measured"
 
 class NoiseSettings(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
-    snr_db: Finite = 10.0
+    snr_db: SnrDb = 10.0
     snr_reference: Literal[(*SNR_REFERENCES, "paper")] = "sum"
     ambient_w_m2: Finite = Field(0.0, ge=0)
     temperature_k: Finite = Field(300.0, gt=0)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import AllowInfNan, Strict
+from pydantic import AllowInfNan, Field, Strict
 
-__all__ = ["Finite", "Count", "Flag", "Vec2", "Vec3"]
+__all__ = ["Finite", "Count", "Flag", "Vec2", "Vec3", "SNR_DB_RANGE", "SnrDb"]
 
 #: a finite float (int accepted; bool, str, NaN and ±inf rejected)
 Finite = Annotated[float, Strict(), AllowInfNan(False)]
@@ -19,5 +19,10 @@ Finite = Annotated[float, Strict(), AllowInfNan(False)]
 Count = Annotated[int, Strict()]
 #: a boolean (0/1 and "true" rejected)
 Flag = Annotated[bool, Strict()]
+#: the SNRs a model takes [dB]: 10^(SNR/10) stays a normal float64 far inside (±1e±10 beyond
+#: any receiver), and outside it overflows (an OverflowError) or divides by zero
+SNR_DB_RANGE = (-100.0, 400.0)
+#: an SNR [dB] in :data:`SNR_DB_RANGE`
+SnrDb = Annotated[float, Strict(), AllowInfNan(False), Field(ge=SNR_DB_RANGE[0], le=SNR_DB_RANGE[1])]
 Vec3 = tuple[Finite, Finite, Finite]
 Vec2 = tuple[Finite, Finite]

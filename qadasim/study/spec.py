@@ -20,7 +20,7 @@ from ..config import QADA, Grid, Scene, bundled, format_error, load_scene, read_
 from ..config.files import file_hash, scene_files
 from ..config.options import RUN_OPTIONS, EngineOptions
 from ..config.signal import SNR_REFERENCES
-from ..config.types import Count, Finite, Vec3
+from ..config.types import Count, Finite, SnrDb, Vec3
 from ..engines import AUTO, engine_names, engine_options, resolve_engine
 from ..errors import InputError, SceneError, StudyError
 from ..estimate.pnp import check_planar
@@ -111,7 +111,7 @@ class PoseSet(_Strict):
 
 class Noise(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
-    snr_db: Annotated[list[Finite], Field(max_length=1000)] = [10.0]
+    snr_db: Annotated[list[SnrDb], Field(max_length=1000)] = [10.0]
     ratio_rule: Literal["peak-lag", "paper-max"] | None = None
     snr_reference: Literal[(*SNR_REFERENCES, "paper")] | None = None   # None: the scene's (qadasim.signal.noise)
 

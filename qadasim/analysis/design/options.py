@@ -8,7 +8,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ...config.types import Finite
+from ...config.types import Finite, SnrDb
 from ...config import HybridOptions, RaytraceOptions
 from ...estimate.solvers import Algorithm
 from ...estimate.imagepoints import INVERSES
@@ -156,7 +156,7 @@ class DesignOptions(BaseModel):
     gammas_deg: tuple[Finite, ...] = Field((0.0, 120.0, 240.0), min_length=1)
     quick: bool = False
     noise: Literal["physical", "snr"] = "physical"
-    snr_db: float | None = Field(None, allow_inf_nan=False)
+    snr_db: SnrDb | None = None
     ambient_w_m2: float | None = Field(None, ge=0, allow_inf_nan=False)
     realizations: int = Field(5, ge=0, le=10_000)
     mc: Literal["grid", "table1"] = "grid"
