@@ -25,6 +25,11 @@ STATUS = {
     3: "outside_fov",   # LED above the horizon but the spot misses the diode
     4: "occluded",      # line of sight blocked by room geometry
     5: "outside_room",  # the receiver lies outside the room box, under its floor or inside furniture
+    # the response broke the conservation invariant (:mod:`qadasim.engines.invariant`):
+    6: "nonfinite_power",     # a quadrant's power is NaN or infinite
+    7: "negative_power",      # a quadrant's power is below zero beyond its noise
+    8: "nonconservative",     # more power on the receiver than the LED can put there
+    9: "ratio_out_of_range",  # p_x or p_y outside [-1, 1]
 }
 STATUS_CODE = {v: k for k, v in STATUS.items()}
 

@@ -307,6 +307,14 @@ class Material(Strict):
     reflectance: Finite = Field(0.8, ge=0, le=1, description="infrared reflectance ρ [-]")
     roughness: Finite = Field(0.1, gt=0, le=1, description="roughness α of the rough BSDFs [-]")
 
+    @field_validator("reflectance")
+    @classmethod
+    def _lossy(cls, v: float, info: ValidationInfo) -> float:
+        if v >= 1.0 and info.data.get("bsdf") != "black":     # light that is never absorbed: the reflections of a closed room never end
+            raise ValueError(f"must be below 1 (got {v}): a surface that absorbs nothing makes a closed "
+                             f"room's reflections never converge")
+        return v
+
 
 class RoomMaterials(Strict):
     """The box room's materials."""

@@ -23,6 +23,7 @@ from ..config import EngineOptions, Scene, load_scene
 from ..errors import InputError
 from ..geometry import as_poses
 from .base import Engine, backend_errors
+from .invariant import check_response
 from .plugins import AUTO, engine_names, engine_options, get_engine, register_engine, resolve_engine
 
 __all__ = ["render", "flag_outside_room", "ChannelResponse", "STATUS", "Engine", "engine_names", "engine_options",
@@ -46,6 +47,11 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
     kw              engine options as keywords (``bounces=3``, ``samples=4096`` …)
     returns         ChannelResponse, with its ``options`` and ``diagnostics``
     ==============  ==========================================================
+
+    Every response passes the conservation invariant of :mod:`.invariant` (finite, non-negative
+    powers, no more than the LED can put on the receiver, ratios in [−1, 1]) before a (pose, LED)
+    keeps the status ``ok``: one that fails gets the failed check's name as its status
+    (``nonfinite_power``, ``negative_power``, ``nonconservative``, ``ratio_out_of_range``).
 
     A receiver outside a box room, under its floor or inside a piece of its furniture gets the
     status ``outside_room`` for every LED and no light: the engine renders only the poses in the
@@ -74,7 +80,7 @@ def render(scene: Scene | str, poses, engine: str = "analytic", options: EngineO
         resp = eng.render(scene, poses, opts, log)
     if resp.options is None:
         resp.options = opts
-    return flag_outside_room(scene, resp)
+    return flag_outside_room(scene, check_response(scene, resp))
 
 
 def _inside_room(scene: Scene, poses: np.ndarray) -> np.ndarray:
