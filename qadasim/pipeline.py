@@ -13,12 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from .channel import STATUS, ChannelResponse
+from .channel import STATUS, STATUS_CODE, ChannelResponse
 from .config import QADA, Scene, load_scene
 from .config.args import choice, count, finite
 from .config.resources import check_memory
 from .engines import render
 from .engines.analytic import los_geometry
+from .engines.invariant import CHECKS
 from .errors import InputError, OptionsError
 from .estimate.imagepoints import INVERSES, eq3, exact_inverse
 from .estimate.pnp import solve_pnp
@@ -27,7 +28,7 @@ from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, room_model, star
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .sensor.qada import linear_range
 from .signal import measure
-from .signal.chain import REASONS, Measurement
+from .signal.chain import REASON_CODE, REASONS, Measurement
 from .signal.noise import BLOCK
 
 __all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "Estimates", "RoomAwareFit", "summarize", "pose_json",
@@ -484,6 +485,19 @@ def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.n
     return out.reshape(codes.shape[:-1])
 
 
+def _render_failures(resp: ChannelResponse, reason: np.ndarray) -> tuple[np.ndarray, dict[int, str]]:
+    """The signal chain's reason codes (P, R, L) with ``not_rendered`` replaced by the render's
+    status where the response failed the conservation invariant (:mod:`qadasim.engines.invariant`:
+    the reason then says which check, not only that the LED was not rendered), and their names."""
+    broken = np.isin(resp.status, [STATUS_CODE[c] for c in CHECKS])
+    if not broken.any():
+        return reason, REASONS
+    off = max(REASONS) + 1
+    codes = np.where(broken[:, None, :] & (reason == REASON_CODE["not_rendered"]),
+                     off + resp.status[:, None, :].astype(np.int64), reason)
+    return codes, {**REASONS, **{off + k: v for k, v in STATUS.items()}}
+
+
 def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: list[str], inverse: str,
                px: np.ndarray, py: np.ndarray, detected: np.ndarray, why: np.ndarray, noise: str,
                room_model=None, led_positions: np.ndarray | None = None,
@@ -581,7 +595,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
-    why = _led_reasons(scene, np.asarray(m.reason_code), REASONS)
+    why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))
     return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
                       room_model=room_model, led_positions=led_positions, measurement=m)
 

@@ -8,7 +8,8 @@ status              the check that failed
 ==================  ==========================================================================
 nonfinite_power     a quadrant's power is NaN or ±inf
 negative_power      a quadrant's power is below zero by more than its own noise
-                    (``NEGATIVE_SIGMAS`` × ``stderr_w``, plus 1e-9 of the LED's total: rounding)
+                    (``NEGATIVE_SIGMAS`` × ``stderr_w``, plus 1e-9 of the larger of the LED's total and its
+                    direct bound: rounding)
 nonconservative     the total power on the receiver exceeds the bound :func:`power_bound`
 ratio_out_of_range  a QADA ratio p_x or p_y (eqs. 1–2) lies outside [−1, 1] (beyond 1e-6)
 ==================  ==========================================================================
@@ -130,19 +131,25 @@ def receiver_face(scene: Scene) -> tuple[float, float]:
 
 def power_bound(scene: Scene, poses: np.ndarray) -> np.ndarray:
     """(P, L) the most power [W] the receiver may report for each pose and LED (module docstring)."""
+    direct, refl = _bounds(scene, poses)
+    return direct + refl
+
+
+def _bounds(scene: Scene, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P, L) the direct and the reflected parts of :func:`power_bound` [W]."""
     poses = np.asarray(poses, float).reshape(-1, 6)
     area, reach = receiver_face(scene)
     rho = largest_reflectance(scene)
     refl = rho / (1.0 - rho) if rho < 1.0 else np.inf
-    out = np.empty((len(poses), len(scene.leds)))
+    direct = np.empty((len(poses), len(scene.leds)))
     for k, led in enumerate(scene.leds):
         d = np.linalg.norm(poses[:, :3] - np.asarray(led.position_m, float), axis=1) - reach
         imax = peak_intensity_per_watt(led)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             frac = np.where(d > 0, np.minimum(1.0, imax * area / np.where(d > 0, d, 1.0) ** 2), 1.0)
         frac = np.where(np.isnan(frac), 1.0, frac)
-        out[:, k] = led.power_w * (frac + refl)
-    return out
+        direct[:, k] = led.power_w * frac
+    return direct, np.broadcast_to(refl * np.array([led.power_w for led in scene.leds]), direct.shape)
 
 
 def check_response(scene: Scene, resp: ChannelResponse) -> ChannelResponse:
@@ -157,11 +164,12 @@ def check_response(scene: Scene, resp: ChannelResponse) -> ChannelResponse:
     finite = np.all(np.isfinite(pw), axis=-1)
     se = resp.stderr_w if resp.stderr_w is not None else np.zeros_like(pw)
     se = np.where(np.isfinite(se), np.abs(se), 0.0)
+    direct, refl = _bounds(scene, resp.poses)
     with np.errstate(invalid="ignore", over="ignore"):
-        scale = np.sum(np.abs(pw), axis=-1, keepdims=True)
+        scale = np.maximum(np.sum(np.abs(pw), axis=-1), direct)[..., None]   # rounding: of the largest power
         negative = np.any(pw < -(NEGATIVE_SIGMAS * se + _REL * scale), axis=-1)
         total = pw.sum(-1)
-        bound = power_bound(scene, resp.poses)
+        bound = direct + refl
         over = total > bound * (1 + _REL)
         bad_ratio = np.zeros((P, L), bool)
         if Q == 4:
