@@ -57,11 +57,12 @@ def constant_engine():
 
 def test_a_registered_engine_renders_from_the_api(constant_engine):
     assert "constant" in engine_names()
-    r = q.render("aparicio2021", [[0.1, 0.2, 0, 0, 0, 0]], engine="constant", quadrant_w=(1.0, 1.0, 3.0, 3.0))
+    # (powers a 1 W LED can put on the receiver: 8 W would fail the conservation invariant)
+    r = q.render("aparicio2021", [[0.1, 0.2, 0, 0, 0, 0]], engine="constant", quadrant_w=(1e-8, 1e-8, 3e-8, 3e-8))
     px, py = r.ratios()
     # eqs. 1–2 by hand: p_x = (Q1 + Q4 − Q2 − Q3)/ΣQ = 0, p_y = (Q1 + Q2 − Q3 − Q4)/ΣQ = −1/2
     assert np.allclose(px, 0.0) and np.allclose(py, -0.5)
-    assert r.options == ConstantOptions(quadrant_w=(1.0, 1.0, 3.0, 3.0))
+    assert r.options == ConstantOptions(quadrant_w=(1e-8, 1e-8, 3e-8, 3e-8))
     with pytest.raises(q.OptionsError, match="samples"):
         q.render("aparicio2021", [[0, 0, 0, 0, 0, 0]], engine="constant", samples=4)
 
