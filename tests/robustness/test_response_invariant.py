@@ -103,7 +103,7 @@ def test_the_bound_never_flags_analytic_renders_of_the_bundled_scenes(name):
         assert ratio.max() < 0.5
 
 
-def test_a_pattern_narrower_than_the_aperture_is_flagged_not_ok(tmp_path):
+def test_a_pattern_narrower_than_the_aperture_is_flagged_not_ok(tmp_path, cli):
     # a 2-row pattern 0…0.001°: the analytic model's I·A/d² puts ~250 W on each quadrant from 1 W
     f = tmp_path / "narrow.csv"
     f.write_text("angle_deg,relative\n0,1\n1e-3,0\n")
@@ -116,6 +116,10 @@ def test_a_pattern_narrower_than_the_aperture_is_flagged_not_ok(tmp_path):
     r = q.render(str(p), [[led[0], led[1], 0.0, 0, 0, 0]], engine="analytic")
     assert STATUS[int(r.status[0, 0])] == "nonconservative"
     assert not r.ok.any()
+    code, out, _ = cli("render", str(p), "--pose", str(led[0]), str(led[1]), "0", "0", "0", "0", "--engine", "analytic")
+    assert code == 0 and "L1 nonconservative" in out and " ok " not in out.split("L1", 1)[1].splitlines()[0]
+    e = q.estimate(str(p), [[led[0], led[1], 0.0, 0, 0, 0]], realizations=2)
+    assert all("L1 nonconservative" in str(x) for x in np.asarray(next(iter(e.estimates.values())).reason).ravel())
 
 
 @pytest.mark.parametrize("surface", ["walls", "ceiling", "floor"])
@@ -136,6 +140,17 @@ def test_reflectance_just_below_one_and_a_black_surface_still_load():
     d["room"]["materials"]["floor"] = {"bsdf": "black", "reflectance": 1.0}
     s = parse_scene(d)
     assert largest_reflectance(s) == pytest.approx(0.99)
+
+
+def test_the_largest_reflectance_counts_coats_and_hoods():
+    d = bundled_scene("aparicio2021-room")
+    d["room"]["materials"]["floor"] = {"bsdf": "roughplastic", "reflectance": 0.2}
+    assert largest_reflectance(parse_scene(d)) == 1.0          # its specular coat adds to ρ: no bound
+    d = bundled_scene("aparicio2021")
+    d["receiver"]["hood"] = {"height_mm": 2.0, "reflectance": 0.5}
+    s = parse_scene(d)
+    assert largest_reflectance(s) == 0.5
+    assert np.all(np.isfinite(power_bound(s, np.array([POSE]))))
 
 
 def test_hybrid_at_tiny_probe_settings_is_finite_or_flagged(tmp_path, monkeypatch):
