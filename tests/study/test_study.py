@@ -134,8 +134,11 @@ def test_ctrl_c_keeps_finished_chunks(tmp_path):
     # 221 chunks: long enough that a loaded machine cannot finish it between the poll and the signal
     p = _write(tmp_path, R=20, C=2, step=0.1)
     out = tmp_path / "int"
+    # Ctrl-C as a terminal sends it: SIGINT with its default action (a test run started in the
+    # background of a non-interactive shell inherits SIGINT ignored, and Python then never raises)
     proc = subprocess.Popen([sys.executable, "-m", "qadasim.cli", "study", str(p), "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.time()
     while time.time() - t0 < 120 and len(list((out / "chunks").glob("c*.parquet"))) < 2:
         time.sleep(0.01)
