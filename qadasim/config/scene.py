@@ -453,6 +453,20 @@ class Room(Strict):
 
 
 # --------------------------------------------------------------------------- calibration, grid
+#: plausible eq.-(3) focal scale λ = h'_ap/h_ap [-]: the effective height of a real receiver (window
+#: refraction, a plate not quite where drawn) is within a factor 10 of the nominal one; beyond, the
+#: value is a slip (a scale of 1e6 puts every image point a million times off)
+FOCAL_SCALE = (0.1, 10.0)
+
+#: smallest plausible calibration height h_ap [mm]: a plate nearer the diode than its dead gap
+#: (tens of µm) is no aperture; a value below is a unit slip (µm written as mm)
+MIN_CALIBRATION_HEIGHT_MM = 0.05
+
+#: h·c/q [W·µm/A] (1.23984 eV·µm per electron): the quantum limit of a photodiode's responsivity R ≤ λ·q/(h·c) = λ[µm]/1.23984 A/W
+#: (one electron per photon, quantum efficiency 1)
+HC_OVER_Q_UM = 1.23984198
+
+
 class Calibration(Strict):
     """Eq. (3): [x_r, y_r] = −(l/2)·λ·[p_x + δ p_y, −δ p_x + p_y] + [x_c, y_c]; K from h_ap.
 
@@ -463,14 +477,30 @@ class Calibration(Strict):
     aperture (they follow it when a variant of the scene changes the aperture)."""
 
     side_mm: Finite | None = Field(None, gt=0, description="l [mm] (default: the aperture's eq.-(3) side)")
-    focal_scale: Finite = Field(1.0, gt=0, description="λ = h'_ap / h_ap")
+    focal_scale: Finite = Field(1.0, ge=FOCAL_SCALE[0], le=FOCAL_SCALE[1], description="λ = h'_ap / h_ap; "
+                                "0.1 … 10: a real receiver's effective height is within a factor 10 of its nominal one")
     skew_rad: Finite = Field(0.0, description="δ")
     center_mm: Vec2 = (0.0, 0.0)
-    height_mm: Finite | None = Field(None, gt=0, description="h_ap used as focal length by PnP [mm] (default: "
-                                     "the aperture's height)")
+    height_mm: Finite | None = Field(None, ge=MIN_CALIBRATION_HEIGHT_MM, description="h_ap used as focal length by "
+                                     "PnP [mm] (default: the aperture's height); at least 0.05 mm: a plate closer to "
+                                     "the diode than its own dead gap (~40 µm) is no aperture")
     derived: tuple[Literal["side_mm", "height_mm"], ...] = ()
     fitted: Flag = Field(False, description="fitted to data (a real receiver's, or the model's by qadasim calibrate "
                          "or design --write-scene): it need not agree with the aperture's nominal one (no warning)")
+
+    @field_validator("focal_scale", "height_mm", mode="before")
+    @classmethod
+    def _plausible(cls, v, info: ValidationInfo):
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            return v                       # the type check names it
+        if info.field_name == "focal_scale" and not FOCAL_SCALE[0] <= v <= FOCAL_SCALE[1]:
+            raise ValueError(f"{v:g} is outside the plausible {FOCAL_SCALE[0]:g} … {FOCAL_SCALE[1]:g}: λ = h'_ap/h_ap "
+                             "is the effective over the nominal height, and no real receiver is off by a factor 10")
+        if info.field_name == "height_mm" and v < MIN_CALIBRATION_HEIGHT_MM:
+            raise ValueError(f"{v:g} mm is below the plausible {MIN_CALIBRATION_HEIGHT_MM:g} mm: a plate closer to the "
+                             "diode than its dead gap (~40 µm) is no aperture (a unit slip, µm or m?; where not given "
+                             "it is the aperture's height_mm)")
+        return v
 
     def _need(self, key: str) -> float:
         v = getattr(self, key)
@@ -629,6 +659,14 @@ class Scene(Strict):
                 c = self.signal.code
                 raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: {c.family} "
                                  f"{c.length} has {size} codes, 0 … {size - 1})")
+        rcv = self.receiver
+        key, resp = (("receiver.diode.responsivity_a_per_w", rcv.diode.responsivity_a_per_w) if isinstance(rcv, QADA)
+                     else ("receiver.responsivity_a_per_w", rcv.responsivity_a_per_w))
+        lam_nm = max(l.wavelength_nm for l in self.leds)
+        limit = lam_nm * 1e-3 / HC_OVER_Q_UM
+        if resp > limit:
+            raise ValueError(f"{key}: {resp:g} A/W is above the quantum limit λ·q/(h·c) = {limit:.4g} A/W at the LEDs' "
+                             f"longest wavelength {lam_nm:g} nm (one electron per photon at most)")
         if self.room is not None and self.room.kind == "box":
             for k, led in enumerate(self.leds):
                 if not self.room.contains(led.position, margin=1e-9):

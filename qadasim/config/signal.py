@@ -42,7 +42,7 @@ noise.snr_reference        what the target SNR is measured on (:mod:`qadasim.sig
                            ``"led"`` (one LED's part of V_sum), ``"matched"`` (the matched-filter output),
                            or ``"paper"``, the preset :data:`PAPER_SNR_REFERENCE` (resolved when a call runs)
 noise.ambient_w_m2         ambient irradiance on the aperture plane [W/m²]
-noise.temperature_k        TIA feedback-resistor temperature [K]
+noise.temperature_k        TIA feedback-resistor temperature [K], 1 … 1000 K
 noise.amp_current_noise_a_rthz  op-amp input current noise density [A/√Hz]
 noise.amp_voltage_noise_v_rthz  op-amp input voltage noise density [V/√Hz]
 noise.diode_capacitance_pf      quadrant capacitance at the TIA input [pF] (e_n noise gain)
@@ -58,9 +58,10 @@ Every number must be finite, counts are integers and flags booleans (:mod:`.type
 """
 from __future__ import annotations
 
+import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .types import Count, Finite, Flag, SnrDb
 
@@ -114,15 +115,32 @@ SNR_REFERENCES = ("sum", "measured", "quadrant", "led", "matched")
 PAPER_SNR_REFERENCE = "measured"
 
 
+#: plausible TIA feedback-resistor temperature [K]: below 1 K (cryogenic) and above 1000 K (solder
+#: melts near 460 K, silicon stops being a semiconductor long before 1000 K) no front end of this
+#: kind works, so such a value is a unit slip (°C, mK), not a design
+TEMPERATURE_K = (1.0, 1000.0)
+
+
 class NoiseSettings(_Strict):
     mode: Literal["snr", "physical", "none"] = "snr"
     snr_db: SnrDb = 10.0
     snr_reference: Literal[(*SNR_REFERENCES, "paper")] = "sum"
     ambient_w_m2: Finite = Field(0.0, ge=0)
-    temperature_k: Finite = Field(300.0, gt=0)
+    temperature_k: Finite = Field(300.0, ge=TEMPERATURE_K[0], le=TEMPERATURE_K[1],
+                                  description="TIA feedback-resistor temperature [K]; 1 … 1000 K: below 1 K no "
+                                  "room-temperature front end works, above 1000 K its solder and silicon have failed")
     amp_current_noise_a_rthz: Finite = Field(1e-14, ge=0)
     amp_voltage_noise_v_rthz: Finite = Field(5e-9, ge=0)
     diode_capacitance_pf: Finite = Field(0.0, ge=0)
+
+    @field_validator("temperature_k", mode="before")
+    @classmethod
+    def _plausible_temperature(cls, v):
+        lo, hi = TEMPERATURE_K
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and not lo <= v <= hi:
+            raise ValueError(f"{v:g} K is outside the plausible {lo:g} … {hi:g} K (no front end works below 1 K, "
+                             "and its solder and silicon fail long before 1000 K: a unit slip, °C or mK?)")
+        return v
 
 
 class SignalSettings(_Strict):

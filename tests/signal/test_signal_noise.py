@@ -124,11 +124,14 @@ def test_voltage_noise_gain_with_capacitance(scene):
     """e_n alone with C_d: output PSD e_n² (1 + (2π f R_f C)²), integrated over the band."""
     from qadasim.signal.noise import quadrant_noise_psd
 
-    sc = scene.replace({"signal.noise.amp_voltage_noise_v_rthz": 1e-8, "signal.noise.diode_capacitance_pf": 20.0, "signal.noise.amp_current_noise_a_rthz": 0.0, "signal.noise.temperature_k": 1e-9})
+    # the feedback resistor's Johnson noise is taken out by difference (a temperature near 0 K is
+    # refused at load: the plausible range starts at 1 K)
+    sc = scene.replace({"signal.noise.amp_voltage_noise_v_rthz": 1e-8, "signal.noise.diode_capacitance_pf": 20.0, "signal.noise.amp_current_noise_a_rthz": 0.0})
     f = np.array([0.0, 1e3, 25e3])
     S = quadrant_noise_psd(sc.signal, np.zeros((1, 4)), f)[0, 0]
+    S0 = quadrant_noise_psd(sc.replace("signal.noise.amp_voltage_noise_v_rthz", 0.0).signal, np.zeros((1, 4)), f)[0, 0]
     w = 2 * np.pi * f * 1e6 * 20e-12
-    assert np.allclose(S, 1e-16 * (1 + w ** 2), rtol=1e-6)
+    assert np.allclose(S - S0, 1e-16 * (1 + w ** 2), rtol=1e-6)
 
 
 def test_channel_mode_choice(scene):
