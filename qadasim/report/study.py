@@ -21,11 +21,12 @@ cdf_<alg>.svg              CDFs of the absolute errors per γ (grid) or per poin
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import StudyError
+from ..errors import OptionsError, StudyError
 from ..plots import svg
 from ..study import store
 from .pages import Figure, Page, Section, Table, write_page
@@ -79,7 +80,15 @@ def _groups(cols) -> list[tuple[str, str, float, np.ndarray]]:
 
 
 def summarize(cols: dict[str, np.ndarray]) -> dict:
-    """Per algorithm (and per noise level): ok rate and absolute-error statistics in cm / deg."""
+    """Per algorithm (and per noise level): ok rate and absolute-error statistics in cm / deg.
+    ``cols`` is a study's results table as columns (:func:`load_columns`)."""
+    if not isinstance(cols, Mapping):
+        raise OptionsError(f"cols: summarize() needs a study's results as a dict of columns (load_columns(DIR)[0]), "
+                           f"got {type(cols).__name__}")
+    need = ["algorithm", "snr_db", "ok", "reason", "err_position_m", *(c for _q, c, _s, _u in QUANTITIES)]
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise OptionsError(f"cols: no column {missing[0]!r} (a study's results table has {', '.join(need)})")
     out = {}
     for key, _alg, _snr, sel in _groups(cols):
         ok = cols["ok"][sel]

@@ -183,12 +183,31 @@ def _check_dir(out: Path, man: dict, resume: bool) -> None:
                          f"{what_changed(old, man)}; run it in another directory")
 
 
+def _check_scheduler(scheduler) -> str:
+    """The ``--scheduler`` address, checked before any work: a string whose protocol Dask knows,
+    and for ``tls://`` / ``wss://`` a TLS configuration (Dask's ``distributed.comm.tls`` settings:
+    without them the connection cannot even be tried)."""
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise StudyError(f"--scheduler: an address such as tcp://host:8786, got {scheduler!r}")
+    from distributed.comm.registry import backends
+    from distributed.security import Security
+
+    proto = scheduler.split("://", 1)[0].lower() if "://" in scheduler else "tcp"
+    if proto not in backends:
+        raise StudyError(f"--scheduler {scheduler}: unknown protocol {proto!r} (known: {', '.join(sorted(backends))})")
+    if proto in ("tls", "wss") and Security().get_connection_args("client").get("ssl_context") is None:
+        raise StudyError(f"--scheduler {scheduler}: a {proto}:// address needs a TLS client configuration "
+                         "(Dask's distributed.comm.tls.ca-file and client cert/key), and none is set; "
+                         "configure it or use tcp://")
+    return scheduler
+
+
 def _connect(scheduler: str):
     from dask.distributed import Client
 
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as e:
+    except (OSError, TimeoutError, ValueError, TypeError) as e:
         raise StudyError(f"--scheduler {scheduler}: cannot connect ({type(e).__name__}: {str(e)[:120]})") from None
 
 
@@ -215,6 +234,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     else:
         raise OptionsError(f"study: a Study, a path or a bundled name, got {type(study).__name__}")
     workers = count("workers", workers, 1, 1024)
+    if scheduler is not None:
+        scheduler = _check_scheduler(scheduler)
     if not isinstance(resume, bool):
         raise OptionsError(f"resume: must be True or False, got {resume!r}")
     out = Path(out)
