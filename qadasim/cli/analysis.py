@@ -56,8 +56,8 @@ def cmd_validate(args) -> None:
 
 
 def cmd_design(args) -> None:
-    from ..analysis.design import (VARIANTS, Checkpoint, DesignOptions, best_scene, compare_apertures, parse_vary,
-                                   run_design)
+    from ..analysis.design import (VARIANTS, Checkpoint, DesignOptions, best_scene, check_design, compare_apertures,
+                                   parse_vary, run_design)
     from ..config.dump import scene_toml
     from ..config import QADA, RaytraceOptions, load_scene
     from ..errors import InputError
@@ -117,6 +117,11 @@ def cmd_design(args) -> None:
             raise CLIError(f"--room {args.room}: {str(e).splitlines()[-1].strip()}") from None
         if room.room is None:
             raise CLIError(f"--room {args.room}: the scene has no room")
+    if opts.vary:
+        try:
+            check_design(scene, opts)
+        except InputError as e:          # names the varied key and why it changes nothing
+            raise CLIError("--" + str(e).replace("vary: ", "vary ", 1)) from None
     say = stage_log(args, "design")
     out = Path(args.out)
     if opts.vary:

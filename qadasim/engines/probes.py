@@ -31,6 +31,7 @@ import hashlib
 import json
 import os
 import sys
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -210,6 +211,25 @@ def cache_dir() -> Path:
     return Path(base) / "qadasim" / "probes"
 
 
+def check_cache_dir() -> Path:
+    """:func:`cache_dir`, made if missing and checked writable (a file is written and removed), so
+    that an unusable folder is a one-line ProbeError naming it — and ``QADASIM_PROBES_DIR`` when
+    that set it — before any probes are traced, not after."""
+    d = cache_dir()
+    name = f"QADASIM_PROBES_DIR={str(d)!r}" if os.environ.get("QADASIM_PROBES_DIR") else f"the probe cache {str(d)!r}"
+    if d.exists() and not d.is_dir():
+        raise ProbeError(f"{name}: is a file, not a folder (point QADASIM_PROBES_DIR at a writable folder)")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=d)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise ProbeError(f"{name}: cannot write there ({e.strerror or type(e).__name__}; point QADASIM_PROBES_DIR "
+                         "at a writable folder)") from None
+    return d
+
+
 def plane_path(scene: Scene, ident: dict, z: float) -> Path:
     """The cache file of one probe plane: in :func:`cache_dir` whatever the scene's name (made a
     file name by :func:`~qadasim.config.paths.file_stem`)."""
@@ -375,6 +395,7 @@ def get_probes(scene: Scene, opts: HybridOptions, log: Callable[[str], None] | N
         else:
             missing.append(float(z))
     if missing:
+        check_cache_dir()           # before the tracing, whose planes it must keep
         why = _why_build(scene, ident)
         say(f"building light probes for {scene.name} at z = {', '.join(f'{z:g}' for z in missing)} m ({why}; "
             f"cached in {cache_dir()})")

@@ -220,6 +220,20 @@ class Study(_Strict):
                 return load_scene(c)
         return load_scene(self.scene)
 
+    def resolve_probes(self, base: Path | None = None) -> "Study":
+        """This study with ``[engine] probes = "file.npz"`` resolved against the study file's folder
+        ``base``, like its scene (a name not found there is kept as given: relative to the working
+        directory); stored absolute, what every worker and the identity read."""
+        extra = dict(self.engine.model_extra or {})
+        given = extra.get("probes")
+        if base is None or not isinstance(given, str) or not given or Path(given).is_absolute():
+            return self
+        cand = Path(base) / given
+        if not cand.is_file():
+            return self
+        engine = Engine.model_validate({"name": self.engine.name, **extra, "probes": str(cand.resolve())})
+        return self.model_copy(update={"engine": engine})
+
     def resolve_room_model(self, base: Path | None = None) -> Scene | None:
         if self.room_model is None:
             return None
@@ -310,6 +324,7 @@ def parse_study(data: dict, source: str = "<study>", base: Path | None = None) -
         st = st.model_copy(update={"engine": st.engine.resolved(scene)})
     except ValidationError as e:
         raise StudyError(format_error(e, source, "study").replace("\n  ", "\n  engine.", 1)) from None
+    st = st.resolve_probes(base)
     ids = scene.led_ids
     for i, p in enumerate(st.perturbations):
         if p.led not in ids:

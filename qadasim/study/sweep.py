@@ -230,7 +230,7 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
         base_dir = path.resolve().parent if base_dir is None else base_dir
     elif isinstance(study, Study):
         scene = study.resolve_scene(base_dir)
-        study = study.model_copy(update={"engine": study.engine.resolved(scene)})
+        study = study.model_copy(update={"engine": study.engine.resolved(scene)}).resolve_probes(base_dir)
     else:
         raise OptionsError(f"study: a Study, a path or a bundled name, got {type(study).__name__}")
     workers = count("workers", workers, 1, 1024)

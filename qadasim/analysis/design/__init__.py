@@ -84,10 +84,10 @@ from .multipath import (MULTIPATH_METRICS, RoomAwareBound, RoomContext, RoomInfo
 from .options import COMPARE_KEYS, UNITS, VARIANTS, VARY_KEYS, DesignOptions, Tolerances, Vary, parse_vary
 from .checkpoint import Checkpoint
 from .run import (CONSTRAINTS, METRICS, PARETO, Axis, BestDesign, BestInRoom, Design, DesignResult, InRoom,
-                  best_scene, metric_units, pareto_front, run_design, variant_scene)
+                  best_scene, check_design, metric_units, pareto_front, run_design, variant_scene)
 from .tolerance import BuiltError, Perturbed, ToleranceRow, ToleranceStudy, tolerance_study
 
-__all__ = ["COMPARE_KEYS", "VARIANTS", "CONSTRAINTS", "Checkpoint", "best_scene", "variant_scene", "METRICS", "MULTIPATH_METRICS", "PARETO", "TABLE1_POINTS", "UNITS", "VARY_KEYS", "ApertureComparison",
+__all__ = ["COMPARE_KEYS", "VARIANTS", "CONSTRAINTS", "Checkpoint", "best_scene", "check_design", "variant_scene", "METRICS", "MULTIPATH_METRICS", "PARETO", "TABLE1_POINTS", "UNITS", "VARY_KEYS", "ApertureComparison",
            "ApertureMetrics", "ApertureSweep", "Axis", "BestDesign", "BestInRoom", "BuiltError", "CalibrationSummary",
            "Crlb", "Design", "DesignMetrics", "DesignOptions", "DesignResult", "Fitted", "InRoom", "MonteCarlo",
            "Optics", "Perturbed", "RoomAwareBound", "RoomContext", "RoomInfo", "RoomMetrics", "Simulated",

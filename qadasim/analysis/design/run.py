@@ -20,7 +20,7 @@ from .multipath import (MULTIPATH_METRICS, RoomContext, RoomInfo, multipath_metr
 from .options import HOODED_HEIGHT_MM, VARY_KEYS, DesignOptions, Vary
 from .tolerance import ToleranceStudy, tolerance_study
 
-__all__ = ["Axis", "BestDesign", "BestInRoom", "CONSTRAINTS", "Design", "DesignResult", "InRoom", "METRICS", "PARETO",
+__all__ = ["Axis", "BestDesign", "check_design", "BestInRoom", "CONSTRAINTS", "Design", "DesignResult", "InRoom", "METRICS", "PARETO",
            "metric_units", "run_design", "best_scene", "pareto_front", "variant_scene"]
 
 
@@ -198,6 +198,19 @@ def pareto_front(designs: list[Design], objectives, among: list[Design] | None =
     return front
 
 
+def check_design(scene: Scene, opts: DesignOptions) -> None:
+    """The options against the scene, before any work: a varied key must change the receiver (an
+    OptionsError naming ``vary`` and the key otherwise). A hood's inner side changes nothing where
+    there is no hood (height 0 or unset, not varied, no hooded receiver compared)."""
+    keys = [v.key for v in opts.vary]
+    if "hood.inner_side" in keys and "hood.height" not in keys and "hooded" not in opts.compare:
+        bases = [variant_scene(scene, n) for n in opts.compare] or [scene]
+        if not any(b.receiver.hood.enabled for b in bases):
+            raise OptionsError("vary: hood.inner_side: the receiver has no hood (receiver.hood.height_mm is "
+                               f"{scene.receiver.hood.height_mm}), so its inner side changes nothing; give the "
+                               "scene a hood height, or vary hood.height too")
+
+
 def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], None] | None = None,
                progress: Callable[[int, int, str], None] | None = None,
                checkpoint: Checkpoint | None = None) -> DesignResult:
@@ -210,6 +223,7 @@ def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], Non
         raise OptionsError("design: needs a QADA receiver (receiver.type = 'qada')")
     if not 1 <= len(opts.vary) <= 2:
         raise OptionsError("vary: give one or two varied keys")
+    check_design(scene, opts)
     opts = opts.effective()
     say = log or (lambda *_: None)
     t0 = time.perf_counter()
