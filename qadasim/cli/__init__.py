@@ -3,7 +3,8 @@
 Positions are in m and angles in degrees on the command line; JSON output is SI except where a key
 says ``_deg``. Every subcommand validates its inputs before doing any work. An expected failure
 (:class:`~qadasim.errors.InputError`, :class:`~qadasim.errors.BackendError`) ends with one line
-``qadasim <cmd>: error: …`` and exit code 2; only a bug shows a traceback.
+``qadasim <cmd>: error: …`` and exit code 2; only a bug shows a traceback. Ctrl-C ends any command
+with one line ``qadasim <cmd>: interrupted`` and exit code 130, no result printed.
 
 A command's module is imported only when that command runs (``qadasim --help`` imports none), and
 a handler imports what it computes with when it runs: each handler parses its arguments, calls one
@@ -35,9 +36,11 @@ from importlib import import_module
 from ..errors import BackendError, InputError, QadasimWarning, one_line
 from ..version import __version__
 
-__all__ = ["main", "build_parser", "COMMANDS", "EXIT_USAGE"]
+__all__ = ["main", "build_parser", "COMMANDS", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 
 EXIT_USAGE = 2
+#: Ctrl-C: 128 + SIGINT, as a shell reports a command killed by it
+EXIT_INTERRUPTED = 130
 
 #: every command: its module and its one-line help (the module's parser uses the same line)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -114,8 +117,25 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return ap
 
 
+def _interrupted(cmd: str | None) -> int:
+    """Ctrl-C: one line ``qadasim <cmd>: interrupted`` on stderr (after clearing a progress bar's
+    line on a terminal), no traceback, exit code 130 and nothing more on stdout."""
+    clear = "\r\x1b[K" if sys.stderr.isatty() else ""
+    print(f"{clear}qadasim{' ' + cmd if cmd else ''}: interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
 def main(argv=None) -> int:
+    """Run one command; Ctrl-C anywhere (parsing, imports, the work, the printing) ends with
+    :func:`_interrupted` (``study`` says first which chunks are kept and exits 130 itself)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        return _interrupted(_wanted(argv) if _wanted(argv) in COMMANDS else None)
+
+
+def _main(argv: list[str]) -> int:
     ap = build_parser(argv)
     args, extra = ap.parse_known_args(argv)
     if extra:   # named by the subcommand, not by the top-level parser

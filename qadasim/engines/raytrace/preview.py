@@ -95,7 +95,10 @@ def room_image(scene: Scene, pose, width: int = 640, height: int = 480, spp: int
                      receiver_scale=receiver_scale, camera=_camera(scene, width, height),
                      led_markers_m=0.05, ambient=0.15 if scene.room is not None else 0.01, extra=extra,
                      omit=("wall_xmax", "wall_ymin"))
-    img = np.asarray(mi.render(sc, spp=spp, integrator=mi.load_dict({"type": "path", "max_depth": 4})), float)
+    integrator = mi.load_dict({"type": "path", "max_depth": 4})
+    img = np.asarray(mi.render(sc, spp=spp, integrator=integrator), float)
+    if integrator.should_stop():    # Mitsuba's render catches Ctrl-C itself (it cancels, returns a partial image)
+        raise KeyboardInterrupt
     img = img[..., 0] if img.ndim == 3 else img
     if denoise:
         from scipy.ndimage import gaussian_filter, median_filter
