@@ -7,7 +7,9 @@ Layout of a study directory::
                               the package version), chunk count
     DIR/.lock                 held while a process runs the study: pid, host, start time
     DIR/chunks/c00012.parquet one finished chunk (written to a temp file, then renamed: a file with
-                              this name is always complete; partial ``*.tmp`` files are discarded)
+                              this name is always complete; partial ``*.tmp`` files are discarded);
+                              its schema metadata holds its index, the study's fingerprint and a
+                              sha256 of its table (:func:`table_digest`), checked by content on resume
     DIR/results.parquet       all chunks in order, with the study, the resolved scene, the package
                               version and the seed embedded as schema metadata
 
@@ -32,20 +34,22 @@ half range (also with the ADC off, when it is not modelled), ``clipped`` whether
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import StudyError
+from ..errors import QadasimWarning, StudyError
 
-__all__ = ["chunk_path", "write_chunk", "finished_chunks", "merge", "read_results", "read_metadata", "COLUMNS",
+__all__ = ["chunk_path", "write_chunk", "finished_chunks", "table_digest", "ChunkWarning", "merge", "read_results", "read_metadata", "COLUMNS",
            "check_results", "read_manifest", "write_manifest", "acquire_lock", "release_lock", "LOCK", "read_dataframe",
            "to_xarray", "UNITS", "DIMS"]
 
@@ -64,11 +68,36 @@ def chunk_path(out: Path, idx: int) -> Path:
     return Path(out) / "chunks" / f"c{idx:05d}.parquet"
 
 
-def write_chunk(out: Path, idx: int, columns: dict[str, np.ndarray]) -> Path:
-    """Write one chunk atomically (temp file + rename)."""
+#: schema metadata keys of a chunk file: its index, the study's fingerprint, the sha256 of its table
+CHUNK_KEYS = (b"qadasim_chunk", b"qadasim_fingerprint", b"qadasim_sha256")
+
+
+class ChunkWarning(QadasimWarning):
+    """Chunk files of a resumed study that fail their check and are computed again."""
+
+
+def table_digest(table: pa.Table) -> str:
+    """sha256 of a table's content (column names, types, values; not its schema metadata), the
+    same for the table written and the table read back from Parquet."""
+    h = hashlib.sha256()
+    for name, col in zip(table.column_names, table.columns):
+        h.update(f"{name}\0{col.type}\0{len(col)}\0{col.null_count}\0".encode())
+        if pa.types.is_floating(col.type) or pa.types.is_integer(col.type) or pa.types.is_boolean(col.type):
+            a = col.to_numpy() if col.null_count == 0 else np.asarray(col.to_pylist(), dtype=object)
+            h.update(np.ascontiguousarray(a).tobytes() if a.dtype != object else json.dumps(a.tolist()).encode())
+        else:
+            h.update(json.dumps(col.to_pylist(), default=str).encode())
+    return h.hexdigest()
+
+
+def write_chunk(out: Path, idx: int, columns: dict[str, np.ndarray], fingerprint: str = "") -> Path:
+    """Write one chunk atomically (temp file + rename), with its index, the study's ``fingerprint``
+    and its table's :func:`table_digest` in the schema metadata (:func:`finished_chunks` checks them)."""
     path = chunk_path(out, idx)
     path.parent.mkdir(parents=True, exist_ok=True)
     table = pa.table({k: pa.array(v) for k, v in columns.items()})
+    table = table.replace_schema_metadata(dict(zip(CHUNK_KEYS, (str(idx).encode(), fingerprint.encode(),
+                                                                table_digest(table).encode()))))
     tmp = path.with_suffix(f".{os.getpid()}.tmp")
     pq.write_table(table, tmp)
     with open(tmp, "rb") as f:
@@ -77,21 +106,63 @@ def write_chunk(out: Path, idx: int, columns: dict[str, np.ndarray]) -> Path:
     return path
 
 
-def finished_chunks(out: Path) -> set[int]:
-    """Indices of chunks with a complete, readable file; stray temp files are removed."""
+def _chunk_problem(p: Path, idx: int, fingerprint: str) -> str | None:
+    """Why the chunk file ``p`` (chunk ``idx``) is not this study's finished chunk ``idx``; None when it is."""
+    try:
+        table = pq.read_table(p)
+    except Exception as e:  # noqa: BLE001 — pyarrow raises several types on a damaged file
+        return f"unreadable ({type(e).__name__})"
+    md = table.schema.metadata or {}
+    got_idx, got_fp, got_sum = (md.get(k, b"").decode(errors="replace") for k in CHUNK_KEYS)
+    if not got_sum:
+        return "no checksum"
+    if got_fp != fingerprint:
+        return "of another study"
+    if got_idx != str(idx):
+        return f"a copy of chunk {got_idx}"
+    if table_digest(table) != got_sum:
+        return "damaged (checksum mismatch)"
+    return None
+
+
+def finished_chunks(out: Path, fingerprint: str | None = None, n_chunks: int | None = None) -> set[int]:
+    """Indices of this study's finished chunks; stray temp files are removed. With a
+    ``fingerprint`` every chunk file is checked by content (its index, the study, its table's
+    sha256): one that fails (damaged, a copy of another chunk, of another study, beyond
+    ``n_chunks``) is removed, to be computed again, and named in one :class:`ChunkWarning`.
+    Without one, a readable footer is enough."""
     d = Path(out) / "chunks"
     if not d.is_dir():
         return set()
     for t in d.glob("*.tmp"):
         t.unlink(missing_ok=True)
-    done = set()
-    for p in d.glob("c*.parquet"):
+    done, bad = set(), []
+    for p in sorted(d.glob("c*.parquet")):
         try:
-            pq.read_metadata(p)
-        except Exception:  # unreadable footer: not finished
+            idx = int(p.stem[1:])
+        except ValueError:
+            bad.append(f"{p.name} (not a chunk name)")
             p.unlink(missing_ok=True)
             continue
-        done.add(int(p.stem[1:]))
+        if fingerprint is None:
+            try:
+                pq.read_metadata(p)
+            except Exception:  # unreadable footer: not finished
+                p.unlink(missing_ok=True)
+                continue
+            done.add(idx)
+            continue
+        why = "beyond the study's chunks" if n_chunks is not None and idx >= n_chunks else \
+            _chunk_problem(p, idx, fingerprint)
+        if why is None:
+            done.add(idx)
+        else:
+            bad.append(f"{p.name} ({why})")
+            p.unlink(missing_ok=True)
+    if bad:
+        warnings.warn(f"{len(bad)} chunk file{'s' * (len(bad) > 1)} in {d} failed the check and "
+                      f"{'are' if len(bad) > 1 else 'is'} computed again: {', '.join(bad)}", ChunkWarning,
+                      stacklevel=2)
     return done
 
 

@@ -133,10 +133,11 @@ def _reflected_over_direct(resp) -> np.ndarray:
 
 
 def run_chunk(study_data: dict, scene_data: dict, base_dir: str, idx: int, out: str,
-              threads: int | None = None) -> tuple[int, int]:
+              threads: int | None = None, fingerprint: str = "") -> tuple[int, int]:
     """Worker entry point: plain data in (picklable), one finished Parquet file out.
 
-    ``threads`` caps the signal chain's threads (Dask workers: 1 each, the cluster parallelises).
+    ``threads`` caps the signal chain's threads (Dask workers: 1 each, the cluster parallelises);
+    ``fingerprint`` (the study's) goes into the chunk file, which a resume checks.
     """
     if threads is not None:
         import os
@@ -145,7 +146,7 @@ def run_chunk(study_data: dict, scene_data: dict, base_dir: str, idx: int, out: 
     study = Study.model_validate(study_data)
     scene = parse_scene(scene_data, base_dir=Path(base_dir))
     cols = chunk_rows(study, scene, idx)
-    store.write_chunk(Path(out), idx, cols)
+    store.write_chunk(Path(out), idx, cols, fingerprint)
     return idx, len(cols["pose_id"])
 
 
@@ -243,7 +244,7 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
 def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client, progress, study_text, base_dir):
     n_chunks = man["n_chunks"]
     store.write_manifest(out, man)
-    done = store.finished_chunks(out)
+    done = store.finished_chunks(out, man["fingerprint"], n_chunks)
     todo = [i for i in range(n_chunks) if i not in done]
     if progress is None:
         progress = sys.stderr.isatty()
@@ -260,7 +261,7 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
     try:
         if client is None and workers == 1:
             for i in todo:
-                run_chunk(sd, cd, bdir, i, str(out))
+                run_chunk(sd, cd, bdir, i, str(out), fingerprint=man["fingerprint"])
                 bar.update()
         else:
             from dask.distributed import Client, LocalCluster, as_completed
@@ -271,7 +272,7 @@ def _run(study: Study, scene: Scene, out: Path, man: dict, workers: int, client,
                                        dashboard_address=None, silence_logs=40)
                 client = Client(cluster)
             try:
-                futs = [client.submit(run_chunk, sd, cd, bdir, i, str(out), 1, pure=False,
+                futs = [client.submit(run_chunk, sd, cd, bdir, i, str(out), 1, man["fingerprint"], pure=False,
                                       key=f"chunk-{i}-{man['fingerprint']}") for i in todo]
                 for f in as_completed(futs):
                     f.result()  # re-raises a worker's exception here

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -220,3 +221,50 @@ def test_identity_parts():
     b = spec.identity(st.model_copy(update={"seed": 1}), scene)
     assert a["fingerprint"] != b["fingerprint"] and spec.what_changed(a, b).startswith("the study changed (seed")
     assert spec.what_changed(a, a) == "" and len(a["fingerprint"]) == 16
+
+
+def _without_metadata(t):
+    return t.replace_schema_metadata(None)
+
+
+def test_resume_checks_chunks_by_content(tmp_path, cli):
+    """Issue 23: a chunk file copied over another, one damaged in its middle and one of another
+    study are each discarded on resume (one warning line) and computed again: the table equals an
+    uninterrupted run's row for row, every pose exactly as often as it should be, no traceback."""
+    p = _setup(tmp_path, R=2)                             # 9 poses in 5 chunks
+    ref = pq.read_table(run_study(p, tmp_path / "ref"))
+    out = tmp_path / "run"
+    run_study(p, out)
+    other = tmp_path / "other.toml"                       # the same grid under another seed: another study
+    other.write_text(p.read_text().replace("seed = 3", "seed = 4"))
+    run_study(other, tmp_path / "o")
+    (out / "results.parquet").unlink()
+    ch = out / "chunks"
+    shutil.copy(ch / "c00001.parquet", ch / "c00002.parquet")           # a copy of another chunk
+    b = bytearray((ch / "c00003.parquet").read_bytes())                 # bytes flipped in the middle
+    mid = len(b) // 2
+    b[mid - 8:mid + 8] = bytes(x ^ 0xFF for x in b[mid - 8:mid + 8])
+    (ch / "c00003.parquet").write_bytes(bytes(b))
+    shutil.copy(tmp_path / "o" / "chunks" / "c00004.parquet", ch / "c00004.parquet")   # of another study
+    before = (ch / "c00000.parquet").stat().st_mtime_ns
+    rc, stdout, err = cli("study", p, "--out", out, "--resume", "-q")
+    assert rc == 0, err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if "chunk" in ln]
+    assert len(lines) == 1 and lines[0].startswith("qadasim study: warning: 3 chunk files"), err
+    for needle in ("c00002.parquet (a copy of chunk 1)", "c00003.parquet", "c00004.parquet (of another study)"):
+        assert needle in lines[0], lines[0]
+    assert (ch / "c00000.parquet").stat().st_mtime_ns == before          # a good chunk is kept
+    got = pq.read_table(out / "results.parquet")
+    assert _without_metadata(got).equals(_without_metadata(ref))
+    ids, counts = np.unique(got.column("pose_id").to_numpy(), return_counts=True)
+    assert list(ids) == list(range(9)) and set(counts) == {2}           # R = 2 realizations, one algorithm
+
+
+def test_chunk_digest_survives_parquet(tmp_path):
+    cols = {"pose_id": np.arange(4), "x_m": np.array([0.1, np.nan, 2.0, -0.0]), "ok": np.array([1, 0, 1, 1], bool),
+            "reason": np.array(["", "x", "é", ""])}
+    path = store.write_chunk(tmp_path, 0, cols, "fp")
+    assert store.finished_chunks(tmp_path, "fp", 1) == {0}
+    t = pq.read_table(path)
+    assert t.schema.metadata[b"qadasim_sha256"].decode() == store.table_digest(t)
