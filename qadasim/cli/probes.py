@@ -46,6 +46,10 @@ def cmd_build(args):
     opts = _options(args)
     if args.out:
         check_out_file(args.out)
+    if sc.room is not None:                                # their cost, before the grid is made
+        from ..engines.limits import check_probes
+
+        check_probes(sc, opts, len(probe_heights(sc, opts)))
     ident = probe_identity(sc, opts)                       # ProbeError (no room …) before any work
     t0 = time.perf_counter()
     if args.out:

@@ -38,7 +38,8 @@ from ..sensor.qada import mirror_symmetric, quadrant_powers
 from . import sh
 from .analytic import check_receiver, render_analytic
 from .base import MITSUBA, Engine, backend_errors
-from .probes import ProbeSet, check_inside, get_probes, reflected_power
+from .limits import check_probes
+from .probes import ProbeSet, check_inside, get_probes, probe_heights, reflected_power
 
 __all__ = ["HybridEngine", "render_hybrid", "response_coeffs", "RESPONSE_RINGS"]
 
@@ -57,6 +58,8 @@ class HybridEngine(Engine):
     def check(self, scene: Scene, poses: np.ndarray, opts: HybridOptions) -> None:
         if opts.direct == "analytic":
             check_receiver(scene)       # a reflective hood: before any probes are built
+        if opts.probes is None and scene.room is not None:      # probes to build (or found in the cache)
+            check_probes(scene, opts, len(probe_heights(scene, opts, poses)))
         super().check(scene, poses, opts)
 
     def render(self, scene: Scene, poses: np.ndarray, opts: HybridOptions, log=None) -> ChannelResponse:

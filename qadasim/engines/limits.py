@@ -19,6 +19,19 @@ memory              the response (P·L·Q·(B + 3) floats) and the CIR histogram
                     memory available (:mod:`qadasim.config.resources`)
 ==================  ============================================================================
 
+The light probes (:func:`check_probes`, before a set is built: ``qadasim probes build`` and the
+hybrid engine) are refused, with the options to change, beyond
+
+==================  ============================================================================
+work ≤ 10¹⁰         K·N·(D + L·n_θ·S): K replicas, N probe points (x × y × planes), D = 2n_θ²
+                    directions traced from each, the projection of L LEDs' rings on S = (n + 1)²
+                    harmonics; the default probes of a 2 m × 2 m grid (625 points, degree 16, 128
+                    directions, 4 replicas) are 4.5·10⁸, about 30 s on two cores: the bound is
+                    about 20 times that
+memory              the coefficients (K·N·L·S float32) and a launch's radiance and harmonics
+                    (L·24 points·(2.5·D + n_θ·S) float64)
+==================  ============================================================================
+
 The counts themselves have upper bounds in :class:`~qadasim.config.RaytraceOptions` (``samples``,
 ``paths``, ``photons``).
 """
@@ -37,10 +50,15 @@ from ..errors import ResourceError
 if TYPE_CHECKING:
     from .raytrace.plan import Plan
 
-__all__ = ["MAX_BOUNCES", "MAX_RAYS", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost", "check_raytrace"]
+__all__ = ["MAX_BOUNCES", "MAX_RAYS", "MAX_PROBE_WORK", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost",
+           "check_raytrace", "probe_cost", "check_probes"]
 
 
 MAX_RAYS = 1e12
+#: the light probes' work bound [samples] (module docstring)
+MAX_PROBE_WORK = 1e10
+#: probe points per launch of the probes' tracer (:func:`qadasim.engines.raytrace.probes.build_probes`)
+PROBE_CHUNK = 24
 SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
 
 #: delay bins of a converged tail reach this many room diagonals beyond the last traced order
@@ -88,3 +106,39 @@ def check_raytrace(scene: Scene, poses: np.ndarray, plan: Plan) -> None:
                             "--photons or --bounces, or render fewer poses per call")
     check_memory(c["memory_bytes"], f"the ray tracer's response and CIR ({c['cir_bins']:.3g} delay bins of "
                  f"{plan.cir_bin_s:g} s)", "raise --cir-bin-s, lower --bounces, or render fewer poses per call")
+
+
+def _probe_axis_nodes(lo: float, hi: float, step: float) -> float:
+    """Nodes of a probe axis (:func:`qadasim.engines.probes.probe_grid`: every ``step`` and four
+    more near the ends), counted without building it."""
+    n = max(2.0, math.floor((hi - lo) / step + 0.5) + 1.0)
+    return n + (4.0 if n > 2 else 0.0)
+
+
+def probe_cost(scene: Scene, opts, n_planes: int) -> dict[str, float]:
+    """Estimated ``points``, ``work`` [samples] and ``memory_bytes`` of building the light probes
+    of ``scene`` with the hybrid options ``opts`` on ``n_planes`` planes (module docstring)."""
+    g = scene.grid
+    N = _probe_axis_nodes(*g.x_m, opts.probe_step_m) * _probe_axis_nodes(*g.y_m, opts.probe_step_m) * n_planes
+    K, L, nt = opts.replicas, len(scene.leds), opts.directions
+    S = (opts.degree + 1) ** 2
+    D = 2.0 * nt * nt
+    work = K * N * (D + L * nt * S)
+    mem = 4.0 * K * N * L * S + 8.0 * N * L * S + 8.0 * L * min(N, PROBE_CHUNK) * (2.5 * D + nt * S)
+    return {"points": N, "directions": D, "harmonics": float(S), "work": work, "memory_bytes": mem}
+
+
+def check_probes(scene: Scene, opts, n_planes: int) -> None:
+    """Refuse building light probes whose work or memory is beyond the bounds (module docstring),
+    before any of it is done; the message names the options and how to lower them."""
+    c = probe_cost(scene, opts, n_planes)
+    fix = ("raise --probe-step-m, lower --degree, --directions or --replicas, or give fewer "
+           "--probe-heights-m")
+    if c["work"] > MAX_PROBE_WORK:
+        raise ResourceError(
+            f"probe_step_m/degree/directions: these light probes would take about {c['work']:.2g} samples "
+            f"({c['points']:,.0f} points × {opts.replicas} replicas × ({c['directions']:,.0f} directions + the "
+            f"projection on {c['harmonics']:.0f} harmonics)), beyond the bound of {MAX_PROBE_WORK:.0e} (about 20 "
+            f"times the default probes, several minutes); {fix}")
+    check_memory(c["memory_bytes"], f"the light probes ({c['points']:,.0f} points, degree {opts.degree}, "
+                 f"{opts.directions} directions)", fix)

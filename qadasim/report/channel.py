@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,9 @@ import numpy as np
 
 from ..channel import STATUS, ChannelResponse, delay_statistics
 from ..config import Scene
+from ..config.scene import MAX_GRID_POINTS
 from ..engines import render
+from ..errors import ResourceError
 
 __all__ = ["EXPORT_SUFFIXES", "write_channel", "channel_summary", "write_channel_map", "channel_grid", "channel_map"]
 
@@ -130,6 +133,21 @@ def channel_grid(scene: Scene, step_m: float | None = None, height_m: float | No
     ``height_m`` [m]), receivers level and unturned, rendered by ``engine``: the response and the
     grid's axes xs, ys [m] (x fastest)."""
     g = scene.grid if step_m is None else scene.grid.model_copy(update={"step_m": step_m})
+    try:
+        size = float(g.size)
+    except OverflowError:           # a step so small that the count is not even a float
+        size = math.inf
+    if size > MAX_GRID_POINTS:      # model_copy skips the grid's own check: the points would fill the memory
+        span = (g.x_m[1] - g.x_m[0]) * (g.y_m[1] - g.y_m[0])
+        least = max(span / MAX_GRID_POINTS, 1e-12) ** 0.5
+        e = 10.0 ** (math.floor(math.log10(least)) - 1)
+        least = math.ceil(least / e) * e                    # two digits, rounded up
+        while g.model_copy(update={"step_m": least}).size > MAX_GRID_POINTS:
+            least += e
+        many = f"{size:.3g}" if size < 1e300 else "over 1e300"
+        raise ResourceError(f"step_m (--step): {step_m:g} m gives {many} grid points over x {list(g.x_m)} m × "
+                            f"y {list(g.y_m)} m, beyond the bound of {MAX_GRID_POINTS:,}; use a step of at "
+                            f"least {least:.3g} m")
     z = g.z_m if height_m is None else height_m
     pts = g.points()
     xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
