@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow          # subprocesses run until interrupted: CI runs them
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -9,6 +9,7 @@ from qadasim.report.study import summarize
 from robustkit import REPO_ROOT, assert_one_line_error, bundled_scene, set_key, to_toml
 
 
+@pytest.mark.slow
 def test_hooded_receiver_in_a_room_validates(cli, tmp_path):
     d = set_key(bundled_scene("aparicio2021-room"), "receiver.hood.height_mm", 3)
     p = tmp_path / "hooded.toml"
