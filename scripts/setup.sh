@@ -12,7 +12,9 @@ case "$job" in main|test) ;; *) echo "usage: bash scripts/setup.sh main|test" >&
 SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo"
 pkgs=()
-ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19' || pkgs+=(libllvm19)
+# read ldconfig's list whole: with pipefail, grep -q closing the pipe early made ldconfig fail (SIGPIPE)
+# at random, and the package was installed again on every run
+grep -q 'libLLVM.so.19\|libLLVM-19' <<<"$(ldconfig -p 2>/dev/null || true)" || pkgs+=(libllvm19)
 command -v python3 >/dev/null || pkgs+=(python3)
 python3 -c 'import ensurepip' 2>/dev/null || pkgs+=(python3-venv)
 # the test job renders every report page in headless Chromium (tests/report)
