@@ -149,6 +149,7 @@ def cmd_design(args) -> None:
                 f"{chosen.description}\nwritten by qadasim design from {args.scene}; eq. 3 fitted to the design's "
                 "noise-free ratios over the grid poses\n"))
             with writing(args.write_scene, "--write-scene"):
+                Path(args.write_scene).parent.mkdir(parents=True, exist_ok=True)   # checked makeable before the work
                 Path(args.write_scene).write_text(text)
             print(args.write_scene)
         ckpt.remove()
