@@ -52,6 +52,9 @@ mai_cancellation           remove the multiple-access interference: detection on
                            the other LEDs' reconstructed contributions are subtracted, and
                            (peak-lag) ratios from the L×L decorrelator (exact noise-free)
 detection_psr              detection threshold on the peak-to-sidelobe ratio [-]
+hardware                   the receiver as built: rails, DC coupling, tolerances, converter,
+                           interference, timing, acquisition (:mod:`.hardware`; ``profile =
+                           "ideal"`` by default, which changes nothing)
 =========================  ==============================================================
 
 Every number must be finite, counts are integers and flags booleans (:mod:`.types`).
@@ -63,6 +66,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from .hardware import Hardware
 from .types import Count, Finite, Flag, SnrDb
 
 
@@ -168,6 +172,7 @@ class SignalSettings(_Strict):
     ratio_rule: Literal["peak-lag", "paper-max"] = "peak-lag"
     mai_cancellation: Flag = True
     detection_psr: Finite = Field(3.0, ge=0)
+    hardware: Hardware = Hardware()
 
     @model_validator(mode="after")
     def _gain(self) -> SignalSettings:

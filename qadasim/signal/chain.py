@@ -50,6 +50,7 @@ from ..config.args import count
 from .correlate import decorrelate, peak_psr, read_at_lags
 from .frontend import CHANNELS, channel_gains, channel_steps, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
+from .asbuilt import measure_as_built
 from .gain import GainChoice, prepare
 from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_record, resolve_settings
 
@@ -67,7 +68,7 @@ __all__ = [
 ]
 
 #: per (pose, realization, LED) reason codes; anything but 0 gives p_x = p_y = NaN
-REASONS = {0: "ok", 1: "not_rendered", 2: "undetected", 3: "clipped"}
+REASONS = {0: "ok", 1: "not_rendered", 2: "undetected", 3: "clipped", 4: "saturated"}
 REASON_CODE = {v: k for k, v in REASONS.items()}
 
 _POSE_CHUNK = 16     # poses whose noise-free records are held at once (memory ~ 0.2 MB per pose)
@@ -255,8 +256,9 @@ class Measurement:
     lag               (P, R, L) peak lag of the sum channel [samples]
     amplitude         (P, R, L) LED's modulation amplitude in V_sum (after MAI removal) [V]
     clipped           (P, R) the ADC clipped somewhere in the record
+    saturated         (P, R) a TIA or combining stage left its rails (``signal.hardware.front_end.rail_v``)
     reason_code       (P, R, L) int8, see :data:`REASONS`: 0 ok, 1 not_rendered (render status ≠ 0),
-                      2 undetected (PSR below threshold), 3 clipped
+                      2 undetected (PSR below threshold), 3 clipped, 4 saturated (every LED of the record)
     false_alarm       (P, R, L) PSR passed although the LED did not render
     snr_db_measured   (P, R) P_s over the power of the noise actually drawn in V_sum in the pass band:
                       the realized SNR in qadasim's ``sum`` definition, whatever ``snr_reference`` [dB]
@@ -292,6 +294,7 @@ class Measurement:
     led_ids: list[str] = field(default_factory=list)
     gain: GainChoice | None = None
     adc_utilisation: np.ndarray | None = None
+    saturated: np.ndarray | None = None
 
     @property
     def gain_v_per_a(self) -> float:
@@ -314,6 +317,8 @@ class Measurement:
                         "utilisation_max": float(np.max(u)) if u is not None and u.size else None,
                         "utilisation_median": float(np.median(u)) if u is not None and u.size else None,
                         "clipped_rate": float(self.clipped.mean()) if self.clipped.size else 0.0},
+                **({} if self.saturated is None else
+                   {"saturated_rate": float(self.saturated.mean()) if self.saturated.size else 0.0}),
                 "noise": s.noise.mode,
                 "snr_reference": s.noise.snr_reference if s.noise.mode == "snr" else None}
 
@@ -361,13 +366,17 @@ def _workers(workers: int | None) -> int:
 
 # ============================================================================ public API
 
-def reason_codes(detect: np.ndarray, clipped, rendered: np.ndarray) -> np.ndarray:
+def reason_codes(detect: np.ndarray, clipped, rendered: np.ndarray, saturated=None) -> np.ndarray:
     """Why an LED's ratios of a record are not kept (``REASON_CODE``; 0: kept): ``detect`` (…, L),
-    ``clipped`` one flag per record (…), ``rendered`` broadcastable to ``detect``."""
+    ``clipped`` and ``saturated`` one flag per record (…), ``rendered`` broadcastable to ``detect``.
+    A saturated amplifier passes no code, so saturation outranks detection (a PSR on a railed
+    record means nothing)."""
     detect, rendered = np.broadcast_arrays(np.asarray(detect, bool), np.asarray(rendered, bool))
     reason = np.zeros(detect.shape, np.int8)
     reason[np.asarray(clipped, bool)[..., None] & detect & rendered] = REASON_CODE["clipped"]
     reason[~detect] = REASON_CODE["undetected"]
+    if saturated is not None:
+        reason[np.broadcast_to(np.asarray(saturated, bool)[..., None], reason.shape)] = REASON_CODE["saturated"]
     reason[~rendered] = REASON_CODE["not_rendered"]
     return reason
 
@@ -383,6 +392,8 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
     if pose_ids.shape != (P,) or (pose_ids < 0).any():
         raise ValueError(f"pose_ids: need {P} non-negative ids")
     H = combination_matrix(response.n_quadrants)
+    if not s.hardware.ideal:
+        return _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids)
     o = {k: np.full((P, R, L), np.nan) for k in ("px", "py", "psr", "amplitude")}
     o["lag"] = np.zeros((P, R, L), np.int64)
     o["detect"] = np.zeros((P, R, L), bool)
@@ -439,6 +450,23 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
                        snr_db_measured=o["snr_db"], signal_power_v2=p_sig, noise_power_v2=p_noise,
                        channel_mode=mode, delay_spread_s=spread, settings=s, pose_ids=pose_ids, seed=int(seed),
                        led_ids=list(response.led_ids), gain=gain, adc_utilisation=util)
+
+
+def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids) -> Measurement:
+    """:func:`measure` through the receiver as built (:mod:`.asbuilt`)."""
+    s = plan.s
+    o = measure_as_built(plan, response, scene, mode, R, seed, pose_ids)
+    rendered = (response.status == 0)[:, None, :]
+    reason = reason_codes(o["detect"], o["clipped"], rendered, o["saturated"])
+    bad = reason != 0
+    util = (o["peak"] * channel_gains(s, o["peak"].shape[1])).max(-1) / (0.5 * s.adc.full_scale_v)
+    return Measurement(px=np.where(bad, np.nan, o["px"]), py=np.where(bad, np.nan, o["py"]),
+                       detected=o["detect"] & rendered & ~o["saturated"][..., None], psr=o["psr"], lag=o["lag"],
+                       amplitude=o["amplitude"], clipped=o["clipped"], reason_code=reason,
+                       false_alarm=o["detect"] & ~rendered, snr_db_measured=o["snr_db"],
+                       signal_power_v2=o["signal_power"], noise_power_v2=o["noise_power"], channel_mode=mode,
+                       delay_spread_s=spread, settings=s, pose_ids=pose_ids, seed=int(seed),
+                       led_ids=list(response.led_ids), gain=gain, adc_utilisation=util, saturated=o["saturated"])
 
 
 # ============================================================================ debug trace
