@@ -55,9 +55,14 @@ def _draws(s: SignalSettings, rng: np.random.Generator, R: int, L: int, n_tones:
 
 
 def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: str, R: int, seed: int,
-                     pose_ids: np.ndarray, progress=None) -> dict[str, np.ndarray]:
+                     pose_ids: np.ndarray, on_record=None) -> dict[str, np.ndarray]:
     """(P, R, L) ``px``, ``py``, ``psr``, ``amplitude``, ``lag``, ``detect``; (P, R) ``clipped``,
-    ``saturated``, ``snr_db``; (P,) ``signal_power``, ``noise_power``, ``peak`` (gain 1, (P, C))."""
+    ``saturated``, ``snr_db``; (P,) ``signal_power``, ``noise_power``, ``peak`` (gain 1, (P, C));
+    (P, R, Q + C) ``saturated_parts`` (TIAs, then stages).
+
+    ``on_record(p, r0, records)``, if given, receives each block's acquired records (R_b, C, N) [V,
+    referred to the nominal stage gains; ADC codes × :func:`~qadasim.signal.frontend.channel_steps`
+    with the ADC], exactly what the receiver processes."""
     s = plan.s
     if mode == "cir":
         raise ValueError("signal.hardware: the receiver as built takes the DC channel; set signal.channel = 'dc' "
@@ -84,6 +89,7 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
     o["detect"] = np.zeros((P, R, L), bool)
     for k in ("clipped", "saturated"):
         o[k] = np.zeros((P, R), bool)
+    o["saturated_parts"] = np.zeros((P, R, Q + C), bool)
     o["snr_db"] = np.full((P, R), np.inf)
     o["signal_power"], o["noise_power"], o["peak"] = np.zeros(P), np.zeros(P), np.zeros((P, C))
     noisy = s.noise.mode != "none"
@@ -118,14 +124,15 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
                 tia = np.abs(dc_v[None, :, None] + quad).max(-1) > rail            # (R, Q)
                 stage = np.abs(v * gains[None, :, None]).max(-1) > rail            # (R, C)
                 o["saturated"][p, r0:r1] = tia.any(-1) | stage.any(-1)
+                o["saturated_parts"][p, r0:r1] = np.concatenate([tia, stage], -1)
             if s.adc.enabled:
                 q = v / steps[None, :, None]
                 o["clipped"][p, r0:r1] = quantize(q, s.adc.bits)
                 v = q * steps[None, :, None]
+            if on_record is not None:
+                on_record(p, r0, v)
             res = receive(s, v, plan.wave_spec, plan.band, plan.n_period)
             for k in ("px", "py", "psr", "amplitude", "lag"):
                 o[k][p, r0:r1] = res[k]
             o["detect"][p, r0:r1] = res["detect"]
-        if progress is not None:
-            progress(1)
     return o

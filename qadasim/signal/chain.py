@@ -256,7 +256,9 @@ class Measurement:
     lag               (P, R, L) peak lag of the sum channel [samples]
     amplitude         (P, R, L) LED's modulation amplitude in V_sum (after MAI removal) [V]
     clipped           (P, R) the ADC clipped somewhere in the record
-    saturated         (P, R) a TIA or combining stage left its rails (``signal.hardware.front_end.rail_v``)
+    saturated         (P, R) a TIA or combining stage left its rails (``signal.hardware.front_end.rail_v``);
+                      None on the ideal path
+    saturated_parts   (P, R, Q + C) which: the quadrants' TIAs, then the V_sum, V_lr, V_bt stages
     reason_code       (P, R, L) int8, see :data:`REASONS`: 0 ok, 1 not_rendered (render status ≠ 0),
                       2 undetected (PSR below threshold), 3 clipped, 4 saturated (every LED of the record)
     false_alarm       (P, R, L) PSR passed although the LED did not render
@@ -295,6 +297,7 @@ class Measurement:
     gain: GainChoice | None = None
     adc_utilisation: np.ndarray | None = None
     saturated: np.ndarray | None = None
+    saturated_parts: np.ndarray | None = None
 
     @property
     def gain_v_per_a(self) -> float:
@@ -318,7 +321,11 @@ class Measurement:
                         "utilisation_median": float(np.median(u)) if u is not None and u.size else None,
                         "clipped_rate": float(self.clipped.mean()) if self.clipped.size else 0.0},
                 **({} if self.saturated is None else
-                   {"saturated_rate": float(self.saturated.mean()) if self.saturated.size else 0.0}),
+                   {"saturated_rate": float(self.saturated.mean()) if self.saturated.size else 0.0,
+                    "saturated_parts": dict(zip([f"tia_q{j + 1}" for j in range(self.saturated_parts.shape[-1] - 3)]
+                                                + list(CHANNELS), map(float, self.saturated_parts.mean((0, 1)))))
+                    if self.saturated_parts is not None and self.saturated_parts.shape[-1] > 3 and
+                    self.saturated_parts.size else {}}),
                 "noise": s.noise.mode,
                 "snr_reference": s.noise.snr_reference if s.noise.mode == "snr" else None}
 
@@ -383,8 +390,10 @@ def reason_codes(detect: np.ndarray, clipped, rendered: np.ndarray, saturated=No
 def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed: int = 0,
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
             ratio_rule: str | None = None, workers: int | None = None,
-            snr_reference: str | None = None) -> Measurement:
-    """Run the signal chain on every pose of ``response`` (parameters: module docstring)."""
+            snr_reference: str | None = None, on_record=None) -> Measurement:
+    """Run the signal chain on every pose of ``response`` (parameters: module docstring).
+    ``on_record(p, r0, records)`` receives the acquired records (and runs the chain as built,
+    :func:`~qadasim.signal.asbuilt.measure_as_built`, whose receiver decodes them)."""
     R, seed = count("realizations", realizations, 1), count("seed", seed, 0)   # 2.5 must not run 2
     s, plan, mode, spread, gain = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
     P, L = response.n_poses, plan.n_leds
@@ -392,8 +401,8 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
     if pose_ids.shape != (P,) or (pose_ids < 0).any():
         raise ValueError(f"pose_ids: need {P} non-negative ids")
     H = combination_matrix(response.n_quadrants)
-    if not s.hardware.ideal:
-        return _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids)
+    if not s.hardware.ideal or on_record is not None:
+        return _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids, on_record)
     o = {k: np.full((P, R, L), np.nan) for k in ("px", "py", "psr", "amplitude")}
     o["lag"] = np.zeros((P, R, L), np.int64)
     o["detect"] = np.zeros((P, R, L), bool)
@@ -452,10 +461,10 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
                        led_ids=list(response.led_ids), gain=gain, adc_utilisation=util)
 
 
-def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids) -> Measurement:
+def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids, on_record=None) -> Measurement:
     """:func:`measure` through the receiver as built (:mod:`.asbuilt`)."""
     s = plan.s
-    o = measure_as_built(plan, response, scene, mode, R, seed, pose_ids)
+    o = measure_as_built(plan, response, scene, mode, R, seed, pose_ids, on_record)
     rendered = (response.status == 0)[:, None, :]
     reason = reason_codes(o["detect"], o["clipped"], rendered, o["saturated"])
     bad = reason != 0
@@ -466,7 +475,8 @@ def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids) -> M
                        false_alarm=o["detect"] & ~rendered, snr_db_measured=o["snr_db"],
                        signal_power_v2=o["signal_power"], noise_power_v2=o["noise_power"], channel_mode=mode,
                        delay_spread_s=spread, settings=s, pose_ids=pose_ids, seed=int(seed),
-                       led_ids=list(response.led_ids), gain=gain, adc_utilisation=util, saturated=o["saturated"])
+                       led_ids=list(response.led_ids), gain=gain, adc_utilisation=util, saturated=o["saturated"],
+                       saturated_parts=o["saturated_parts"])
 
 
 # ============================================================================ debug trace

@@ -13,9 +13,11 @@ transfer functions, the DC operating point and the receiver's pass band.
   amplifier no longer passes the code, so every LED of that record is lost (status
   ``saturated``). The combining stages follow the filtering stage, which blocks DC: they see the
   AC swing only.
-* **Pass band.** With ``receiver.reject = "auto"`` and declared interference, the lower edge rises
-  to 1.5× the highest declared flicker harmonic below the carrier, and each declared line inside
-  the band is notched (±3 bins); :func:`band_cost` states the code energy this removes.
+* **Pass band** (analog, ahead of the ADC, so that what it rejects never reaches the converter).
+  With ``receiver.reject = "auto"`` and declared interference, the lower edge rises to 1.5× the
+  highest declared flicker harmonic below the carrier, and each declared line is notched (±3 bins
+  of one period); :func:`band_cost` states the code energy this removes. The receiver's matched
+  filters use the same band.
 """
 from __future__ import annotations
 
@@ -26,10 +28,12 @@ import numpy as np
 from ..config import SignalSettings
 
 __all__ = ["Unit", "draw_unit", "quadrant_transfer", "stage_gains", "band_mask", "band_cost", "tia_dc_v",
-           "NOTCH_BINS"]
+           "NOTCH_BINS", "REJECT_EDGE", "passes"]
 
-#: half-width of a notch around a declared interference line [bins]
+#: half-width of a notch around a declared interference line [bins of one period]
 NOTCH_BINS = 3
+#: the lower edge rises to this multiple of the highest declared flicker harmonic below the carrier
+REJECT_EDGE = 1.5
 
 
 @dataclass(frozen=True)
@@ -90,27 +94,31 @@ def tia_dc_v(s: SignalSettings, unit: Unit | None, dc_current_a: np.ndarray) -> 
     return s.gain_v_per_a * (1.0 + dg) * np.asarray(dc_current_a, float) + off
 
 
-def band_mask(s: SignalSettings, band: tuple[int, int], n: int) -> np.ndarray:
-    """(n//2 + 1,) bool: the receiver's bins of an n-sample record inside ``band`` (lo, hi), less the
-    rejected ones (module docstring)."""
-    fs = s.sample_rate_hz
-    m = np.zeros(n // 2 + 1, bool)
-    m[band[0]:band[1] + 1] = True
+def passes(s: SignalSettings, band: tuple[int, int], n_period: int, f_hz: np.ndarray) -> np.ndarray:
+    """Whether the front end's pass band lets frequencies ``f_hz`` through (bool, same shape): the
+    band's bins of an N_p-sample period (half a bin beyond its ends, so that a line nudged by a
+    clock offset keeps its side), less what ``receiver.reject`` removes (module docstring)."""
+    f = np.asarray(f_hz, float)
+    df = s.sample_rate_hz / n_period
+    lo, hi = ((band[0] - 0.5) * df, (band[1] + 0.5) * df) if s.bandpass else (0.5 * df, s.sample_rate_hz / 2)
+    ok = (f >= lo) & (f <= hi)
     hw = s.hardware
     if hw.receiver.reject != "auto":
-        return m
-    df = fs / n
+        return ok
     it = hw.interference
-    if it.flicker_depth > 0:
-        top = max([f for f, _ in it.tones[:1 + len(it.flicker_harmonics)] if f < max(s.carrier_hz, s.chip_rate_hz)],
-                  default=0.0)
-        if top > 0 and s.bandpass_low_hz is None:
-            m[:int(np.ceil(1.5 * top / df)) + 1] = False
-    for l in it.lines:
-        if l.depth > 0 and l.hz < fs / 2:
-            c = l.hz / df
-            m[max(0, int(np.floor(c)) - NOTCH_BINS + 1):int(np.ceil(c)) + NOTCH_BINS] = False
-    return m
+    if it.flicker_depth > 0 and s.bandpass_low_hz is None:
+        below = [fh for fh, _ in it.tones[:1 + len(it.flicker_harmonics)] if fh < max(s.carrier_hz, s.chip_rate_hz)]
+        if below:
+            ok &= f > REJECT_EDGE * max(below)
+    for l in it.lines:            # ± (NOTCH_BINS + ½) bins: no bin sits on the edge of a line on a bin
+        if l.depth > 0:
+            ok &= np.abs(f - l.hz) > (NOTCH_BINS + 0.5) * df
+    return ok
+
+
+def band_mask(s: SignalSettings, band: tuple[int, int], n_period: int, n: int) -> np.ndarray:
+    """(n//2 + 1,) bool: the bins of an n-sample record (n a multiple of N_p) that :func:`passes`."""
+    return passes(s, band, n_period, np.arange(n // 2 + 1) * s.sample_rate_hz / n)
 
 
 def band_cost(wave_spec: np.ndarray, band: tuple[int, int], mask: np.ndarray) -> float:

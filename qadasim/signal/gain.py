@@ -31,6 +31,9 @@ left side increases with R_f and bisection finds the gain.
   hybrid engine: the whole grid, at its probe planes). V_lr and V_bt keep the gain set on the
   line-of-sight grid: reflected light from near walls can take them above the fill (0.90 of FS/2
   at the corners of the twin's room, ρ = 0.5), still inside the range.
+* DC headroom: with rails and a DC-coupled front end (``signal.hardware.front_end``), R_f is also
+  at most the gain that keeps every TIA output — DC of the LEDs, ambient light and dark current,
+  plus the LEDs' swing, at the worst gain tolerance and offset — within ``gain_fill`` of the rail.
 
 =================  ===============================================================
 scene              :class:`~qadasim.config.Scene` (LEDs, receiver, room, grid)
@@ -54,6 +57,7 @@ from ..config import QADA, Scene, SignalSettings
 from ..engines import get_engine, render
 from ..errors import InputError
 from . import channel as chan
+from .electronics import passes, quadrant_transfer
 from .frontend import combination_matrix
 from .noise import quadrant_noise_psd
 from .records import Plan, channel_noise_var, front_end, make_plan, noise_psd, noise_record, resolve_settings
@@ -114,8 +118,9 @@ def _grid_poses(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return np.c_[pts, np.zeros((len(pts), 3))], rot
 
 
-def _levels(scene: Scene, s: SignalSettings, response) -> tuple[np.ndarray, np.ndarray]:
-    """Peak |sample| (P, C) at R_f = 1 V/A and the coefficients (3, P, C) of σ_c²(R_f) = a R_f² + b R_f + c."""
+def _levels(scene: Scene, s: SignalSettings, response, tia: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |sample| (P, C) at R_f = 1 V/A and the coefficients (3, P, C) of σ_c²(R_f) = a R_f² + b R_f + c;
+    ``tia`` collects each pose's largest TIA output at R_f = 1 (DC and the LEDs' swing, (P,)) [V]."""
     codes = tuple(int(l.code) for l in scene.leds)
     H = combination_matrix(response.n_quadrants)
     need_q = s.noise.mode == "snr" and s.noise.snr_reference == "quadrant"
@@ -127,6 +132,8 @@ def _levels(scene: Scene, s: SignalSettings, response) -> tuple[np.ndarray, np.n
         idx = np.arange(c0, min(response.n_poses, c0 + _CHUNK))
         f = front_end(plan, response, scene, idx, "dc", quadrants=need_q)
         peaks.append(np.abs(f.time).max(-1))
+        if tia is not None:
+            tia.append((f.dc + s.modulation_depth * f.cur.sum(1)).max(-1))
         coef = np.zeros((3,) + peaks[-1].shape)
         if s.noise.mode == "snr":                  # the records, hence the noise, scale with R_f
             psd, on_q = noise_psd(plan, f, f.A[:, 0] * plan.rho[kk, kk, 0][None])
@@ -142,9 +149,10 @@ def _levels(scene: Scene, s: SignalSettings, response) -> tuple[np.ndarray, np.n
     return np.concatenate(peaks), np.concatenate(coefs, axis=1)
 
 
-def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, float, int, int]:
-    """R_f from V_sum (column 0), then G_d from the other columns (module docstring); returns
-    (R_f, G_d, pose index of R_f, flat index (pose, channel) of G_d)."""
+def _solve(peak: np.ndarray, coef: np.ndarray, target: float, cap: float | None = None
+           ) -> tuple[float, float, int, int]:
+    """R_f from V_sum (column 0), at most ``cap``, then G_d from the other columns (module docstring);
+    returns (R_f, G_d, pose index of R_f, flat index (pose, channel) of G_d)."""
     def top(g, cols):
         sd = np.sqrt(np.clip(coef[0][:, cols] * g * g + coef[1][:, cols] * g + coef[2][:, cols], 0.0, None))
         return g * peak[:, cols] + NOISE_SIGMAS * sd
@@ -164,11 +172,41 @@ def _solve(peak: np.ndarray, coef: np.ndarray, target: float) -> tuple[float, fl
             hi = mid
         if hi / lo < 1 + 1e-12:
             break
+    if cap is not None and cap < lo:
+        lo = cap
     p_sum = int(np.argmax(top(lo, s0)))
     if peak.shape[1] == 1:
         return lo, 1.0, p_sum, p_sum
     d = top(lo, slice(1, None))
     return lo, float(target / d.max()), p_sum, int(np.argmax(d))
+
+
+def _tone_peak(scene: Scene, s: SignalSettings, n_quadrants: int) -> float:
+    """Largest swing of V_sum at R_f = 1 V/A from the declared interference lines that the pass band
+    lets through (they add to the codes at the ADC) [V]."""
+    tones = s.hardware.interference.tones
+    if not tones:
+        return 0.0
+    plan = make_plan(s, tuple(int(l.code) for l in scene.leds))
+    f = np.array([t[0] for t in tones])
+    dep = np.array([t[1] for t in tones])
+    amb = chan.ambient_current_a(scene, s, n_quadrants)
+    G = np.abs(quadrant_transfer(s, None, f)[0]) / s.gain_v_per_a
+    return float(n_quadrants * amb * (dep * G * passes(s, plan.band, plan.n_period, f)).sum())
+
+
+def _dc_cap(s: SignalSettings, tia_v: np.ndarray) -> float | None:
+    """The largest R_f whose TIA outputs stay within ``gain_fill`` of the rails at every gain pose
+    (DC-coupled front ends with rails only): the DC of the LEDs, ambient light and dark current plus
+    the LEDs' swing, with the gain tolerance and the offset bound taken at their worst."""
+    fe, tol = s.hardware.front_end, s.hardware.tolerances
+    if fe.rail_v is None or fe.coupling != "dc" or not tia_v.size or tia_v.max() <= 0:
+        return None
+    room = s.gain_fill * fe.rail_v - fe.offset_v
+    if room <= 0:
+        raise InputError(f"signal.hardware.front_end.offset_v: {fe.offset_v:g} V leaves no room within "
+                         f"gain_fill × rail_v = {s.gain_fill * fe.rail_v:g} V")
+    return float(room / (tia_v.max() * (1.0 + tol.quadrant_gain)))
 
 
 def auto_gain(scene: Scene, s: SignalSettings, response: ChannelResponse | None = None) -> GainChoice:
@@ -195,8 +233,10 @@ def auto_gain(scene: Scene, s: SignalSettings, response: ChannelResponse | None 
         resp = render(square, at, engine=eng.name, options=options)
     else:
         resp = render(square, poses)
-    peak, coef = _levels(scene, s, resp)
-    peak[len(flat):, 0] = 0.0                 # V_sum from the unrotated grid (yaw does not change it)
+    tia: list = []
+    peak, coef = _levels(scene, s, resp, tia)
+    peak[len(flat):, 0] = 0.0
+    peak[:len(flat), 0] += _tone_peak(scene, s, resp.n_quadrants)                 # V_sum from the unrotated grid (yaw does not change it)
     used = "analytic (square hole)" if mesh else "analytic"
     if cover == "grid":
         used = eng.name
@@ -207,12 +247,13 @@ def auto_gain(scene: Scene, s: SignalSettings, response: ChannelResponse | None 
         corners = [int(np.argmin(np.hypot(xs - x, ys - y))) for x in scene.grid.x_m for y in scene.grid.y_m]
         pick = sorted({int(np.argmax(tot)), int(centre), *corners})
         rt = render(scene, flat[pick], engine=eng.name, options=options)
-        p2, c2 = _levels(scene, s, rt)
+        p2, c2 = _levels(scene, s, rt, tia)
+        p2[:, 0] += _tone_peak(scene, s, rt.n_quadrants)
         poses = np.concatenate([poses, flat[pick]])
         peak, coef = np.concatenate([peak, p2]), np.concatenate([coef, c2], axis=1)
         used = eng.name
     target = s.gain_fill * 0.5 * s.adc.full_scale_v
-    g, gd, p, _ = _solve(peak, coef, target)
+    g, gd, p, _ = _solve(peak, coef, target, _dc_cap(s, np.concatenate(tia)))
     sd = float(np.sqrt(max(coef[0, p, 0] * g * g + coef[1, p, 0] * g + coef[2, p, 0], 0.0)))
     out = GainChoice(gain_v_per_a=float(g), difference_gain=gd, fill=float(s.gain_fill),
                      peak_v=float(g * peak[p, 0]), noise_std_v=sd, pose=tuple(float(v) for v in poses[p]),

@@ -160,14 +160,14 @@ def receive(s: SignalSettings, records: np.ndarray, wave_spec: np.ndarray, band:
     R, C, N = records.shape
     M = N // n_period
     X = sfft.rfft(records, axis=-1)
-    mask_p = band_mask(s, band, n_period)
+    mask_p = band_mask(s, band, n_period, n_period)
     ref = np.where(mask_p[None], wave_spec, 0.0)
     Xp = np.where(mask_p, X[..., ::M][..., :wave_spec.shape[1]] / M, 0.0)       # the period average's bins
     g = _grid(s, Xp, wave_spec, ref, n_period)
     out = dict(lag=g["lag"], psr=g["psr"], detect=g["detect"], amplitude=g["a"][:, 0])
     ratios = g["ratios"]
     if s.hardware.receiver.acquisition == "fractional":
-        mask = band_mask(s, (band[0] * M, band[1] * M), N)
+        mask = band_mask(s, band, n_period, N)
         model = _Model(s, wave_spec, n_period, N, mask)
         delays = np.asarray(s.hardware.converter.channel_delay_s[:C]) * s.sample_rate_hz
         tau, eps, a = _fractional(s, X[..., mask], model, g["lag"], g["detect"], delays)

@@ -27,9 +27,9 @@ import scipy.fft as sfft
 from scipy.signal import czt
 
 from ..config import SignalSettings
-from .electronics import Unit, quadrant_transfer, stage_gains
+from .electronics import Unit, passes, quadrant_transfer, stage_gains
 
-__all__ = ["Draws", "band_hz", "records"]
+__all__ = ["Draws", "records"]
 
 
 @dataclass(frozen=True)
@@ -40,15 +40,6 @@ class Draws:
     tau: np.ndarray
     eps: np.ndarray
     phase: np.ndarray
-
-
-def band_hz(s: SignalSettings, band: tuple[int, int], n_period: int) -> tuple[float, float]:
-    """The analog pass band's edges [Hz]: half a bin beyond the band's first and last bins, so that a
-    line nudged by a clock offset keeps its side."""
-    df = s.sample_rate_hz / n_period
-    if not s.bandpass:
-        return 0.5 * df, s.sample_rate_hz / 2
-    return (band[0] - 0.5) * df, (band[1] + 0.5) * df
 
 
 def _lines(s, unit, wave_spec, cur, H, f, bp, n_period):
@@ -74,7 +65,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
     Q, C = cur.shape[1], H.shape[0]
     R = draws.tau.shape[0]
     f0 = fs / n_period
-    lo_hz, hi_hz = band_hz(s, band, n_period)
+    bp_of = lambda f: passes(s, band, n_period, f).astype(float)
     delay = np.r_[np.zeros(Q), np.asarray(s.hardware.converter.channel_delay_s[:C])] * fs   # [samples]
     m = np.arange(K)
     top = K - 1 if n_period % 2 else K - 2                  # no Nyquist line (its phase is ambiguous)
@@ -85,7 +76,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
     sync = not draws.eps.any()
     if sync:
         f = np.broadcast_to(m * f0, (L, m.size))
-        bp = ((f >= lo_hz) & (f <= hi_hz)).astype(float)
+        bp = bp_of(f)
         coef = _lines(s, unit, spec, cur, H, f, bp, n_period)          # (L, Q+C, K')
         M = n_record // n_period
         ph = np.exp(-2j * np.pi * m[None, None, None, :] * (draws.tau[:, :, None, None] - delay[None, None, :, None])
@@ -98,7 +89,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
             for i in range(L):
                 e = draws.eps[r, i]
                 f = m * f0 * (1.0 + e)
-                bp = ((f >= lo_hz) & (f <= hi_hz)).astype(float)[None]
+                bp = bp_of(f)[None]
                 c1 = _lines(s, unit, spec[i:i + 1], cur[i:i + 1], H, f[None], bp, n_period)[0]   # (Q+C, K')
                 c1 = c1 * np.exp(2j * np.pi * f[None] / fs * (delay[:, None] - draws.tau[r, i]))
                 z = np.exp(2j * np.pi * f0 * (1.0 + e) / fs)
@@ -109,7 +100,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
         ft = np.array([t[0] for t in tones])
         dep = np.array([t[1] for t in tones])
         G = quadrant_transfer(s, unit, ft)                             # (Q, T)
-        bp = ((ft >= lo_hz) & (ft <= hi_hz)).astype(float)
+        bp = bp_of(ft)
         g = stage_gains(s, unit, C)
         qa = amb_a * dep[None] * G                                     # (Q, T) [V]
         rows = np.concatenate([qa, np.einsum("c,cj,jt->ct", g, H, qa) * bp[None]], 0)   # (Q+C, T)
