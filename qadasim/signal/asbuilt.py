@@ -64,9 +64,7 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
     referred to the nominal stage gains; ADC codes × :func:`~qadasim.signal.frontend.channel_steps`
     with the ADC], exactly what the receiver processes."""
     s = plan.s
-    if mode == "cir":
-        raise ValueError("signal.hardware: the receiver as built takes the DC channel; set signal.channel = 'dc' "
-                         "(the CIR's delays are below 1e-3 chip here, see signal.cir_spread_chips)")
+    r_l = chan.responsivity(scene)
     P, L = response.n_poses, plan.n_leds
     Q = response.n_quadrants
     H = combination_matrix(Q)
@@ -103,8 +101,9 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
             nr = r1 - r0
             hw_rng = np.random.default_rng(np.random.SeedSequence([seed, int(pose_ids[p]), b, HW_STREAM]))
             d = _draws(s, hw_rng, nr, L, len(tones))
-            rec = records(s, unit, plan.wave_spec, response.current_a[p], amb, tones, d, H, plan.band,
-                          plan.n_period, n)
+            cir = (response.cir_w[p], response.cir_bin_s, r_l) if mode == "cir" else None
+            cur = r_l * response.cir_w[p].sum(-1) if mode == "cir" else response.current_a[p]
+            rec = records(s, unit, plan.wave_spec, cur, amb, tones, d, H, plan.band, plan.n_period, n, cir)
             quad, v = rec[:, :Q], rec[:, Q:]
             if noisy:
                 zs = draw_spectrum(rng_for(seed, pose_ids[p], b), (nr, cl.noise_scale.shape[1], hi - lo + 1),

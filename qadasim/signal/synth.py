@@ -42,11 +42,22 @@ class Draws:
     phase: np.ndarray
 
 
-def _lines(s, unit, wave_spec, cur, H, f, bp, n_period):
+def _currents(cur, cir, f):
+    """(Q, L, K) the LEDs' photocurrent transfer at line frequencies f (L, K) [A]: the DC gain, or
+    with ``cir`` = (cir_w (L, Q, T) [W], bin_s, R_λ) the impulse response's transfer function."""
+    if cir is None:
+        return cur.T[:, :, None]
+    w, bin_s, r_l = cir
+    tau = (np.arange(w.shape[-1]) + 0.5) * bin_s
+    ph = np.exp(-2j * np.pi * tau[None, :, None] * f[:, None, :])               # (L, T, K)
+    return r_l * np.einsum("lqt,ltk->qlk", w, ph)
+
+
+def _lines(s, unit, wave_spec, cur, H, f, bp, n_period, cir=None):
     """Line coefficients (L, Q + C, K) of the quadrant rows (no band-pass) and the channel rows at
     line frequencies f (L, K)."""
     G = quadrant_transfer(s, unit, f)                                   # (Q, L, K)
-    q = (2.0 / n_period) * s.modulation_depth * wave_spec[None] * G * cur.T[:, :, None]   # (Q, L, K) [V]
+    q = (2.0 / n_period) * s.modulation_depth * wave_spec[None] * G * _currents(cur, cir, f)   # (Q, L, K) [V]
     g = stage_gains(s, unit, H.shape[0])
     ch = np.einsum("c,cj,jlk->clk", g, H, q) * bp[None]
     return np.concatenate([q, ch], 0).transpose(1, 0, 2)
@@ -54,12 +65,14 @@ def _lines(s, unit, wave_spec, cur, H, f, bp, n_period):
 
 def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarray, amb_a: float,
             tones: list[tuple[float, float]], draws: Draws, H: np.ndarray, band: tuple[int, int],
-            n_period: int, n_record: int) -> np.ndarray:
+            n_period: int, n_record: int, cir: tuple | None = None) -> np.ndarray:
     """(R, Q + C, N) noise-free records [V]: rows 0 … Q−1 the TIA outputs' AC (full band), then the
     channels V_sum, V_lr, V_bt (band-passed, referred to the nominal stage gains).
 
     ``wave_spec`` (L, K) the rfft of one period of b; ``cur`` (L, Q) the LEDs' DC photocurrents [A];
-    ``amb_a`` the ambient photocurrent per quadrant [A]; ``tones`` (frequency, depth) of the lines."""
+    ``amb_a`` the ambient photocurrent per quadrant [A]; ``tones`` (frequency, depth) of the lines;
+    ``cir`` = (cir_w (L, Q, T) [W], bin width [s], R_λ [A/W]): the channel's delay profile instead of
+    its DC gain (every path delayed, as the ideal chain's ``cir`` mode)."""
     fs = s.sample_rate_hz
     L, K = wave_spec.shape
     Q, C = cur.shape[1], H.shape[0]
@@ -77,7 +90,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
     if sync:
         f = np.broadcast_to(m * f0, (L, m.size))
         bp = bp_of(f)
-        coef = _lines(s, unit, spec, cur, H, f, bp, n_period)          # (L, Q+C, K')
+        coef = _lines(s, unit, spec, cur, H, f, bp, n_period, cir)     # (L, Q+C, K')
         M = n_record // n_period
         ph = np.exp(-2j * np.pi * m[None, None, None, :] * (draws.tau[:, :, None, None] - delay[None, None, :, None])
                     / n_period)                                        # (R, L, Q+C, K')
@@ -90,7 +103,8 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
                 e = draws.eps[r, i]
                 f = m * f0 * (1.0 + e)
                 bp = bp_of(f)[None]
-                c1 = _lines(s, unit, spec[i:i + 1], cur[i:i + 1], H, f[None], bp, n_period)[0]   # (Q+C, K')
+                ci = None if cir is None else (cir[0][i:i + 1], *cir[1:])
+                c1 = _lines(s, unit, spec[i:i + 1], cur[i:i + 1], H, f[None], bp, n_period, ci)[0]
                 c1 = c1 * np.exp(2j * np.pi * f[None] / fs * (delay[:, None] - draws.tau[r, i]))
                 z = np.exp(2j * np.pi * f0 * (1.0 + e) / fs)
                 # Σ_m c_m z^{m n} for n = 0 … N−1, m = m_0 … : a chirp z transform, shifted by z^{m_0 n}

@@ -201,3 +201,23 @@ def test_bad_hardware_is_one_line_naming_the_key(table, key, tmp_path, capsys):
         code = e.code
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and key in err[0], err
+
+
+def test_as_built_path_with_a_delay_profile_reproduces_the_ideal_cir_chain(paper):
+    """The CIR channel (direct light plus a reflection 2 µs later, 40 % of the power, different per
+    quadrant) through both implementations, noise-free."""
+    import dataclasses
+    sc, resp = paper
+    sc = sc.replace({"signal.channel": "cir", "signal.adc.enabled": False})
+    T, bin_s = 64, 5e-8
+    cir = np.zeros(resp.power_w.shape + (T,))
+    cir[..., 0] = resp.power_w
+    cir[..., 40] = 0.4 * resp.power_w[..., ::-1]
+    r_l = sc.receiver.diode.responsivity_a_per_w
+    r = dataclasses.replace(resp, cir_w=cir, cir_bin_s=bin_s, power_w=cir.sum(-1), current_a=r_l * cir.sum(-1))
+    m = measure(r, sc, noise="none")
+    assert m.channel_mode == "cir"
+    s, plan, mode, _, _ = prepare(r, sc, None, "none")
+    o = measure_as_built(plan, r, sc, mode, 1, 0, np.arange(len(POSES)))
+    np.testing.assert_allclose(o["px"], m.px, atol=1e-9)
+    np.testing.assert_allclose(o["py"], m.py, atol=1e-9)
