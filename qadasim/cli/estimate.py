@@ -128,7 +128,7 @@ def cmd_estimate(args):
 
 
 def cmd_calibrate(args):
-    from ..analysis.calibration import MAX_SIMULATE, calibrate_eq3, simulate_eq3
+    from ..analysis.calibration import MAX_SIMULATE, calibrate_eq3, flat_field, simulate_eq3, simulate_flat_field
     from ..config import QADA, load_scene
 
     sc = load_scene(args.scene)
@@ -149,16 +149,28 @@ def cmd_calibrate(args):
         rows = [r for _, r in rows]
         poses = np.array([[r[c] for c in need[:6]] for r in rows])
         poses[:, 3:] = np.radians(poses[:, 3:])
-        res = calibrate_eq3(sc, poses, np.array([ids.index(r["led"]) for r in rows]),
-                            np.array([r["px"] for r in rows]), np.array([r["py"] for r in rows]), str(args.data))
+        fit = flat_field if args.flat_field else calibrate_eq3
+        res = fit(sc, poses, np.array([ids.index(r["led"]) for r in rows]),
+                  np.array([r["px"] for r in rows]), np.array([r["py"] for r in rows]), str(args.data))
     else:
         if not 2 <= args.simulate <= MAX_SIMULATE:
             raise CLIError(f"--simulate: need 2 … {MAX_SIMULATE:,} poses, got {args.simulate}")
         if args.seed is not None and args.seed < 0:
             raise CLIError(f"--seed: must be ≥ 0, got {args.seed}")
-        res = simulate_eq3(sc, args.simulate, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
+        sim = simulate_flat_field if args.flat_field else simulate_eq3
+        res = sim(sc, args.simulate, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
     if args.json:
         dump(res.to_json())
+        return
+    if args.flat_field:
+        d = res.fit.as_dict()
+        print(f"flat field from {res.data} ({d['n_used']} of {d['n_total']} rows used)")
+        for j, (g, e) in enumerate(zip(d["quadrant_gains"], d["quadrant_gains_stderr"]), 1):
+            truth = "" if res.truth is None else f"   (simulated receiver: {res.truth[j - 1]:.5f})"
+            print(f"  Q{j}: {g:.5f} ± {e:.5f}{truth}")
+        print(f"  residual RMS {d['residual_rms']:.2e}")
+        print("  scene: [signal.hardware.receiver] quadrant_gains = ["
+              + ", ".join(f"{g:.6f}" for g in d["quadrant_gains"]) + "]")
         return
     d, c = res.fit.as_dict(), sc.calibration
     print(f"eq. (3) fit from {res.data} ({d['n_used']} of {d['n_total']} points used)")
@@ -235,5 +247,8 @@ def add_commands(sub) -> None:
     g.add_argument("--snr-db", type=finite_float, help="with --simulate: through the signal chain at this SNR [dB]")
     g.add_argument("--noise", choices=["snr", "physical", "none"], help="with --simulate: noise mode")
     p.add_argument("--seed", type=int, help="seed of the simulated poses and noise (default 0)")
+    p.add_argument("--flat-field", action="store_true",
+                   help="fit the quadrant gains (flat field) instead of eq. (3): the result goes in the scene's "
+                        "signal.hardware.receiver.quadrant_gains")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_calibrate)

@@ -43,6 +43,9 @@ receiver.track_clock               the fractional receiver also fits each LED's 
 receiver.reject                    ``"auto"``: the pass band's lower edge is raised above the
                                    declared flicker harmonics and declared lines get a notch;
                                    ``"none"``: the pass band as set
+receiver.quadrant_gains            flat-field gains of Q1 … Q4 relative to their mean (``qadasim
+                                   calibrate --flat-field``); the receiver removes them from the
+                                   ratios; None: no correction
 =================================  ==============================================================
 
 The ambient model is diffuse light of ``signal.noise.ambient_w_m2`` on the aperture plane, split
@@ -133,6 +136,15 @@ class Receiver(_Strict):
     acquisition: Literal["grid", "fractional"] = "grid"
     track_clock: Flag = True
     reject: Literal["auto", "none"] = "auto"
+    quadrant_gains: tuple[Finite, Finite, Finite, Finite] | None = None
+
+    @model_validator(mode="after")
+    def _gains(self) -> Receiver:
+        g = self.quadrant_gains
+        if g is not None and not all(0.5 <= x <= 2.0 for x in g):
+            raise ValueError("quadrant_gains: flat-field gains relative to their mean lie within 0.5 … 2 "
+                             "(a quadrant off by more is broken, not mismatched)")
+        return self
 
 
 #: bundled profiles; every number of ``aparicio2021`` has its source in :data:`SOURCES`
@@ -201,4 +213,5 @@ class Hardware(_Strict):
                 and t.quadrant_gain == t.tia_pole == t.difference_gain == 0
                 and not any(c.channel_delay_s) and c.enob is None and not self.interference.tones
                 and tm.offsets == "synchronous" and tm.offset_chips is None and tm.clock_ppm == 0
-                and tm.jitter_s == 0 and self.receiver.acquisition == "grid")
+                and tm.jitter_s == 0 and self.receiver.acquisition == "grid"
+                and self.receiver.quadrant_gains is None)

@@ -28,7 +28,7 @@ import numpy as np
 from ..config import SignalSettings
 
 __all__ = ["Unit", "draw_unit", "quadrant_transfer", "stage_gains", "band_mask", "band_cost", "tia_dc_v",
-           "NOTCH_BINS", "REJECT_EDGE", "passes"]
+           "NOTCH_BINS", "REJECT_EDGE", "passes", "separable_fractions", "flat_field"]
 
 #: half-width of a notch around a declared interference line [bins of one period]
 NOTCH_BINS = 3
@@ -127,3 +127,39 @@ def band_cost(wave_spec: np.ndarray, band: tuple[int, int], mask: np.ndarray) ->
     full = e[:, band[0]:band[1] + 1].sum()
     kept = e[:, mask[:e.shape[1]]].sum()
     return float(1.0 - kept / full) if full > 0 else 0.0
+
+
+def separable_fractions(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(…, 4) quadrant fractions of a spot whose light splits separably in x and y with ratios
+    (u, v): Q1 (1+u)(1+v)/4, Q2 (1−u)(1+v)/4, Q3 (1−u)(1−v)/4, Q4 (1+u)(1−v)/4 (docs/conventions.md §2).
+    Exact for a rectangular spot inside the diode, away from its edge and gap."""
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    return np.stack([(1 + u) * (1 + v), (1 - u) * (1 + v), (1 - u) * (1 - v), (1 + u) * (1 - v)], -1) / 4
+
+
+#: Newton iterations of :func:`flat_field` (quadratic convergence: 1e-15 in 5 at 5 % mismatch)
+_FF_ITER = 8
+
+
+def flat_field(px: np.ndarray, py: np.ndarray, gains) -> tuple[np.ndarray, np.ndarray]:
+    """Ratios with the quadrant gains ``gains`` (4,) removed: the (u, v) whose separable fractions,
+    weighted by the gains, give the measured (p_x, p_y) (Newton from the measured values; NaN stays
+    NaN). The correction's own error is second order: mismatch × the spot's departure from
+    separability."""
+    g = np.asarray(gains, float)
+    hx, hy = np.array([1.0, -1, -1, 1]), np.array([1.0, 1, -1, -1])
+    px, py = np.asarray(px, float), np.asarray(py, float)
+    u, v = px.copy(), py.copy()
+    for _ in range(_FF_ITER):
+        f = separable_fractions(u, v) * g
+        du = np.stack([(1 + v), -(1 + v), -(1 - v), (1 - v)], -1) / 4 * g
+        dv = np.stack([(1 + u), (1 - u), -(1 - u), -(1 + u)], -1) / 4 * g
+        # residuals F = Σ (h − p) g f for x and y, linear in f
+        rx, ry = ((hx - px[..., None]) * f).sum(-1), ((hy - py[..., None]) * f).sum(-1)
+        a, b = ((hx - px[..., None]) * du).sum(-1), ((hx - px[..., None]) * dv).sum(-1)
+        c, d = ((hy - py[..., None]) * du).sum(-1), ((hy - py[..., None]) * dv).sum(-1)
+        det = a * d - b * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = u - (d * rx - b * ry) / det
+            v = v - (-c * rx + a * ry) / det
+    return u, v

@@ -23,7 +23,7 @@ from scipy.signal import czt
 
 from ..config import SignalSettings
 from .correlate import correlate_spectrum, correlation_table, decorrelate, peak_psr
-from .electronics import band_mask, quadrant_transfer
+from .electronics import band_mask, flat_field, quadrant_transfer
 
 __all__ = ["receive", "GN_ITERATIONS"]
 
@@ -176,6 +176,9 @@ def receive(s: SignalSettings, records: np.ndarray, wave_spec: np.ndarray, band:
         out.update(tau=tau, eps=eps, amplitude=a[:, 0])
     if C == 3:
         out["px"], out["py"] = ratios[:, 0], ratios[:, 1]
+        g = s.hardware.receiver.quadrant_gains
+        if g is not None:
+            out["px"], out["py"] = flat_field(out["px"], out["py"], g)
     else:
         out["px"] = out["py"] = np.full(g["lag"].shape, np.nan)
     return out

@@ -221,3 +221,35 @@ def test_as_built_path_with_a_delay_profile_reproduces_the_ideal_cir_chain(paper
     o = measure_as_built(plan, r, sc, mode, 1, 0, np.arange(len(POSES)))
     np.testing.assert_allclose(o["px"], m.px, atol=1e-9)
     np.testing.assert_allclose(o["py"], m.py, atol=1e-9)
+
+
+def test_flat_field_recovers_the_drawn_gains_and_removes_them(paper):
+    """Noise-free: the fitted gains equal the drawn receiver's (relative to their mean) to 1e-4;
+    corrected ratios come ≥ 10× closer to the rendered truth; at 30 dB the pose error after the
+    flat field is within 1.3× of matched quadrants (issue 20's acceptance)."""
+    from qadasim.analysis.calibration import simulate_flat_field
+    sc, resp = paper
+    mis = sc.replace("signal.hardware", {"tolerances": {"quadrant_gain": 0.01, "unit": 3},
+                                         }).replace("signal.adc.enabled", False)
+    ff = simulate_flat_field(mis, 12, seed=2)
+    np.testing.assert_allclose(ff.fit.gains, ff.truth, atol=1e-4)
+    cal = mis.replace("signal.hardware.receiver.quadrant_gains", list(ff.fit.gains))
+    truth = np.stack(resp.ratios(), -1)
+    before = np.stack([measure(resp, mis, noise="none").px[:, 0], measure(resp, mis, noise="none").py[:, 0]], -1)
+    m = measure(resp, cal, noise="none")
+    after = np.stack([m.px[:, 0], m.py[:, 0]], -1)
+    assert np.abs(after - truth).max() * 10 < np.abs(before - truth).max()
+    poses = _random_poses(8, seed=5)
+    adc = lambda s: s.replace("signal.adc.enabled", True)
+    matched, calibrated = _median(adc(sc), poses), _median(adc(cal), poses)
+    assert calibrated <= 1.3 * matched
+
+
+def test_calibrate_flat_field_command(capsys):
+    from qadasim.cli import main
+    sc = "aparicio2021"
+    code = main(["calibrate", sc, "--simulate", "6", "--flat-field", "--json"])
+    import json
+    d = json.loads(capsys.readouterr().out)
+    assert code in (0, None) and len(d["fit"]["quadrant_gains"]) == 4
+    np.testing.assert_allclose(d["fit"]["quadrant_gains"], 1.0, atol=1e-4)     # matched: 1 (12-bit ADC: 1e-5)
