@@ -31,6 +31,8 @@ from ..estimate.calibrate import CalibrationFit, fit_eq3
 from ..estimate.flatfield import FlatFieldFit, fit_quadrant_gains
 from ..geometry import project
 from ..pipeline import estimate
+from ..signal.electronics import draw_unit
+from ..signal.records import resolve_settings
 
 __all__ = ["Eq3Calibration", "FlatField", "calibrate_eq3", "simulate_eq3", "flat_field", "simulate_flat_field",
            "MAX_SIMULATE"]
@@ -126,9 +128,6 @@ def simulate_flat_field(scene: Scene, n: int, seed: int = 0, snr_db: float | Non
                         noise: str | None = None) -> FlatField:
     """Quadrant gains fitted on ``n`` random known poses (as :func:`simulate_eq3`), every LED a row,
     measured through the signal chain (one realization; noise-free unless ``snr_db``/``noise``)."""
-    from ..signal.electronics import draw_unit
-    from ..signal.records import resolve_settings
-
     _need_qada(scene)
     n = count("simulate", n, 2, MAX_SIMULATE)
     rng = np.random.default_rng(count("seed", seed, 0))
