@@ -65,8 +65,9 @@ def as_poses(poses) -> np.ndarray:
     """Coerce a Pose, a sequence of Poses or an (6,)/(P, 6) array to a (P, 6) float array [m, rad]."""
     if isinstance(poses, Pose):
         return poses.as_array()[None]
-    if isinstance(poses, (list, tuple)) and poses and isinstance(poses[0], Pose):
-        return np.stack([p.as_array() for p in poses])
+    if isinstance(poses, (list, tuple)) and any(isinstance(p, Pose) for p in poses):
+        # Poses and rows of six numbers may be mixed: each becomes a row, then the shape is checked
+        poses = [p.as_array() if isinstance(p, Pose) else p for p in poses]
     try:
         a = np.asarray(poses, float)
     except (TypeError, ValueError):

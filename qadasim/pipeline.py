@@ -14,14 +14,17 @@ from typing import Any
 import numpy as np
 
 from .channel import STATUS, STATUS_CODE, ChannelResponse
+from pathlib import Path
+
 from .config import QADA, Scene, load_scene
+from .config.signal import SNR_REFERENCES
 from .config.types import SNR_DB_RANGE
-from .config.args import choice, count, finite
+from .config.args import choice, count, finite, ids, points
 from .config.resources import check_memory
 from .engines import render
 from .engines.analytic import los_geometry
 from .engines.invariant import CHECKS
-from .errors import InputError, OptionsError
+from .errors import InputError, OptionsError, ResourceError
 from .estimate.imagepoints import INVERSES, eq3, exact_inverse
 from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
@@ -34,7 +37,8 @@ from .signal.noise import BLOCK
 
 __all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "Estimates", "RoomAwareFit", "summarize", "pose_json",
            "INVERSES", "pnp_limits", "linear_leds",
-           "RMS_SIGMAS", "RMS_FLOOR", "VOLUME_MARGIN", "MAX_REALIZATIONS"]
+           "RMS_SIGMAS", "RMS_FLOOR", "VOLUME_MARGIN", "MAX_REALIZATIONS", "MAX_SIGNAL_SAMPLES", "signal_samples",
+           "check_signal_work"]
 
 NOISE_MODES = ("snr", "physical", "none")
 RATIO_RULES = ("peak-lag", "paper-max")
@@ -45,6 +49,10 @@ RMS_FLOOR = 0.2        # ... and never below this fraction of the calibrated hal
 VOLUME_MARGIN = 3.0    # plausible volume: the LED box grown by this many LED heights [-]
 #: most noise realizations per pose in one call
 MAX_REALIZATIONS = 1_000_000
+#: most record samples the signal chain computes in one call (:func:`check_signal_work`): at the
+#: measured 4.5e-8 s per sample on two cores (441 poses × 1000 realizations, 9e8 samples: 40 s),
+#: about 3 min; 20 000 poses × 200 realizations (8e9) would take six
+MAX_SIGNAL_SAMPLES = 4e9
 
 
 def pnp_limits(scene: Scene, image_points: np.ndarray | None = None) -> dict[str, Any]:
@@ -131,6 +139,53 @@ def _signal_bytes(scene: Scene, P: int, R: int, L: int) -> float:
     return 200.0 * P * R * L + 16.0 * 3 * n * min(R, BLOCK) * threads + 2 * 16 * 3 * L * n * 16
 
 
+def signal_samples(scene: Scene, P: int, R: int) -> float:
+    """Record samples the signal chain computes for P poses × R realizations [-]: one record of
+    code length × samples per chip × periods per (pose, realization)."""
+    s = scene.signal
+    return float(P) * R * s.code.length * s.samples_per_chip * s.periods
+
+
+def check_signal_work(scene: Scene, P: int, R: int) -> None:
+    """Refuse a signal-chain call beyond :data:`MAX_SIGNAL_SAMPLES` or this machine's memory,
+    before the render: the message names the arguments to lower."""
+    n = signal_samples(scene, P, R)
+    if n > MAX_SIGNAL_SAMPLES:
+        raise ResourceError(f"poses/realizations: {P:,} poses × {R:,} realizations would compute about {n:.2g} "
+                            f"record samples, beyond the bound of {MAX_SIGNAL_SAMPLES:.0e} per call (minutes on "
+                            "two cores); split the poses over several calls (pose_ids keeps the noise the same) "
+                            "(a study: lower chunk_poses)")
+    check_memory(_signal_bytes(scene, P, R, len(scene.leds)), f"estimate ({P} poses × {R} realizations)",
+                 "lower the realizations, the poses per call, or signal.samples_per_chip / periods")
+
+
+def _response(response, scene: Scene, truth: np.ndarray) -> ChannelResponse:
+    """A ``response=`` given to locate/estimate must be a render of this scene's LEDs and receiver
+    at these poses: one of another scene or pose count would give errors against the wrong truth."""
+    if not isinstance(response, ChannelResponse):
+        raise OptionsError(f"response: a ChannelResponse (from render), got {type(response).__name__}")
+    if response.led_ids != scene.led_ids or response.n_quadrants != scene.receiver.quadrants:
+        raise InputError(f"response: rendered for LEDs {response.led_ids} and {response.n_quadrants} elements, "
+                         f"but the scene has LEDs {scene.led_ids} and {scene.receiver.quadrants}: render it with this scene")
+    if response.led_power_w is not None and not np.allclose(response.led_power_w, [l.power_w for l in scene.leds]):
+        raise InputError("response: rendered with other LED powers than this scene's: render it with this scene")
+    if response.poses.shape != truth.shape:
+        raise InputError(f"response: rendered at {response.n_poses} poses, but {len(truth)} poses are given")
+    off = ~np.all(np.isclose(response.poses, truth, rtol=0, atol=1e-12), axis=1)
+    if off.any():
+        raise InputError(f"response: rendered at other poses than those given (pose {int(np.flatnonzero(off)[0])} "
+                         "differs)")
+    return response
+
+
+def _room_arg(model):
+    """``room_model`` as given: None, a scene (or its path or bundled name) or a RoomModel."""
+    if model is not None and not isinstance(model, (Scene, RoomModel, str, Path)):
+        raise OptionsError(f"room_model: an assumed room (a Scene, a path, a bundled scene name or a RoomModel), "
+                           f"got {type(model).__name__}")
+    return model
+
+
 def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "eq3") -> tuple[np.ndarray, np.ndarray]:
     """Image points (..., 2) [m] from ratios, by eq. (3) or the exact inverse of the analytic model.
 
@@ -142,7 +197,7 @@ def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "e
         return xr, np.all(np.isfinite(xr), axis=-1)
     if inverse == "exact":
         return exact_inverse(px, py, scene.receiver, scene.calibration)
-    raise ValueError(f"inverse: unknown {inverse!r}; choose one of {INVERSES}")
+    raise InputError(f"inverse: unknown {inverse!r}; choose one of {INVERSES}")
 
 
 @dataclass(frozen=True)
@@ -426,12 +481,21 @@ def solve(scene: Scene, image_points: np.ndarray, valid: np.ndarray, algorithm: 
     """
     scene = load_scene(scene)
     algorithm = choice("algorithm", algorithm, solver_names())
-    xr = np.asarray(image_points, float)
-    valid = np.asarray(valid, bool)
+    L = len(scene.leds)
+    xr = points("image_points", image_points, None, f"(P, {L}, 2) or (P, R, {L}, 2)", finite=False)
     if xr.ndim == 3:
-        xr, valid = xr[:, None], valid[:, None]
-    P = xr.shape[0]
+        xr = xr[:, None]
+    if xr.ndim != 4 or xr.shape[2:] != (L, 2):
+        raise InputError(f"image_points: expected shape (P, {L}, 2) or (P, R, {L}, 2), got {xr.shape}")
+    P, R = xr.shape[:2]
+    valid = np.asarray(valid, bool)
+    valid = points("valid", valid[:, None] if valid.ndim == 2 else valid, (P, R, L),
+                   f"(P, {L}) or (P, R, {L})").astype(bool)
     truth = np.full((P, 6), np.nan) if truth is None else as_poses(truth)
+    if len(truth) != P:
+        raise InputError(f"truth: {len(truth)} poses for {P} sets of image points")
+    if led_positions is not None:
+        led_positions = points("led_positions", led_positions, (P, R, L, 3), f"(P, R, {L}, 3)")
     out = _solve(scene, truth, xr, valid, algorithm, None, led_positions, refine)
     return Estimate(truth=truth, detected=valid, image_points=xr, algorithm=algorithm, led_ids=scene.led_ids, **out)
 
@@ -545,8 +609,10 @@ def locate(scene, poses, engine: str = "analytic", algorithm: str | list[str] = 
     algs = _algorithms(algorithm)
     choice("inverse", inverse, INVERSES)
     truth = as_poses(poses)
+    room_model = _room_arg(room_model)
     _no_options_with_response(response, render_options)
-    resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
+    resp = (_response(response, scene, truth) if response is not None
+            else render(scene, truth, engine=engine, **render_options))
     px, py = resp.ratios()
     why = _led_reasons(scene, resp.status, STATUS)[:, None]
     return _estimates(scene, truth, resp, algs, inverse, px[:, None], py[:, None], resp.ok[:, None], why, "none",
@@ -591,12 +657,18 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
                            "(10^(SNR/10) would overflow or vanish)")
     choice("noise", noise, NOISE_MODES, optional=True)
     choice("ratio_rule", ratio_rule, RATIO_RULES, optional=True)
+    choice("snr_reference", snr_reference, (*SNR_REFERENCES, "paper"), optional=True)
     truth = as_poses(poses)
-    check_memory(_signal_bytes(scene, len(truth), realizations, len(scene.leds)),
-                 f"estimate ({len(truth)} poses × {realizations} realizations)",
-                 "lower the realizations, the poses per call, or signal.samples_per_chip / periods")
+    P, L = len(truth), len(scene.leds)
+    if pose_ids is not None:
+        pose_ids = ids("pose_ids", pose_ids, P)
+    if led_positions is not None:
+        led_positions = points("led_positions", led_positions, (P, realizations, L, 3), f"(P, R, {L}, 3)")
+    room_model = _room_arg(room_model)
+    check_signal_work(scene, P, realizations)
     _no_options_with_response(response, render_options)
-    resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
+    resp = (_response(response, scene, truth) if response is not None
+            else render(scene, truth, engine=engine, **render_options))
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
     why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError, OptionsError
 
-__all__ = ["count", "finite", "choice"]
+__all__ = ["count", "finite", "choice", "ids", "points"]
 
 
 def count(name: str, v: Any, lo: int = 0, hi: int | None = None) -> int:
@@ -49,3 +49,32 @@ def choice(name: str, v: Any, choices: Iterable[str], optional: bool = False) ->
     return v
 
 
+
+
+def ids(name: str, v: Any, n: int) -> np.ndarray:
+    """``v`` as ``n`` non-negative integer ids, an (n,) int64 array: 0.5 must not become id 0."""
+    a = np.asarray(v)
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.integer):
+        raise OptionsError(f"{name}: must be integers (one id per pose), got {a.dtype.name} values")
+    if a.shape != (n,):
+        raise InputError(f"{name}: need {n} ids (one per pose), got shape {a.shape}")
+    if (a < 0).any():
+        raise InputError(f"{name}: ids must be ≥ 0, got {int(a.min())}")
+    return a.astype(np.int64)
+
+
+def points(name: str, v: Any, shape: tuple[int, ...] | None, what: str, finite: bool = True) -> np.ndarray:
+    """``v`` as a float array that broadcasts to ``shape`` (None: any shape), finite unless told
+    otherwise (``what`` says the axes in the message, e.g. ``"(P, R, L, 3)"``)."""
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        raise OptionsError(f"{name}: must be numbers of shape {what}, got {type(v).__name__}") from None
+    if shape is not None:
+        try:
+            a = np.broadcast_to(a, shape)
+        except ValueError:
+            raise InputError(f"{name}: shape {a.shape} does not fit {what} = {shape}") from None
+    if finite and not np.isfinite(a).all():
+        raise InputError(f"{name}: must be finite numbers")
+    return a

@@ -51,6 +51,8 @@ def load_scene(path: str | Path | Scene) -> Scene:
     :class:`Scene` is returned as it is."""
     if isinstance(path, Scene):
         return path
+    if not isinstance(path, (str, Path)):
+        raise SceneError(f"scene: a Scene, a path or a bundled scene name, got {type(path).__name__}")
     p = Path(path)
     if not p.suffix and not p.exists():
         p = bundled("scenes") / f"{p}.toml"
@@ -70,6 +72,8 @@ def scene_to_si(scene: Scene) -> dict[str, Any]:
     ``side: 0.00275`` [m], ``half_angle_deg`` becomes ``half_angle`` [rad], ``area_mm2`` [m²].
     Derived quantities useful downstream are added (``leds[i].lambertian_order``).
     """
+    if not isinstance(scene, Scene):
+        raise SceneError(f"scene: a Scene (from load_scene), got {type(scene).__name__}")
     d = to_si(scene.model_dump(mode="json"))
     for led, src in zip(d["leds"], scene.leds):
         if isinstance(src.pattern, LambertianPattern):

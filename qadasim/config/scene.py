@@ -691,9 +691,9 @@ class Scene(Strict):
         table; a dict replaces a whole table. Raises :class:`~qadasim.errors.SceneError` naming
         the key when it does not exist or the variant is invalid."""
         updates = key if isinstance(key, dict) else {key: value}
-        bad = next((k for k in updates if not isinstance(k, str)), None)
-        if bad is not None:
-            raise SceneError(f"replace: a key is a dotted path string such as 'receiver.aperture.side_mm', got {bad!r}")
+        bad = [k for k in updates if not isinstance(k, str)]     # a list: a key of None is bad too
+        if bad:
+            raise SceneError(f"replace: a key is a dotted path string such as 'receiver.aperture.side_mm', got {bad[0]!r}")
         d = self.model_dump(mode="json")
         added = [k for k, v in updates.items() if _set_key(d, k, _plain(v))]
         _drop_stale(d, updates)

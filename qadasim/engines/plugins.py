@@ -57,6 +57,8 @@ def engine_names() -> tuple[str, ...]:
 def register_engine(engine: type[Engine] | str, name: str | None = None) -> None:
     """Add an engine class (or a ``"module:class"`` imported when first used) under ``name``
     (default: the class's ``name``); a later registration under a name replaces the earlier."""
+    if not isinstance(engine, str) and not (isinstance(engine, type) and issubclass(engine, Engine)):
+        raise OptionsError(f"register_engine: needs an Engine class or 'module:class', got {engine!r}")
     if name is None:
         if isinstance(engine, str):
             raise OptionsError("register_engine: give the name of an engine given as 'module:class'")

@@ -243,6 +243,8 @@ def load_probes(path: str | Path) -> ProbeSet:
     """Read a probes file (ProbeError in one line naming the file and the reason when it is missing,
     empty, truncated, damaged or not a probes file: every array is read and its shape checked); kept
     in memory while the file is unchanged, so repeated renders do not re-read it."""
+    if not isinstance(path, (str, Path)):
+        raise ProbeError(f"probes: a probes file (a path), got {type(path).__name__}")
     path = Path(path)
     if not path.is_file():
         raise ProbeError(f"probes: file {str(path)!r} not found (build it with qadasim probes build)")

@@ -46,7 +46,7 @@ import scipy.fft as sfft
 
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
-from ..config.args import count
+from ..config.args import count, ids
 from .correlate import decorrelate, peak_psr, read_at_lags
 from .frontend import CHANNELS, channel_gains, channel_steps, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
@@ -379,9 +379,7 @@ def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed
     R, seed = count("realizations", realizations, 1), count("seed", seed, 0)   # 2.5 must not run 2
     s, plan, mode, spread, gain = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
     P, L = response.n_poses, plan.n_leds
-    pose_ids = np.arange(P) if pose_ids is None else np.asarray(pose_ids, np.int64).reshape(-1)
-    if pose_ids.shape != (P,) or (pose_ids < 0).any():
-        raise ValueError(f"pose_ids: need {P} non-negative ids")
+    pose_ids = np.arange(P) if pose_ids is None else ids("pose_ids", pose_ids, P)
     H = combination_matrix(response.n_quadrants)
     o = {k: np.full((P, R, L), np.nan) for k in ("px", "py", "psr", "amplitude")}
     o["lag"] = np.zeros((P, R, L), np.int64)

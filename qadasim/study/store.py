@@ -298,7 +298,11 @@ def _column_unit(name: str) -> str:
 def read_dataframe(out: Path):
     """The study's results as a :class:`pandas.DataFrame` (one row per pose × noise level ×
     algorithm × realization, the columns of this module's docstring); ``df.attrs`` holds the
-    metadata (``study``, ``scene`` as dicts, ``qadasim_version``, ``seed``, …) and ``units``."""
+    metadata (``study``, ``scene`` as dicts, ``qadasim_version``, ``seed``, …) and ``units``. A
+    folder without a readable study table is a StudyError naming it (:func:`check_results`)."""
+    if not isinstance(out, (str, Path)):
+        raise StudyError(f"out: a study output folder (a path), got {type(out).__name__}")
+    check_results(out)
     t = read_results(out)
     df = t.to_pandas()
     meta = read_metadata(out)

@@ -33,7 +33,7 @@ from ..engines import get_engine, prepare, render
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
 from ..estimate.roomaware import room_model
-from ..pipeline import estimate
+from ..pipeline import check_signal_work, estimate
 from ..seeds import derive_seed
 from ..signal.chain import REASON_CODE
 from ..version import __version__
@@ -242,6 +242,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise StudyError(f"--out {out}: exists and is not a directory")
+    # each chunk is one estimate call: its signal-chain bound is checked here, before any chunk runs
+    check_signal_work(scene, min(study.chunk_poses, len(study.all_poses())), study.realizations)
     n_rows = study.n_rows()
     check_memory(ROW_BYTES * n_rows, f"the results table of study {study.name!r} ({n_rows:,} rows)",
                  "lower the realizations, the noise levels, the algorithms or the number of poses")
