@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_mesh_file", "check_aperture_mesh", "aperture_mesh_opening", "check_room_xml", "mesh_bounds", "mesh_contains", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
+from ..errors import QadasimWarning
+
+__all__ = ["check_mesh_file", "check_aperture_mesh", "aperture_mesh_opening", "check_room_xml", "room_xml_gaps", "XML_SHAPES", "mesh_bounds", "mesh_contains", "xml_references", "scene_files", "file_hash", "MESH_SUFFIXES"]
 
 #: mesh formats that are parsed (others are only checked for existence)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
@@ -216,37 +220,209 @@ def mesh_blocks(path: str, a: np.ndarray, b: np.ndarray, chunk: int = 1 << 20) -
     return out
 
 
-def check_room_xml(path: str) -> None:
-    """Check a Mitsuba room XML without Mitsuba (module docstring)."""
+#: Mitsuba 3's shape plugins a room XML may use
+XML_SHAPES = ("ply", "obj", "serialized", "rectangle", "cube", "sphere", "disk", "cylinder", "shapegroup",
+              "instance", "bsplinecurve", "linearcurve", "sdfgrid", "ellipsoids", "ellipsoidsmesh")
+#: the mesh file a shape plugin reads, by its suffix (Mitsuba reads the content as this format)
+XML_MESH_SUFFIX = {"ply": ".ply", "obj": ".obj", "serialized": ".serialized"}
+#: number-valued elements whose ``value`` Mitsuba parses as a float (a typo fails only at render)
+_XML_FLOATS = ("float", "integer")
+#: deepest chain of <include>s followed
+MAX_XML_INCLUDES = 32
+
+
+def _xml_root(path: Path, top: Path) -> ET.Element:
+    """The parsed root of one XML file of the room (``top`` is the room XML, named in the errors)."""
+    where = f"room XML {str(top)!r}" + ("" if path == top else f" (included {path.name!r})")
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as e:
-        raise ValueError(f"room XML {path!r}: not well-formed XML ({e})") from None
+        raise ValueError(f"{where}: not well-formed XML ({e})") from None
     except OSError as e:
-        raise ValueError(f"room XML {path!r}: cannot read ({e.strerror})") from None
+        raise ValueError(f"{where}: cannot read ({e.strerror})") from None
     if root.tag != "scene":
-        raise ValueError(f"room XML {path!r}: the root element is <{root.tag}>, not <scene>")
-    base = Path(path).parent
-    for name, f in _references(root, base):
+        raise ValueError(f"{where}: the root element is <{root.tag}>, not <scene>")
+    if not re.fullmatch(r"\d+\.\d+\.\d+", root.get("version") or ""):
+        raise ValueError(f"{where}: <scene> needs a version attribute such as version=\"3.0.0\", "
+                         f"got {root.get('version')!r}")
+    return root
+
+
+def _xml_tree(path: Path, top: Path, chain: tuple[Path, ...] = ()) -> list[tuple[Path, ET.Element]]:
+    """(file, root) of the room XML and every file it includes, depth first; an include that is
+    missing, includes itself (directly or not) or nests too deep is a ValueError naming it."""
+    chain = (*chain, path.resolve())
+    root = _xml_root(path, top)
+    out = [(path, root)]
+    for inc in root.iter("include"):
+        name = inc.get("filename") or ""
+        f = Path(name) if Path(name).is_absolute() else path.parent / name
+        if not name or not f.is_file():
+            raise ValueError(f"room XML {str(top)!r}: <include filename={name!r}> names no file (looked in {path.parent})")
+        if f.resolve() in chain:
+            raise ValueError(f"room XML {str(top)!r}: <include filename={name!r}> includes itself (a cycle through "
+                             f"{' → '.join(p.name for p in (*chain, f))})")
+        if len(chain) > MAX_XML_INCLUDES:
+            raise ValueError(f"room XML {str(top)!r}: includes nest deeper than {MAX_XML_INCLUDES}")
+        out += _xml_tree(f, top, chain)
+    return out
+
+
+def _substitute(value: str, defaults: dict[str, str], top: Path) -> str:
+    """``$name`` replaced by its ``<default>`` (qadasim passes Mitsuba no parameters)."""
+    def sub(m: re.Match) -> str:
+        if m.group(1) not in defaults:
+            raise ValueError(f"room XML {str(top)!r}: ${m.group(1)} has no <default name={m.group(1)!r} value=…/> "
+                             "(qadasim passes the XML no parameters)")
+        return defaults[m.group(1)]
+    return re.sub(r"\$(\w+)", sub, value)
+
+
+def check_room_xml(path: str) -> None:
+    """Check a Mitsuba room XML without Mitsuba (module docstring), so that what Mitsuba's parser
+    would refuse at render time is a one-line error at load naming the file and the fault; an
+    open room is a :class:`~qadasim.errors.QadasimWarning` (:func:`room_xml_gaps`)."""
+    top = Path(path)
+    tree = _xml_tree(top, top)
+    els = [(f, el) for f, root in tree for el in root.iter()]
+    defaults = {el.get("name"): el.get("value") or "" for _, el in els if el.tag == "default" and el.get("name")}
+    ids = {el.get("id") for _, el in els if el.get("id") and el.tag != "ref"}     # a <ref id> names, not defines
+    for f, el in els:
+        for k, v in el.attrib.items():
+            if "$" in v:
+                el.set(k, _substitute(v, defaults, top))
+        if el.tag == "ref" and el.get("id") not in ids:
+            raise ValueError(f"room XML {path!r}: <ref id={el.get('id')!r}> names no object (no element has that id)")
+        if el.tag in _XML_FLOATS and el.get("value") is not None:
+            try:
+                float(el.get("value"))
+            except ValueError:
+                raise ValueError(f"room XML {path!r}: <{el.tag} name={el.get('name')!r}> has the value "
+                                 f"{el.get('value')!r}, not a number") from None
+        if el.tag == "emitter":
+            raise ValueError(f"room XML {path!r}: holds an <emitter type={el.get('type')!r}>; the light comes from the "
+                             "scene's [[leds]] only (remove the emitter)")
+    shapes = [(f, el) for f, root in tree for el in root if el.tag == "shape"]
+    if not shapes:
+        raise ValueError(f"room XML {path!r}: holds no <shape> (a room needs surfaces to reflect light)")
+    base = top.parent
+    for f, sh in shapes:
+        kind = sh.get("type")
+        if kind not in XML_SHAPES:
+            hint = (" (Mitsuba reads meshes as ply, obj or serialized: convert the STL to PLY, e.g. with trimesh)"
+                    if kind in ("stl", "off") else "")
+            raise ValueError(f"room XML {path!r}: <shape type={kind!r}> is not a Mitsuba shape{hint}; "
+                             f"use one of {', '.join(XML_SHAPES)}")
+        if kind in ("shapegroup", "instance"):
+            continue
+        if kind in XML_MESH_SUFFIX:
+            name = next((c.get("value") for c in sh if c.tag == "string" and c.get("name") == "filename"), None)
+            if not name:
+                raise ValueError(f"room XML {path!r}: <shape type={kind!r}{_id(sh)}> names no filename")
+            if Path(name).suffix.lower() != XML_MESH_SUFFIX[kind]:
+                raise ValueError(f"room XML {path!r}: <shape type={kind!r}> reads {XML_MESH_SUFFIX[kind]} files, "
+                                 f"not {name!r}")
+    for name, f in _references(els, base):
         if not f.is_file():
             raise ValueError(f"room XML {path!r}: references {name!r}, which does not exist (looked in {base})")
         if f.suffix.lower() in MESH_SUFFIXES:
             check_mesh_file(str(f), f"mesh {name!r} of room XML")
+    for f, sh in shapes:
+        if sh.get("type") not in ("shapegroup", "instance") and not any(
+                c.tag == "bsdf" or (c.tag == "ref" and c.get("id") in ids) for c in sh):
+            raise ValueError(f"room XML {path!r}: <shape type={sh.get('type')!r}{_id(sh)}> has no <bsdf> (Mitsuba "
+                             "would make it diffuse with reflectance 0.5 without a word): give it one")
+    gaps = room_xml_gaps(shapes, base)
+    if gaps:
+        warnings.warn(f"room XML {path}: the room is not closed ({gaps}): light that leaves through the gaps "
+                      "is lost, as under an open sky (fine if the room is meant to be open)", QadasimWarning,
+                      stacklevel=2)
 
 
-def _references(root: ET.Element, base: Path) -> list[tuple[str, Path]]:
+def _id(el: ET.Element) -> str:
+    return f" id={el.get('id')!r}" if el.get("id") else ""
+
+
+def room_xml_gaps(shapes: list[tuple[Path, ET.Element]], base: Path) -> str:
+    """Why the room's surfaces do not close it ('' when they do, or when it cannot be told): the
+    triangles of its ply/obj meshes, joined (vertices merged to 1 µm), must leave no open edge.
+    Shapes of other types, or transforms other than translate/scale/matrix, are not checked."""
+    import trimesh
+
+    parts = []
+    for f, sh in shapes:
+        name = next((c.get("value") for c in sh if c.tag == "string" and c.get("name") == "filename"), None)
+        if sh.get("type") not in ("ply", "obj") or not name:
+            return ""
+        M = _to_world(sh)
+        if M is None:
+            return ""
+        try:
+            m = trimesh.load(_find(name, f, base), force="mesh", process=False)
+        except Exception:  # noqa: BLE001 — already checked readable; anything else: not told
+            return ""
+        parts.append(trimesh.Trimesh(m.vertices, m.faces, process=False).apply_transform(M))
+    mesh = trimesh.util.concatenate(parts)
+    mesh.merge_vertices(digits_vertex=6)
+    open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+    return f"{open_edges} open edges" if open_edges else ""
+
+
+def _to_world(sh: ET.Element) -> np.ndarray | None:
+    """The shape's ``to_world`` as a 4 × 4 matrix (identity without one); None for a transform
+    this check does not read (rotate, lookat)."""
+    M = np.eye(4)
+    tr = next((c for c in sh if c.tag == "transform" and c.get("name") == "to_world"), None)
+    for op in ([] if tr is None else list(tr)):
+        T = np.eye(4)
+        try:
+            if op.tag == "translate":
+                T[:3, 3] = [float(op.get(k, 0)) for k in "xyz"]
+            elif op.tag == "scale":
+                v = op.get("value")
+                T[:3, :3] = np.diag([float(v)] * 3 if v is not None else [float(op.get(k, 1)) for k in "xyz"])
+            elif op.tag == "matrix":
+                T = np.array([float(x) for x in re.split(r"[\s,]+", op.get("value", "").strip())]).reshape(4, 4)
+            else:
+                return None
+        except ValueError:
+            return None
+        M = T @ M
+    return M
+
+
+def _references(els, base: Path) -> list[tuple[str, Path]]:
+    """(name, path) of every file the elements name: ``els`` are (file, element) pairs, a relative
+    name looked up next to the file that names it, then next to the room XML (``base``), as
+    Mitsuba's file resolver does."""
     out = []
-    for el in root.iter("string"):
+    for f, el in els:
         name = el.get("value") or ""
-        if el.get("name") != "filename" or not name or "$" in name:   # "$x": substituted at load, not checkable
+        if el.tag != "string" or el.get("name") != "filename" or not name:
             continue
-        out.append((name, Path(name) if Path(name).is_absolute() else base / name))
+        out.append((name, _find(name, f, base)))
     return out
 
 
+def _find(name: str, f: Path, base: Path) -> Path:
+    p = Path(name)
+    if p.is_absolute():
+        return p
+    return f.parent / name if (f.parent / name).is_file() else base / name
+
+
 def xml_references(path: str) -> list[str]:
-    """The files a (valid) room XML names, as paths [str]."""
-    return [str(f) for _, f in _references(ET.parse(path).getroot(), Path(path).parent)]
+    """The files a (valid) room XML names, as paths [str]: the files it includes and the files
+    their shapes name (``$name`` taken from its ``<default>``)."""
+    top = Path(path)
+    tree = _xml_tree(top, top)
+    els = [(f, el) for f, root in tree for el in root.iter()]
+    defaults = {el.get("name"): el.get("value") or "" for _, el in els if el.tag == "default" and el.get("name")}
+    for _, el in els:
+        for k, v in el.attrib.items():
+            if "$" in v:
+                el.set(k, _substitute(v, defaults, top))
+    return [str(f) for f, _ in tree[1:]] + [str(f) for _, f in _references(els, top.parent)]
 
 
 def scene_files(scene) -> list[str]:

@@ -23,6 +23,8 @@ import math
 import re
 from typing import Annotated, Any, Literal, Union
 
+from pathlib import Path
+
 import numpy as np
 from pydantic import Field, SerializeAsAny, ValidationError, ValidationInfo, WrapValidator, field_validator, model_validator
 
@@ -341,6 +343,9 @@ class MeshObject(Strict):
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
         path = resolve_file(v, info.context, "mesh file")
+        if Path(path).suffix.lower() not in (".ply", ".obj"):    # what Mitsuba's shape plugins read
+            raise ValueError(f"mesh file {path!r}: the ray tracer reads PLY and OBJ room meshes; convert it "
+                             "(e.g. trimesh.load(f).export('table.ply'))")
         check_mesh_file(path, "mesh file")
         return path
 

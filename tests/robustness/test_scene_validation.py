@@ -163,7 +163,8 @@ def test_bad_room_xml(tmp_path, cli, body, needle):
 
 
 def test_room_xml_with_a_garbage_mesh_and_with_a_good_one(tmp_path, cli):
-    body = "<scene version='3.0.0'><shape type='ply'><string name='filename' value='walls.ply'/></shape></scene>"
+    body = ("<scene version='3.0.0'><shape type='ply'><string name='filename' value='walls.ply'/>"
+            "<bsdf type='diffuse'/></shape></scene>")
     (tmp_path / "walls.ply").write_bytes(b"\x00\x01garbage")
     assert_one_line_error(cli("scene", _room_xml(tmp_path, body)), "scene", "walls.ply")
     trimesh.creation.box((2.0, 2.0, 3.4)).export(tmp_path / "walls.ply")
@@ -182,7 +183,7 @@ def test_relative_files_are_found_next_to_the_scene_from_any_folder(tmp_path, mo
     own.mkdir()
     trimesh.creation.box((2.0, 2.0, 3.4)).export(own / "walls.ply")
     (own / "room.xml").write_text("<scene version='3.0.0'><shape type='ply'>"
-                                  "<string name='filename' value='walls.ply'/></shape></scene>")
+                                  "<string name='filename' value='walls.ply'/><bsdf type='diffuse'/></shape></scene>")
     d = bundled_scene("aparicio2021-room")
     d["room"] = {"kind": "xml", "xml": "room.xml"}
     p = _write(own, d)

@@ -23,6 +23,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ...emission import axisymmetric, intensity
+from ...errors import QadasimWarning
 
 __all__ = ["intensity_table", "lookup", "TABLE_NODES"]
 
@@ -33,7 +34,8 @@ def intensity_table(leds, n: int = TABLE_NODES) -> np.ndarray:
     odd = [l.id for l in leds if not axisymmetric(l)]
     if odd:
         warnings.warn(f"LED(s) {', '.join(odd)}: the ray tracer uses the azimuthal average of the "
-                      "azimuth-dependent pattern (the analytic engine uses every C-plane)", stacklevel=2)
+                      "azimuth-dependent pattern (the analytic engine uses every C-plane)", QadasimWarning,
+                      stacklevel=2)
     phi = np.linspace(0.0, np.pi, n)
     return np.stack([intensity(led, np.cos(phi)) for led in leds])
 

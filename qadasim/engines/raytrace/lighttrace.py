@@ -159,8 +159,11 @@ def emit_photons(room, scene, diffuse, *, photons: int = 8192, seed: int = 0, re
     rho = dr.select(valid & (facing | two), rho, 0.0)
     W = f32(w) * rho * dr.inv_pi / N
     length = dr.select(valid, si.t + 1e-4, 0.0)
-    pa = f32(pdf) * dr.abs(dr.dot(nrm, ray.d)) / dr.square(length)      # solid angle → area at x
-    p = si.p
+    # a photon that leaves an open room hits nothing: weight 0 at a finite point (its si.p is inf,
+    # and 0 · inf in the connection would make every pose's power NaN)
+    pa = dr.select(valid, f32(pdf) * dr.abs(dr.dot(nrm, ray.d)) / dr.square(length), 0.0)  # solid angle → area at x
+    p = dr.select(valid, si.p, mi.Point3f(0.0))
+    nrm = dr.select(valid, nrm, mi.Vector3f(0.0, 0.0, 1.0))
     x = dr.concat([p.x, p.y, p.z])
     nn = dr.concat([nrm.x, nrm.y, nrm.z])
     dr.eval(x, nn, W, pa, length)
@@ -221,7 +224,8 @@ def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n
         c = dr.select(ok, w * cos_x * ob.z / d2 * 1e-6, 0.0)   # A in mm² → m²
         if n_gather:                                        # balance heuristic against gathering
             p_lt = No_f * dr.gather(mi.Float, ph.pa, k)
-            c *= p_lt / (p_lt + Ng_f * dr.inv_pi * ob.z * cos_x / d2)
+            # the weight only where the photon counts: elsewhere it may be 0/0
+            c = dr.select(ok, c * p_lt / (p_lt + Ng_f * dr.inv_pi * ob.z * cos_x / d2), 0.0)
         A = lookup_table(tab, ob, ok)
         tb = mi.UInt32(dr.minimum((dr.gather(mi.Float, ph.length, k) + dist) * inv_c_bin, last))
         vals = [c * A[j] for j in range(Q)]

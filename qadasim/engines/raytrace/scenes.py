@@ -40,6 +40,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ...config import Material, Scene
+from ...errors import SceneError
 from .receiver_mesh import ROLE_PAD, ReceiverAssembly
 
 __all__ = ["bsdf_dict", "box_faces", "room_scene", "diffuse_table", "receiver_scene", "ReceiverScene",
@@ -93,6 +94,18 @@ def box_faces(size_m, center_m) -> dict[str, np.ndarray]:
     return out
 
 
+def load_room_xml(path: str):
+    """The room XML through Mitsuba's own parser, in a guarded step: what the load-time check
+    (:func:`~qadasim.config.files.check_room_xml`) cannot see is one line naming the file, not a
+    parser traceback."""
+    try:
+        return mi.load_file(path)
+    except RuntimeError as e:
+        lines = [l.strip() for l in str(e).splitlines() if l.strip()]
+        why = lines[-1] if lines else type(e).__name__
+        raise SceneError(f"room XML {path!r}: Mitsuba cannot load it: {why[:300]}") from None
+
+
 def _room_shapes(scene: Scene) -> dict[str, Any]:
     room = scene.room
     shapes: dict[str, Any] = {}
@@ -102,7 +115,7 @@ def _room_shapes(scene: Scene) -> dict[str, Any]:
             mat = mats.floor if name == "floor" else mats.ceiling if name == "ceiling" else mats.walls
             shapes[name] = {"type": "rectangle", "to_world": mi.ScalarTransform4f(M), "bsdf": bsdf_dict(mat)}
     else:
-        xml = mi.load_file(str(room.xml))
+        xml = load_room_xml(str(room.xml))
         for k, s in enumerate(xml.shapes()):
             shapes[f"xml_{k}_{s.id()}"] = s
     for k, mo in enumerate(room.meshes):
