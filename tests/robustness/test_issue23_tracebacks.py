@@ -48,3 +48,15 @@ def test_top_level_summarize_argument():
     with pytest.raises(InputError) as e:
         q.summarize(None)
     assert str(e.value).startswith("est: ") and "\n" not in str(e.value)
+
+
+def test_twin_with_too_few_leds_for_pnp(cli, tmp_path):
+    """Three LEDs ran every case of the twin and ended in a TypeError formatting a mean of no poses;
+    refused before any work, naming the scene and the solver's need."""
+    d = bundled_scene("aparicio2021-room")
+    d["leds"] = d["leds"][:3]
+    p = tmp_path / "three.toml"
+    p.write_text(to_toml(d))
+    assert_one_line_error(cli("twin", p, "--out", tmp_path / "o", "--quick"), "twin", "scene", "ippe needs ≥ 4 LEDs",
+                          "has 3")
+    assert not (tmp_path / "o").exists()

@@ -44,6 +44,7 @@ from ...engines import engine_options
 from ...engines import render
 from ...errors import OptionsError
 from ...estimate.calibrate import CalibrationFit, fit_eq3, fit_eq3_pose
+from ...estimate.solvers import get_solver
 from ...geometry import project
 from ...pipeline import estimate
 from ...signal.channel import responsivity
@@ -307,8 +308,9 @@ def _case(name: str, scene: Scene, engine: str, opts: TwinOptions, cal_xy: np.nd
                             float(tail.sum() / (resp.power_w - resp.direct_w).sum()) if tail is not None else None,
                             opts.bounces, tail_ratio, getattr(resp.diagnostics, "truncation", None))
     fe = meas.front_end_json()
+    z = tables["A"].table.total.z.mean                     # None where no pose of A was ok
     log(f"{name}: λ = {paper_obj.focal_scale:.4f}, δ = {paper_obj.skew_rad:+.4f} rad, "
-        f"z mean {tables['A'].table.total.z.mean:.2f} cm ({time.perf_counter() - t0:.1f} s)")
+        f"z mean {'—' if z is None else f'{z:.2f} cm'} ({time.perf_counter() - t0:.1f} s)")
     return TwinCase(name, engine, scene.name, None if scene.room is None else scene.room.materials.walls.reflectance,
                     closed, paper_obj, flat, tables, paper_cal, mp,
                     FrontEnd(fe["gain_v_per_a"], fe["difference_gain"], scene.signal.noise.ambient_w_m2, fe["noise"]),
@@ -326,6 +328,11 @@ def run_twin(scene: Scene | str = "aparicio2021-experiment-room", opts: TwinOpti
     base = load_scene(scene).replace({"signal.noise.mode": "physical", "signal.noise.ambient_w_m2": opts.ambient_w_m2})
     if base.room is None:
         raise OptionsError("scene: the twin needs a room (e.g. aparicio2021-experiment-room)")
+    # every case's PnP needs the solver's points: fewer LEDs would run every case and end in a
+    # table without one pose
+    need = get_solver(opts.algorithm).min_points
+    if len(base.leds) < need:
+        raise OptionsError(f"scene: the twin's {opts.algorithm} needs ≥ {need} LEDs, the scene has {len(base.leds)}")
     cal_xy = _grid(opts.calibration_step_m)
     free = base.replace("room", None)
     cases = [_case("free space", free, "analytic", opts, cal_xy, None, say)]
