@@ -11,6 +11,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .config import EngineOptions
+from .errors import InputError
 from .geometry import POSE_COLUMNS, as_poses
 from .sensor.qada import ratios
 
@@ -342,7 +343,7 @@ class ChannelResponse:
     def delay_stats(self) -> dict[str, np.ndarray]:
         """:func:`delay_statistics` of the CIR, per pose, LED and element [s]."""
         if self.cir_w is None or self.cir_bin_s is None:
-            raise ValueError("delay_stats: no channel impulse response (render with engine='raytrace')")
+            raise InputError("delay_stats: no channel impulse response (render with engine='raytrace')")
         return delay_statistics(self.cir_w, self.cir_bin_s)
 
     def to_json(self, cir: bool = False) -> list[dict[str, Any]]:

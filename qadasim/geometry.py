@@ -14,6 +14,8 @@ Every function takes a leading batch axis (poses) and broadcasts.
 """
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,11 +66,11 @@ class Pose:
 def as_poses(poses) -> np.ndarray:
     """Coerce a Pose, a sequence of Poses or an (6,)/(P, 6) array to a (P, 6) float array [m, rad]."""
     if isinstance(poses, Pose):
-        return poses.as_array()[None]
-    if isinstance(poses, (list, tuple)) and any(isinstance(p, Pose) for p in poses):
-        # Poses and rows of six numbers may be mixed: each becomes a row, then the shape is checked
-        poses = [p.as_array() if isinstance(p, Pose) else p for p in poses]
+        poses = [poses]
     try:
+        if isinstance(poses, (list, tuple)) and any(isinstance(p, Pose) for p in poses):
+            # Poses and rows of six numbers may be mixed: each becomes a row, then the shape is checked
+            poses = [p.as_array() if isinstance(p, Pose) else p for p in poses]
         a = np.asarray(poses, float)
     except (TypeError, ValueError):
         raise InputError(f"poses: expected numbers of shape (P, 6) [x, y, z, alpha, beta, gamma], "
@@ -89,7 +91,11 @@ def rotation_matrix(alpha, beta, gamma) -> np.ndarray:
     returns       (..., 3, 3) rotation matrices
     ============  =========================================
     """
-    a, b, g = np.broadcast_arrays(*(np.asarray(v, float) for v in (alpha, beta, gamma)))
+    try:
+        a, b, g = np.broadcast_arrays(*(np.asarray(v, float) for v in (alpha, beta, gamma)))
+    except (TypeError, ValueError):
+        raise InputError(f"alpha, beta, gamma: must be numbers [rad] of broadcastable shapes, got "
+                         f"{', '.join(type(v).__name__ for v in (alpha, beta, gamma))}") from None
     ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
     R = np.empty(a.shape + (3, 3))
     R[..., 0, 0] = cg * cb
@@ -124,7 +130,11 @@ def world_to_camera(points: np.ndarray, poses) -> np.ndarray:
     """
     poses = as_poses(poses)
     R = rotation_matrix(poses[:, 3], poses[:, 4], poses[:, 5])
-    d = np.asarray(points, float) - poses[:, None, :3]
+    try:
+        d = np.asarray(points, float) - poses[:, None, :3]
+    except (TypeError, ValueError):
+        raise InputError(f"points: expected (L, 3) or (P, L, 3) world points [m], got {np.shape(points)} "
+                         f"{type(points).__name__}") from None
     return np.einsum("pji,plj->pli", R, d)  # Rᵀ (P − t)
 
 
@@ -148,6 +158,8 @@ def project(points: np.ndarray, poses, h_ap: float = 1.0) -> np.ndarray:
     returns       (P, L, 2) image points [m]; NaN where z_cam ≤ 0
     ============  =========================================
     """
+    if isinstance(h_ap, bool) or not isinstance(h_ap, numbers.Real) or not math.isfinite(h_ap):
+        raise InputError(f"h_ap: must be a finite number [m], got {h_ap!r}")
     pc = world_to_camera(points, poses)
     z = pc[..., 2:3]
     with np.errstate(divide="ignore", invalid="ignore"):

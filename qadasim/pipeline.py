@@ -192,6 +192,7 @@ def image_points(scene: Scene, px: np.ndarray, py: np.ndarray, inverse: str = "e
     Returns the points and a bool mask of the ones that are determined.
     """
     _need_qada(scene, "image points")
+    px, py = (points(n, v, None, "(…, L)", finite=False) for n, v in (("px", px), ("py", py)))
     if inverse == "eq3":
         xr = eq3(px, py, scene.calibration)
         return xr, np.all(np.isfinite(xr), axis=-1)

@@ -1,11 +1,28 @@
 """Checks of the files a scene names, run when the scene is loaded (before any work).
 
 Meshes (PLY/OBJ/STL…) are parsed with trimesh: the file must hold at least one triangle and
-only finite vertices. A room XML (Mitsuba's format) is checked without Mitsuba: it must be
-well-formed XML with a ``<scene>`` root, and every file it names (``<string name="filename"
-value="…"/>``, relative to the XML's folder) must exist; named meshes are parsed as above. Errors
-are ``ValueError`` in one line naming the file and the reason (pydantic turns them into the
-key's error).
+only finite vertices. A room XML (Mitsuba's format) is checked without Mitsuba (importing it
+takes seconds), for what its parser would refuse only at render time:
+
+* well-formed XML with a ``<scene version="x.y.z">`` root, in the file and every ``<include>``d
+  one (which must exist, and not include itself directly or through others);
+* every ``<ref id>`` names an element's ``id``; every ``$name`` has a ``<default name>`` (qadasim
+  passes the XML no parameters); ``<float>``/``<integer>`` values are numbers;
+* at least one ``<shape>``, each of a Mitsuba shape type (an ``stl`` shape is not one: Mitsuba
+  reads ply, obj and serialized meshes) with a file of its format, and each with a ``<bsdf>`` (or
+  a ``<ref>`` to one: Mitsuba would silently make it diffuse, ρ = 0.5);
+* no ``<emitter>``: the light comes from the scene's LEDs only;
+* every file it names (``<string name="filename" value="…"/>``, next to the file that names it,
+  then next to the room XML) exists; named meshes are parsed as above.
+
+An **open room** is legal: light that leaves it is lost, as under an open sky. Since a missing wall
+is more often a mistake, loading warns (:class:`~qadasim.errors.QadasimWarning`) when the ply/obj
+meshes of the room, joined, leave open edges (:func:`room_xml_gaps`; rooms with other shapes or
+transforms are not judged). What this check cannot see (an unknown BSDF plugin, say) fails in
+the ray tracer's guarded ``mi.load_file``, as one line naming the file.
+
+Errors are ``ValueError`` in one line naming the file and the reason (pydantic turns them into
+the key's error).
 """
 from __future__ import annotations
 

@@ -349,7 +349,7 @@ class Measurement:
 
 def _workers(workers: int | None) -> int:
     if workers is not None:
-        return max(1, int(workers))
+        return count("workers", workers, 1, 1024)
     env = os.environ.get("QADASIM_THREADS")
     if env:
         return max(1, int(env))

@@ -52,7 +52,7 @@ import numpy as np
 from ..channel import ChannelResponse
 from ..config import QADA, Scene, SignalSettings
 from ..engines import get_engine, render
-from ..errors import InputError
+from ..errors import InputError, OptionsError
 from . import channel as chan
 from .frontend import combination_matrix
 from .noise import quadrant_noise_psd
@@ -239,8 +239,10 @@ def prepare(response, scene: Scene, snr_db=None, noise=None, ratio_rule=None, sn
     """What a call fixes before drawing noise: the settings (overrides applied, gain resolved), the
     plan, the channel mode and delay spread, and the gain choice (None for a fixed gain)."""
     s = resolve_settings(scene, snr_db, noise, ratio_rule, snr_reference)
+    if not isinstance(response, ChannelResponse):
+        raise OptionsError(f"response: a ChannelResponse (from render), got {type(response).__name__}")
     if len(scene.leds) != len(response.led_ids):
-        raise ValueError(f"response has {len(response.led_ids)} LEDs, the scene {len(scene.leds)}")
+        raise InputError(f"response: rendered for {len(response.led_ids)} LEDs, the scene has {len(scene.leds)}")
     s, ch = choose_gain(scene, s, response)
     plan = make_plan(s, tuple(int(l.code) for l in scene.leds))
     mode, spread = chan.choose_mode(response, s)

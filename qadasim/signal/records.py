@@ -17,10 +17,13 @@ from typing import Any
 
 import numpy as np
 import scipy.fft as sfft
+from pydantic import ValidationError
 
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
+from ..config.args import finite
 from ..config.signal import PAPER_SNR_REFERENCE
+from ..errors import OptionsError
 from . import channel as chan
 from .codes import bipolar, code_set
 from .correlate import band_limited, correlate_spectrum, correlation_table, decorrelate, lag_windows
@@ -40,7 +43,7 @@ def resolve_settings(scene: Scene, snr_db: float | None = None, noise: str | Non
     s = scene.signal
     upd_noise: dict[str, Any] = {}
     if snr_db is not None:
-        upd_noise.update(snr_db=float(snr_db), mode="snr")
+        upd_noise.update(snr_db=finite("snr_db", snr_db), mode="snr")
     if noise is not None:
         upd_noise["mode"] = noise
     if snr_reference is not None:
@@ -51,7 +54,12 @@ def resolve_settings(scene: Scene, snr_db: float | None = None, noise: str | Non
         d["noise"]["snr_reference"] = PAPER_SNR_REFERENCE
     if ratio_rule is not None:
         d["ratio_rule"] = ratio_rule
-    return SignalSettings.model_validate(d)
+    try:
+        return SignalSettings.model_validate(d)
+    except ValidationError as e:    # the scene was valid: the call's override is wrong, named as its argument
+        err = e.errors()[0]
+        arg = {"mode": "noise"}.get(str(err["loc"][-1]), str(err["loc"][-1]))
+        raise OptionsError(f"{arg}: {err['msg']} (got {err.get('input')!r})") from None
 
 
 # ============================================================================ plan

@@ -326,6 +326,10 @@ def to_xarray(df):
     realization) — the named dims ``pose``, ``snr``, ``algorithm``, ``realization`` — with units in
     each variable's attributes; ``ds.to_dataframe()`` gives the table back. A study without SNR
     levels (noise ``physical`` or ``none``: ``snr_db`` NaN) has no ``snr`` dim."""
+    missing = [c for c in DIMS if c not in getattr(df, "columns", ())]
+    if missing:
+        raise StudyError(f"df: a study's results table (read_dataframe), got {type(df).__name__} without "
+                         f"the column {missing[0]!r}")
     no_snr = bool(df["snr_db"].isna().all())
     dims = [d for d in DIMS if not (no_snr and d == "snr_db")]
     ds = (df.drop(columns="snr_db") if no_snr else df).set_index(dims).to_xarray()

@@ -239,6 +239,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
         scheduler = _check_scheduler(scheduler)
     if not isinstance(resume, bool):
         raise OptionsError(f"resume: must be True or False, got {resume!r}")
+    if not isinstance(out, (str, Path)):
+        raise OptionsError(f"out: the study's output folder (a path), got {type(out).__name__}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise StudyError(f"--out {out}: exists and is not a directory")

@@ -61,8 +61,8 @@ def test_numpy_integers_are_counts():
 
 # ---------------------------------------------------------------- issue 23, group 13: data arguments
 from qadasim.engines.probes import load_probes  # noqa: E402
-from qadasim.pipeline import MAX_SIGNAL_SAMPLES, solve  # noqa: E402
-from qadasim.study.store import read_dataframe  # noqa: E402
+from qadasim.pipeline import MAX_SIGNAL_SAMPLES, image_points, solve  # noqa: E402
+from qadasim.study.store import read_dataframe, to_xarray as study_xarray  # noqa: E402
 
 R1 = q.render(SC, P)
 SC3 = SC.replace("leds", SC.model_dump(mode="json")["leds"][:3])
@@ -101,6 +101,22 @@ SC3 = SC.replace("leds", SC.model_dump(mode="json")["leds"][:3])
     (lambda: load_probes(None), "probes", "got NoneType"),
     (lambda: q.register_engine(3, "three"), "register_engine", "Engine class"),
     (lambda: q.scene_to_si("aparicio2021"), "scene", "got str"),
+    (lambda: q.render(SC, q.Pose("a", 0, 0)), "poses", "expected numbers"),
+    (lambda: q.render(SC, [q.Pose([1], 0, 0)]), "poses", "expected numbers"),
+    (lambda: q.rotation_matrix("a", 0, 0), "alpha, beta, gamma", "must be numbers"),
+    (lambda: q.project("x", P, 0.00255), "points", "world points"),
+    (lambda: q.project(SC.led_positions, P, "h"), "h_ap", "finite number"),
+    (lambda: image_points(SC, "a", "b"), "px", "must be numbers"),
+    (lambda: R1.delay_stats(), "delay_stats", "no channel impulse response"),
+    (lambda: measure("x", SC), "response", "ChannelResponse"),
+    (lambda: measure(R1, SC3), "response", "4 LEDs, the scene has 3"),
+    (lambda: measure(R1, SC, snr_db="x"), "snr_db", "must be a number"),
+    (lambda: measure(R1, SC, snr_reference="x"), "snr_reference", "Input should be"),
+    (lambda: measure(R1, SC, noise="loud"), "noise", "Input should be"),
+    (lambda: measure(R1, SC, workers="a"), "workers", "must be an integer"),
+    (lambda: measure(R1, SC, workers=0), "workers", "must be in 1"),
+    (lambda: run_study("quick", None), "out", "got NoneType"),
+    (lambda: study_xarray(None), "df", "got NoneType"),
 ])
 def test_bad_data_arguments_name_themselves(call, name, why):
     with pytest.raises(q.InputError) as e:
