@@ -45,3 +45,24 @@ def test_default_probes_are_well_within_the_bound():
     check_probes(sc, engine_options("hybrid"), 8)              # 8 planes of the defaults still go
     with pytest.raises(ResourceError, match="probe_step_m"):
         check_probes(sc, engine_options("hybrid", probe_step_m=1e-9), 1)
+
+
+# ------------------------------------------------------------------ design: its Monte Carlo work (issue 23.4)
+@pytest.mark.parametrize("argv, needle", [
+    (["--vary", "aperture.side=2..4mm", "--vary", "aperture.height=1.5..3.5mm", "--steps", "41", "--realizations",
+      "100"], "1681 designs × 1323 Monte Carlo poses × 100 realizations"),
+    (["--vary", "aperture.side=2..4mm", "--steps", "2", "--realizations", "2000"], "one design's Monte Carlo"),
+])
+def test_design_monte_carlo_bound_before_work(cli, tmp_path, argv, needle):
+    out = tmp_path / "d"
+    assert_one_line_error(cli("design", "aparicio2021", *argv, "--out", out), "design", "--realizations", needle)
+    assert not out.exists()
+
+
+def test_design_bound_in_the_api():
+    from qadasim.analysis.design import DesignOptions, check_design, parse_vary
+
+    opts = DesignOptions(vary=[parse_vary("aperture.side=2..4mm")], steps=41, realizations=10_000)
+    with pytest.raises(ResourceError, match="realizations: 41 designs"):
+        check_design(load_scene("aparicio2021"), opts)
+    check_design(load_scene("aparicio2021"), opts.model_copy(update={"realizations": 5}))

@@ -11,7 +11,8 @@ import numpy as np
 import xarray as xr
 
 from ...config import MM, QADA, Scene, load_scene
-from ...errors import OptionsError, SceneError
+from ...errors import OptionsError, ResourceError, SceneError
+from ...pipeline import MAX_SIGNAL_SAMPLES, check_signal_work, signal_samples
 from ..common import DATA, FLAT, OMIT, Record, grid_poses
 from .checkpoint import Checkpoint
 from .metrics import DesignMetrics, calibrated, design_scene, evaluate_design, mc_poses
@@ -198,10 +199,18 @@ def pareto_front(designs: list[Design], objectives, among: list[Design] | None =
     return front
 
 
+#: most record samples the signal chain may compute over a whole design grid: ten times one
+#: estimate call's bound (:data:`~qadasim.pipeline.MAX_SIGNAL_SAMPLES`), about half an hour on two cores
+MAX_DESIGN_SAMPLES = 10 * MAX_SIGNAL_SAMPLES
+
+
 def check_design(scene: Scene, opts: DesignOptions) -> None:
     """The options against the scene, before any work: a varied key must change the receiver (an
     OptionsError naming ``vary`` and the key otherwise). A hood's inner side changes nothing where
-    there is no hood (height 0 or unset, not varied, no hooded receiver compared)."""
+    there is no hood (height 0 or unset, not varied, no hooded receiver compared). The Monte Carlo
+    work (every design × its poses × realizations, counted as if every pose were covered) must
+    stay within :data:`MAX_DESIGN_SAMPLES`, and one design's within an estimate call's bound (a
+    ResourceError naming ``realizations`` and what to lower)."""
     keys = [v.key for v in opts.vary]
     if "hood.inner_side" in keys and "hood.height" not in keys and "hooded" not in opts.compare:
         bases = [variant_scene(scene, n) for n in opts.compare] or [scene]
@@ -209,6 +218,22 @@ def check_design(scene: Scene, opts: DesignOptions) -> None:
             raise OptionsError("vary: hood.inner_side: the receiver has no hood (receiver.hood.height_mm is "
                                f"{scene.receiver.hood.height_mm}), so its inner side changes nothing; give the "
                                "scene a hood height, or vary hood.height too")
+    eff = opts.effective()
+    if eff.realizations == 0:
+        return
+    poses, _, _ = grid_poses(scene, eff.gammas_deg, eff.quick)
+    P = len(poses) if eff.mc == "grid" else len(mc_poses(scene, eff.gammas_deg[0], eff.quick))
+    n = max(len(eff.compare), 1) * eff.steps ** len(eff.vary)
+    work = n * signal_samples(scene, P, eff.realizations)
+    fix = "lower --realizations or --steps, give fewer --gamma-deg, or use --mc table1"
+    if work > MAX_DESIGN_SAMPLES:
+        raise ResourceError(f"realizations: {n} designs × {P} Monte Carlo poses × {eff.realizations} realizations "
+                            f"would compute about {work:.2g} record samples, beyond the bound of "
+                            f"{MAX_DESIGN_SAMPLES:.0e} (about half an hour on two cores); {fix}")
+    try:
+        check_signal_work(scene, P, eff.realizations)
+    except ResourceError as e:
+        raise ResourceError(f"realizations: one design's Monte Carlo is beyond an estimate's bound ({e}); {fix}") from None
 
 
 def run_design(scene: Scene | str, opts: DesignOptions, log: Callable[[str], None] | None = None,
