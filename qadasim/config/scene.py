@@ -23,6 +23,8 @@ import math
 import re
 from typing import Annotated, Any, Literal, Union
 
+from pathlib import Path
+
 import numpy as np
 from pydantic import Field, SerializeAsAny, ValidationError, ValidationInfo, WrapValidator, field_validator, model_validator
 
@@ -341,6 +343,9 @@ class MeshObject(Strict):
     @classmethod
     def _resolve(cls, v: str, info: ValidationInfo) -> str:
         path = resolve_file(v, info.context, "mesh file")
+        if Path(path).suffix.lower() not in (".ply", ".obj"):    # what Mitsuba's shape plugins read
+            raise ValueError(f"mesh file {path!r}: the ray tracer reads PLY and OBJ room meshes; convert it "
+                             "(e.g. trimesh.load(f).export('table.ply'))")
         check_mesh_file(path, "mesh file")
         return path
 
@@ -691,9 +696,9 @@ class Scene(Strict):
         table; a dict replaces a whole table. Raises :class:`~qadasim.errors.SceneError` naming
         the key when it does not exist or the variant is invalid."""
         updates = key if isinstance(key, dict) else {key: value}
-        bad = next((k for k in updates if not isinstance(k, str)), None)
-        if bad is not None:
-            raise SceneError(f"replace: a key is a dotted path string such as 'receiver.aperture.side_mm', got {bad!r}")
+        bad = [k for k in updates if not isinstance(k, str)]     # a list: a key of None is bad too
+        if bad:
+            raise SceneError(f"replace: a key is a dotted path string such as 'receiver.aperture.side_mm', got {bad[0]!r}")
         d = self.model_dump(mode="json")
         added = [k for k, v in updates.items() if _set_key(d, k, _plain(v))]
         _drop_stale(d, updates)
