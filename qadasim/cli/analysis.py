@@ -39,7 +39,7 @@ def cmd_validate(args) -> None:
     engine = engine_from_args(args, "raytrace")
     gammas = tuple(args.gamma_deg) if args.gamma_deg else (0.0, 120.0, 240.0)
     opts = _options(ValidateOptions, quick=args.quick, gammas_deg=gammas, algorithm=args.algorithm,
-                    raytrace=not args.no_raytrace, engine=engine)
+                    raytrace=not args.no_raytrace, electronics=not args.no_electronics, engine=engine)
     check_out_dir(args.out)
     scene = load_scene(args.scene)
     if not isinstance(scene.receiver, QADA):
@@ -175,6 +175,8 @@ def add_commands(sub) -> None:
                    help="receiver yaw of the pose grid [deg], repeatable (default 0, 120, 240)")
     p.add_argument("--algorithm", choices=solver_choices(), default="lm", help="PnP algorithm (default lm)")
     p.add_argument("--no-raytrace", dest="no_raytrace", action="store_true", help="skip the ray-traced parts")
+    p.add_argument("--no-electronics", dest="no_electronics", action="store_true",
+                   help="skip the electronics error budget (not run with --quick anyway)")
     add_engine_args(p, engine_choice=False, engines=("raytrace",))
     p.set_defaults(func=cmd_validate)
 

@@ -265,3 +265,38 @@ def error_budget(r):
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title(f"error budget: each effect alone — {r.scene}")
     return fig
+
+
+def electronics_figure(r):
+    """The electronics error budget (:class:`~qadasim.analysis.validate.electronics.ElectronicsBudget`):
+    median 3-D position error per effect (± its standard error, bootstrap) and the 90th percentile,
+    the remedies hatched below the effect they answer; None when not computed."""
+    b = r.electronics
+    if isinstance(b, Unavailable) or not b.rows:
+        return None
+    rows = b.rows
+    fig, ax = plt.subplots(figsize=(10, 0.42 * len(rows) + 1.6), constrained_layout=True)
+    y = np.arange(len(rows))
+    med = np.array([np.nan if w.median_m is None else 100 * w.median_m for w in rows])
+    se = np.array([np.nan if w.median_stderr_m is None else 100 * w.median_stderr_m for w in rows])
+    p90 = np.array([np.nan if w.p90_m is None else 100 * w.p90_m for w in rows])
+    base = med[0]
+    for yi, w, m, e, q in zip(y, rows, med, se, p90):
+        ax.barh(yi, m, xerr=None if not np.isfinite(e) else e, height=0.6, color="C0" if not w.remedy else "C2",
+                hatch="//" if w.remedy else None, alpha=0.85)
+        ax.plot([q], [yi], "k|", ms=10)
+        if np.isfinite(m):
+            ax.text(m, yi, f"  {m:.3g} cm ({m / base:.2g}×)", va="center", fontsize=7)
+    if np.isfinite(base):
+        ax.axvline(base, color="0.4", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yticks(y, [("   ↳ " if w.remedy else "") + w.effect for w in rows], fontsize=8)
+    ax.invert_yaxis()
+    noise = f"{b.snr_db:g} dB SNR" if b.snr_db is not None else f"physical noise, {b.ambient_w_m2:g} W/m² ambient"
+    ax.set_xlabel(f"median 3-D position error [cm] (± s.e.; | 90th percentile)\nIPPE, {b.n_poses} poses × "
+                  f"{b.realizations} realizations, {noise}")
+    if np.isfinite(med).any():
+        ax.set_xlim(left=0.5 * np.nanmin(med))
+    ax.grid(alpha=0.3, axis="x")
+    ax.set_title(f"electronics error budget — {r.scene} (hatched: the remedy of the row above)")
+    return fig

@@ -27,7 +27,9 @@ _FIGS = (("error_budget.png", "Error budget: RMS |Δposition| per effect alone, 
          ("image_error_maps.png", "Largest image-point error over the LEDs [µm] per method (linear scale)."),
          ("pose_error_maps.png", "Position error |Δt| [mm] and Δz [mm] per method (Δz on a scale centred on 0)."),
          ("effects.png", "RMS pose shift of each one-factor variant."),
-         ("multipath.png", "Multipath: p scale κ and mean Δz against the bounce order (± s.e.), the Δz map."))
+         ("multipath.png", "Multipath: p scale κ and mean Δz against the bounce order (± s.e.), the Δz map."),
+         ("electronics.png", "Electronics error budget: median position error per effect of the receiver as built "
+          "(± s.e.), the remedies hatched."))
 
 
 def write_validation(result: ValidationResult, out_dir) -> list[Path]:
@@ -43,6 +45,7 @@ def write_validation(result: ValidationResult, out_dir) -> list[Path]:
             "effects.png": pv.effects_figure(r)}
     if not isinstance(r.raytrace.multipath, Unavailable):
         figs["multipath.png"] = pv.multipath_figure(r)
+    figs["electronics.png"] = pv.electronics_figure(r)
     for name, fig in figs.items():
         if fig is None:
             continue
@@ -246,6 +249,22 @@ def validation_page(r: ValidationResult, figures: list[str], conclusions_: list[
     elif isinstance(mp, Unavailable):
         sections.append(Section("Multipath by bounce order", paragraphs=_unavailable(mp)))
     sections.append(Section("Incidence", figures=fig("incidence.png", _FIGS[1][1])))
+    el = r.electronics
+    if isinstance(el, Unavailable):
+        sections.append(Section("Electronics error budget", paragraphs=_unavailable(el)))
+    else:
+        noise = f"{el.snr_db:g} dB SNR" if el.snr_db is not None else f"physical noise, {el.ambient_w_m2:g} W/m² ambient"
+        sections.append(Section("Electronics error budget", paragraphs=[
+            f"Each effect of the receiver as built alone (signal.hardware), the prototype profile combined, and "
+            f"the remedies (↳): the same {el.n_poses} random floor poses × {el.realizations} realizations, {noise}, "
+            "IPPE, line of sight; the median's standard error from 200 bootstrap resamples."],
+            figures=fig("electronics.png", _FIGS[6][1]),
+            tables=[Table(["effect", "median [cm]", "± s.e. [cm]", "90th pct [cm]", "× ideal", "fits ok"],
+                          [[("↳ " if w.remedy else "") + w.effect, None if w.median_m is None else 100 * w.median_m,
+                            None if w.median_stderr_m is None else 100 * w.median_stderr_m,
+                            None if w.p90_m is None else 100 * w.p90_m,
+                            None if w.median_m is None or not el.rows[0].median_m else w.median_m / el.rows[0].median_m,
+                            w.ok] for w in el.rows], "Electronics error budget", digits=3)]))
     links = [("summary.json", "summary.json"), ("summary.md", "summary.md")] + [(f, f) for f in figures]
     return Page(title=f"Validation of the QADA approximation — {r.scene}",
                 subtitle="The pinhole/eq. 3 approximation against exact laws, the analytic model and the ray tracer.",

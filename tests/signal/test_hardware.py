@@ -253,3 +253,17 @@ def test_calibrate_flat_field_command(capsys):
     d = json.loads(capsys.readouterr().out)
     assert code in (0, None) and len(d["fit"]["quadrant_gains"]) == 4
     np.testing.assert_allclose(d["fit"]["quadrant_gains"], 1.0, atol=1e-4)     # matched: 1 (12-bit ADC: 1e-5)
+
+
+def test_electronics_budget_rows(paper):
+    """The budget's ideal row is the ideal chain's own median (the same poses through
+    pipeline.estimate directly); a 5 % quadrant-gain tolerance costs more than none."""
+    from qadasim.analysis.validate.electronics import electronics_budget
+    sc, _ = paper
+    rows = (("ideal", False, {}), ("5 % gains", False, {"tolerances": {"quadrant_gain": 0.05}}))
+    b = electronics_budget(sc, n_poses=4, realizations=2, seed=3, snr_db=30.0, rows=rows)
+    e = pipeline.estimate(sc, b.poses, engine="analytic", realizations=2, seed=3, snr_db=30.0, algorithm="ippe").only()
+    assert b.rows[0].median_m == pytest.approx(float(np.nanmedian(e.errors["position"])), rel=1e-12)
+    assert b.rows[1].median_m > b.rows[0].median_m
+    j = b.to_json()
+    assert j["available"] and len(j["rows"]) == 2 and "poses" not in j

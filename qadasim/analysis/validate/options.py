@@ -33,6 +33,9 @@ class ValidateOptions(BaseModel):
     small_diode_mm      diode diameter of the disc-edge stress variant [mm]
     pattern_half_deg    half-power half angle of the narrow LED-pattern variant [deg]
     sweep_points        points of the analytic incidence sweeps [-]
+    electronics         run the electronics error budget (:mod:`.electronics`; not with ``quick``)
+    electronics_poses   its random floor poses [-] and realizations per pose [-]
+    electronics_realizations
     ==================  ==========================================================================
     """
 
@@ -49,6 +52,9 @@ class ValidateOptions(BaseModel):
     small_diode_mm: float = Field(6.0, gt=0, allow_inf_nan=False)
     pattern_half_deg: float = Field(30.0, gt=0, lt=90)
     sweep_points: int = Field(1601, ge=11, le=100_001)
+    electronics: bool = True
+    electronics_poses: int = Field(24, ge=2, le=10_000)
+    electronics_realizations: int = Field(8, ge=1, le=1000)
 
     def raytrace_options(self, **kw) -> RaytraceOptions:
         """The ray tracer's options for one call: the quick preset where unset, then ``kw``."""

@@ -12,6 +12,7 @@ from ...errors import BackendError, OptionsError
 from ...sensor.laws import closed_forms
 from ..common import DATA, OMIT, Record, Unavailable, grid_poses, rms_of
 from .effects import EffectsResult, pose_effects
+from .electronics import ElectronicsBudget, electronics_budget
 from .grid import MethodResult, grid_comparison
 from .laws import IncidenceSweep, Laws, incidence_sweep, measure_laws, thick_plate_law
 from .options import ValidateOptions
@@ -64,6 +65,7 @@ class ValidationResult(Record):
     effects          one factor at a time (:class:`~.effects.EffectsResult`)
     raytrace         the ray-traced parts (:class:`Raytraced`)
     methods          (a)–(e) on the grid, by key (:class:`~.grid.MethodResult`)
+    electronics      the electronics error budget (:class:`~.electronics.ElectronicsBudget`)
     time_s           run time [s]
     ===============  ==============================================================================
 
@@ -77,6 +79,7 @@ class ValidationResult(Record):
     effects: EffectsResult
     raytrace: Raytraced
     methods: dict[str, MethodResult]
+    electronics: ElectronicsBudget | Unavailable
     time_s: float
     sweeps: tuple[IncidenceSweep, ...] = field(metadata=DATA)
     closed_forms: dict[str, float] = field(metadata=DATA)
@@ -110,7 +113,7 @@ class ValidationResult(Record):
 
 #: the stages of a validation, in order (``progress`` counts them)
 STAGES = ("exact laws", "one factor at a time", "ray-traced incidence sweeps", "ray-traced grid",
-          "ray-traced LED-pattern variant", "grid comparison (a)–(e)")
+          "ray-traced LED-pattern variant", "grid comparison (a)–(e)", "electronics budget")
 
 
 def run_validation(scene: Scene | str, opts: ValidateOptions | None = None,
@@ -182,7 +185,14 @@ def run_validation(scene: Scene | str, opts: ValidateOptions | None = None,
 
     say("grid comparison (a)–(e)")
     methods = grid_comparison(scene, poses, opts, rtg)
+    if opts.quick or not opts.electronics:
+        elec = Unavailable("not with --quick (it runs every effect through the signal chain: "
+                           "python scripts/electronics_budget.py, or validate without --quick)" if opts.quick
+                           else "disabled (--no-electronics)")
+    else:
+        say(f"electronics budget ({opts.electronics_poses} poses × {opts.electronics_realizations} realizations)")
+        elec = electronics_budget(scene, opts.electronics_poses, opts.electronics_realizations, seed=opts.engine.seed)
     time_s = time.perf_counter() - t_start
     _tick(len(STAGES), len(STAGES), "done")
     return ValidationResult(scene.name, opts.model_copy(update={"engine": rt_opts}), laws, eff,
-                            Raytraced(rt_sweeps, grid, multipath, pattern), methods, time_s, sweeps, cf, rl, poses)
+                            Raytraced(rt_sweeps, grid, multipath, pattern), methods, elec, time_s, sweeps, cf, rl, poses)
