@@ -557,7 +557,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
              led_positions: np.ndarray | None = None, snr_reference: str | None = None, room_model=None,
-             **render_options) -> Estimates:
+             on_record=None, **render_options) -> Estimates:
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
@@ -575,6 +575,9 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     room_model     an assumed room (scene, path, bundled name or
                    :class:`~qadasim.estimate.roomaware.RoomModel`): its predicted reflected
                    light is removed from the measured ratios (room-aware estimation)
+    on_record      ``on_record(p, r0, records)`` gets the acquired records (the chain as built:
+                   :func:`~qadasim.signal.chain.measure`), e.g. a
+                   :class:`~qadasim.signal.recording.Recorder`
     returns        :class:`Estimates`: one :class:`Estimate` per algorithm, the response and
                    the measurement
     ============== ==================================================================
@@ -598,7 +601,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     _no_options_with_response(response, render_options)
     resp = response if response is not None else render(scene, truth, engine=engine, **render_options)
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
-                noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
+                noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference, on_record=on_record)
     why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))
     return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
                       room_model=room_model, led_positions=led_positions, measurement=m)
