@@ -16,6 +16,7 @@ module        commands
 scene         scene
 render        render, channel
 estimate      solve, locate, estimate, calibrate
+decode        decode (acquisition files: docs/recording.md)
 study         study, report, export
 analysis      validate, design
 probes        probes build, probes info
@@ -51,6 +52,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "locate": ("estimate", "noise-free end to end: render → ratios → image points → PnP"),
     "estimate": ("estimate", "end to end with the CDMA signal chain and noise realizations"),
     "calibrate": ("estimate", "fit eq. (3)'s λ, δ, x_c, y_c from known poses and ratios"),
+    "decode": ("decode", "recorded ADC samples (an acquisition file) → ratios, image points, pose"),
     "study": ("study", "run a study file (grids × orientations × noise × algorithms)"),
     "report": ("study", "figures, tables and an HTML page for a finished study"),
     "export": ("study", "a finished study's table as HDF5, MATLAB or CSV, with units"),
@@ -65,7 +67,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 #: commands that report their elapsed time on stderr when done (unless --quiet)
-TIMED = ("probes", "render", "locate", "estimate", "study", "report", "validate", "design", "preview", "calibrate",
+TIMED = ("probes", "render", "locate", "estimate", "decode", "study", "report", "validate", "design", "preview", "calibrate",
          "channel")
 
 

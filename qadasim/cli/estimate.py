@@ -5,13 +5,14 @@ from __future__ import annotations
 import csv
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from ..config.signal import SNR_REFERENCES
 from ..estimate.imagepoints import INVERSES
 from .common import (PLOT_SUFFIXES, CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand,
-                     check_out_file, dump, engine_from_args, finite_float, front_end_from_args, front_end_text,
+                     check_out_dir, check_out_file, dump, engine_from_args, finite_float, front_end_from_args, front_end_text,
                      light_line, poses_from_args, progress_default, read_csv, solver_choices, writing)
 
 __all__ = ["add_commands"]
@@ -93,13 +94,24 @@ def cmd_estimate(args):
     plot_format = check_out_file(args.plot, "--plot", PLOT_SUFFIXES)
     if args.realizations < 1:
         raise CLIError(f"--realizations: must be ≥ 1, got {args.realizations}")
+    if args.record_format and not args.record:
+        raise CLIError("--record-format: only with --record DIR")
+    if args.record:
+        check_out_dir(args.record, "--record")
     sc = front_end_from_args(load_scene(args.scene), args)
     engine = resolve_engine(args.engine, sc)
     opts = engine_from_args(args, engine, progress=progress_default(args))
-    res = estimate(sc, poses_from_args(args), engine=engine, algorithm=args.algorithm, inverse=args.inverse,
+    poses = poses_from_args(args)
+    recorder = None
+    if args.record:
+        from ..signal.recording import Recorder
+
+        Path(args.record).mkdir(parents=True, exist_ok=True)
+        recorder = Recorder(args.record, sc, poses, args.realizations, fmt=args.record_format or "npz")
+    res = estimate(sc, poses, engine=engine, algorithm=args.algorithm, inverse=args.inverse,
                    realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
                    ratio_rule=args.ratio_rule, snr_reference=args.snr_reference, options=opts,
-                   room_model=args.room_model)
+                   room_model=args.room_model, on_record=recorder)
     est, m = res.only(), res.measurement
     summ = summarize(est)
     if args.plot:
@@ -223,6 +235,11 @@ def add_commands(sub) -> None:
     p.add_argument("--realizations", type=int, default=50, help="noise realizations per pose (default 50)")
     p.add_argument("--plot", metavar="FILE.png", help="figure of the acquired signals of the first pose "
                    f"({', '.join(PLOT_SUFFIXES)})")
+    p.add_argument("--record", metavar="DIR", help="write the acquired records (the receiver as built) to "
+                   "DIR/pose_<id>.npz, one acquisition file per pose with its realizations (docs/recording.md; "
+                   "qadasim decode reads them)")
+    p.add_argument("--record-format", choices=["npz", "h5"], help="acquisition file format of --record "
+                   "(default npz)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'estimate JSON')")
     p.set_defaults(func=cmd_estimate)
 

@@ -385,7 +385,10 @@ class Recorder:
         del self._parts[p]
         pid = int(self.pose_ids[p])
         path = self.folder / f"pose_{pid:06d}.{self.fmt}"
-        write_recording(path, data, sample_rate_hz=self.scene.signal.sample_rate_hz, led_ids=self.scene.led_ids,
-                        led_codes=[int(l.code) for l in self.scene.leds], difference_gain=1.0,
-                        poses=np.repeat(self.poses[p:p + 1], len(data), 0), pose_ids=np.full(len(data), pid))
+        try:
+            write_recording(path, data, sample_rate_hz=self.scene.signal.sample_rate_hz, led_ids=self.scene.led_ids,
+                            led_codes=[int(l.code) for l in self.scene.leds], difference_gain=1.0,
+                            poses=np.repeat(self.poses[p:p + 1], len(data), 0), pose_ids=np.full(len(data), pid))
+        except OSError as e:                       # a full disk, a folder that refuses
+            raise InputError(f"recording {path}: cannot write ({e.strerror or e})") from None
         self.files.append(path)
