@@ -240,7 +240,7 @@ def _check(raw: dict, path: str) -> Recording:
         _fail(path, "data", f"shape {data.shape}; must be (records, channels, samples)")
     R, C_d, N = data.shape
     if C_d != C:
-        _fail(path, "data", f"{C_d} channels, but channels names {C} ({', '.join(channels)})")
+        _fail(path, "data", f"{C_d} channels, but channels lists {C} ({', '.join(channels)})")
     if R < 1 or N < 1:
         _fail(path, "data", f"shape {data.shape} holds no samples")
     vpc = None
