@@ -11,7 +11,7 @@ channels           ``("sum", "lr", "bt")``: V_sum, V_lr, V_bt as acquired; or
                    ``("q1", "q2", "q3", "q4")``: the four TIA outputs, combined here by
                    :func:`~qadasim.signal.frontend.combination_matrix` (signs of
                    docs/conventions.md §2)
-units              ``"V"`` (data in volts at the ADC input) or ``"adc_codes"`` (data × 
+units              ``"V"`` (data in volts at the ADC input) or ``"adc_codes"`` (data ×
                    ``volts_per_code`` of its channel is that voltage)
 volts_per_code     (C,) [V] (``adc_codes`` only)
 difference_gain    G_d of the V_lr, V_bt stages relative to V_sum's: lr and bt are divided by it

@@ -126,3 +126,27 @@ def test_unknown_start_offsets_and_50_ppm_clocks_decode(tmp_path):
             med[name, acq] = np.median(e)
     assert med["async", "fractional"] < 1.3 * med["sync", "grid"]
     assert med["async", "grid"] > 2 * med["sync", "grid"]
+
+
+def test_codes_and_quadrants_of_a_chain_run_decode_the_same(tmp_path):
+    """What a hardware user writes: the ADC's integer codes with the difference stages' gain, or
+    the four quadrants; both give the chain's ratios again."""
+    blocks = []
+    res = estimate(SCENE, POSES[:1], realizations=2, snr_db=30, on_record=lambda p, r0, v: blocks.append(v.copy()))
+    s = res.measurement.settings
+    v = np.concatenate(blocks)
+    gains = np.array([1.0, s.difference_gain, s.difference_gain])
+    step = s.adc.full_scale_v / 2 ** s.adc.bits
+    codes = v * gains[None, :, None] / step
+    np.testing.assert_allclose(codes, np.rint(codes), atol=1e-6)       # the records are whole codes
+    fc = write_recording(tmp_path / "codes.h5", np.rint(codes).astype(np.int16), units="adc_codes",
+                         volts_per_code=[step] * 3, difference_gain=s.difference_gain, **META).path
+    quad = np.einsum("qc,rcn->rqn", np.linalg.pinv(combination_matrix(4)), v)
+    fq = write_recording(tmp_path / "quad.npz", quad, channels=("q1", "q2", "q3", "q4"), **META).path
+    ref = receive_recording(write_recording(tmp_path / "v.npz", v, **META), SCENE)
+    for f in (fc, fq):
+        o = receive_recording(read_recording(f, SCENE), SCENE)
+        assert (o["detect"] == ref["detect"]).all()
+        np.testing.assert_allclose(o["px"], ref["px"], atol=1e-12)
+        np.testing.assert_allclose(o["py"], ref["py"], atol=1e-12)
+    np.testing.assert_allclose(ref["px"], res.measurement.px[0], atol=1e-15)
