@@ -51,6 +51,7 @@ from .correlate import decorrelate, peak_psr, read_at_lags
 from .frontend import CHANNELS, channel_gains, channel_steps, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
 from .asbuilt import measure_as_built
+from .electronics import band_cost, band_mask
 from .gain import GainChoice, prepare
 from .records import Clean, Plan, adc_dtype, clean_records, make_plan, noise_record, resolve_settings
 
@@ -259,6 +260,9 @@ class Measurement:
     saturated         (P, R) a TIA or combining stage left its rails (``signal.hardware.front_end.rail_v``);
                       None on the ideal path
     saturated_parts   (P, R, Q + C) which: the quadrants' TIAs, then the V_sum, V_lr, V_bt stages
+    hardware          the receiver as built, as used (JSON-ready; None on the ideal path): profile, coupling,
+                      rails, acquisition, the DC restoration's settling time to 1e-3 [s], the fraction of
+                      the codes' in-band energy the rejecting pass band removes, flat field applied
     reason_code       (P, R, L) int8, see :data:`REASONS`: 0 ok, 1 not_rendered (render status ≠ 0),
                       2 undetected (PSR below threshold), 3 clipped, 4 saturated (every LED of the record)
     false_alarm       (P, R, L) PSR passed although the LED did not render
@@ -298,6 +302,7 @@ class Measurement:
     adc_utilisation: np.ndarray | None = None
     saturated: np.ndarray | None = None
     saturated_parts: np.ndarray | None = None
+    hardware: dict[str, Any] | None = None
 
     @property
     def gain_v_per_a(self) -> float:
@@ -327,7 +332,8 @@ class Measurement:
                     if self.saturated_parts is not None and self.saturated_parts.shape[-1] > 3 and
                     self.saturated_parts.size else {}}),
                 "noise": s.noise.mode,
-                "snr_reference": s.noise.snr_reference if s.noise.mode == "snr" else None}
+                "snr_reference": s.noise.snr_reference if s.noise.mode == "snr" else None,
+                **({} if self.hardware is None else {"hardware": self.hardware})}
 
     @property
     def reason(self) -> np.ndarray:
@@ -463,6 +469,15 @@ def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids, on_r
     """:func:`measure` through the receiver as built (:mod:`.asbuilt`)."""
     s = plan.s
     o = measure_as_built(plan, response, scene, mode, R, seed, pose_ids, on_record)
+    hw = s.hardware
+    fe = hw.front_end
+    info = {"profile": hw.profile, "ideal": hw.ideal, "coupling": fe.coupling, "rail_v": fe.rail_v,
+            "acquisition": hw.receiver.acquisition,
+            # a first-order high-pass settles to 1e-3 of a step in ln(1000) time constants
+            "settling_s": math.log(1e3) / (2 * math.pi * fe.highpass_hz) if fe.coupling == "ac" else None,
+            "rejected_code_energy": band_cost(plan.wave_spec, plan.band,
+                                              band_mask(s, plan.band, plan.n_period, plan.n_period)),
+            "flat_field": hw.receiver.quadrant_gains is not None}
     rendered = (response.status == 0)[:, None, :]
     reason = reason_codes(o["detect"], o["clipped"], rendered, o["saturated"])
     bad = reason != 0
@@ -474,7 +489,7 @@ def _as_built(plan, response, scene, mode, spread, gain, R, seed, pose_ids, on_r
                        signal_power_v2=o["signal_power"], noise_power_v2=o["noise_power"], channel_mode=mode,
                        delay_spread_s=spread, settings=s, pose_ids=pose_ids, seed=int(seed),
                        led_ids=list(response.led_ids), gain=gain, adc_utilisation=util, saturated=o["saturated"],
-                       saturated_parts=o["saturated_parts"])
+                       saturated_parts=o["saturated_parts"], hardware=info)
 
 
 # ============================================================================ debug trace
