@@ -72,6 +72,8 @@ _TOL = dict(ge=0.0, le=0.5)
 
 
 class FrontEnd(_Strict):
+    """The TIAs and combining stages: rails, DC coupling or restoration, bandwidth, offset."""
+
     rail_v: Finite | None = Field(None, gt=0, le=100)
     coupling: Literal["dc", "ac"] = "dc"
     highpass_hz: Finite = Field(100.0, gt=0, le=1e6)
@@ -80,6 +82,8 @@ class FrontEnd(_Strict):
 
 
 class Tolerances(_Strict):
+    """Part tolerances, ± bounds drawn uniformly once per receiver (``unit`` picks it)."""
+
     quadrant_gain: Finite = Field(0.0, **_TOL)
     tia_pole: Finite = Field(0.0, **_TOL)
     difference_gain: Finite = Field(0.0, **_TOL)
@@ -87,6 +91,8 @@ class Tolerances(_Strict):
 
 
 class Converter(_Strict):
+    """The ADC beyond its bits: sampling instants per channel, effective bits."""
+
     channel_delay_s: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
     enob: Finite | None = Field(None, ge=1, le=32)
 
@@ -98,11 +104,15 @@ class Converter(_Strict):
 
 
 class Line(_Strict):
+    """An interference line: frequency and depth relative to the ambient level."""
+
     hz: Finite = Field(gt=0, le=1e8)
     depth: Finite = Field(ge=0, le=1)
 
 
 class Interference(_Strict):
+    """Ambient-light interference: lamp flicker and its harmonics, ballast and driver lines."""
+
     flicker_hz: Finite = Field(100.0, gt=0, le=1e4)
     flicker_depth: Finite = Field(0.0, ge=0, le=1)
     flicker_harmonics: tuple[Finite, ...] = Field((), max_length=64)
@@ -126,6 +136,8 @@ class Interference(_Strict):
 
 
 class Timing(_Strict):
+    """Emitter timing: start offsets, clock offsets, synchronisation jitter (continuous emission)."""
+
     offsets: Literal["synchronous", "random"] = "synchronous"
     offset_chips: tuple[Finite, ...] | None = Field(None, max_length=1024)
     clock_ppm: Finite = Field(0.0, ge=0, le=1e4)
@@ -133,6 +145,8 @@ class Timing(_Strict):
 
 
 class Receiver(_Strict):
+    """The receiver's processing: code-phase acquisition, clock tracking, rejection, flat field."""
+
     acquisition: Literal["grid", "fractional"] = "grid"
     track_clock: Flag = True
     reject: Literal["auto", "none"] = "auto"
@@ -180,6 +194,12 @@ SOURCES: dict[str, str] = {
 }
 
 
+#: the key table of the module docstring, appended to every sub-table's docstring (docs/scene.md)
+_TABLE = __doc__[__doc__.index("====="):__doc__.rindex("=====") + 5]
+for _cls in (FrontEnd, Tolerances, Converter, Interference, Timing, Receiver):
+    _cls.__doc__ += "\n\n" + _TABLE
+
+
 def _merge(base: dict, over: dict) -> dict:
     out = dict(base)
     for k, v in over.items():
@@ -188,7 +208,9 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 class Hardware(_Strict):
-    """The receiver's electronics and its environment's interference (table above)."""
+    """The receiver as built: its electronics, its processing and its environment's interference;
+    ``profile`` sets a bundled set of values, keys beside it override them, and ``"ideal"`` (the
+    default) changes nothing."""
 
     profile: Literal[tuple(PROFILES)] = "ideal"
     front_end: FrontEnd = FrontEnd()
@@ -204,6 +226,8 @@ class Hardware(_Strict):
         if isinstance(data, dict) and data.get("profile") in PROFILES:
             return _merge(PROFILES[data["profile"]], data)
         return data
+
+    __doc__ += "\n\n" + _TABLE
 
     @property
     def ideal(self) -> bool:

@@ -177,5 +177,8 @@ def scene_reference() -> str:
     for name, f in SignalSettings.model_fields.items():
         if isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel):
             lines += _section(f"`[signal.{name}]`", f"signal.{name}.", f.annotation)
+    for name, f in SignalSettings.model_fields["hardware"].annotation.model_fields.items():
+        if isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel):
+            lines += _section(f"`[signal.hardware.{name}]`", f"signal.hardware.{name}.", f.annotation)
     lines += _section("`[grid]`", "grid.", type(Scene.model_fields["grid"].default))
     return "\n".join(lines) + "\n" + EXAMPLES
