@@ -127,6 +127,7 @@ def _median(sc, poses, R=6, snr=30.0):
     return float(np.nanmedian(e.errors["position"]))
 
 
+@pytest.mark.slow
 def test_fractional_receiver_recovers_arbitrary_code_phases_and_clocks(paper):
     """Random fractional start offsets and ±100 ppm clocks at 30 dB: the fractional receiver's median
     within 1.3× of the synchronous case; the whole-sample receiver is far off."""
@@ -140,6 +141,7 @@ def test_fractional_receiver_recovers_arbitrary_code_phases_and_clocks(paper):
     assert grid > 1.5 * sync
 
 
+@pytest.mark.slow
 def test_flicker_rejected_by_the_default_pass_band(paper):
     """10 % flicker at 100 Hz on 1 W/m² (physical noise): the default (rejecting) pass band within
     1.3× of no flicker; the unrejected band worse."""
@@ -223,6 +225,7 @@ def test_as_built_path_with_a_delay_profile_reproduces_the_ideal_cir_chain(paper
     np.testing.assert_allclose(o["py"], m.py, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_flat_field_recovers_the_drawn_gains_and_removes_them(paper):
     """Noise-free: the fitted gains equal the drawn receiver's (relative to their mean) to 1e-4;
     corrected ratios come ≥ 10× closer to the rendered truth; at 30 dB the pose error after the
