@@ -25,7 +25,7 @@ class TwinOptions(BaseModel):
     """What :func:`~qadasim.analysis.twin.run_twin` simulates.
 
     ===================  =============================================================================
-    reflectances         the room's reflectance (every surface) per case [-]
+    reflectances         the room's reflectance (every surface) per case [-]; empty: no room cases
     bounces              ``"all"``: the ray tracer's converged reflected light (every order); an integer N:
                          N orders traced [-]
     tail                 with an integer ``bounces``: add the orders beyond it as a geometric series
@@ -65,7 +65,7 @@ class TwinOptions(BaseModel):
     @field_validator("reflectances")
     @classmethod
     def _rho(cls, v):
-        if not v or any(not (0 <= r < 1) or not math.isfinite(r) for r in v):
+        if any(not (0 <= r < 1) or not math.isfinite(r) for r in v):
             raise ValueError("each reflectance must lie in [0, 1)")
         return v
 
