@@ -19,13 +19,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.fft as sfft
-from scipy.signal import czt
 
 from ..config import SignalSettings
 from .correlate import correlate_spectrum, correlation_table, decorrelate, peak_psr
-from .electronics import band_mask, flat_field, quadrant_transfer
+from .electronics import band_mask, flat_field, passes, quadrant_transfer
 
-__all__ = ["receive", "GN_ITERATIONS"]
+__all__ = ["receive", "receiver_model", "GN_ITERATIONS"]
 
 #: Gauss–Newton iterations of the fractional receiver (converged to ≪ 1e-6 samples in 4 here)
 GN_ITERATIONS = 6
@@ -70,41 +69,70 @@ def _grid(s: SignalSettings, X: np.ndarray, wave_spec: np.ndarray, ref: np.ndarr
 
 
 class _Model:
-    """Model waveforms of the LEDs on the N-sample record's masked bins (module docstring)."""
+    """Model waveforms of the LEDs on the N-sample record's masked bins (module docstring).
 
-    def __init__(self, s: SignalSettings, wave_spec: np.ndarray, n_p: int, n: int, mask: np.ndarray):
+    A clock offset ε turns line m's phase 2π m (1 + ε)(n − τ)/N_p into the grid's phase, a constant
+    2π m ε (n_c − τ)/N_p (n_c the record's middle) and e^{jθ}, θ = 2π ε m (n − n_c)/N_p; the power
+    series of e^{jθ} separates m from n: w(n) = Σ_k (2π ε (n − n_c)/N_p)^k / k! · Re[j^k Σ_m c'_m m^k
+    e^{j2π m (n − τ)/N_p}], each bracket one inverse FFT. The series stops where its next term is
+    below 1e-13 of the first (|θ| ≤ 0.16 rad at 100 ppm, one period: 8 terms); it meets the chirp z
+    transform of :mod:`.synth` to 1e-11 (tested)."""
+
+    def __init__(self, s: SignalSettings, wave_spec: np.ndarray, n_p: int, n: int, mask: np.ndarray, band):
         K = wave_spec.shape[1]
         top = K - 1 if n_p % 2 else K - 2
-        self.m = np.arange(1, top + 1)
+        m = np.arange(1, top + 1)
+        f = m * s.sample_rate_hz / n_p
+        m = m[passes(s, band, n_p, f)]               # the receiver knows its pass band: no other line arrives
+        self.m = m
         self.s, self.n_p, self.n, self.mask = s, n_p, n, mask
-        G = quadrant_transfer(s, None, self.m * s.sample_rate_hz / n_p)[0] / s.gain_v_per_a   # nominal, unit gain
-        self.lines = (2.0 / n_p) * wave_spec[:, self.m] * G[None]                            # (L, K')
+        G = quadrant_transfer(s, None, m * s.sample_rate_hz / n_p)[0] / s.gain_v_per_a   # nominal, unit gain
+        self.lines = (2.0 / n_p) * wave_spec[:, m] * G[None]                              # (L, K')
         self.nn = np.arange(n)
+        self.M = n // n_p
 
-    def wave(self, k: int, tau: float, eps: float, need_d: bool):
-        """Masked rfft bins of w_k(n; τ, ε) and (need_d) of ∂w/∂τ, ∂w/∂ε."""
-        f = self.m * (1.0 + eps) / self.n_p                                  # [cycles/sample]
-        c = self.lines[k] * np.exp(-2j * np.pi * f * tau)
-        if eps == 0.0:
-            M = self.n // self.n_p
-            full = np.zeros((2 if need_d else 1, self.n // 2 + 1), complex)
-            full[0, self.m * M] = c * self.n / 2.0
-            if need_d:
-                full[1, self.m * M] = -2j * np.pi * f * c * self.n / 2.0
-            if not need_d:
-                return full[0][self.mask], None, None
-            t = sfft.irfft(full[1], n=self.n)
-            de = sfft.rfft(-(self.nn - tau) / (1.0 + eps) * t)[self.mask]
-            return full[0][self.mask], full[1][self.mask], de
-        z = np.exp(2j * np.pi * f[0] / self.m[0])
-        sh = z ** (self.m[0] * self.nn)
-        rows = np.stack([c, -2j * np.pi * f * c]) if need_d else c[None]
-        v = (czt(rows, m=self.n, w=z, a=1.0, axis=-1) * sh).real
-        spec = sfft.rfft(v, axis=-1)
+    def waves(self, ks: np.ndarray, tau: np.ndarray, eps: np.ndarray, need_d: bool):
+        """Masked rfft bins (B, U) of w_k(n; τ_k, ε_k) for LEDs ``ks`` (U,) at τ (U,), ε (U,), and (need_d)
+        of ∂w/∂τ and ∂w/∂ε (same shape), every LED in one batch of inverse FFTs."""
+        ks, tau, eps = np.asarray(ks), np.asarray(tau, float), np.asarray(eps, float)
+        # phase 2π m (1 + ε)(n − τ)/N_p = 2π m (n − τ)/N_p + 2π m ε (n_c − τ)/N_p + 2π m ε (n − n_c)/N_p: the
+        # middle term is a constant per line, so the series runs over n − n_c only (|n − n_c| ≤ N/2)
+        n_c = 0.5 * (self.n - 1)
+        c = self.lines[ks] * np.exp(-2j * np.pi * self.m[None] * (tau[:, None] - eps[:, None] * (n_c - tau[:, None]))
+                                    / self.n_p)                                                          # (U, K')
+        rows = np.stack([c, -2j * np.pi * self.m[None] * ((1.0 + eps) / self.n_p)[:, None] * c], 1) if need_d \
+            else c[:, None]                                                                              # (U, D, K')
+        s_n = self.nn[None] - tau[:, None]                                                               # (U, N)
+        d_n = (self.nn - n_c)[None]                                                                      # (1, N)
+        x = 2 * np.pi * np.abs(eps).max() * self.m[-1] * np.abs(d_n).max() / self.n_p
+        K, term = 1, 1.0
+        while term > 1e-13 and K < 200:
+            term *= x / K
+            K += 1
+        u = self.m / self.m[-1]                          # m scaled by its largest: no overflow in m^k
+        full = np.zeros((K,) + rows.shape[:2] + (self.n // 2 + 1,), complex)
+        pw = np.ones_like(u)
+        for k in range(K):
+            full[k][..., self.m * self.M] = (1j ** k) * rows * pw * (self.n / 2.0)
+            pw = pw * u
+        series = sfft.irfft(full, n=self.n, axis=-1)     # (K, U, D, N)
+        a = (2 * np.pi * eps[:, None] * self.m[-1] * d_n / self.n_p)[:, None]                           # (U, 1, N)
+        v = np.zeros(series.shape[1:])
+        fac = np.ones_like(a)
+        for k in range(K):
+            v += fac * series[k]
+            fac = fac * a / (k + 1)
+        spec = sfft.rfft(v, axis=-1)[..., self.mask]                                                     # (U, D, B)
         if not need_d:
-            return spec[0][self.mask], None, None
-        de = sfft.rfft(-(self.nn - tau) / (1.0 + eps) * v[1])
-        return spec[0][self.mask], spec[1][self.mask], de[self.mask]
+            return spec[:, 0].T, None, None
+        de = sfft.rfft(-(s_n / (1.0 + eps)[:, None]) * v[:, 1], axis=-1)[..., self.mask]
+        return spec[:, 0].T, spec[:, 1].T, de.T
+
+
+def receiver_model(s: SignalSettings, wave_spec: np.ndarray, n_period: int, n: int, band: tuple[int, int]) -> _Model:
+    """The fractional receiver's model of the LEDs' waveforms on an n-sample record (``waves(ks, τ, ε,
+    need_d)`` → masked rfft bins)."""
+    return _Model(s, wave_spec, n_period, n, band_mask(s, band, n_period, n), band)
 
 
 def _ls(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -128,27 +156,23 @@ def _fractional(s: SignalSettings, Xf: np.ndarray, model: _Model, lag: np.ndarra
         if use.size == 0:
             continue
         v = Xf[r, 0]
+        u = use.size
         for _ in range(GN_ITERATIONS):
-            cols, dts, des = [], [], []
-            for k in use:
-                w, dt, de = model.wave(k, tau[r, k], eps[r, k], True)
-                cols.append(w), dts.append(dt), des.append(de)
-            W = np.stack(cols, 1)
+            W, dt, de = model.waves(use, tau[r, use], eps[r, use], True)
             amp = _ls(W, v)
-            J = [W, np.stack(dts, 1) * amp[None]]
-            if track:
-                J.append(np.stack(des, 1) * amp[None])
+            J = [W, dt * amp[None]] + ([de * amp[None]] if track else [])
             step = _ls(np.concatenate(J, 1), v - W @ amp)
-            u = use.size
             dtau = np.clip(step[u:2 * u], -0.5, 0.5)
             tau[r, use] += dtau
             if track:
                 eps[r, use] += np.clip(step[2 * u:3 * u], -1e-3, 1e-3)
             if np.abs(dtau).max() < 1e-9:
                 break
-        for ch in range(C):
-            W = np.stack([model.wave(k, tau[r, k] - delays[ch], eps[r, k], False)[0] for k in use], 1)
-            a[r, ch, use] = _ls(W, Xf[r, ch])
+        last = None
+        for ch in range(C):       # channels sampled together share the waveforms
+            if last is None or delays[ch] != delays[ch - 1]:
+                last = model.waves(use, tau[r, use] - delays[ch], eps[r, use], False)[0]
+            a[r, ch, use] = _ls(last, Xf[r, ch])
     return tau, eps, a
 
 
@@ -168,7 +192,7 @@ def receive(s: SignalSettings, records: np.ndarray, wave_spec: np.ndarray, band:
     ratios = g["ratios"]
     if s.hardware.receiver.acquisition == "fractional":
         mask = band_mask(s, band, n_period, N)
-        model = _Model(s, wave_spec, n_period, N, mask)
+        model = _Model(s, wave_spec, n_period, N, mask, band)
         delays = np.asarray(s.hardware.converter.channel_delay_s[:C]) * s.sample_rate_hz
         tau, eps, a = _fractional(s, X[..., mask], model, g["lag"], g["detect"], delays)
         with np.errstate(divide="ignore", invalid="ignore"):

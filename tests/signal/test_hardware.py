@@ -270,3 +270,24 @@ def test_electronics_budget_rows(paper):
     assert b.rows[1].median_m > b.rows[0].median_m
     j = b.to_json()
     assert j["available"] and len(j["rows"]) == 2 and "poses" not in j
+
+
+def test_receiver_model_meets_the_synthesised_records(paper):
+    """Two evaluations of a clock-offset line sum: the receiver's power series in ε (inverse FFTs)
+    against the synthesiser's chirp z transform, for ε up to 7e-4 and offsets up to most of a period."""
+    import scipy.fft as sfft
+    from qadasim.signal.electronics import band_mask
+    from qadasim.signal.receiver import receiver_model
+    sc, resp = paper
+    s, plan, *_ = prepare(resp, sc, None, "none")
+    n = plan.n_period
+    mask = band_mask(s, plan.band, n, n)
+    model = receiver_model(s, plan.wave_spec, n, n, plan.band)
+    cur = np.zeros_like(resp.current_a[0])
+    cur[1] = resp.current_a[0][1]
+    for eps, tau in ((1e-4, 3.3), (-7e-4, 1500.2), (1e-9, 0.7)):
+        rec = _rec(s, plan, cur, np.array([0, tau, 0, 0.0]), np.array([0, eps, 0, 0.0]))[4]
+        X = sfft.rfft(rec)[mask]
+        w = model.waves(np.array([1]), np.array([tau]), np.array([eps]), False)[0][:, 0]
+        a = (np.vdot(w, X) / np.vdot(w, w)).real
+        assert np.abs(a * w - X).max() < 1e-10 * np.abs(X).max()
