@@ -512,10 +512,11 @@ MIN_FIT_LEDS = 3
 
 
 def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray, valid: np.ndarray,
-                model: RoomModel) -> tuple[dict, RoomAwareFit]:
+                model: RoomModel, reasons_in: np.ndarray | None = None) -> tuple[dict, RoomAwareFit]:
     """The pose that makes the assumed room's forward model (direct and reflected light) give
     the measured ratios (:func:`qadasim.estimate.roomaware.fit`), from the nearest pose of its
-    start table. A fit that does not converge, or with too few LEDs, is reported, not a pose."""
+    start table. A fit that does not converge, or with too few LEDs, is reported, not a pose;
+    ``reasons_in`` (P, R) says why LEDs were missing ('L1 clipped'), as the PnP path does."""
     P, R, L = px.shape
     pm = np.stack([px, py], axis=-1).reshape(P * R, L, 2)
     v = (valid & np.isfinite(px) & np.isfinite(py)).reshape(P * R, L)
@@ -535,6 +536,10 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     reason = np.where(few, f"fewer than {MIN_FIT_LEDS} LEDs detected",
                       np.where(ok, "ok", np.where(conv & unexplained, "the room model explains none of the ratios",
                                                   "room-aware fit did not converge"))).astype(object)
+    if reasons_in is not None:  # say why LEDs were missing (clipped, undetected …), not just that too few were left
+        why = np.broadcast_to(reasons_in, (P, R)).reshape(P * R)
+        missing = ~ok & (why != "")
+        reason = np.where(missing, why + "; " + reason, reason)
     est = np.where(ok[:, None], est, np.nan)
     err = pose_errors(est, np.repeat(truth, R, axis=0))
     sol = dict(poses=est.reshape(P, R, 6), ok=ok.reshape(P, R), reason=reason.reshape(P, R),
@@ -577,7 +582,7 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
                   noise=noise, nonlinear=None if linear is None else resp.ok & ~linear)
     out: dict[str, Estimate] = {}
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
-        sol, info = _solve_room(scene, truth, px, py, detected, model)
+        sol, info = _solve_room(scene, truth, px, py, detected, model, why)
         for alg in algs:
             out[alg] = Estimate(image_points=xr, algorithm=alg, room_aware=info, **common,
                                 **dict(sol, errors=dict(sol["errors"])))
@@ -624,7 +629,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
              led_positions: np.ndarray | None = None, snr_reference: str | None = None, room_model=None,
-             **render_options) -> Estimates:
+             gain_over=None, **render_options) -> Estimates:
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
@@ -642,6 +647,8 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     room_model     an assumed room (scene, path, bundled name or
                    :class:`~qadasim.estimate.roomaware.RoomModel`): its predicted reflected
                    light is removed from the measured ratios (room-aware estimation)
+    gain_over      (N, 6) with ``signal.gain_poses = "call"``: the poses the automatic gain
+                   covers besides the grid (default: ``poses``; a study passes all of its own)
     returns        :class:`Estimates`: one :class:`Estimate` per algorithm, the response and
                    the measurement
     ============== ==================================================================
@@ -671,7 +678,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     resp = (_response(response, scene, truth) if response is not None
             else render(scene, truth, engine=engine, **render_options))
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
-                noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference)
+                noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference, gain_over=gain_over)
     why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))
     return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
                       room_model=room_model, led_positions=led_positions, measurement=m)

@@ -21,7 +21,11 @@ gain_v_per_a               transimpedance R_f of each quadrant's TIA with ``gain
 difference_gain            gain of the V_lr and V_bt stages relative to V_sum's with ``gain = "fixed"``
                            [-]; ``"auto"`` chooses it so that V_lr and V_bt fill the ADC as V_sum does
 gain_fill                  with ``gain = "auto"``: the fraction of the ADC's half range FS/2 reached by the
-                           largest noise-free sample plus 4σ of noise, over the scene's grid [-]
+                           largest noise-free sample plus 4σ of noise, over the poses ``gain_poses`` says [-]
+gain_poses                 with ``gain = "auto"``: the poses R_f is sized over. ``"grid"`` (the default,
+                           which keeps every earlier result): the scene's ``[grid]``; ``"call"``: the grid
+                           and every pose of the call (a study: of the whole study) that the grid does not
+                           stand for — at another height, tilted, or outside the grid's rectangle
 bandpass                   apply the band-pass (else only the matched filter's reference is
                            band-limited and DC reaches the ADC)
 bandpass_low_hz/high_hz    pass band [Hz]; None = automatic: BPSK main lobe
@@ -162,6 +166,7 @@ class SignalSettings(_Strict):
     gain_v_per_a: Finite = Field(1e6, gt=0)
     difference_gain: Finite = Field(1.0, gt=0)
     gain_fill: Finite = Field(0.8, gt=0, le=1)
+    gain_poses: Literal["grid", "call"] = "grid"
     bandpass: Flag = True
     bandpass_low_hz: Finite | None = Field(None, ge=0)
     bandpass_high_hz: Finite | None = Field(None, gt=0)

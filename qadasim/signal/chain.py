@@ -29,6 +29,9 @@ snr_db          override ``signal.noise.snr_db`` [dB] (implies mode ``snr``)
 noise           override ``signal.noise.mode``: ``"snr"``, ``"physical"``, ``"none"``
 snr_reference   override ``signal.noise.snr_reference`` (:mod:`~qadasim.signal.noise`)
 ratio_rule      override ``signal.ratio_rule``: ``"peak-lag"``, ``"paper-max"``
+gain_over       (N, 6) with ``signal.gain_poses = "call"``: the poses the automatic gain covers
+                besides the grid [m, rad] (default: the response's); a study passes all of its
+                poses, so that its chunks share one gain (:mod:`~qadasim.signal.gain`)
 workers         threads (default: the CPUs this process may use)
 returns         :class:`Measurement`
 ==============  ==================================================================
@@ -47,6 +50,7 @@ import scipy.fft as sfft
 from ..channel import ChannelResponse
 from ..config import Scene, SignalSettings
 from ..config.args import count, ids
+from ..geometry import as_poses
 from .correlate import decorrelate, peak_psr, read_at_lags
 from .frontend import CHANNELS, channel_gains, channel_steps, combination_matrix, quantize
 from .noise import BLOCK, draw_spectrum, rng_for
@@ -390,12 +394,13 @@ def reason_codes(detect: np.ndarray, clipped, rendered: np.ndarray, saturated=No
 def measure(response: ChannelResponse, scene: Scene, realizations: int = 1, seed: int = 0,
             pose_ids: np.ndarray | None = None, snr_db: float | None = None, noise: str | None = None,
             ratio_rule: str | None = None, workers: int | None = None,
-            snr_reference: str | None = None, on_record=None) -> Measurement:
+            snr_reference: str | None = None, on_record=None, gain_over=None) -> Measurement:
     """Run the signal chain on every pose of ``response`` (parameters: module docstring).
     ``on_record(p, r0, records)`` receives the acquired records (and runs the chain as built,
     :func:`~qadasim.signal.asbuilt.measure_as_built`, whose receiver decodes them)."""
     R, seed = count("realizations", realizations, 1), count("seed", seed, 0)   # 2.5 must not run 2
-    s, plan, mode, spread, gain = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
+    over = None if gain_over is None else as_poses(gain_over)
+    s, plan, mode, spread, gain = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference, over)
     P, L = response.n_poses, plan.n_leds
     pose_ids = np.arange(P) if pose_ids is None else ids("pose_ids", pose_ids, P)
     H = combination_matrix(response.n_quadrants)
@@ -513,10 +518,11 @@ class Trace:
 
 def trace(response: ChannelResponse, scene: Scene, pose: int = 0, realization: int = 0, seed: int = 0,
           pose_id: int | None = None, snr_db: float | None = None, noise: str | None = None,
-          ratio_rule: str | None = None, snr_reference: str | None = None) -> Trace:
+          ratio_rule: str | None = None, snr_reference: str | None = None, gain_over=None) -> Trace:
     """Realization ``realization`` of pose ``pose`` with its time signals: the same numbers as
-    :func:`measure` gives for that pose id, seed and realization."""
-    s, plan, mode, _, _ = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference)
+    :func:`measure` gives for that pose id, seed and realization (and ``gain_over``)."""
+    over = None if gain_over is None else as_poses(gain_over)
+    s, plan, mode, _, _ = prepare(response, scene, snr_db, noise, ratio_rule, snr_reference, over)
     H = combination_matrix(response.n_quadrants)
     pid = pose if pose_id is None else int(pose_id)
     cl = clean_records(plan, response, scene, np.array([pose]), mode)

@@ -89,7 +89,8 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
         res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R, room_model=rm,
                        seed=derive_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
                        ratio_rule=study.noise.ratio_rule, pose_ids=pose_ids, response=resp,
-                       led_positions=believed, snr_reference=study.noise.snr_reference)
+                       led_positions=believed, snr_reference=study.noise.snr_reference,
+                       gain_over=allp)     # gain_poses = "call": the whole study's poses, one gain for every chunk
         for alg in study.algorithms:
             e = res[alg]
             m = res.measurement
