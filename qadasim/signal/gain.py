@@ -36,9 +36,10 @@ left side increases with R_f and bisection finds the gain.
   the grid's four corners — and of the poses beyond the grid the brightest and those nearest the
   grid's corners — are rendered again with the response's bounces, direct samples, source
   and multipath estimator, seed 0, and the peak is taken over both renders) or ``"grid"`` (the
-  hybrid engine: the whole grid and the poses beyond it, at its probe planes). V_lr and V_bt keep the gain set on the
-  line-of-sight grid: reflected light from near walls can take them above the fill (0.90 of FS/2
-  at the corners of the twin's room, ρ = 0.5), still inside the range.
+  hybrid engine: the whole grid and the poses beyond it, at its probe planes — the response's
+  heights, so its grid already stands at the call's height). V_lr and V_bt keep the gain set on
+  the line-of-sight grid: reflected light from near walls can take them above the fill (0.90 of
+  FS/2 at the corners of the twin's room, ρ = 0.5), still inside the range.
 * DC headroom: with rails and a DC-coupled front end (``signal.hardware.front_end``), R_f is also
   at most the gain that keeps every TIA output — DC of the LEDs, ambient light and dark current,
   plus the LEDs' swing, at the worst gain tolerance and offset — within ``gain_fill`` of the rail.

@@ -36,6 +36,7 @@ from ..estimate.roomaware import room_model
 from ..pipeline import check_signal_work, estimate
 from ..seeds import derive_seed
 from ..signal.chain import REASON_CODE
+from ..signal.gain import beyond_grid
 from ..version import __version__
 from . import store
 from .spec import Study, identity, load_study, what_changed
@@ -247,6 +248,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
         raise StudyError(f"--out {out}: exists and is not a directory")
     # each chunk is one estimate call: its signal-chain bound is checked here, before any chunk runs
     check_signal_work(scene, min(study.chunk_poses, len(study.all_poses())), study.realizations)
+    if scene.signal.gain == "auto" and scene.signal.gain_poses == "call":
+        beyond_grid(scene, study.all_poses())          # the one gain of every chunk stays within its bound
     n_rows = study.n_rows()
     check_memory(ROW_BYTES * n_rows, f"the results table of study {study.name!r} ({n_rows:,} rows)",
                  "lower the realizations, the noise levels, the algorithms or the number of poses")
