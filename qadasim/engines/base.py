@@ -132,8 +132,10 @@ class Engine:
         """The options the automatic gain renders the scene's grid with (default: the response's)."""
         return response.options if response.options is not None else self.options()
 
-    def gain_poses(self, poses: np.ndarray, response: ChannelResponse) -> np.ndarray:
-        """The poses the automatic gain renders at, for grid ``poses`` (default: as given)."""
+    def gain_poses(self, poses: np.ndarray, response: ChannelResponse, heights: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """The poses the automatic gain renders at, for grid ``poses`` (default: as given); ``heights``
+        [m]: those of every pose the gain covers (``gain_poses = "call"``; None: the response's)."""
         return poses
 
     def describe(self, response: ChannelResponse) -> str:

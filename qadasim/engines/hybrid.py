@@ -89,13 +89,20 @@ class HybridEngine(Engine):
         given = {k: v for k, v in response.options.given().items() if k != "probes"}
         return self.with_options(given, progress=False)
 
-    def gain_poses(self, poses: np.ndarray, response: ChannelResponse) -> np.ndarray:
-        """At the response's probe planes (the nearest one): no plane is built for the gain alone."""
+    def gain_poses(self, poses: np.ndarray, response: ChannelResponse, heights: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """At the response's probe planes (the nearest one): no plane is built for the gain alone.
+        With ``heights`` (a study's, whose planes :meth:`prepare` built) and planes found from the
+        poses (no probe file or heights given), at the nearest of those instead: every chunk then
+        renders the gain alike."""
         probes = response.diagnostics.probes if isinstance(response.diagnostics, HybridDiagnostics) else None
         if probes is None or not probes.heights_m:
             return poses
         at = poses.copy()
         hz = np.asarray(probes.heights_m, float)
+        o = response.options
+        if heights is not None and len(heights) and not o.probe_heights_m and not o.probes:
+            hz = np.unique(np.round(np.asarray(heights, float), 6))       # as probe_heights finds them
         at[:, 2] = hz[np.argmin(np.abs(at[:, 2:3] - hz[None]), axis=1)]
         return at
 

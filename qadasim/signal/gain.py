@@ -252,12 +252,13 @@ def auto_gain(scene: Scene, s: SignalSettings, response: ChannelResponse | None 
     cover = eng.gain_coverage if scene.room is not None else None
     options = eng.gain_options(response) if cover is not None else None
     flat, yawed = _grid_poses(scene)
-    extra = np.zeros((0, 6))
+    extra, heights = np.zeros((0, 6)), None
     if s.gain_poses == "call":
         over = response.poses if over is None and response is not None else over
         extra = beyond_grid(scene, np.zeros((0, 6)) if over is None else over)
+        heights = None if over is None else np.asarray(over, float).reshape(-1, 6)[:, 2]
     poses = np.concatenate([flat, yawed, extra])
-    at = eng.gain_poses(poses, response) if cover == "grid" else poses
+    at = eng.gain_poses(poses, response, heights) if cover == "grid" else poses
     key = json.dumps([scene.model_dump(mode="json"),
                       s.model_dump(mode="json", exclude={"gain", "gain_v_per_a", "difference_gain"}), eng.name, cover,
                       None if cover is None else options.model_dump(mode="json"),

@@ -107,3 +107,40 @@ def test_a_study_sizes_one_gain_over_all_its_poses(tmp_path):
     allp = st.all_poses()
     assert g[0] == estimate(sc, allp, realizations=1, snr_db=30.0).measurement.gain_v_per_a
     assert g[0] != estimate(sc, allp[:3], realizations=1, snr_db=30.0).measurement.gain_v_per_a
+
+
+HYBRID = """
+name = "two-heights"
+scene = "scene.toml"
+realizations = 2
+algorithms = ["ippe"]
+seed = 1
+chunk_poses = 2
+
+[poses]
+points_m = [[0.5, 0.5, 0.4], [0.0, 0.0, 0.4], [0.5, 0.5, 0.75], [0.0, 0.0, 0.75]]
+
+[engine]
+name = "hybrid"
+probe_step_m = 0.5
+directions = 32
+degree = 8
+replicas = 2
+
+[noise]
+mode = "snr"
+snr_db = [30.0]
+"""
+
+
+def test_a_hybrid_study_at_two_heights_gets_one_gain(backend, tmp_path, monkeypatch):
+    """The hybrid engine renders the gain's grid at the probe planes: with "call" at the study's
+    planes, so that a chunk at 0.4 m and one at 0.75 m get one gain (with the grid's gain, at each
+    chunk's own planes, they get two)."""
+    monkeypatch.setenv("QADASIM_PROBES_DIR", str(tmp_path / "probes"))
+    text = (bundled("scenes") / "aparicio2021-room.toml").read_text()
+    (tmp_path / "scene.toml").write_text(text.replace("[signal]\n", '[signal]\ngain_poses = "call"\n', 1))
+    (tmp_path / "s.toml").write_text(HYBRID)
+    t = pq.read_table(run_study(tmp_path / "s.toml", tmp_path / "out")).to_pydict()
+    assert len(set(t["gain_v_per_a"])) == 1 and len(t["gain_v_per_a"]) == 4 * 2
+    assert np.all(np.asarray(t["adc_utilisation"]) <= 0.8 + 1e-9) and not any(t["clipped"])
