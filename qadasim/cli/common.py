@@ -529,5 +529,11 @@ def front_end_text(m) -> str:
            f"{100 * a['clipped_rate']:.1f} % of realizations clipped" if a["enabled"] else
            f"ADC off (ideal converter, no quantization; the gain would use ≤ {a['utilisation_max']:.2f} of FS/2)")
     noise = fe["noise"] + (f" (SNR measured on: {fe['snr_reference']})" if fe["snr_reference"] else "")
+    gc = fe["gain_choice"]
+    if gc is not None and gc["beyond_grid"]:
+        how += f" and {gc['beyond_grid']} poses beyond its grid"
+    # a gain sized on the grid alone that clips: say what sizes it over the poses rendered
+    hint = ('; the gain was sized on the scene\'s [grid]: signal.gain_poses = "call" sizes it over these poses'
+            if gc is not None and not gc["beyond_grid"] and a["enabled"] and a["clipped_rate"] > 0 else "")
     return (f"front end: R_f = {fe['gain_v_per_a']:.4g} V/A ({how}), difference gain {fe['difference_gain']:.3g}; "
-            f"{adc}; noise {noise}")
+            f"{adc}; noise {noise}{hint}")
