@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+from functools import cached_property
 from typing import Annotated, Any, Literal, Union
 
 from pathlib import Path
@@ -35,6 +36,7 @@ from .paths import resolve_file
 from .files import check_mesh_file, check_room_xml, mesh_bounds, mesh_blocks, mesh_contains
 from .photometry import PatternTable, read_pattern
 from .signal import SignalSettings
+from .spectrum import NM_RANGE, FlatSpectrum, GaussianSpectrum, Spectrum, TableSpectrum, effective_responsivity, resolve_curve
 from .types import Count, Finite, Flag, Vec2, Vec3
 from .units import DEG, MM, UM
 from .validation import error_key, format_error
@@ -119,6 +121,9 @@ class LED(Strict):
     pattern: Pattern = Field(LambertianPattern(), description="emission pattern: a table with type = "
                              "'lambertian' or 'table' (sections below)")
     wavelength_nm: Finite = Field(940.0, gt=0, description="peak wavelength [nm]")
+    spectrum: Spectrum | None = Field(None, description="emission spectrum, used with a responsivity_curve: type = "
+                                      "'gaussian' (peak wavelength_nm), 'flat' or 'table' (sections below); none: a "
+                                      "line at wavelength_nm")
     code: Count = Field(ge=0, description="index into the scene's code set")
 
     @field_validator("pointing")
@@ -139,6 +144,22 @@ class LED(Strict):
             if not math.isfinite(m):
                 raise ValueError(f"pattern.half_angle_deg: {self.pattern.half_angle_deg} is too small "
                                  "(the Lambertian order would be infinite)")
+        sp, lam = self.spectrum, self.wavelength_nm
+        if isinstance(sp, GaussianSpectrum):
+            if sp.peak_nm is not None and sp.peak_nm != lam:
+                raise ValueError(f"spectrum.peak_nm: {sp.peak_nm:g} nm differs from wavelength_nm ({lam:g} nm); leave "
+                                 "it out (an LED's Gaussian peaks at its wavelength_nm)")
+            lo, hi = sp.support(lam)
+            if lo < NM_RANGE[0] or hi > NM_RANGE[1]:
+                raise ValueError(f"spectrum.fwhm_nm: the line {lam:g} ± 3·{sp.fwhm_nm:g} nm spans {lo:g}–{hi:g} nm, "
+                                 f"beyond {NM_RANGE[0]:g}–{NM_RANGE[1]:g} nm")
+        elif isinstance(sp, TableSpectrum):
+            lo, hi = sp.half_power_band()       # a 940 nm default left beside an 850 nm table is a slip
+            if not lo <= lam <= hi:
+                raise ValueError(f"wavelength_nm: {lam:g} nm is outside the spectrum table's half-power band "
+                                 f"{lo:g}–{hi:g} nm (peak {sp.peak():g} nm); set it to the table's peak")
+        elif isinstance(sp, FlatSpectrum) and not sp.low_nm <= lam <= sp.high_nm:
+            raise ValueError(f"wavelength_nm: {lam:g} nm is outside the spectrum's band {sp.low_nm:g}–{sp.high_nm:g} nm")
         return self
 
     @property
@@ -147,12 +168,46 @@ class LED(Strict):
 
 
 # --------------------------------------------------------------------------- receivers
-class Diode(Strict):
+CURVE_TEXT = ("responsivity curve R(λ): a CSV file (nm,a_per_w) or the bundled 'si-pin' (a silicon PIN model of "
+              "the paper's QP50-6 class, assets/responsivity/si_pin.csv); each LED's responsivity is then its "
+              "spectrum's mean of R, the ambient's signal.noise.ambient_spectrum's. None: responsivity_a_per_w")
+
+
+class _Responsive(Strict):
+    """A diode's responsivity: the single ``responsivity_a_per_w`` or a ``responsivity_curve``, exactly
+    one (two sources of one number would disagree at every wavelength but one)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _curve_or_number(cls, d: Any) -> Any:
+        # a curve given without a number: the number is none (its 0.6 A/W default does not apply)
+        if isinstance(d, dict) and d.get("responsivity_curve") is not None and "responsivity_a_per_w" not in d:
+            return d | {"responsivity_a_per_w": None}
+        return d
+
+    @field_validator("responsivity_curve", check_fields=False)
+    @classmethod
+    def _resolve_curve(cls, v: str | None, info: ValidationInfo) -> str | None:
+        return None if v is None else resolve_curve(v, info.context)
+
+    @model_validator(mode="after")
+    def _one(self) -> Any:
+        if self.responsivity_curve is not None and self.responsivity_a_per_w is not None:
+            raise ValueError(f"responsivity_a_per_w: give it or responsivity_curve ({self.responsivity_curve!r}), not "
+                             "both (the curve gives each LED's responsivity from its spectrum); remove one")
+        if self.responsivity_curve is None and self.responsivity_a_per_w is None:
+            raise ValueError("responsivity_a_per_w: required without a responsivity_curve")
+        return self
+
+
+class Diode(_Responsive):
     """The circular four-quadrant photodiode (QP50-6-like defaults)."""
 
     diameter_mm: Finite = Field(7.8, gt=0, description="active diameter [mm]")
     gap_um: Finite = Field(42.0, ge=0, description="dead gap between the quadrants [µm]")
-    responsivity_a_per_w: Finite = Field(0.6, gt=0, description="responsivity R_λ [A/W]")
+    responsivity_a_per_w: Finite | None = Field(0.6, gt=0, description="responsivity R_λ [A/W] of every LED and "
+                                                "the ambient; none (left out) with a responsivity_curve")
+    responsivity_curve: str | None = Field(None, description=CURVE_TEXT)
     rotation_deg: Finite = Field(0.0, description="quadrant axes vs body axes (misalignment) [deg]")
 
     @property
@@ -283,13 +338,15 @@ class QADA(Strict):
         return 4
 
 
-class Photodiode(Strict):
+class Photodiode(_Responsive):
     """Bare single photodiode: the classic VLC receiver."""
 
     type: Literal["photodiode"] = "photodiode"
     area_mm2: Finite = Field(50.0, gt=0, description="detector area [mm²]")
     fov_deg: Finite = Field(90.0, gt=0, le=90, description="field of view (half angle) [deg]")
-    responsivity_a_per_w: Finite = Field(0.6, gt=0, description="responsivity R_λ [A/W]")
+    responsivity_a_per_w: Finite | None = Field(0.6, gt=0, description="responsivity R_λ [A/W] of every LED and "
+                                                "the ambient; none (left out) with a responsivity_curve")
+    responsivity_curve: str | None = Field(None, description=CURVE_TEXT)
 
     @property
     def quadrants(self) -> int:
@@ -664,19 +721,58 @@ class Scene(Strict):
                 c = self.signal.code
                 raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: {c.family} "
                                  f"{c.length} has {size} codes, 0 … {size - 1})")
-        rcv = self.receiver
-        key, resp = (("receiver.diode.responsivity_a_per_w", rcv.diode.responsivity_a_per_w) if isinstance(rcv, QADA)
-                     else ("receiver.responsivity_a_per_w", rcv.responsivity_a_per_w))
-        lam_nm = max(l.wavelength_nm for l in self.leds)
-        limit = lam_nm * 1e-3 / HC_OVER_Q_UM
-        if resp > limit:
-            raise ValueError(f"{key}: {resp:g} A/W is above the quantum limit λ·q/(h·c) = {limit:.4g} A/W at the LEDs' "
-                             f"longest wavelength {lam_nm:g} nm (one electron per photon at most)")
+        key, d = self._diode
+        if d.responsivity_curve is None:
+            resp = d.responsivity_a_per_w
+            lam_nm = max(l.wavelength_nm for l in self.leds)
+            limit = lam_nm * 1e-3 / HC_OVER_Q_UM
+            if resp > limit:
+                raise ValueError(f"{key}.responsivity_a_per_w: {resp:g} A/W is above the quantum limit λ·q/(h·c) = "
+                                 f"{limit:.4g} A/W at the LEDs' longest wavelength {lam_nm:g} nm (one electron per "
+                                 "photon at most)")
+        else:                              # every curve point is below the quantum limit (read_curve)
+            for k, led in enumerate(self.leds):
+                try:
+                    effective_responsivity(led.spectrum, d.responsivity_curve, led.wavelength_nm)
+                except ValueError as e:
+                    raise ValueError(f"leds[{k}].{'spectrum' if led.spectrum else 'wavelength_nm'}: {e} "
+                                     f"({key}.responsivity_curve)") from None
+            try:
+                effective_responsivity(self.signal.noise.ambient_spectrum, d.responsivity_curve)
+            except ValueError as e:
+                raise ValueError(f"signal.noise.ambient_spectrum: {e} ({key}.responsivity_curve)") from None
         if self.room is not None and self.room.kind == "box":
             for k, led in enumerate(self.leds):
                 if not self.room.contains(led.position, margin=1e-9):
                     raise ValueError(f"leds[{k}].position_m: LED {led.id!r} lies outside the room box")
         return self
+
+    @property
+    def _diode(self) -> tuple[str, "Diode | Photodiode"]:
+        """(key, model) of what holds the responsivity: ``receiver.diode`` or the bare ``receiver``."""
+        rcv = self.receiver
+        return ("receiver.diode", rcv.diode) if isinstance(rcv, QADA) else ("receiver", rcv)
+
+    @cached_property
+    def led_responsivity(self) -> np.ndarray:
+        """(L,) each LED's responsivity [A/W]: its spectrum's mean of the diode's curve
+        (:func:`~qadasim.config.spectrum.effective_responsivity`), or the diode's single number."""
+        d = self._diode[1]
+        if d.responsivity_curve is None:
+            out = np.full(len(self.leds), d.responsivity_a_per_w)
+        else:
+            out = np.array([effective_responsivity(l.spectrum, d.responsivity_curve, l.wavelength_nm) for l in self.leds])
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def ambient_responsivity(self) -> float:
+        """The ambient light's responsivity [A/W]: ``signal.noise.ambient_spectrum``'s mean of the
+        diode's curve, or the diode's single number."""
+        d = self._diode[1]
+        if d.responsivity_curve is None:
+            return d.responsivity_a_per_w
+        return effective_responsivity(self.signal.noise.ambient_spectrum, d.responsivity_curve)
 
     @property
     def led_positions(self) -> np.ndarray:
@@ -702,6 +798,7 @@ class Scene(Strict):
         d = self.model_dump(mode="json")
         added = [k for k, v in updates.items() if _set_key(d, k, _plain(v))]
         _drop_stale(d, updates)
+        _one_responsivity(d, updates)
         try:
             return type(self).model_validate(d)
         except ValidationError as e:
@@ -733,7 +830,8 @@ _PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 #: the keys the new variant does not have)
 def _variants() -> dict[str, dict[str, type]]:
     return {"shape": APERTURE_SHAPES, "type": {"qada": QADA, "photodiode": Photodiode,
-                                              "lambertian": LambertianPattern, "table": TablePattern}}
+                                              "lambertian": LambertianPattern, "table": TablePattern,
+                                              "gaussian": GaussianSpectrum, "flat": FlatSpectrum}}
 
 
 def _drop_stale(d: dict, updates: dict[str, Any]) -> None:
@@ -755,6 +853,25 @@ def _drop_stale(d: dict, updates: dict[str, Any]) -> None:
             keep = set(models[value].model_fields)
             for k in [k for k in node if k not in keep and f"{head}.{k}" not in given]:
                 del node[k]
+
+
+#: the two sources of a diode's responsivity: setting one in :meth:`Scene.replace` clears the other
+_RESPONSIVITY = ("responsivity_a_per_w", "responsivity_curve")
+
+
+def _one_responsivity(d: dict, updates: dict[str, Any]) -> None:
+    """Where an update set one of :data:`_RESPONSIVITY` (not None) and not the other, clear the other,
+    so that a curve replaces the single number and back."""
+    for key, value in updates.items():
+        head, _, name = key.rpartition(".")
+        if name not in _RESPONSIVITY or value is None:
+            continue
+        other = _RESPONSIVITY[1 - _RESPONSIVITY.index(name)]
+        node = d
+        for tok in head.split(".") if head else ():
+            node = node.get(tok) if isinstance(node, dict) else None
+        if isinstance(node, dict) and f"{head}.{other}" not in updates:
+            node[other] = None
 
 
 def _set_key(d: dict, key: str, value: Any) -> bool:

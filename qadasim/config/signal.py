@@ -42,6 +42,8 @@ noise.snr_reference        what the target SNR is measured on (:mod:`qadasim.sig
                            ``"led"`` (one LED's part of V_sum), ``"matched"`` (the matched-filter output),
                            or ``"paper"``, the preset :data:`PAPER_SNR_REFERENCE` (resolved when a call runs)
 noise.ambient_w_m2         ambient irradiance on the aperture plane [W/m²]
+noise.ambient_spectrum     the ambient's spectrum (:mod:`.spectrum`: gaussian with peak_nm, flat or table),
+                           used with a diode ``responsivity_curve`` only; default flat 400–1100 nm
 noise.temperature_k        TIA feedback-resistor temperature [K], 1 … 1000 K
 noise.amp_current_noise_a_rthz  op-amp input current noise density [A/√Hz]
 noise.amp_voltage_noise_v_rthz  op-amp input voltage noise density [V/√Hz]
@@ -67,6 +69,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .hardware import Hardware
+from .spectrum import NM_RANGE, FlatSpectrum, GaussianSpectrum, Spectrum
 from .types import Count, Finite, Flag, SnrDb
 
 
@@ -130,12 +133,28 @@ class NoiseSettings(_Strict):
     snr_db: SnrDb = 10.0
     snr_reference: Literal[(*SNR_REFERENCES, "paper")] = "sum"
     ambient_w_m2: Finite = Field(0.0, ge=0)
+    ambient_spectrum: Spectrum = Field(FlatSpectrum(), description="the ambient's spectrum, used with a diode "
+                                       "responsivity_curve only (without one the ambient gets responsivity_a_per_w): "
+                                       "type = 'flat' (default 400–1100 nm: silicon's whole band, no lamp's or the "
+                                       "sun's in particular), 'gaussian' (with peak_nm) or 'table'")
     temperature_k: Finite = Field(300.0, ge=TEMPERATURE_K[0], le=TEMPERATURE_K[1],
                                   description="TIA feedback-resistor temperature [K]; 1 … 1000 K: below 1 K no "
                                   "room-temperature front end works, above 1000 K its solder and silicon have failed")
     amp_current_noise_a_rthz: Finite = Field(1e-14, ge=0)
     amp_voltage_noise_v_rthz: Finite = Field(5e-9, ge=0)
     diode_capacitance_pf: Finite = Field(0.0, ge=0)
+
+    @field_validator("ambient_spectrum")
+    @classmethod
+    def _ambient_line(cls, v):
+        if isinstance(v, GaussianSpectrum):
+            if v.peak_nm is None:
+                raise ValueError("peak_nm: required for a Gaussian ambient spectrum")
+            lo, hi = v.support()
+            if lo < NM_RANGE[0] or hi > NM_RANGE[1]:
+                raise ValueError(f"fwhm_nm: the line {v.peak_nm:g} ± 3·{v.fwhm_nm:g} nm spans {lo:g}–{hi:g} nm, "
+                                 f"beyond {NM_RANGE[0]:g}–{NM_RANGE[1]:g} nm")
+        return v
 
     @field_validator("temperature_k", mode="before")
     @classmethod

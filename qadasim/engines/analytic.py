@@ -77,10 +77,9 @@ def render_analytic(scene: Scene, poses, options: AnalyticOptions | None = None)
     v, e_plane, I = los_geometry(scene, poses)
     if isinstance(rcv, QADA):
         power = quadrant_powers(rcv, v, e_plane)
-        resp = rcv.diode.responsivity_a_per_w
     else:
         power = photodiode_power(rcv, v, e_plane)
-        resp = rcv.responsivity_a_per_w
+    resp = scene.led_responsivity[:, None]                   # (L, 1): each LED's light
     status = np.zeros(v.shape[:2], np.int8)
     total = power.sum(-1)
     status[total <= 0] = STATUS_CODE["outside_fov"]

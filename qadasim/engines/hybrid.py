@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from ..channel import ChannelResponse, HybridDiagnostics, ProbeUse
-from ..config import QADA, HybridOptions, Photodiode, RaytraceOptions, Scene
+from ..config import QADA, HybridOptions, RaytraceOptions, Scene
 from ..geometry import as_poses
 from ..sensor.photodiode import photodiode_power
 from ..sensor.qada import mirror_symmetric, quadrant_powers
@@ -193,8 +193,7 @@ def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,
         refl_se = np.zeros_like(refl)
     t_refl = time.perf_counter() - t1
     power = direct + refl
-    rcv = scene.receiver
-    resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
+    resp_a_w = scene.led_responsivity[:, None]               # (L, 1): each LED's light
     P, L, Q = power.shape
     use = ProbeUse(key=ps.key, degree=ps.degree, replicas=int(ps.coeffs.shape[0]), step_m=o.probe_step_m,
                    heights_m=[float(z) for z in ps.zs], build_time_s=ps.meta.get("time_s"),

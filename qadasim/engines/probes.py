@@ -160,7 +160,9 @@ def probe_identity(scene: Scene, opts: HybridOptions) -> dict:
     if scene.room is None:
         raise ProbeError("room: the scene has no room, so there is no reflected light to probe "
                          "(use engine 'analytic')")
-    leds = [led.model_dump(mode="json") for led in scene.leds]
+    # probes hold power, not current: an LED's spectrum (a responsivity) does not change them, and
+    # leaving it out keeps the keys of probes built before spectra existed
+    leds = [led.model_dump(mode="json", exclude={"spectrum"}) for led in scene.leds]
     files = {f: file_hash(f, ProbeError) for f in sorted({str(l.pattern.file) for l in scene.leds
                                                           if getattr(l.pattern, "file", None)})}
     room = scene.room.model_dump(mode="json")

@@ -102,7 +102,7 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
             hw_rng = np.random.default_rng(np.random.SeedSequence([seed, int(pose_ids[p]), b, HW_STREAM]))
             d = _draws(s, hw_rng, nr, L, len(tones))
             cir = (response.cir_w[p], response.cir_bin_s, r_l) if mode == "cir" else None
-            cur = r_l * response.cir_w[p].sum(-1) if mode == "cir" else response.current_a[p]
+            cur = r_l[:, None] * response.cir_w[p].sum(-1) if mode == "cir" else response.current_a[p]
             rec = records(s, unit, plan.wave_spec, cur, amb, tones, d, H, plan.band, plan.n_period, n, cir)
             quad, v = rec[:, :Q], rec[:, Q:]
             if noisy:

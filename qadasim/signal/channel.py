@@ -1,11 +1,12 @@
 """Channel application: rendered gains → quadrant photocurrents → channel modulation amplitudes.
 
-Quadrant j's photocurrent is i_j(t) = R_λ Σ_i (h_ij ⊛ P_i)(t) + I_amb,j + I_dark with the LED
+Quadrant j's photocurrent is i_j(t) = Σ_i R_i (h_ij ⊛ P_i)(t) + I_amb,j + I_dark with the LED
 intensity P_i(t) = P̄_i (1 + κ b_i(t)) (:mod:`qadasim.signal.waveforms`). The rendered response
-already holds R_λ P̄_i h_ij as ``current_a`` (DC gain) and, optionally, the power per delay bin
+already holds R_i P̄_i h_ij as ``current_a`` (R_i: LED i's responsivity, one number or its spectrum
+through the diode's curve, :mod:`qadasim.config.spectrum`) (DC gain) and, optionally, the power per delay bin
 ``cir_w``. After the TIA and the combination (:mod:`qadasim.signal.frontend`), channel c carries
 
-    V_c(f) = Σ_i A_ci(f) · B_i(f)   (+ DC),   A_ci(f) = R_f κ Σ_j H_cj R_λ H_ij(f)
+    V_c(f) = Σ_i A_ci(f) · B_i(f)   (+ DC),   A_ci(f) = R_f κ Σ_j H_cj R_i H_ij(f)
 
 where B_i is the DFT of b_i and H_ij(f) the channel's transfer function:
 
@@ -23,14 +24,14 @@ model's ratio error stays ≲ 10⁻³), and the DC gain otherwise or when no CIR
 Ambient light: ``ambient_w_m2`` is the irradiance on the aperture plane; the power E·A through
 the hole's open area A (:attr:`qadasim.config.Aperture.open_area`: l² for a square, πd²/4 for a
 round hole; E·area for a bare photodiode) is split evenly over the quadrants (diffuse light
-spreads over the diode). It is DC: it matters through shot noise and, without band-pass, the ADC
+spreads over the diode), at the ambient's responsivity (:attr:`~qadasim.config.Scene.ambient_responsivity`). It is DC: it matters through shot noise and, without band-pass, the ADC
 range.
 
 =====================  =========================================================
 current_a              (P, L, Q) rendered DC photocurrents [A]
 cir_w                  (P, L, Q, T) power per delay bin [W]
 cir_bin_s              delay-bin width [s]
-responsivity_a_per_w   R_λ [A/W]
+responsivity_a_per_w   R_λ (L,) of each LED's light [A/W]
 returns                amplitudes (P, C, L) [V] (dc) or (P, C, L, K) complex [V] (cir)
 =====================  =========================================================
 """
@@ -52,17 +53,16 @@ __all__ = [
 ]
 
 
-def responsivity(scene: Scene) -> float:
-    """R_λ of the receiver [A/W]."""
-    rcv = scene.receiver
-    return rcv.diode.responsivity_a_per_w if isinstance(rcv, QADA) else rcv.responsivity_a_per_w
+def responsivity(scene: Scene) -> np.ndarray:
+    """(L,) R_λ of each LED's light [A/W] (:attr:`~qadasim.config.Scene.led_responsivity`)."""
+    return scene.led_responsivity
 
 
 def ambient_current_a(scene: Scene, s: SignalSettings, n_quadrants: int) -> float:
     """Ambient photocurrent per quadrant [A] (module docstring)."""
     rcv = scene.receiver
     area = rcv.aperture.open_area if isinstance(rcv, QADA) else rcv.area_mm2 * 1e-6
-    return responsivity(scene) * s.noise.ambient_w_m2 * area / n_quadrants
+    return scene.ambient_responsivity * s.noise.ambient_w_m2 * area / n_quadrants
 
 
 def delay_spread_s(cir_w: np.ndarray, bin_s: float) -> float:
@@ -95,13 +95,13 @@ def dc_amplitudes(current_a: np.ndarray, combine: np.ndarray, s: SignalSettings)
     return s.gain_v_per_a * s.modulation_depth * np.einsum("cj,plj->pcl", combine, current_a)
 
 
-def cir_amplitudes(cir_w: np.ndarray, bin_s: float, resp_a_per_w: float, combine: np.ndarray,
+def cir_amplitudes(cir_w: np.ndarray, bin_s: float, resp_a_per_w: np.ndarray, combine: np.ndarray,
                    s: SignalSettings, freqs_hz: np.ndarray) -> np.ndarray:
-    """A_ci(f) (P, C, L, K) complex [V] from the delay profile, at ``freqs_hz`` (K,)."""
+    """A_ci(f) (P, C, L, K) complex [V] from the delay profile, at ``freqs_hz`` (K,); ``resp_a_per_w`` (L,)."""
     tau = (np.arange(cir_w.shape[-1]) + 0.5) * bin_s
     phase = np.exp(-2j * np.pi * np.outer(tau, freqs_hz))                  # (T, K)
     h = np.einsum("pljt,tk->pljk", cir_w, phase)                          # (P, L, Q, K) [W]
-    return s.gain_v_per_a * s.modulation_depth * resp_a_per_w * np.einsum("cj,pljk->pclk", combine, h)
+    return s.gain_v_per_a * s.modulation_depth * resp_a_per_w[:, None] * np.einsum("cj,pljk->pclk", combine, h)
 
 
 def quadrant_dc_current_a(current_a: np.ndarray, mean_b: np.ndarray, s: SignalSettings,

@@ -190,7 +190,7 @@ def _spectra(plan: Plan, response: ChannelResponse, scene: Scene, idx: np.ndarra
                                 np.arange(lo, hi + 1) * plan.fs / n_p)
         X = np.zeros((P, combine.shape[0], k_len), complex)
         X[..., lo:hi + 1] = np.einsum("pclk,lk->pck", A, plan.wave_spec[:, lo:hi + 1])
-        cur = r_l * response.cir_w[idx].sum(-1)            # DC currents of the delay profile
+        cur = r_l[:, None] * response.cir_w[idx].sum(-1)          # DC currents of the delay profile
     else:
         A = chan.dc_amplitudes(cur, combine, s)
         X = np.einsum("pcl,lk->pck", A, plan.wave_spec)

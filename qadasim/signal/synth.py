@@ -44,13 +44,13 @@ class Draws:
 
 def _currents(cur, cir, f):
     """(Q, L, K) the LEDs' photocurrent transfer at line frequencies f (L, K) [A]: the DC gain, or
-    with ``cir`` = (cir_w (L, Q, T) [W], bin_s, R_λ) the impulse response's transfer function."""
+    with ``cir`` = (cir_w (L, Q, T) [W], bin_s, R_λ (L,)) the impulse response's transfer function."""
     if cir is None:
         return cur.T[:, :, None]
     w, bin_s, r_l = cir
     tau = (np.arange(w.shape[-1]) + 0.5) * bin_s
     ph = np.exp(-2j * np.pi * tau[None, :, None] * f[:, None, :])               # (L, T, K)
-    return r_l * np.einsum("lqt,ltk->qlk", w, ph)
+    return r_l[:, None] * np.einsum("lqt,ltk->qlk", w, ph)
 
 
 def _lines(s, unit, wave_spec, cur, H, f, bp, n_period, cir=None):

@@ -186,7 +186,7 @@ class TwinResult(Record):
 
 
 # ============================================================================ pieces
-def with_tail(resp: ChannelResponse, responsivity_a_per_w: float
+def with_tail(resp: ChannelResponse, responsivity_a_per_w: np.ndarray
               ) -> tuple[ChannelResponse, np.ndarray | None, float | None]:
     """The response with the reflection orders beyond the last traced one added as a geometric series.
 
@@ -201,7 +201,7 @@ def with_tail(resp: ChannelResponse, responsivity_a_per_w: float
     with np.errstate(invalid="ignore", divide="ignore"):
         r = np.clip(np.where(a > 0, b / a, 0.0), 0.0, 0.98)
     tail = mp[..., -1] * (r / (1 - r))[..., None]
-    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + responsivity_a_per_w * tail)
+    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + responsivity_a_per_w[:, None] * tail)
     return out, tail, float(np.mean(r[resp.status == 0]))
 
 

@@ -338,7 +338,7 @@ def raytrace_grid(scene: Scene, poses: np.ndarray, opts: ValidateOptions) -> Ray
     an = render(free, truth)
     # (d) direct vs analytic, per ratio, in units of the tracer's standard error
     dse = rt.direct_stderr_w if rt.direct_stderr_w is not None else rt.stderr_w
-    d_resp = replace(rt, power_w=rt.direct_w, current_a=scene.receiver.diode.responsivity_a_per_w * rt.direct_w,
+    d_resp = replace(rt, power_w=rt.direct_w, current_a=scene.led_responsivity[:, None] * rt.direct_w,
                      stderr_w=dse, multipath_w=None)
     pd = np.stack(d_resp.ratios(), -1)
     pa = np.stack(an.ratios(), -1)

@@ -60,7 +60,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ...channel import STATUS_CODE, ChannelResponse, Truncation
-from ...config import Photodiode, RaytraceOptions, Scene
+from ...config import RaytraceOptions, Scene
 from ...geometry import as_poses
 from ...sensor.photodiode import photodiode_power
 from .backend import configure
@@ -156,8 +156,7 @@ def _response(scene: Scene, poses: np.ndarray, o: RaytraceOptions, g: LOS, direc
     cir[pi, li, :, tb] += direct
 
     power = direct + multipath.sum(-1) + (tail if tail is not None else 0.0)
-    rcv = scene.receiver
-    resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
+    resp_a_w = scene.led_responsivity[:, None]               # (L, 1): each LED's light
     mp = m is not None
     return ChannelResponse(poses=poses, led_ids=scene.led_ids, power_w=power, current_a=resp_a_w * power,
                            status=status, direct_w=direct, multipath_w=multipath if mp else None,
