@@ -10,6 +10,21 @@ def _material(m) -> str:
     return f"{m.bsdf} ρ {plain(m.reflectance)}" + (f", roughness {plain(m.roughness)}" if m.bsdf.startswith("rough") else "")
 
 
+def _spectrum(sp) -> str:
+    if sp is None:
+        return "line"
+    if sp.type == "gaussian":
+        return f"gaussian FWHM {plain(sp.fwhm_nm)} nm" + (f" at {plain(sp.peak_nm)} nm" if sp.peak_nm is not None else "")
+    return f"flat {plain(sp.low_nm)}–{plain(sp.high_nm)} nm" if sp.type == "flat" else f"table {sp.file}"
+
+
+def _responsivity(sc, d) -> str:
+    """The diode's responsivity in words: its number, or its curve."""
+    if d.responsivity_curve is None:
+        return f"{plain(d.responsivity_a_per_w)} A/W"
+    return f"responsivity curve {d.responsivity_curve} (ambient {plain(sc.ambient_responsivity, 4)} A/W)"
+
+
 def _lines(sc) -> list[str]:
     """The scene in words: room and furniture, LEDs, receiver, calibration, noise."""
     from ..config import QADA
@@ -29,11 +44,13 @@ def _lines(sc) -> list[str]:
         lo, hi = mesh.bounds()
         out.append(f"  furniture {k}: {mesh.file} ({_material(mesh.material)}), spans "
                    f"[{', '.join(plain(v, 4) for v in lo)}] … [{', '.join(plain(v, 4) for v in hi)}] m")
-    for led in sc.leds:
+    curve = (sc.receiver.diode if isinstance(sc.receiver, QADA) else sc.receiver).responsivity_curve
+    for led, resp in zip(sc.leds, sc.led_responsivity):
         pat = (f"lambertian Φ½ {plain(led.pattern.half_angle_deg)}°" if led.pattern.type == "lambertian"
                else f"table {led.pattern.file}")
+        light = f" ({_spectrum(led.spectrum)}, {plain(float(resp), 4)} A/W)" if curve is not None else ""
         out.append(f"  LED {led.id}: ({', '.join(plain(v) for v in led.position_m)}) m, {plain(led.power_w)} W, {pat}, "
-                   f"{plain(led.wavelength_nm)} nm, code {led.code}")
+                   f"{plain(led.wavelength_nm)} nm{light}, code {led.code}")
     r = sc.receiver
     if isinstance(r, QADA):
         a, d = r.aperture, r.diode
@@ -41,7 +58,7 @@ def _lines(sc) -> list[str]:
             f"{plain(getattr(a, a.size_key) or a.side * 1e3)} mm"
         out.append(f"  receiver: QADA, {a.shape} hole ({size}, eq.-(3) side {plain(a.eq3_side * 1e3, 4)} mm) at "
                    f"h = {plain(a.height_mm)} mm, plate {plain(a.thickness_mm)} mm thick; diode Ø {plain(d.diameter_mm)} "
-                   f"mm, gap {plain(d.gap_um)} µm, {plain(d.responsivity_a_per_w)} A/W"
+                   f"mm, gap {plain(d.gap_um)} µm, {_responsivity(sc, d)}"
                    + ("; window " + plain(r.window.thickness_mm) + " mm" if r.window else "")
                    + (f"; hood {plain(r.hood.height_mm)} mm" if r.hood.enabled else ""))
         c = sc.calibration
@@ -50,7 +67,7 @@ def _lines(sc) -> list[str]:
                    f"mm, h_ap = {plain(c.height_mm, 4)} mm, λ = {plain(c.focal_scale)}, δ = {plain(c.skew_rad)} rad, "
                    f"centre ({plain(c.center_mm[0])}, {plain(c.center_mm[1])}) mm")
     else:
-        out.append(f"  receiver: bare photodiode, {plain(r.area_mm2)} mm², FoV {plain(r.fov_deg)}°")
+        out.append(f"  receiver: bare photodiode, {plain(r.area_mm2)} mm², FoV {plain(r.fov_deg)}°, {_responsivity(sc, r)}")
     n = sc.signal.noise
     noise = (f"SNR {plain(n.snr_db)} dB ({n.snr_reference})" if n.mode == "snr" else
              f"physical, ambient {plain(n.ambient_w_m2)} W/m²" if n.mode == "physical" else "none")

@@ -18,6 +18,7 @@ from pydantic_core import PydanticUndefined
 from .aperture import APERTURE_SHAPES
 from .scene import LED, QADA, LambertianPattern, MeshObject, Photodiode, Room, Scene, TablePattern
 from .signal import SignalSettings
+from .spectrum import FlatSpectrum, GaussianSpectrum, TableSpectrum
 
 __all__ = ["scene_reference", "UNITS"]
 
@@ -48,6 +49,25 @@ floor = { bsdf = "diffuse", reflectance = 0.2 }
 file = "../assets/furniture/cabinet.obj"     # relative to the scene file
 translate_m = [0.2, 2.55, 0.0]
 material = { bsdf = "diffuse", reflectance = 0.5 }
+```
+
+LEDs at two wavelengths through the bundled silicon PIN curve (each LED's responsivity is then its
+spectrum's mean of the curve, the ambient's that of `signal.noise.ambient_spectrum`; leave
+`responsivity_a_per_w` out):
+
+```toml
+[[leds]]
+id = "L1"
+position_m = [0.6, 0.6, 3.4]
+code = 0
+wavelength_nm = 850.0
+spectrum = { type = "gaussian", fwhm_nm = 40.0 }
+
+[receiver]
+type = "qada"
+
+[receiver.diode]
+responsivity_curve = "si-pin"      # or a CSV file: nm,a_per_w
 ```
 
 A round hole instead of the square one (eq. (3)'s side and height then follow the hole unless a
@@ -159,6 +179,9 @@ def scene_reference() -> str:
     lines += _section("`[[leds]]`", "leds[i].", LED)
     lines += _section("`leds[i].pattern` — `type = \"lambertian\"`", "leds[i].pattern.", LambertianPattern)
     lines += _section("`leds[i].pattern` — `type = \"table\"`", "leds[i].pattern.", TablePattern)
+    for kind, cls in (("gaussian", GaussianSpectrum), ("flat", FlatSpectrum), ("table", TableSpectrum)):
+        lines += _section(f"`leds[i].spectrum` and `signal.noise.ambient_spectrum` — `type = \"{kind}\"`",
+                          "leds[i].spectrum.", cls)
     lines += _section("`[receiver]` — `type = \"qada\"`", "receiver.", QADA)
     for name, f in QADA.model_fields.items():
         ann = typing.get_args(f.annotation)[0] if typing.get_origin(f.annotation) in (typing.Union, types.UnionType) \

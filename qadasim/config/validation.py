@@ -12,7 +12,7 @@ __all__ = ["format_error", "one_line", "error_key"]
 _KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*)*")
 
 #: discriminator tags that pydantic puts into error locations; they add noise, not information
-_TAGS = ("lambertian", "table", "qada", "photodiode")
+_TAGS = ("lambertian", "table", "qada", "photodiode", "gaussian", "flat")
 
 
 def error_key(loc) -> str:
