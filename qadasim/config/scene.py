@@ -737,8 +737,9 @@ class Scene(Strict):
                 except ValueError as e:
                     raise ValueError(f"leds[{k}].{'spectrum' if led.spectrum else 'wavelength_nm'}: {e} "
                                      f"({key}.responsivity_curve)") from None
-            try:
-                effective_responsivity(self.signal.noise.ambient_spectrum, d.responsivity_curve)
+            try:                            # only an ambient that is there must lie inside the curve
+                if self.signal.noise.ambient_w_m2 > 0:
+                    effective_responsivity(self.signal.noise.ambient_spectrum, d.responsivity_curve)
             except ValueError as e:
                 raise ValueError(f"signal.noise.ambient_spectrum: {e} ({key}.responsivity_curve)") from None
         if self.room is not None and self.room.kind == "box":
@@ -765,14 +766,18 @@ class Scene(Strict):
         out.setflags(write=False)
         return out
 
-    @cached_property
-    def ambient_responsivity(self) -> float:
-        """The ambient light's responsivity [A/W]: ``signal.noise.ambient_spectrum``'s mean of the
-        diode's curve, or the diode's single number."""
+    def responsivity_of(self, spectrum: Any) -> float:
+        """The responsivity to light of ``spectrum`` [A/W] (a spectrum model, :mod:`.spectrum`): its
+        mean of the diode's curve, or the diode's single number without a curve."""
         d = self._diode[1]
         if d.responsivity_curve is None:
             return d.responsivity_a_per_w
-        return effective_responsivity(self.signal.noise.ambient_spectrum, d.responsivity_curve)
+        return effective_responsivity(spectrum, d.responsivity_curve)
+
+    @property
+    def ambient_responsivity(self) -> float:
+        """The ambient light's responsivity [A/W] (:meth:`responsivity_of` ``signal.noise.ambient_spectrum``)."""
+        return self.responsivity_of(self.signal.noise.ambient_spectrum)
 
     @property
     def led_positions(self) -> np.ndarray:

@@ -225,10 +225,14 @@ class TableSpectrum(Strict):
         return float(x[np.argmax(y)])
 
     def half_power_band(self) -> tuple[float, float]:
-        """Lowest and highest tabulated λ at or above half the peak [nm]."""
+        """Lowest and highest λ where the (linear) table reaches half its peak [nm]."""
         x, y = read_table(self.file)
-        up = x[y >= 0.5 * y.max()]
-        return float(up[0]), float(up[-1])
+        h = 0.5 * y.max()
+        up = np.flatnonzero(y >= h)
+        i, j = up[0], up[-1]
+        lo = x[i] if i == 0 else x[i - 1] + (h - y[i - 1]) / (y[i] - y[i - 1]) * (x[i] - x[i - 1])
+        hi = x[j] if j == len(x) - 1 else x[j] + (y[j] - h) / (y[j] - y[j + 1]) * (x[j + 1] - x[j])
+        return float(lo), float(hi)
 
 
 Spectrum = Annotated[Union[GaussianSpectrum, FlatSpectrum, TableSpectrum], Field(discriminator="type")]

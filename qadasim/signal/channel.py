@@ -24,7 +24,8 @@ model's ratio error stays ≲ 10⁻³), and the DC gain otherwise or when no CIR
 Ambient light: ``ambient_w_m2`` is the irradiance on the aperture plane; the power E·A through
 the hole's open area A (:attr:`qadasim.config.Aperture.open_area`: l² for a square, πd²/4 for a
 round hole; E·area for a bare photodiode) is split evenly over the quadrants (diffuse light
-spreads over the diode), at the ambient's responsivity (:attr:`~qadasim.config.Scene.ambient_responsivity`). It is DC: it matters through shot noise and, without band-pass, the ADC
+spreads over the diode), at the responsivity of ``noise.ambient_spectrum``
+(:meth:`~qadasim.config.Scene.responsivity_of`: the diode's single number without a curve). It is DC: it matters through shot noise and, without band-pass, the ADC
 range.
 
 =====================  =========================================================
@@ -62,7 +63,9 @@ def ambient_current_a(scene: Scene, s: SignalSettings, n_quadrants: int) -> floa
     """Ambient photocurrent per quadrant [A] (module docstring)."""
     rcv = scene.receiver
     area = rcv.aperture.open_area if isinstance(rcv, QADA) else rcv.area_mm2 * 1e-6
-    return scene.ambient_responsivity * s.noise.ambient_w_m2 * area / n_quadrants
+    if s.noise.ambient_w_m2 == 0:         # no ambient: its spectrum need not lie inside the diode's curve
+        return 0.0
+    return scene.responsivity_of(s.noise.ambient_spectrum) * s.noise.ambient_w_m2 * area / n_quadrants
 
 
 def delay_spread_s(cir_w: np.ndarray, bin_s: float) -> float:
