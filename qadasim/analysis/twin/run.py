@@ -186,14 +186,15 @@ class TwinResult(Record):
 
 
 # ============================================================================ pieces
-def with_tail(resp: ChannelResponse, responsivity_a_per_w: np.ndarray
+def with_tail(resp: ChannelResponse, responsivity_a_per_w: float | np.ndarray
               ) -> tuple[ChannelResponse, np.ndarray | None, float | None]:
     """The response with the reflection orders beyond the last traced one added as a geometric series.
 
     Per (pose, LED), r = P_B / P_{B−1} (the last two orders' total power; in a closed room the order
     ratio settles once the light has spread over the walls); the tail P_B r / (1 − r) is shared over
     the quadrants like order B. Returns the response, the tail power (P, L, Q) [W] and the mean
-    ratio r over the LEDs seen [-] (None without at least two traced orders)."""
+    ratio r over the LEDs seen [-] (None without at least two traced orders). ``responsivity_a_per_w``:
+    one number or each LED's (L,) [A/W]."""
     mp = resp.multipath_w
     if mp is None or mp.shape[-1] < 2:
         return resp, None, None
@@ -201,7 +202,7 @@ def with_tail(resp: ChannelResponse, responsivity_a_per_w: np.ndarray
     with np.errstate(invalid="ignore", divide="ignore"):
         r = np.clip(np.where(a > 0, b / a, 0.0), 0.0, 0.98)
     tail = mp[..., -1] * (r / (1 - r))[..., None]
-    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + responsivity_a_per_w[:, None] * tail)
+    out = dataclasses.replace(resp, power_w=resp.power_w + tail, current_a=resp.current_a + np.asarray(responsivity_a_per_w, float)[..., None] * tail)
     return out, tail, float(np.mean(r[resp.status == 0]))
 
 
