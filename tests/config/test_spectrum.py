@@ -214,3 +214,25 @@ def test_bad_spectra_and_curves_are_one_line_errors(tmp_path, capsys, spectrum, 
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("qadasim scene: error: "), err
     assert f": invalid scene: {needle}:" in err[0], err[0]
+
+
+@pytest.mark.parametrize("hardware", ["ideal", "aparicio2021"])
+def test_the_delay_profile_path_gives_each_led_its_responsivity(hardware):
+    # one delay bin of 1 ps holding all the power: the CIR path must give the DC path's amplitudes,
+    # LED by LED (a responsivity on the wrong axis would not)
+    import dataclasses
+
+    sc = load_scene("aparicio2021").replace({
+        "receiver.diode.responsivity_curve": "si-pin", "leds[0].wavelength_nm": 850.0, "leds[2].wavelength_nm": 1000.0,
+        "leds[1].spectrum": {"type": "gaussian", "fwhm_nm": 40.0}, "signal.noise.mode": "none",
+        "signal.hardware.profile": hardware, "signal.gain": "fixed", "signal.gain_v_per_a": 1e5,
+        "signal.adc.enabled": False})
+    r = render(sc, POSES)
+    r = dataclasses.replace(r, cir_w=r.power_w[..., None], cir_bin_s=1e-12)
+    dc = measure(r, sc.replace("signal.channel", "dc"))
+    cir = measure(r, sc.replace("signal.channel", "cir"))
+    assert np.isfinite(dc.amplitude).all()
+    assert np.allclose(cir.amplitude, dc.amplitude, rtol=1e-6, atol=0)
+    half = sc.replace({"signal.channel": "dc", "receiver.diode.responsivity_a_per_w": 0.5})
+    plain = measure(render(half, POSES), half)
+    assert np.allclose(dc.amplitude / plain.amplitude, sc.led_responsivity / 0.5, rtol=1e-6)
