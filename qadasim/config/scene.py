@@ -21,7 +21,6 @@ from __future__ import annotations
 import copy
 import math
 import re
-from functools import cached_property
 from typing import Annotated, Any, Literal, Union
 
 from pathlib import Path
@@ -754,7 +753,7 @@ class Scene(Strict):
         rcv = self.receiver
         return ("receiver.diode", rcv.diode) if isinstance(rcv, QADA) else ("receiver", rcv)
 
-    @cached_property
+    @property
     def led_responsivity(self) -> np.ndarray:
         """(L,) each LED's responsivity [A/W]: its spectrum's mean of the diode's curve
         (:func:`~qadasim.config.spectrum.effective_responsivity`), or the diode's single number."""

@@ -238,6 +238,7 @@ class TableSpectrum(Strict):
 Spectrum = Annotated[Union[GaussianSpectrum, FlatSpectrum, TableSpectrum], Field(discriminator="type")]
 
 
+@lru_cache(maxsize=256)          # frozen models hash by value: one integral per spectrum, curve and peak
 def effective_responsivity(spectrum: GaussianSpectrum | FlatSpectrum | TableSpectrum | None, curve: str,
                            peak_nm: float | None = None) -> float:
     """∫ S R dλ / ∫ S dλ [A/W] of ``spectrum`` (None: a line at ``peak_nm``, R(peak_nm)) through the
