@@ -42,7 +42,17 @@ def eq3_inverse(xr: np.ndarray, cal: Calibration) -> tuple[np.ndarray, np.ndarra
     return px, py
 
 
-def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_iter: int = 30,
+def _inside(r: np.ndarray) -> np.ndarray:
+    """Where the model's ratios ``r`` (n, 2) are strictly inside (−1, 1): the spot straddles both
+    gaps, so the map is invertible there (its Jacobian vanishes where a ratio saturates)."""
+    return np.all(np.isfinite(r), axis=1) & np.all(np.abs(r) < 1.0, axis=1)
+
+
+#: halvings of a Newton step (and of a start that lies where a ratio saturates) at most
+HALVINGS = 40
+
+
+def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_iter: int = 60,
                   step: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
     """Invert the exact analytic sensor model.
 
@@ -54,23 +64,41 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
     returns       image points (..., 2) [m] (eq. 4 convention, ``h_ap·u``; NaN if not converged)
                   and a (...) bool ``converged``
     ============  =========================================================
+
+    Any p strictly inside (−1, 1)² that the model produces is inverted: the start (eq. (3) with
+    the receiver's geometry) is pulled towards the centre until the spot straddles both gaps,
+    and each Newton step is halved until it lowers the residual without leaving that region.
+    A straddling spot of a round hole or a thick plate otherwise starts (or steps) where one
+    ratio saturates, the Jacobian is singular and the point was lost (issue 23.9).
     """
     px, py = np.asarray(px, float), np.asarray(py, float)
     shape = np.broadcast(px, py).shape
     p = np.stack(np.broadcast_arrays(px, py), axis=-1).reshape(-1, 2)
     # eq. (3) with the receiver's true geometry as a start: spot = offset − h·u, p ≈ 2·spot/(l − g)
     a = rcv.aperture
+    u0 = a.offset / a.height          # the direction whose spot is centred on the hole's offset
     u = (a.offset - 0.5 * (a.side - rcv.diode.gap) * p) / a.height
     good = np.all(np.isfinite(p), axis=1) & np.all(np.abs(p) < 1.0, axis=1)
-    u[~good] = 0.0
+    u[~good] = u0
+    r = np.full_like(p, np.nan)
+    if good.any():
+        r[good] = ratios_from_direction(rcv, u[good])
+    for _ in range(HALVINGS):           # a start where a ratio saturates: towards the centre
+        out = np.flatnonzero(good & ~_inside(r))
+        if not len(out):
+            break
+        u[out] = u0 + 0.5 * (u[out] - u0)
+        r[out] = ratios_from_direction(rcv, u[out])
+    good &= _inside(r)
     done = np.zeros(len(p), bool)
     for _ in range(max_iter):
-        act = good & ~done
-        if not act.any():
+        done[good] |= np.max(np.abs(r[good] - p[good]), axis=1) < tol
+        act = np.flatnonzero(good & ~done)
+        if not len(act):
             break
         ua = u[act]
-        f = ratios_from_direction(rcv, ua) - p[act]
-        J = np.empty((ua.shape[0], 2, 2))
+        f = r[act] - p[act]
+        J = np.empty((len(act), 2, 2))
         for j in range(2):
             e = np.zeros(2)
             e[j] = step
@@ -80,10 +108,22 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
         du = np.zeros_like(ua)
         du[ok, 0] = (J[ok, 1, 1] * f[ok, 0] - J[ok, 0, 1] * f[ok, 1]) / det[ok]
         du[ok, 1] = (-J[ok, 1, 0] * f[ok, 0] + J[ok, 0, 0] * f[ok, 1]) / det[ok]
-        u[act] = ua - du
-        idx = np.flatnonzero(act)
-        done[idx[np.max(np.abs(f), axis=1) < tol]] = True
-        good[idx[~ok]] = False
+        good[act[~ok]] = False
+        # backtracking: the largest step 2^-k that lowers max|f| and keeps both ratios inside
+        fa = np.max(np.abs(f), axis=1)
+        pend = np.flatnonzero(ok)
+        t = 1.0
+        for _ in range(HALVINGS):
+            if not len(pend):
+                break
+            un = ua[pend] - t * du[pend]
+            rn = ratios_from_direction(rcv, un)
+            acc = _inside(rn) & (np.max(np.abs(rn - p[act[pend]]), axis=1) < fa[pend])
+            i = act[pend[acc]]
+            u[i], r[i] = un[acc], rn[acc]
+            pend = pend[~acc]
+            t *= 0.5
+        good[act[pend]] = False          # no step lowers the residual: not invertible here
     conv = good & done
     out = np.where(conv[:, None], cal.height * u, np.nan)
     return out.reshape(shape + (2,)), conv.reshape(shape)

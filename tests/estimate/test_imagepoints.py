@@ -61,3 +61,35 @@ def test_exact_inverse_removes_gap_bias_in_pose():
     ex = locate(sc, P, inverse="exact")
     assert abs(e3.errors["z"][0, 0]) > 0.02          # the 42 µm gap scales eq. (3) by l/(l − g)
     assert ex.errors["position"][0, 0] < 1e-9
+
+
+@pytest.mark.parametrize("upd, half, n", [
+    ({"receiver.aperture.shape": "round", "receiver.aperture.diameter_mm": 2.0}, 0.6, 61),
+    ({"receiver.aperture.shape": "round", "receiver.aperture.diameter_mm": 2.0, "receiver.aperture.thickness_mm": 0.3},
+     0.45, 19),                                   # 56 of its 225 were lost before (slow polygons: few)
+    ({"receiver.aperture.thickness_mm": 0.3, "receiver.aperture.rotation_deg": 8.0}, 0.6, 61)],
+                         ids=["round", "round-thick", "square-thick-turned"])
+def test_exact_inverse_inverts_every_ratio_the_model_produces(upd, half, n):
+    # issue 23.9: straddling spots of round holes and thick plates were lost (the start, or a full
+    # Newton step, landed where a ratio saturates and the Jacobian is singular); a dense grid of
+    # spot positions, straddling ones near saturation included, must round-trip
+    from qadasim.sensor.qada import ratios_from_direction
+    sc = q.load_scene("aparicio2021").replace(upd)
+    g = np.linspace(-half, half, n)
+    U = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    p = ratios_from_direction(sc.receiver, U)
+    m = np.all(np.abs(p) < 1, axis=1)
+    assert 0.2 < m.mean() < 1                      # saturated directions exist and are left out
+    xr, ok = exact_inverse(p[m, 0], p[m, 1], sc.receiver, sc.calibration)
+    assert ok.all()
+    np.testing.assert_allclose(xr / sc.calibration.height, U[m], atol=1e-9)
+    xs, oks = exact_inverse(p[~m, 0], p[~m, 1], sc.receiver, sc.calibration)
+    assert not oks.any() and np.isnan(xs).all()    # saturated: undetermined, never invented
+
+
+def test_round_hole_pose_from_straddling_spots():
+    # issue 23.9's case: d = 2 mm, pose (0.2, 0.1, 0, 0, 0, 20°), |p| ≤ 0.87 on all four LEDs
+    sc = q.load_scene("aparicio2021").replace({"receiver.aperture.shape": "round", "receiver.aperture.diameter_mm": 2.0})
+    P = np.array([[0.2, 0.1, 0.0, 0.0, 0.0, np.radians(20.0)]])
+    e = locate(sc, P, inverse="exact").only()
+    assert e.ok.all() and e.errors["position"][0, 0] < 1e-9
