@@ -12,7 +12,13 @@ import os
 
 from ..errors import ResourceError
 
-__all__ = ["available_bytes", "memory_budget", "check_memory", "fmt_bytes"]
+__all__ = ["available_bytes", "memory_budget", "check_memory", "fmt_bytes", "cpu_count", "max_workers", "check_workers",
+           "WORKER_BYTES", "WORKERS_PER_CPU"]
+
+#: memory of one Dask process worker (an interpreter with numpy, pandas, the signal chain) [bytes]
+WORKER_BYTES = 250 * 2**20
+#: single-threaded process workers per CPU beyond which they only queue behind each other [-]
+WORKERS_PER_CPU = 2
 
 
 def available_bytes() -> int:
@@ -54,3 +60,28 @@ def check_memory(need: float, what: str, fix: str) -> None:
     if need > budget:
         raise ResourceError(f"{what} needs about {fmt_bytes(need)} of memory, more than the "
                             f"{fmt_bytes(budget)} available; {fix}")
+
+
+def cpu_count() -> int:
+    """CPUs this process may run on (its affinity, not the machine's count) [-]."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def max_workers() -> int:
+    """Most local process workers worth starting: ``WORKERS_PER_CPU`` per CPU, and no more than the
+    memory budget holds at ``WORKER_BYTES`` each (never below 1) [-]."""
+    return max(1, min(WORKERS_PER_CPU * cpu_count(), memory_budget() // WORKER_BYTES))
+
+
+def check_workers(workers: int) -> None:
+    """ResourceError when ``workers`` local processes exceed :func:`max_workers`: 1024 workers on a
+    laptop would ask for 250 GiB and start for minutes before failing."""
+    cap = max_workers()
+    if workers > cap:
+        raise ResourceError(f"workers: {workers} is more than this machine runs usefully: at most {cap} "
+                            f"({WORKERS_PER_CPU} per CPU of the {cpu_count()} this process may use, "
+                            f"≈ {fmt_bytes(WORKER_BYTES)} each of {fmt_bytes(memory_budget())} free); "
+                            "lower --workers or give a --scheduler")

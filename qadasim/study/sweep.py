@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 
 from ..config import Scene, load_scene, parse_scene, scene_to_si
 from ..config.args import count
-from ..config.resources import check_memory
+from ..config.resources import check_memory, check_workers
 from ..engines import get_engine, prepare, render
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
@@ -237,6 +237,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     workers = count("workers", workers, 1, 1024)
     if scheduler is not None:
         scheduler = _check_scheduler(scheduler)
+    elif workers > 1:
+        check_workers(workers)             # local processes only: a scheduler brings its own
     if not isinstance(resume, bool):
         raise OptionsError(f"resume: must be True or False, got {resume!r}")
     out = Path(out)

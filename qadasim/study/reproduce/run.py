@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ...config import load_scene
 from ...config.jsonready import jsonable
+from ...config.resources import check_workers
 from ...config.signal import PAPER_SNR_REFERENCE, SNR_REFERENCES
 from ...engines import render
 from ...signal import measure
@@ -449,6 +450,8 @@ def _equivalent_snr(ref: str, snr_db: float) -> SnrRange:
 def run_reproduce(out, opts: ReproduceOptions | None = None, log: Callable[[str], None] | None = None) -> ReproduceResult:
     """Run the paper's studies under each reference and compare them with the paper (module docstring)."""
     opts = opts or ReproduceOptions()
+    if opts.workers > 1:
+        check_workers(opts.workers)     # before the first study, not after an hour of them
     say = log or (lambda *_: None)
     out = Path(out)
     stats: dict[str, dict[str, dict[str, AlgorithmStats]]] = {}
