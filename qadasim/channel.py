@@ -138,7 +138,7 @@ class Truncation(Diagnostics):
     converged              whether the bound was met
     ratio_per_order        order-to-order ratio of the reflected power per LED [-], or None
     extrapolated_fraction  fraction of the reflected power from the geometric tail per LED [-]
-    error_fraction         the truncation-error bound per LED [-] (0 for unbiased roulette)
+    error_fraction         the truncation-error bound per LED [-] (roulette: the cut's, one number; None: unbounded)
     =====================  ================================================================
     """
 

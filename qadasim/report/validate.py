@@ -228,8 +228,11 @@ def validation_page(r: ValidationResult, figures: list[str], conclusions_: list[
         if allo:
             tr = allo.truncation
             rows.append(row(allo, "all"))
-            par.append(f"Row 'all': every order, with the engine's converged tail ({tr.method if tr else ''}; truncation "
-                       f"bound {max((tr.error_fraction if tr else None) or [0]):.1e} of the reflected power).")
+            e = tr.error_fraction if tr else 0.0          # per LED (cache), one number (roulette), None: unbounded
+            e = "unbounded" if e is None else f"{max(e) if isinstance(e, list) else e:.1e}"
+            conv = "converged" if tr is None or tr.converged else "NOT converged"
+            par.append(f"Row 'all': every order, with the engine's {conv} tail ({tr.method if tr else ''}; truncation "
+                       f"bound {e} of the reflected power).")
         tail = mp.geometric_tail_estimate
         if tail:
             par.append(f"Higher orders (geometric extrapolation, not traced): each order ≈ {tail.ratio_per_order:.3f}× "

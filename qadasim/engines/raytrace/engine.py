@@ -46,6 +46,12 @@ class RaytraceEngine(Engine):
         mode = {"cache": "radiance cache", "path": "path tracing"}.get(d.multipath_mode, d.multipath_mode)
         if d.bounces == "all":
             tail = "" if d.truncation is None else f"; the rest by {d.truncation.method.split(' (')[0]}"
+            tr = d.truncation
+            if tr is not None and not tr.converged:        # say it where the result is read
+                e = tr.error_fraction
+                e = max(e) if isinstance(e, list) else e
+                tail += (f"; not converged to {tr.tolerance:g}: up to {e:.3g} of the reflected light may be missing"
+                         if e is not None else "; not converged: the missing light is not bounded")
             return (f"engine raytrace: the receiver's geometry, every reflection order ({d.orders_traced} traced "
                     f"by {mode}{tail})")
         return f"engine raytrace: the receiver's geometry, {d.bounces} reflection order(s) ({mode})"

@@ -27,7 +27,8 @@ With the cache it is the cache's rest level (every further order, converged, plu
 remainder: :mod:`~qadasim.engines.raytrace.radiance_cache`), read at x₁ like a cached bounce.
 By path tracing, the path goes on after its ``bounces`` vertices with Russian roulette (survival
 probability ρ for a diffuse surface, min(f cos/pdf, 0.95) otherwise, weight divided by it:
-unbiased), NEE at every vertex, to at most ``max_orders`` vertices; the tail's power lands in the
+unbiased), NEE at every vertex, to at most ``max_orders`` vertices (the cut's bias is bounded by
+:func:`~qadasim.engines.raytrace.plan.cut_bound`); the tail's power lands in the
 CIR at its power-weighted mean delay per path. The replicas' spread includes the roulette's
 variance.
 
@@ -94,14 +95,15 @@ from .backend import is_cuda
 from .device import Receiver, Room
 from .leds import TABLE_NODES, angle_between, intensity_table, lookup
 from .lighttrace import connect, emission_pdf, emit_photons, pdf_table
-from .plan import Plan
+from .plan import MIN_TAIL_ORDERS, Plan
 from .radiance_cache import build_cache, interpolate
 from .sampling import Kronecker, lattice_point, mix32, rank1_lattice, shift2
 
 __all__ = ["MultipathResult", "MultipathTracer", "MAX_ORDERS", "SPEED_OF_LIGHT"]
 
-#: the longest path of the Russian-roulette tail [vertices]; the bias of the cut is below ρ^MAX_ORDERS
-MAX_ORDERS = 256
+#: the longest path of the Russian-roulette tail by default [vertices]; the tracer passes the room's
+#: own (:func:`~qadasim.engines.raytrace.plan.tail_orders`: the cut's bound within the tolerance)
+MAX_ORDERS = MIN_TAIL_ORDERS
 
 
 @dataclass

@@ -21,17 +21,28 @@ replicas            direct and multipath (:data:`REPLICAS` when the options leav
 paths, samples      room paths per pose, direct samples per pose and LED (all replicas)
 convex              a bare box: next-event estimation needs no shadow rays
 wall margin         a box room's receiver gathers from this far inside the walls
+tail orders         path tracing's Russian-roulette tail runs to :func:`tail_orders` vertices,
+                    and :func:`cut_bound` states what the cut leaves out
 ==================  ===========================================================================
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ...channel import RaytraceDiagnostics, Truncation
 from ...config import Photodiode, RaytraceOptions, Scene
 from ...errors import OptionsError
 
-__all__ = ["Plan", "resolve", "REPLICAS", "cache_applies", "diffuse_materials"]
+__all__ = ["Plan", "resolve", "REPLICAS", "cache_applies", "diffuse_materials", "albedo_max", "tail_orders",
+           "cut_bound", "MIN_TAIL_ORDERS", "MAX_TAIL_ORDERS"]
+
+#: the roulette tail always reaches this many vertices (the cut of ordinary rooms, ρ ≤ 0.95:
+#: ρ^256 < 2e-6, far below any tolerance, so their results do not depend on the rule below)
+MIN_TAIL_ORDERS = 256
+#: ... and never more: at ρ = 0.999 the 1e-3 bound needs 6906; a path's mean length is
+#: (1 − ρ^K)/(1 − ρ) ≤ 1000 vertices whatever K, so the bound costs little more than the cut
+MAX_TAIL_ORDERS = 8192
 
 #: replicas (independent randomisations) when the options leave them unset
 REPLICAS = {"direct": 4, "multipath": 8}
@@ -61,6 +72,40 @@ def diffuse_materials(scene: Scene) -> bool:
     m = room.materials
     faces = (m.walls, m.ceiling, m.floor) if room.kind == "box" else ()
     return all(x.bsdf in _DIFFUSE for x in (*faces, *(mo.material for mo in room.meshes)))
+
+
+def albedo_max(scene: Scene) -> float | None:
+    """The largest reflectance of any room surface, as far as the scene model tells [-]; None for
+    an XML room (its materials are in its file: the tracer reads them from Mitsuba) and free space."""
+    room = scene.room
+    if room is None or room.kind != "box":
+        return None
+    m = room.materials
+    mats = (m.walls, m.ceiling, m.floor, *(mo.material for mo in room.meshes))
+    return max(0.0 if x.bsdf == "black" else float(x.reflectance) for x in mats)
+
+
+def cut_bound(rho_max: float | None, orders: int) -> float:
+    """What a path cut after ``orders`` vertices leaves out, as a fraction of what it keeps [-].
+
+    Each reflection keeps at most ρ_max of the flux, E_{k+1} ≤ ρ_max·E_k, so the orders beyond K
+    carry at most E_K·ρ/(1 − ρ) while the first K carry at least E_K·Σ_j ρ^−j; their ratio is
+    ρ^K/(1 − ρ^K). ``inf`` where ρ_max is 1 or unknown (None): nothing bounds the cut."""
+    if rho_max is None or rho_max >= 1:
+        return math.inf
+    r = rho_max ** orders
+    return r / (1.0 - r)
+
+
+def tail_orders(rho_max: float | None, tolerance: float | None) -> int:
+    """Vertices of the roulette tail: the fewest whose :func:`cut_bound` meets ``tolerance``,
+    between ``MIN_TAIL_ORDERS`` and ``MAX_TAIL_ORDERS`` [-]."""
+    if tolerance is None or rho_max is None or rho_max >= 1:
+        return MIN_TAIL_ORDERS if rho_max is not None and rho_max < 1 else MAX_TAIL_ORDERS
+    if rho_max <= 0:
+        return MIN_TAIL_ORDERS
+    k = math.ceil(math.log(tolerance / (1.0 + tolerance)) / math.log(rho_max))
+    return int(min(max(k, MIN_TAIL_ORDERS), MAX_TAIL_ORDERS))
 
 
 @dataclass(frozen=True)

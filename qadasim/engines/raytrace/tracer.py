@@ -66,8 +66,8 @@ from ...sensor.photodiode import photodiode_power
 from .backend import configure
 from .device import Receiver, Room
 from .direct import LOS, los, occlusion, trace_direct
-from .multipath import MAX_ORDERS, SPEED_OF_LIGHT, MultipathResult, MultipathTracer
-from .plan import REPLICAS, Plan, resolve
+from .multipath import SPEED_OF_LIGHT, MultipathResult, MultipathTracer
+from .plan import REPLICAS, Plan, albedo_max, cut_bound, resolve, tail_orders
 
 __all__ = ["render_raytrace", "REPLICAS"]
 
@@ -102,9 +102,12 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
     direct, direct_se, d_rays, d_samples = _direct(plan, receiver, scene, g, front & emitted & ~occ, step)
     t_direct = time.perf_counter() - t0
     m, t_mp = None, 0.0
+    rho = _albedo_max(scene, room)
+    k_max = tail_orders(rho, plan.tolerance)
     if plan.multipath:
         t0 = time.perf_counter()
-        m = MultipathTracer(plan, receiver, room, scene, g.R, room.inside(g.t, plan.wall_margin_m)).run(step)
+        m = MultipathTracer(plan, receiver, room, scene, g.R, room.inside(g.t, plan.wall_margin_m),
+                            max_orders=k_max).run(step)
         t_mp = time.perf_counter() - t0
     if bar is not None:
         bar.close()
@@ -119,7 +122,7 @@ def render_raytrace(scene: Scene, poses, options: RaytraceOptions | None = None)
         variant=info.variant, threads=info.threads, receiver=scene.receiver.type, samples=d_samples,
         paths=m.paths if m is not None else 0, photons=m.photons if m is not None else 0,
         rays_by_scene={"receiver": int(d_rays + rx), "room": int(n_vis + (m.rays - rx if m is not None else 0))},
-        truncation=_truncation(m, plan) if plan.tail else None,
+        truncation=_truncation(m, plan, rho, k_max) if plan.tail else None,
         time_s={"direct": t_direct, "multipath": t_mp, "total": time.perf_counter() - t_start})
     return _response(scene, poses, o, g, direct, direct_se, status, m, d_rays + n_vis, diag)
 
@@ -169,8 +172,21 @@ def _response(scene: Scene, poses: np.ndarray, o: RaytraceOptions, g: LOS, direc
                            reflected_stderr_w=mp_tse if mp else None, options=o, diagnostics=diag)
 
 
-def _truncation(m: MultipathResult, plan: Plan) -> Truncation:
-    """What the all-orders result leaves out, and how sure that is."""
+def _albedo_max(scene: Scene, room: Room) -> float | None:
+    """The room's largest reflectance [-]: from what Mitsuba loaded where every surface is uniform
+    diffuse (an XML room's too), else from the scene model (None: unknown, an XML room of other
+    materials)."""
+    if room.diffuse is not None:
+        rho = np.asarray(room.diffuse[0], float)
+        return float(rho.max()) if rho.size else 0.0
+    return albedo_max(scene)
+
+
+def _truncation(m: MultipathResult, plan: Plan, rho_max: float | None, k_max: int) -> Truncation:
+    """What the all-orders result leaves out, and how sure that is. Path tracing claims
+    convergence only where the cut's bound (:func:`~.plan.cut_bound`) meets the tolerance: a room
+    with ρ → 1 keeps its light for thousands of reflections (issue 23.14: at ρ = 0.999 the cut
+    at 256 lost 77 % of it and said converged)."""
     if plan.mode == "cache":
         cs = m.caches or []
         return Truncation(method="radiance cache to convergence + geometric tail",
@@ -179,5 +195,9 @@ def _truncation(m: MultipathResult, plan: Plan) -> Truncation:
                           ratio_per_order=np.mean([c.ratio for c in cs], axis=0).tolist() if cs else None,
                           extrapolated_fraction=np.mean([c.extrapolated for c in cs], axis=0).tolist() if cs else None,
                           error_fraction=np.max([c.error for c in cs], axis=0).tolist() if cs else None)
-    return Truncation(method="path tracing with Russian roulette (unbiased; its variance is in the standard error)",
-                      orders=int(MAX_ORDERS), tolerance=None, converged=True, error_fraction=0.0)
+    bound = cut_bound(rho_max, k_max)
+    why = "" if rho_max is not None else "; the room's largest reflectance is unknown, so nothing bounds the cut"
+    return Truncation(method="path tracing with Russian roulette, cut after the longest path (unbiased before "
+                             f"the cut; its variance is in the standard error){why}",
+                      orders=int(k_max), tolerance=plan.tolerance, converged=bool(bound <= plan.tolerance),
+                      error_fraction=float(bound) if np.isfinite(bound) else None)
