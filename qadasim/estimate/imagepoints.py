@@ -18,7 +18,7 @@ import numpy as np
 from ..config import QADA, Calibration
 from ..sensor.qada import ratios_from_direction
 
-__all__ = ["eq3", "eq3_inverse", "exact_inverse", "INVERSES"]
+__all__ = ["eq3", "eq3_inverse", "exact_inverse", "image_sigma", "INVERSES", "SATURATION_SIGMAS"]
 
 #: the ways ratios become image points: eq. (3), or the exact inverse of the analytic sensor model
 INVERSES = ("eq3", "exact")
@@ -127,3 +127,53 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
     conv = good & done
     out = np.where(conv[:, None], cal.height * u, np.nan)
     return out.reshape(shape + (2,)), conv.reshape(shape)
+
+
+#: a ratio within this many of its σ of ±1 may be saturated: its image coordinate bounds nothing [-]
+SATURATION_SIGMAS = 5.0
+
+
+def image_sigma(px, py, sigma_p, rcv: QADA, cal: Calibration, inverse: str, image_points=None) -> np.ndarray:
+    """Expected noise of image points (..., 2) [m] from the ratios' noise ``sigma_p`` (..., 2) [-]
+    (e.g. :func:`qadasim.signal.predict_ratio_std`; 0 noise-free), for a residual test.
+
+    * ``"eq3"``: eq. (3) is linear, σ = (l/2)·λ·σ_p (skew neglected, δ ≪ 1), plus its model
+      tolerance in quadrature: the slope it assumes differs from the receiver's ((l_eq − g)/h_ap,
+      exact for a square spot inside the diode) by a fraction e, so a point |x_r| off the centre is
+      off by e·|x_r| before any noise (the 42 µm gap alone: 1.5 %).
+    * ``"exact"``: σ through the inverse's local Jacobian at the point (``image_points``, required),
+      σ_u = |J⁻¹|·σ_p: it grows where the spot nears the edge of the straddling range.
+    * A coordinate whose ratio is within ``SATURATION_SIGMAS`` σ of ±1 (or at it, noise-free) may be
+      saturated and bounds nothing: σ = inf (the residual test leaves it out).
+    """
+    p = np.stack(np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float)), axis=-1)
+    sp = np.broadcast_to(np.asarray(sigma_p, float), p.shape)
+    half = 0.5 * cal.side * cal.focal_scale
+    if inverse == "eq3":
+        xr = eq3(p[..., 0], p[..., 1], cal)
+        a = rcv.aperture
+        own = (a.eq3_side - rcv.diode.gap) / a.height
+        given = cal.side * cal.focal_scale * np.hypot(1.0, cal.skew_rad) / cal.height
+        e = abs(given / own - 1.0)
+        sig = np.sqrt((half * sp) ** 2 + (e * np.abs(xr - cal.center)) ** 2)
+    elif inverse == "exact":
+        if image_points is None:
+            raise ValueError("image_sigma: the exact inverse needs its image points")
+        u = np.asarray(image_points, float).reshape(-1, 2) / cal.height
+        f = np.isfinite(u).all(axis=1)
+        Jinv = np.full((len(u), 2, 2), np.nan)
+        if f.any():
+            J = np.empty((int(f.sum()), 2, 2))
+            for j in range(2):
+                d = np.zeros(2)
+                d[j] = 1e-7
+                J[:, :, j] = (ratios_from_direction(rcv, u[f] + d) - ratios_from_direction(rcv, u[f] - d)) / 2e-7
+            with np.errstate(all="ignore"):
+                Jinv[f] = np.linalg.pinv(J)
+        s2 = sp.reshape(-1, 2) ** 2
+        var = np.einsum("nij,nj->ni", Jinv ** 2, s2)            # independent σ_px, σ_py
+        sig = cal.height * np.sqrt(var).reshape(p.shape)
+    else:
+        raise ValueError(f"image_sigma: unknown inverse {inverse!r}; choose one of {', '.join(INVERSES)}")
+    sat = ~(np.abs(p) < 1.0 - SATURATION_SIGMAS * sp)
+    return np.where(sat & np.isfinite(p), np.inf, sig)

@@ -41,23 +41,27 @@ def _expm_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * (K @ K)
 
 
-def refine_lm(R: np.ndarray, t: np.ndarray, X: np.ndarray, u: np.ndarray, iters: int = 30):
+def refine_lm(R: np.ndarray, t: np.ndarray, X: np.ndarray, u: np.ndarray, iters: int = 30, weights=None):
     """Batched Levenberg–Marquardt on the normalized reprojection error (maximum likelihood for
-    isotropic Gaussian image noise).
+    isotropic Gaussian image noise, or for independent noise of variance 1/``weights``).
 
     ============  ===================================================
     R, t          (N, 3, 3), (N, 3) initial camera-from-object pose
     X             (N, n, 3) object points [m]
     u             (N, n, 2) normalized image points [-]
+    weights       (N, n, 2) 1/σ² per coordinate (0: left out), default all equal
     returns       refined R, t
     ============  ===================================================
     """
     R, t = R.copy(), t.copy()
     N, n = X.shape[:2]
     mu = np.full(N, 1e-3)
+    sw = None if weights is None else np.sqrt(np.broadcast_to(np.asarray(weights, float), (N, n, 2)))
 
     def cost(R, t):
         r = project(R, t, X) - u
+        if sw is not None:
+            r = r * sw
         return np.sum(r * r, axis=(1, 2)), r
 
     c0, r = cost(R, t)
@@ -69,7 +73,10 @@ def refine_lm(R: np.ndarray, t: np.ndarray, X: np.ndarray, u: np.ndarray, iters:
         dpi[..., 0, 0] = dpi[..., 1, 1] = 1 / z
         dpi[..., 0, 2] = -Xc[..., 0] / z**2
         dpi[..., 1, 2] = -Xc[..., 1] / z**2
-        J = np.concatenate([-dpi @ _skew(Xr), dpi], axis=-1).reshape(N, 2 * n, 6)
+        J = np.concatenate([-dpi @ _skew(Xr), dpi], axis=-1)
+        if sw is not None:
+            J = J * sw[..., None]
+        J = J.reshape(N, 2 * n, 6)
         rf = r.reshape(N, 2 * n)
         H = np.einsum("nki,nkj->nij", J, J)
         g = np.einsum("nki,nk->ni", J, rf)

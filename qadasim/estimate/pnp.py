@@ -20,8 +20,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import euler_from_matrix
-from .lm import normalized_rms, refine_lm
+from .lm import normalized_rms, project, refine_lm
 from .opencv import opencv_ippe
+from .residual import FALSE_ALARM, PNP_FLOOR, chi2_test
 from .solvers import get_solver, solver_names
 
 __all__ = ["solve_pnp", "PnPResult", "refine_lm", "plane_frame", "opencv_ippe", "normalized_rms", "solver_names",
@@ -116,8 +117,22 @@ def _degenerate(X: np.ndarray, u: np.ndarray) -> np.ndarray:
     return why
 
 
+def _per_coordinate(sigma, N: int, L: int) -> np.ndarray:
+    """``sigma`` (scalar, (N,), (N, L) or (N, L, 2)) as an array that broadcasts to (N, L, 2)."""
+    s = np.asarray(sigma, float)
+    if s.ndim == 1:
+        s = s[:, None, None]
+    elif s.ndim == 2:
+        s = s[..., None]
+    if s.ndim > 3 or not np.all(np.isnan(s) | (s >= 0)):     # NaN: unknown; inf: no information
+        raise InputError(f"sigma: expected noise ≥ 0 (NaN: unknown) of shape (), (N,), (N, L) or (N, L, 2), "
+                         f"got {np.shape(sigma)}")
+    return s
+
+
 def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=None,
-              refine: bool = False, max_rms=None, bounds=None, max_image: float | None = None) -> PnPResult:
+              refine: bool = False, max_rms=None, bounds=None, max_image: float | None = None,
+              sigma=None, false_alarm: float = FALSE_ALARM) -> PnPResult:
     """Estimate receiver poses, one outcome per problem (a degenerate problem never fails the batch).
 
     ============  ==========================================================================
@@ -131,6 +146,10 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
                   (default: no limit)
     bounds        ``(lo, hi)``, each (3,): the plausible volume of the receiver [m] (default: any)
     max_image     largest |x_r| the sensor can produce [m] (default: any)
+    sigma         expected noise of each image point coordinate on the sensor [m]: scalar, (N,),
+                  (N, L) or (N, L, 2); 0 for noise-free data, inf for a coordinate that says
+                  nothing (a saturated ratio), NaN unknown (default None: no residual test)
+    false_alarm   probability that a correct pose fails the residual test [-]
     returns       :class:`PnPResult`
     ============  ==========================================================================
 
@@ -144,7 +163,11 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     4. a finite solution: ``<alg> found no solution``;
     5. every LED in front of the receiver: ``solution puts LEDs behind the receiver``;
     6. the RMS reprojection residual ≤ ``max_rms``: ``reprojection error … above …``;
-    7. the position inside ``bounds``: ``position outside the plausible volume``.
+    7. with ``sigma``: the residual explained by the noise (:func:`~.residual.chi2_test` at the
+       maximum-likelihood pose, σ with ``PNP_FLOOR``·h_ap added in quadrature, 2k − 6 degrees of
+       freedom for k points; :func:`~.imagepoints.image_sigma` gives σ from the ratios' noise):
+       ``poor_fit: reprojection residual … is …× the expected noise …``;
+    8. the position inside ``bounds``: ``position outside the plausible volume``.
     """
     solver = get_solver(algorithm)
     img = np.asarray(image_points, float)
@@ -162,6 +185,7 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
     reason = np.full(N, "", dtype=object)
     need = solver.min_points
     lim = np.broadcast_to(np.inf if max_rms is None else np.asarray(max_rms, float), (N,))
+    sig = None if sigma is None else np.broadcast_to(_per_coordinate(sigma, N, L), (N, L, 2))
     if np.asarray(points).ndim == 2:
         check_planar(algorithm, points)
     for pattern in np.unique(m, axis=0):
@@ -202,6 +226,23 @@ def solve_pnp(points, image_points, h_ap: float, algorithm: str = "ippe", mask=N
         why = np.where((why == "") & high, "reprojection error " + np.char.mod("%.3g", e * 1e6).astype(object)
                        + " µm above the limit " + np.char.mod("%.3g", lim[sel_l] * 1e6).astype(object) + " µm",
                        why)
+        if sig is not None and fin.any():
+            with np.errstate(all="ignore"):
+                # judged at the maximum-likelihood pose: a closed-form solver's own residual is larger
+                # than the noise explains even where the model holds (IPPE, EPnP: 5× the false alarms)
+                # than the noise explains even where the model holds (IPPE, EPnP: 5× the false alarms),
+                # weighted by 1/σ²: a saturated coordinate (σ = inf) must not pull the pose either
+                s = sig[sel_l[fin]][:, pattern]
+                w = 1.0 / (s * s + (PNP_FLOOR * h_ap) ** 2)
+                w = np.where(np.isnan(w), 1.0, w) * h_ap ** 2
+                Rm, tm = refine_lm(R[fin], t[fin], Xf[fin], uu[fin], weights=w)
+                r = h_ap * (project(Rm, tm, Xf[fin]) - uu[fin])                  # (n, k, 2) on the sensor [m]
+            r = r.reshape(len(r), -1)
+            s = s.reshape(r.shape)
+            poor, txt = chi2_test(r, s, np.ones(r.shape, bool), PNP_FLOOR * h_ap, "reprojection residual", 1e-6, "µm",
+                                  false_alarm)
+            w = np.flatnonzero(fin)
+            why[w] = np.where((why[w] == "") & poor, txt, why[w])
         g = np.flatnonzero(why == "")
         if g.size:
             Rb, tb = _to_body(R[g], t[g], c[g], E[g])

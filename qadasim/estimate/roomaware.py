@@ -32,7 +32,15 @@ fit             least squares of the pose
 starts          start poses from the ratio-space table
 predict         (f, p_Rx, p_Ry) per pose and LED, the reflected light's share and ratios
 correct         the direct light's ratios from the measured ones, given (f, p_R)
+judge           the fit's ratio residual against the noise expected of it (χ² test)
 ==============  ==========================================================
+
+A residual below ``RESIDUAL_LIMIT`` only says the model sees the LEDs; whether it *explains*
+the ratios is :func:`judge`'s question: the residual at the fitted pose against the ratio noise
+expected (e.g. :func:`qadasim.signal.predict_ratio_std`, plus the render's Monte Carlo error),
+``ROOM_FLOOR`` added in quadrature for noise-free data. Line-of-sight ratios fitted with a room
+model, a receiver upside down, a pose outside the probed volume: the fit finds some pose, its
+residual is 10²…10⁴× the floor, and :func:`judge` says ``poor_fit`` (issue 23.9).
 """
 from __future__ import annotations
 
@@ -47,8 +55,10 @@ from ..engines.hybrid import render_hybrid, response_coeffs
 from ..engines.probes import ProbeSet, get_probes, reflected_power
 from ..errors import InputError
 from ..sensor.qada import ratios
+from .residual import FALSE_ALARM, ROOM_FLOOR, chi2_test
 
-__all__ = ["RoomModel", "room_model", "check_assumed", "forward", "fit", "starts", "start_table", "predict", "correct", "ITERATIONS",
+__all__ = ["RoomModel", "room_model", "check_assumed", "forward", "fit", "judge", "starts", "start_table", "predict", "correct",
+           "ITERATIONS",
            "TOLERANCE", "STEPS", "YAW_STEP_DEG", "RESIDUAL_LIMIT"]
 
 #: Levenberg–Marquardt iterations at most, and the relative cost change that ends them [-]
@@ -256,3 +266,26 @@ def fit(model: RoomModel, p_meas: np.ndarray, valid: np.ndarray, start: np.ndarr
         done[worse[lam[worse] > 1e8]] = True                                # no way down: at a minimum
     done &= np.isfinite(cost)
     return x, done, np.sqrt(cost / np.maximum(w.sum(1), 1))
+
+
+def judge(model: RoomModel, poses: np.ndarray, p_meas: np.ndarray, valid: np.ndarray, sigma,
+          false_alarm: float = FALSE_ALARM) -> tuple[np.ndarray, np.ndarray]:
+    """Whether the model explains the measured ratios at the fitted poses.
+
+    ``poses`` (N, 6) from :func:`fit`, ``p_meas`` (N, L, 2), ``valid`` (N, L), ``sigma`` the
+    ratios' expected noise, broadcast to (N, L, 2) (0: noise-free; NaN: unknown, no test). The
+    residual r = forward(pose) − p_meas over the valid ratios is tested by
+    :func:`~qadasim.estimate.residual.chi2_test` (``ROOM_FLOOR`` in quadrature, 2n − 6 degrees of
+    freedom for n LEDs). Returns (N,) bool poor fits and (N,) reasons (``""`` where it passes);
+    a pose that is not finite is not judged (its fit failed, and says so)."""
+    poses = np.asarray(poses, float)
+    p_meas = np.asarray(p_meas, float)
+    N, L, _ = p_meas.shape
+    fin = np.all(np.isfinite(poses), axis=1)
+    r = np.full((N, L, 2), np.nan)
+    if fin.any():
+        r[fin] = forward(model, poses[fin]) - p_meas[fin]
+    used = np.repeat(np.asarray(valid, bool)[..., None], 2, axis=-1) & fin[:, None, None]
+    s = np.broadcast_to(np.asarray(sigma, float), (N, L, 2))
+    return chi2_test(r.reshape(N, -1), s.reshape(N, -1), used.reshape(N, -1), ROOM_FLOOR, "ratio residual",
+                     1.0, "", false_alarm)
