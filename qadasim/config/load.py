@@ -51,6 +51,8 @@ def load_scene(path: str | Path | Scene) -> Scene:
     :class:`Scene` is returned as it is."""
     if isinstance(path, Scene):
         return path
+    if not isinstance(path, (str, Path)) or not str(path).strip() or "\x00" in str(path):
+        raise SceneError(f"scene: a Scene, a TOML path or a bundled name, got {type(path).__name__} {path!r:.60}")
     p = Path(path)
     if not p.suffix and not p.exists():
         p = bundled("scenes") / f"{p}.toml"

@@ -50,11 +50,15 @@ from ..errors import ResourceError
 if TYPE_CHECKING:
     from .raytrace.plan import Plan
 
-__all__ = ["MAX_BOUNCES", "MAX_RAYS", "MAX_PROBE_WORK", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost",
+__all__ = ["MAX_BOUNCES", "MAX_RAYS", "MAX_ENTRIES", "LIGHT_LANES", "MAX_PROBE_WORK", "SPEED_OF_LIGHT", "TAIL_EXTENTS", "cir_bins", "raytrace_cost",
            "check_raytrace", "probe_cost", "check_probes"]
 
 
 MAX_RAYS = 1e12
+#: entries of one Dr.Jit array at most (jit_var_literal refuses 2^32 and more)
+MAX_ENTRIES = 2**32
+#: lanes the photons' connection launch aims at (lighttrace.connect: sub-lanes per pose and LED)
+LIGHT_LANES = 1 << 16
 #: the light probes' work bound [samples] (module docstring)
 MAX_PROBE_WORK = 1e10
 #: probe points per launch of the probes' tracer (:func:`qadasim.engines.raytrace.probes.build_probes`)
@@ -90,7 +94,12 @@ def raytrace_cost(scene: Scene, poses: np.ndarray, plan: Plan) -> dict[str, floa
         rays += B * (P * plan.paths * (L + 1) + L * plan.photons * plan.multipath_replicas)
     T = cir_bins(plan.orders, _extent(scene, poses), plan.cir_bin_s, plan.tail)
     mem = 8.0 * P * L * Q * (B + 3) + 3 * 8.0 * P * L * Q * T
-    return {"rays": float(rays), "cir_bins": float(T), "memory_bytes": mem, "bounces": B}
+    entries = float(P * L * Q * T)
+    if B > 0 and plan.photons > 0:     # the photons' CIR: one copy per sub-lane (lighttrace.connect)
+        S = max(1, min(plan.photons, -(-LIGHT_LANES // max(P * L, 1))))
+        entries = float(P * L * S * Q * T)
+        mem += 4.0 * entries
+    return {"rays": float(rays), "cir_bins": float(T), "memory_bytes": mem, "bounces": B, "entries": entries}
 
 
 def check_raytrace(scene: Scene, poses: np.ndarray, plan: Plan) -> None:
@@ -104,6 +113,10 @@ def check_raytrace(scene: Scene, poses: np.ndarray, plan: Plan) -> None:
         raise ResourceError(f"samples/paths/photons: this render would trace about {c['rays']:.2g} rays "
                             f"(bound {MAX_RAYS:.0e}, about 14 h at 20 Mrays/s); lower --samples, --paths, "
                             "--photons or --bounces, or render fewer poses per call")
+    if c["entries"] >= MAX_ENTRIES:
+        raise ResourceError(f"cir_bin_s: {c['cir_bins']:.3g} delay bins of {plan.cir_bin_s:g} s make an array of "
+                            f"{c['entries']:.3g} entries, beyond Dr.Jit's 2^32; raise --cir-bin-s or render fewer "
+                            "poses per call")
     check_memory(c["memory_bytes"], f"the ray tracer's response and CIR ({c['cir_bins']:.3g} delay bins of "
                  f"{plan.cir_bin_s:g} s)", "raise --cir-bin-s, lower --bounces, or render fewer poses per call")
 

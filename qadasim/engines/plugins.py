@@ -97,6 +97,9 @@ def resolve_engine(name: str, scene) -> str:
     """The engine ``name`` stands for in ``scene``: itself, or for :data:`AUTO` the analytic engine
     in free space and, in a room, the hybrid engine where light probes represent it (a diffuse box
     without meshes), else the ray tracer — so that a room's reflections are never silently left out."""
+    if not isinstance(name, str):        # a list or an array would meet the table as unhashable
+        raise OptionsError(f"engine: a name ({', '.join(engine_names())} or {AUTO!r}), got {type(name).__name__} "
+                           f"{name!r:.60}")
     if name != AUTO:
         return name
     room = scene.room

@@ -18,6 +18,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ...config import Photodiode, Scene
+from ...errors import SceneError
 from .angular import AngularTable, PhotodiodeResponse, build_table
 from .receiver_mesh import EntryFace, build_receiver
 from .scenes import diffuse_table, receiver_scene, room_scene
@@ -52,6 +53,22 @@ class Receiver:
         return self.response if self.rs is None else build_table(self.rs, seed=seed, replica=replica)
 
 
+#: the largest room the tracer takes [m]: its diagonal sizes the delay bins and bounds every segment
+MAX_EXTENT_M = 1e4
+
+
+def _check_extent(room, scene: Scene) -> None:
+    """SceneError naming the room when its loaded geometry is not finite or absurdly large (an XML
+    room scaled by 1e30 or NaN: the delay bins would be NaN or beyond any memory)."""
+    bb = room.bbox()
+    lo, hi = np.asarray(bb.min, float), np.asarray(bb.max, float)
+    d = float(np.linalg.norm(hi - lo)) if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) else np.nan
+    if not d <= MAX_EXTENT_M:
+        where = scene.room.xml if scene.room is not None and scene.room.xml else "the room"
+        raise SceneError(f"room: {where} spans {d:.3g} m (its bounding box {lo.tolist()} … {hi.tolist()}); "
+                         f"a room is finite and at most {MAX_EXTENT_M:g} m across")
+
+
 class Room:
     """The room on the device.
 
@@ -65,6 +82,8 @@ class Room:
 
     def __init__(self, scene: Scene):
         self.scene = room_scene(scene)
+        if self.scene is not None:
+            _check_extent(self.scene, scene)
         self.diffuse = diffuse_table(self.scene)
         self.bounds = scene.room.bounds() if scene.room is not None and scene.room.kind == "box" else None
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from ...channel import ChannelResponse, RaytraceDiagnostics
 from ...config import QADA, Photodiode, RaytraceOptions, Scene
-from ...errors import OptionsError
+from ...errors import InputError, OptionsError
 from ...seeds import derive_seed
 from ..base import MITSUBA, Engine
 from ..limits import check_raytrace
@@ -32,6 +32,8 @@ class RaytraceEngine(Engine):
         multipath mode or angular table the scene cannot have) against the cost bounds."""
         if not isinstance(scene.receiver, (QADA, Photodiode)):
             raise OptionsError(f"engine 'raytrace': receiver.type {scene.receiver.type!r} is not supported")
+        if len(poses) == 0:      # its launches are sized by the pose count: none would divide by zero
+            raise InputError("poses: none given; the ray tracer renders at least one pose")
         check_raytrace(scene, poses, resolve(scene, len(poses), opts))
 
     def render(self, scene: Scene, poses: np.ndarray, opts: RaytraceOptions, log=None) -> ChannelResponse:

@@ -42,7 +42,7 @@ from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is impor
 import drjit as dr
 import mitsuba as mi
 
-from ..limits import SPEED_OF_LIGHT
+from ..limits import LIGHT_LANES, SPEED_OF_LIGHT
 from ...emission import intensity
 from .angular import lookup_table
 from .leds import TABLE_NODES
@@ -168,7 +168,7 @@ def emit_photons(room, scene, diffuse, *, photons: int = 8192, seed: int = 0, re
 
 
 def connect(ph: Photons, tab, R: np.ndarray, t_rx: np.ndarray, n_leds: int, *, n_gather: int = 0, room=None,
-            cir_bin_s: float = 1e-9, bins: int = 64, lanes_target: int = 1 << 16):
+            cir_bin_s: float = 1e-9, bins: int = 64, lanes_target: int = LIGHT_LANES):
     """Connect photons to every pose: (P, L, Q) power [W], (P, L, Q, T) delay histogram, rays.
 
     ==========  ==========================================================
