@@ -92,7 +92,6 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
     good &= _inside(r)
     done = np.zeros(len(p), bool)
     for _ in range(max_iter):
-        done[good] |= np.max(np.abs(r[good] - p[good]), axis=1) < tol
         act = np.flatnonzero(good & ~done)
         if not len(act):
             break
@@ -111,6 +110,8 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
         good[act[~ok]] = False
         # backtracking: the largest step 2^-k that lowers max|f| and keeps both ratios inside
         fa = np.max(np.abs(f), axis=1)
+        met = fa < tol                   # converged: this last step only polishes (quadratic)
+        done[act[met & ok]] = True
         pend = np.flatnonzero(ok)
         t = 1.0
         for _ in range(HALVINGS):
@@ -123,7 +124,7 @@ def exact_inverse(px, py, rcv: QADA, cal: Calibration, tol: float = 1e-12, max_i
             u[i], r[i] = un[acc], rn[acc]
             pend = pend[~acc]
             t *= 0.5
-        good[act[pend]] = False          # no step lowers the residual: not invertible here
+        good[act[pend[~met[pend]]]] = False     # no step lowers the residual: not invertible here
     conv = good & done
     out = np.where(conv[:, None], cal.height * u, np.nan)
     return out.reshape(shape + (2,)), conv.reshape(shape)
