@@ -79,3 +79,17 @@ def test_room_model_on_line_of_sight_ratios_is_a_poor_fit(backend, tmp_path, mon
         assert bad.all() == flagged and (bad.any() == flagged), (engine, why)
         if flagged:
             assert all(w.startswith("poor_fit: ratio residual") for w in why)
+
+
+def test_pose_outside_the_probed_volume_is_a_poor_fit(backend, tmp_path, monkeypatch):
+    # issue 23.9: the model's reflected light is clamped into its probed volume (z = 0 here), so a
+    # receiver at 1.2 m is fitted 0.1 m off and reported ok; its residual is 3000× the floor
+    monkeypatch.setenv("QADASIM_PROBES_DIR", str(tmp_path / "probes"))
+    sc = q.load_scene("aparicio2021-room")
+    m = room_model(sc, "aparicio2021-room", np.zeros((1, 6)), options=TINY)
+    P = np.array([[0.3, 0.2, 1.2, 0.0, 0.0, 0.2], [0.3, 0.2, 0.0, 0.0, 0.0, 0.2]])
+    resp = q.render(sc, P, "hybrid", **TINY)
+    e = locate(sc, P, response=resp, room_model=m).only()
+    bad, why = judge(m, e.poses[:, 0], np.stack(resp.ratios(), -1), resp.ok, 0.0)
+    assert e.ok.all() and e.errors["position"][0, 0] > 0.05        # before: ok, 0.1 m off
+    assert list(bad) == [True, False] and why[0].startswith("poor_fit")
