@@ -342,7 +342,9 @@ def _tail(hist: list[np.ndarray], total: np.ndarray) -> tuple[np.ndarray, np.nda
     q_inf = np.clip(qK + d1 * r / (1 - r), 0.0, 1.0)
     last = hist[-1]
     tail = last * _geometric(q_inf)
-    err = last * (np.abs(_geometric(q_inf) - _geometric(qK)) + np.abs(_geometric(qK) - _geometric(qK1)))
+    with np.errstate(invalid="ignore"):     # q = 1 (ρ → 1, Monte Carlo noise): inf − inf, nothing bounded
+        err = last * (np.abs(_geometric(q_inf) - _geometric(qK)) + np.abs(_geometric(qK) - _geometric(qK1)))
+    err = np.where(np.isnan(err), np.inf, err)
     return q_inf, tail, err, total + tail
 
 
