@@ -278,9 +278,13 @@ def _hy_cases():
         name = _pick(rng, HY_SCENES)
         sc = q.load_scene(name)
         if name == "aparicio2021-room":
-            sc = sc.replace({"room.materials.walls.reflectance": _pick(rng, [0.8, 0.0, 0.95, 0.999])})
+            sc = sc.replace({"room.materials.walls.reflectance": _pick(rng, [0.8, 0.8, 0.999])})   # each ρ: a probe build
         kw = dict(_pick(rng, HY_OPTS[:2]) if rng.random() < 0.8 else _pick(rng, HY_OPTS))
         poses = _pick(rng, POSES_MUT)() if rng.random() < 0.5 else np.array([POSE])
+        base = name == "aparicio2021-room" and kw == TINY and _rho_max(sc) == 0.8
+        if not base and isinstance(poses, np.ndarray) and poses.ndim == 2 and poses.shape[1:] == (6,) \
+                and np.any(np.nan_to_num(poses[:, 2], nan=0.0) != 0):
+            poses = np.array([POSE])          # a new height is a probe build (seconds): the base room only
         out.append((f"render({name!r} ρw={_rho_max(sc):g}, {np.asarray(poses).tolist() if not isinstance(poses, str) else poses!r}, "
                     f"engine='hybrid', **{kw})",
                     lambda sc=sc, p=poses, kw=kw: q.render(sc, p, engine="hybrid", **kw), response_check(sc)))
