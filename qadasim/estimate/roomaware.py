@@ -273,7 +273,8 @@ def judge(model: RoomModel, poses: np.ndarray, p_meas: np.ndarray, valid: np.nda
     """Whether the model explains the measured ratios at the fitted poses.
 
     ``poses`` (N, 6) from :func:`fit`, ``p_meas`` (N, L, 2), ``valid`` (N, L), ``sigma`` the
-    ratios' expected noise, broadcast to (N, L, 2) (0: noise-free; NaN: unknown, no test). The
+    ratios' expected noise, scalar, (N, L) or broadcast to (N, L, 2) (0: noise-free; NaN:
+    unknown, no test). The
     residual r = forward(pose) − p_meas over the valid ratios is tested by
     :func:`~qadasim.estimate.residual.chi2_test` (``ROOM_FLOOR`` in quadrature, 2n − 6 degrees of
     freedom for n LEDs). Returns (N,) bool poor fits and (N,) reasons (``""`` where it passes);
@@ -286,6 +287,7 @@ def judge(model: RoomModel, poses: np.ndarray, p_meas: np.ndarray, valid: np.nda
     if fin.any():
         r[fin] = forward(model, poses[fin]) - p_meas[fin]
     used = np.repeat(np.asarray(valid, bool)[..., None], 2, axis=-1) & fin[:, None, None]
-    s = np.broadcast_to(np.asarray(sigma, float), (N, L, 2))
+    s = np.asarray(sigma, float)
+    s = np.broadcast_to(s[..., None] if s.ndim == 2 else s, (N, L, 2))        # (N, L): both axes alike
     return chi2_test(r.reshape(N, -1), s.reshape(N, -1), used.reshape(N, -1), ROOM_FLOOR, "ratio residual",
                      1.0, "", false_alarm)
