@@ -28,10 +28,10 @@ from .errors import InputError, OptionsError, ResourceError
 from .estimate.imagepoints import INVERSES, eq3, exact_inverse
 from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
-from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, room_model, starts
+from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, judge, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .sensor.qada import linear_range
-from .signal import measure
+from .signal import measure, predict_ratio_std
 from .signal.chain import REASON_CODE, REASONS, Measurement
 from .signal.noise import BLOCK
 
@@ -512,11 +512,14 @@ MIN_FIT_LEDS = 3
 
 
 def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray, valid: np.ndarray,
-                model: RoomModel, reasons_in: np.ndarray | None = None) -> tuple[dict, RoomAwareFit]:
+                model: RoomModel, reasons_in: np.ndarray | None = None, sigma=0.0) -> tuple[dict, RoomAwareFit]:
     """The pose that makes the assumed room's forward model (direct and reflected light) give
     the measured ratios (:func:`qadasim.estimate.roomaware.fit`), from the nearest pose of its
     start table. A fit that does not converge, or with too few LEDs, is reported, not a pose;
-    ``reasons_in`` (P, R) says why LEDs were missing ('L1 clipped'), as the PnP path does."""
+    ``reasons_in`` (P, R) says why LEDs were missing ('L1 clipped'), as the PnP path does.
+    A fit whose ratio residual the expected noise ``sigma`` (scalar or (P, L, 2); 0 noise-free)
+    does not explain is ``poor_fit`` (:func:`qadasim.estimate.roomaware.judge`: χ², false-alarm
+    rate 1e-3): the room model is not the room, or the pose is outside what it describes."""
     P, R, L = px.shape
     pm = np.stack([px, py], axis=-1).reshape(P * R, L, 2)
     v = (valid & np.isfinite(px) & np.isfinite(py)).reshape(P * R, L)
@@ -536,6 +539,11 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     reason = np.where(few, f"fewer than {MIN_FIT_LEDS} LEDs detected",
                       np.where(ok, "ok", np.where(conv & unexplained, "the room model explains none of the ratios",
                                                   "room-aware fit did not converge"))).astype(object)
+    sig = np.asarray(sigma, float)
+    sig = np.broadcast_to(sig[:, None], (P, R, L, 2)).reshape(P * R, L, 2) if sig.ndim else sig
+    poor, poor_why = judge(model, np.where(ok[:, None], est, np.nan), pm, v, sig)
+    reason = np.where(ok & poor, poor_why, reason).astype(object)
+    ok &= ~poor
     if reasons_in is not None:  # say why LEDs were missing (clipped, undetected …), not just that too few were left
         why = np.broadcast_to(reasons_in, (P, R)).reshape(P * R)
         missing = ~ok & (why != "")
@@ -582,7 +590,12 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
                   noise=noise, nonlinear=None if linear is None else resp.ok & ~linear)
     out: dict[str, Estimate] = {}
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
-        sol, info = _solve_room(scene, truth, px, py, detected, model, why)
+        sigma = 0.0                          # noise-free (locate): the judge's numerical floor
+        if measurement is not None and measurement.settings.noise.mode != "none":
+            ms = measurement.settings        # the chain's predicted ratio noise per pose and LED
+            sigma = np.stack(predict_ratio_std(resp, scene, ms.noise.snr_db if ms.noise.mode == "snr" else None,
+                                               ms.noise.mode, ms.noise.snr_reference), -1)
+        sol, info = _solve_room(scene, truth, px, py, detected, model, why, sigma)
         for alg in algs:
             out[alg] = Estimate(image_points=xr, algorithm=alg, room_aware=info, **common,
                                 **dict(sol, errors=dict(sol["errors"])))

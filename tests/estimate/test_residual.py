@@ -11,7 +11,7 @@ import qadasim as q
 from qadasim.estimate.imagepoints import image_sigma
 from qadasim.estimate.pnp import solve_pnp
 from qadasim.estimate.residual import FALSE_ALARM, POOR_FIT, chi2_limit
-from qadasim.estimate.roomaware import judge, room_model
+from qadasim.estimate.roomaware import room_model
 from qadasim.geometry import project
 from qadasim.pipeline import locate
 
@@ -72,13 +72,11 @@ def test_room_model_on_line_of_sight_ratios_is_a_poor_fit(backend, tmp_path, mon
     for engine, flagged in (("analytic", True), ("hybrid", False)):
         resp = q.render(sc, P, engine, **(TINY if engine == "hybrid" else {}))
         e = locate(sc, P, response=resp, room_model=m).only()
-        pm = np.stack(resp.ratios(), -1)
-        bad, why = judge(m, e.poses[:, 0], pm, resp.ok, 0.0)
-        fitted = np.isfinite(e.poses[:, 0]).all(1)
-        assert fitted.all()
-        assert bad.all() == flagged and (bad.any() == flagged), (engine, why)
-        if flagged:
-            assert all(w.startswith("poor_fit: ratio residual") for w in why)
+        reasons = list(e.reason[:, 0])
+        assert (~e.ok[:, 0]).all() == flagged and (~e.ok[:, 0]).any() == flagged, (engine, reasons)
+        if flagged:              # the pipeline judged the fit: no pose, and the reason says why
+            assert all(w.startswith("poor_fit: ratio residual") for w in reasons)
+            assert not np.isfinite(e.poses[:, 0]).any()
 
 
 def test_pose_outside_the_probed_volume_is_a_poor_fit(backend, tmp_path, monkeypatch):
@@ -89,7 +87,5 @@ def test_pose_outside_the_probed_volume_is_a_poor_fit(backend, tmp_path, monkeyp
     m = room_model(sc, "aparicio2021-room", np.zeros((1, 6)), options=TINY)
     P = np.array([[0.3, 0.2, 1.2, 0.0, 0.0, 0.2], [0.3, 0.2, 0.0, 0.0, 0.0, 0.2]])
     resp = q.render(sc, P, "hybrid", **TINY)
-    e = locate(sc, P, response=resp, room_model=m).only()
-    bad, why = judge(m, e.poses[:, 0], np.stack(resp.ratios(), -1), resp.ok, 0.0)
-    assert e.ok.all() and e.errors["position"][0, 0] > 0.05        # before: ok, 0.1 m off
-    assert list(bad) == [True, False] and why[0].startswith("poor_fit")
+    e = locate(sc, P, response=resp, room_model=m).only()             # before: ok, 0.1 m off
+    assert list(e.ok[:, 0]) == [False, True] and e.reason[0, 0].startswith("poor_fit")
