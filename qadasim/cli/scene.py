@@ -29,6 +29,13 @@ def _lines(sc) -> list[str]:
         lo, hi = mesh.bounds()
         out.append(f"  furniture {k}: {mesh.file} ({_material(mesh.material)}), spans "
                    f"[{', '.join(plain(v, 4) for v in lo)}] … [{', '.join(plain(v, 4) for v in hi)}] m")
+    for k, b in enumerate(room.boxes if room is not None else []):
+        out.append(f"  box {k}{' ' + repr(b.name) if b.name else ''}: {' × '.join(plain(v) for v in b.size_m)} m "
+                   f"centred at ({', '.join(plain(v) for v in b.center_m)}) m, turned {plain(b.yaw_deg)}° "
+                   f"({_material(b.material)})")
+    for k, f in enumerate(room.surfaces if room is not None else []):
+        out.append(f"  surface {k}{' ' + repr(f.name) if f.name else ''}: {' × '.join(plain(v) for v in f.size_m)} m "
+                   f"on {f.face} centred at ({', '.join(plain(v) for v in f.center_m)}) m ({_material(f.material)})")
     for led in sc.leds:
         pat = (f"lambertian Φ½ {plain(led.pattern.half_angle_deg)}°" if led.pattern.type == "lambertian"
                else f"table {led.pattern.file}")

@@ -9,8 +9,10 @@ from .aperture import (APERTURE_SHAPES, Aperture, ChamferHole, MeshHole, Polygon
                        register_shape)
 from .paths import REPO_ROOT, file_stem, resolve_file
 from .scene import (
+    FACES,
     LED,
     QADA,
+    Box,
     Calibration,
     Diode,
     Grid,
@@ -23,6 +25,7 @@ from .scene import (
     Room,
     RoomMaterials,
     Scene,
+    Surface,
     TablePattern,
     Window,
     arange_inclusive,
@@ -32,7 +35,7 @@ from .units import DEG, MM, NM, UM
 from .validation import format_error, one_line
 
 __all__ = [
-    "ADCSettings", "AnalyticOptions", "Aperture", "APERTURE_SHAPES", "SquareHole", "RoundHole", "ChamferHole",
+    "ADCSettings", "AnalyticOptions", "Box", "FACES", "Surface", "Aperture", "APERTURE_SHAPES", "SquareHole", "RoundHole", "ChamferHole",
     "PolygonHole", "MeshHole", "register_shape", "Calibration", "CodeSettings", "DEG", "Diode",
     "EngineOptions", "HybridOptions", "Grid", "Hood", "Housing", "LED", "LambertianPattern", "MM", "Material", "MeshObject", "NM",
     "NoiseSettings", "OptionsError", "Photodiode", "QADA", "REPO_ROOT", "RaytraceOptions", "Room",

@@ -16,7 +16,7 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from .aperture import APERTURE_SHAPES
-from .scene import LED, QADA, LambertianPattern, MeshObject, Photodiode, Room, Scene, TablePattern
+from .scene import LED, QADA, Box, LambertianPattern, MeshObject, Photodiode, Room, Scene, Surface, TablePattern
 from .signal import SignalSettings
 
 __all__ = ["scene_reference", "UNITS"]
@@ -48,6 +48,27 @@ floor = { bsdf = "diffuse", reflectance = 0.2 }
 file = "../assets/furniture/cabinet.obj"     # relative to the scene file
 translate_m = [0.2, 2.55, 0.0]
 material = { bsdf = "diffuse", reflectance = 0.5 }
+```
+
+The same kind of furniture without a file: a desk turned 30° standing on the floor (`center_m` is
+the box's centre, so z is half its height; `yaw_deg` turns it about the vertical through that
+centre), and a dark window on the wall x = 0 (`center_m` is (y, z) on the x walls, (x, z) on the
+y walls, (x, y) on the floor and ceiling, in world coordinates):
+
+```toml
+[[room.boxes]]
+name = "desk"
+center_m = [1.0, 1.0, 0.375]
+size_m = [1.4, 0.7, 0.75]
+yaw_deg = 30.0
+material = { bsdf = "diffuse", reflectance = 0.4 }
+
+[[room.surfaces]]
+name = "window"
+face = "wall_xmin"
+center_m = [1.5, 1.5]          # y, z [m]
+size_m = [1.2, 1.0]
+material = { bsdf = "diffuse", reflectance = 0.05 }
 ```
 
 A round hole instead of the square one (eq. (3)'s side and height then follow the hole unless a
@@ -172,6 +193,8 @@ def scene_reference() -> str:
     lines += _section("`[room.materials]` (walls, ceiling, floor) and a mesh's `material`", "room.materials.walls.",
                       type(Room().materials.walls))
     lines += _section("`[[room.meshes]]` (furniture)", "room.meshes[i].", MeshObject)
+    lines += _section("`[[room.boxes]]` (furniture without a mesh file)", "room.boxes[i].", Box)
+    lines += _section("`[[room.surfaces]]` (windows, doors)", "room.surfaces[i].", Surface)
     lines += _section("`[calibration]`", "calibration.", type(Scene.model_fields["calibration"].default))
     lines += _section("`[signal]`", "signal.", SignalSettings)
     for name, f in SignalSettings.model_fields.items():

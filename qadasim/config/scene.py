@@ -41,7 +41,7 @@ from .validation import error_key, format_error
 
 __all__ = [
     "CalibrationWarning", "CALIBRATION_MISMATCH", "Scene", "LED", "QADA", "Photodiode", "Room", "Calibration", "Grid", "Diode", "Aperture", "Window",
-    "Housing", "Hood", "Material", "RoomMaterials", "MeshObject", "LambertianPattern", "TablePattern", "arange_inclusive",
+    "Housing", "Hood", "Material", "RoomMaterials", "MeshObject", "Box", "Surface", "FACES", "SURFACE_OFFSET_M", "LambertianPattern", "TablePattern", "arange_inclusive",
     "ROUND_SEGMENTS", "AnyAperture",
 ]
 
@@ -378,6 +378,114 @@ class MeshObject(Strict):
         return out
 
 
+def _yaw(deg: float) -> np.ndarray:
+    """Rotation about z by ``deg`` (counter-clockwise seen from above) [3×3]."""
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class Box(Strict):
+    """A solid box (a cabinet, a desk, a shelf) without a mesh file: ``center_m`` is its centre in
+    the world frame (a box on the floor has z = height/2), ``size_m`` its edges along its own x, y,
+    z before ``yaw_deg`` turns it about the vertical through its centre. It may stand anywhere in
+    the room (a wall cabinet floats), but inside the room box."""
+
+    name: str = Field("", description="a label for messages and pictures")
+    center_m: Vec3 = Field(description="its centre in the world frame [m] (on the floor: z = size_m[2]/2)")
+    size_m: Vec3 = Field(description="its edges along its own x, y and z [m]")
+    yaw_deg: Finite = Field(0.0, description="rotation about the vertical through its centre, counter-clockwise "
+                                             "seen from above [°]")
+    material: Material = Field(Material(), description="its surface (all six faces)")
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive(cls, v: Vec3) -> Vec3:
+        if any(s <= 0 for s in v):
+            raise ValueError(f"every edge must be > 0 (got {list(v)})")
+        return v
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Box frame → world rotation [3×3]."""
+        return _yaw(self.yaw_deg)
+
+    def corners(self) -> np.ndarray:
+        """(8, 3) corners in the world frame [m]."""
+        h = np.asarray(self.size_m, float) / 2
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        return (signs * h) @ self.rotation.T + np.asarray(self.center_m, float)
+
+    def local(self, p: np.ndarray) -> np.ndarray:
+        """World points ``p`` (N, 3) in the box's own frame (centre at 0) [m]."""
+        return (np.asarray(p, float).reshape(-1, 3) - np.asarray(self.center_m, float)) @ self.rotation
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the turned box's axis-aligned bounding box in the world frame [m]."""
+        c = self.corners()
+        return c.min(axis=0), c.max(axis=0)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        """(N,) True for the world points ``p`` (N, 3) [m] inside the box (faces included)."""
+        return np.all(np.abs(self.local(p)) <= np.asarray(self.size_m, float) / 2, axis=1)
+
+    def blocks(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(N,) True where the box crosses the segment from ``a`` (N, 3) to ``b`` (N, 3) [m] (the slab
+        method in the box's frame)."""
+        a, b = self.local(a), self.local(b)
+        h = np.asarray(self.size_m, float) / 2
+        d = b - a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-h - a) / d, (h - a) / d
+        # a segment parallel to a slab (d = 0) gives nan there: it is inside that slab or never
+        par = d == 0
+        lo = np.where(par, np.where(np.abs(a) <= h, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=1)
+        hi = np.where(par, np.where(np.abs(a) <= h, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
+        return (lo <= hi) & (lo <= 1) & (hi >= 0)
+
+
+#: a window's or door's rectangle sits this far inside its face, towards the room, so that it is hit
+#: before the face behind it (and a receiver on the face, WALL_MARGIN_M inside, still sees it) [m]
+SURFACE_OFFSET_M = 1e-4
+
+#: the six faces of a box room (names as the ray tracer's shapes and the picture's cut-away): the
+#: axis of the face's normal, its side (0: at lo, 1: at hi), and the two world axes of ``center_m``
+FACES = {"floor": (2, 0, (0, 1)), "ceiling": (2, 1, (0, 1)), "wall_xmin": (0, 0, (1, 2)),
+         "wall_xmax": (0, 1, (1, 2)), "wall_ymin": (1, 0, (0, 2)), "wall_ymax": (1, 1, (0, 2))}
+
+
+class Surface(Strict):
+    """A window, a door or a whiteboard: a rectangle of its own material on a face of the box room,
+    drawn :data:`SURFACE_OFFSET_M` in front of it, so that it replaces the face's material there."""
+
+    name: str = Field("", description="a label for messages and pictures")
+    face: Literal["floor", "ceiling", "wall_xmin", "wall_xmax", "wall_ymin", "wall_ymax"] = Field(
+        description="the face it is on: the wall at x = x_min, …, the floor or the ceiling")
+    center_m: Vec2 = Field(description="its centre in world coordinates along the face: (y, z) on the x walls, "
+                                       "(x, z) on the y walls, (x, y) on the floor and ceiling [m]")
+    size_m: Vec2 = Field(description="its extent along the same two axes [m]")
+    material: Material = Field(Material(), description="its surface")
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive(cls, v: Vec2) -> Vec2:
+        if any(s <= 0 for s in v):
+            raise ValueError(f"both sides must be > 0 (got {list(v)})")
+        return v
+
+    def rectangle(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(centre (3,), half-extents along the world axes (3,), inward normal (3,)) in the room box
+        ``lo`` … ``hi`` [m], offset :data:`SURFACE_OFFSET_M` into the room."""
+        axis, side, (u, v) = FACES[self.face]
+        n = np.zeros(3)
+        n[axis] = 1.0 if side == 0 else -1.0
+        c = np.zeros(3)
+        c[axis] = (lo if side == 0 else hi)[axis]
+        c[[u, v]] = self.center_m
+        half = np.zeros(3)
+        half[[u, v]] = np.asarray(self.size_m, float) / 2
+        return c + SURFACE_OFFSET_M * n, half, n
+
+
 class Room(Strict):
     """The room: a box (floor at z = 0) with its materials and furniture, or a Mitsuba XML scene."""
 
@@ -387,6 +495,8 @@ class Room(Strict):
     materials: RoomMaterials = Field(RoomMaterials(), description="walls, ceiling and floor")
     xml: str | None = Field(None, description="the Mitsuba scene file (kind = 'xml')")
     meshes: list[MeshObject] = Field([], description="furniture and fixtures: [[room.meshes]] tables")
+    boxes: list[Box] = Field([], description="solid boxes: [[room.boxes]] tables")
+    surfaces: list[Surface] = Field([], description="windows, doors: [[room.surfaces]] tables (box rooms)")
 
     @field_validator("xml")
     @classmethod
@@ -401,24 +511,69 @@ class Room(Strict):
     def _check(self) -> "Room":
         if any(s <= 0 for s in self.size_m):
             raise ValueError("size_m: every dimension must be > 0")
+        lo, hi = self.bounds()
         if self.kind == "box":
-            lo, hi = self.bounds()
             for k, m in enumerate(self.meshes):
                 mlo, mhi = m.bounds()
                 if np.any(mlo < lo - FURNITURE_TOLERANCE_M) or np.any(mhi > hi + FURNITURE_TOLERANCE_M):
                     raise ValueError(f"meshes[{k}].translate_m: the mesh spans {np.round(mlo, 3).tolist()} … "
                                      f"{np.round(mhi, 3).tolist()} m, beyond the room box {lo.tolist()} … "
                                      f"{hi.tolist()} m (check translate_m and scale: the mesh is in metres after scale)")
+            for k, b in enumerate(self.boxes):
+                self._check_box(k, b, lo, hi)
+            for k, f in enumerate(self.surfaces):
+                self._check_surface(k, f, lo, hi)
+        elif self.surfaces:
+            raise ValueError("surfaces: windows and doors go on the faces of a box room; in an XML room, "
+                             "give them as shapes of the XML file")
         if self.kind == "xml" and not self.xml:
             raise ValueError("xml: required when kind = 'xml'")
         return self
 
+    @staticmethod
+    def _check_box(k: int, b: Box, lo: np.ndarray, hi: np.ndarray) -> None:
+        """A box inside the room box: its centre, then its turned corners (a face flush with a wall
+        within FURNITURE_TOLERANCE_M)."""
+        c = np.asarray(b.center_m, float)
+        if not np.all((c >= lo) & (c <= hi)):
+            raise ValueError(f"boxes[{k}].center_m: {c.tolist()} m is outside the room box {lo.tolist()} … "
+                             f"{hi.tolist()} m")
+        cs = b.corners()
+        beyond = np.stack([(lo - cs).max(axis=0), (cs - hi).max(axis=0)], axis=1)   # (axis, side) [m]
+        ax, side = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
+        if beyond[ax, side] > FURNITURE_TOLERANCE_M:
+            face = next(n for n, (a_, s_, _) in FACES.items() if (a_, s_) == (ax, side))
+            blo, bhi = b.bounds()
+            raise ValueError(f"boxes[{k}].size_m: the box{' ' + repr(b.name) if b.name else ''} reaches "
+                             f"{beyond[ax, side]:.3g} m through the room's {face} ("
+                             f"{'xyz'[ax]} = {(lo, hi)[side][ax]:g} m): its corners span "
+                             f"{np.round(blo, 3).tolist()} … {np.round(bhi, 3).tolist()} m (yaw_deg "
+                             f"{b.yaw_deg:g}); move center_m or shrink size_m")
+
+    @staticmethod
+    def _check_surface(k: int, f: Surface, lo: np.ndarray, hi: np.ndarray) -> None:
+        """A window or door within its face."""
+        _, _, (u, v) = FACES[f.face]
+        c, h = np.asarray(f.center_m, float), np.asarray(f.size_m, float) / 2
+        flo, fhi = lo[[u, v]], hi[[u, v]]
+        if np.any(c - h < flo - FURNITURE_TOLERANCE_M) or np.any(c + h > fhi + FURNITURE_TOLERANCE_M):
+            names = "xyz"
+            raise ValueError(f"surfaces[{k}].center_m: the rectangle spans {names[u]} {c[0] - h[0]:g} … "
+                             f"{c[0] + h[0]:g} m, {names[v]} {c[1] - h[1]:g} … {c[1] + h[1]:g} m, beyond its "
+                             f"face {f.face} ({names[u]} {flo[0]:g} … {fhi[0]:g} m, {names[v]} {flo[1]:g} … "
+                             f"{fhi[1]:g} m); center_m is ({names[u]}, {names[v]}) in world coordinates")
+
+    @property
+    def furniture(self) -> list["MeshObject | Box"]:
+        """Meshes and boxes alike (``material``, ``bounds``, ``contains``, ``blocks``)."""
+        return [*self.meshes, *self.boxes]
+
     @property
     def diffuse_box(self) -> bool:
-        """A box room without meshes whose materials are all diffuse (or black): what the radiance
-        cache and the light probes represent."""
+        """An empty box room (no furniture, windows or doors) whose materials are all diffuse (or
+        black): what the radiance cache and the light probes represent."""
         m = self.materials
-        return self.kind == "box" and not self.meshes and all(x.bsdf in ("diffuse", "black")
+        return self.kind == "box" and not self.furniture and not self.surfaces and all(x.bsdf in ("diffuse", "black")
                                                               for x in (m.walls, m.ceiling, m.floor))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -440,7 +595,7 @@ class Room(Strict):
         any piece of furniture."""
         p = np.asarray(p, float).reshape(-1, 3)
         out = self.contains(p, margin)
-        for m in self.meshes:
+        for m in self.furniture:
             if out.any():
                 out[out] &= ~m.contains(p[out])
         return out
@@ -452,7 +607,7 @@ class Room(Strict):
         a = np.repeat(p, len(leds), axis=0)
         b = np.tile(leds, (len(p), 1))
         out = np.zeros(len(a), bool)
-        for m in self.meshes:
+        for m in self.furniture:
             out |= m.blocks(a, b)
         return out.reshape(len(p), len(leds))
 

@@ -104,7 +104,7 @@ def largest_reflectance(scene: Scene) -> float:
         if room.kind != "box":
             return 1.0
         m = room.materials
-        for mat in [m.walls, m.ceiling, m.floor] + [x.material for x in room.meshes]:
+        for mat in [m.walls, m.ceiling, m.floor] + [x.material for x in (*room.furniture, *room.surfaces)]:
             if mat.bsdf == "black":
                 continue
             rho.append(1.0 if mat.bsdf == "roughplastic" else float(mat.reflectance))

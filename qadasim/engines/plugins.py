@@ -97,8 +97,8 @@ def get_engine(name: str) -> Engine:
 
 def resolve_engine(name: str, scene) -> str:
     """The engine ``name`` stands for in ``scene``: itself, or for :data:`AUTO` the analytic engine
-    in free space and, in a room, the hybrid engine where light probes represent it (a diffuse box
-    without meshes), else the ray tracer — so that a room's reflections are never silently left out."""
+    in free space and, in a room, the hybrid engine where light probes represent it (an empty
+    diffuse box), else the ray tracer — so that a room's reflections are never silently left out."""
     if name != AUTO:
         return name
     room = scene.room

@@ -155,7 +155,9 @@ def _furniture(scene: Scene) -> list[dict]:
     if scene.room is None:
         return []
     return [{"file": Path(m.file).name, "lo": m.bounds()[0].tolist(), "hi": m.bounds()[1].tolist()}
-            for m in scene.room.meshes]
+            for m in scene.room.meshes] + \
+        [{"file": m.name or f"box {k}", "lo": m.bounds()[0].tolist(), "hi": m.bounds()[1].tolist()}
+         for k, m in enumerate(scene.room.boxes)]
 
 
 def _manifest(study: Study, scene: Scene, n_chunks: int) -> dict:

@@ -163,7 +163,8 @@ def unprobed_reason(room: Scene | None) -> str | None:
     if room is None or room.room.diffuse_box:
         return None
     r = room.room
-    why = ([f"{len(r.meshes)} mesh(es) (furniture)"] if r.meshes else []) + \
+    why = ([f"{len(r.furniture)} piece(s) of furniture"] if r.furniture else []) + \
+          ([f"{len(r.surfaces)} window(s) or door(s)"] if r.surfaces else []) + \
           ([f"room kind {r.kind!r}"] if r.kind != "box" else []) + \
           [f"{n} material {getattr(r.materials, n).bsdf!r}" for n in ("walls", "ceiling", "floor")
            if getattr(r.materials, n).bsdf not in ("diffuse", "black")]

@@ -47,8 +47,8 @@ _DIFFUSE = ("diffuse", "black")
 
 
 def cache_applies(scene: Scene) -> bool:
-    """True for a box room without extra meshes whose six materials are all diffuse (the
-    radiance cache's room)."""
+    """True for an empty box room (no furniture, windows or doors) whose six materials are all
+    diffuse (the radiance cache's room)."""
     return scene.room is not None and scene.room.diffuse_box
 
 
@@ -60,7 +60,7 @@ def diffuse_materials(scene: Scene) -> bool:
         return False
     m = room.materials
     faces = (m.walls, m.ceiling, m.floor) if room.kind == "box" else ()
-    return all(x.bsdf in _DIFFUSE for x in (*faces, *(mo.material for mo in room.meshes)))
+    return all(x.bsdf in _DIFFUSE for x in (*faces, *(mo.material for mo in (*room.furniture, *room.surfaces))))
 
 
 @dataclass(frozen=True)
@@ -160,7 +160,7 @@ def resolve(scene: Scene, poses: int, o: RaytraceOptions, *, diffuse: bool | Non
     return Plan(poses=int(poses), photodiode=pd, orders=int(orders), tail=tail, mode=mode,
                 angular=angular, samples=0 if pd else o.samples, paths=4 * o.paths, photons=photons,
                 direct_replicas=0 if pd else o.replicas or REPLICAS["direct"],
-                multipath_replicas=k_mp if orders > 0 else 0, convex=box and not room.meshes,
+                multipath_replicas=k_mp if orders > 0 else 0, convex=box and not room.furniture,
                 wall_margin_m=WALL_MARGIN_M if box else None, seed=o.seed, source=o.source,
                 cir_bin_s=o.cir_bin_s, tolerance=o.tolerance if tail else None)
 
@@ -168,7 +168,7 @@ def resolve(scene: Scene, poses: int, o: RaytraceOptions, *, diffuse: bool | Non
 def _mode(scene: Scene, poses: int, multipath: str) -> str:
     applies = cache_applies(scene)
     if multipath == "cache" and not applies:
-        raise OptionsError("multipath: 'cache' needs a box room with diffuse materials and no meshes")
+        raise OptionsError("multipath: 'cache' needs an empty box room (no furniture, windows or doors) of diffuse materials")
     return "cache" if multipath == "cache" or (multipath == "auto" and applies and poses >= CACHE_POSES) \
         else "path"
 

@@ -122,7 +122,7 @@ def build_probes(scene: Scene, opts: HybridOptions, xs: np.ndarray, ys: np.ndarr
     configure()
     room = room_scene(scene)
     if room is None or not cache_applies(scene):
-        raise ProbeError("room: light probes need a box room with diffuse (or black) materials and no meshes; "
+        raise ProbeError("room: light probes need an empty box room (no furniture, windows or doors) of diffuse (or black) materials; "
                          "use engine 'raytrace' for this room")
     t0 = time.perf_counter()
     diffuse = diffuse_table(room)

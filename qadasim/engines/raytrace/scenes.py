@@ -9,7 +9,10 @@ Room (from ``scene.room``):
   x = cx ± sx/2, y = cy ± sy/2 — each with its material's BSDF;
 * ``kind = "xml"``: a Mitsuba XML file (its shapes; its emitters, sensors and integrator are
   ignored: the LEDs come from the TOML);
-* plus ``room.meshes`` (PLY/OBJ furniture, ``scale`` and ``translate_m``; two-sided BSDF).
+* plus ``room.boxes`` (Mitsuba ``cube`` shapes placed by a ``to_world`` transform, no files;
+  two-sided BSDF), ``room.meshes`` (PLY/OBJ furniture, ``scale`` and ``translate_m``; two-sided
+  BSDF) and, in a box room, ``room.surfaces`` (windows, doors: a one-sided rectangle 0.1 mm in
+  front of its face, named ``<face>_surface_<k>``, so that it is hit before the face).
 
 Materials (:class:`qadasim.config.Material`) map to Mitsuba BSDFs:
 
@@ -39,12 +42,12 @@ from . import env  # noqa: F401, I001  (Dr.Jit's environment, before it is impor
 import drjit as dr
 import mitsuba as mi
 
-from ...config import Material, Scene
+from ...config import FACES, Material, Scene
 from ...errors import SceneError
 from .receiver_mesh import ROLE_PAD, ReceiverAssembly
 
 __all__ = ["bsdf_dict", "box_faces", "room_scene", "diffuse_table", "receiver_scene", "ReceiverScene",
-           "to_mi_mesh", "world_scene", "ROLE_MISS"]
+           "to_mi_mesh", "world_scene", "surface_frame", "ROLE_MISS"]
 
 #: role-table value for "no shape" (a miss)
 ROLE_MISS = 15
@@ -94,6 +97,19 @@ def box_faces(size_m, center_m) -> dict[str, np.ndarray]:
     return out
 
 
+def surface_frame(f, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """4×4 ``to_world`` of a window's or door's rectangle (:class:`qadasim.config.Surface`) in the box
+    room ``lo`` … ``hi`` [m]: the columns (a·u, b·v, n, c) as :func:`box_faces`, n into the room."""
+    c, half, n = f.rectangle(lo, hi)
+    _, _, (iu, iv) = FACES[f.face]
+    u, v = np.eye(3)[iu], np.eye(3)[iv]
+    if np.dot(np.cross(u, v), n) < 0:       # keep u × v = n: the rectangle faces the room
+        u, v = v, u
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = half @ u * u, half @ v * v, n, c
+    return M
+
+
 def load_room_xml(path: str):
     """The room XML through Mitsuba's own parser, in a guarded step: what the load-time check
     (:func:`~qadasim.config.files.check_room_xml`) cannot see is one line naming the file, not a
@@ -118,6 +134,17 @@ def _room_shapes(scene: Scene) -> dict[str, Any]:
         xml = load_room_xml(str(room.xml))
         for k, s in enumerate(xml.shapes()):
             shapes[f"xml_{k}_{s.id()}"] = s
+    if room.kind == "box":
+        lo, hi = room.bounds()
+        for k, f in enumerate(room.surfaces):
+            shapes[f"{f.face}_surface_{k}"] = {"type": "rectangle", "to_world": mi.ScalarTransform4f(surface_frame(f, lo, hi)),
+                                                "bsdf": bsdf_dict(f.material)}
+    for k, b in enumerate(room.boxes):
+        # Mitsuba's cube spans [−1, 1]³: scaled to half the edges, turned about z, moved to the centre
+        T = mi.ScalarTransform4f().translate(list(b.center_m)).rotate([0, 0, 1], float(b.yaw_deg)) \
+            .scale([s / 2 for s in b.size_m])
+        shapes[f"box_{k}"] = {"type": "cube", "to_world": T,
+                              "bsdf": {"type": "twosided", "bsdf": bsdf_dict(b.material)}}
     for k, mo in enumerate(room.meshes):
         path = Path(mo.file)
         T = mi.ScalarTransform4f().translate(list(mo.translate_m)).scale(float(mo.scale))
@@ -262,7 +289,8 @@ def world_scene(scene: Scene, R: np.ndarray, t: np.ndarray, assembly: ReceiverAs
     camera            a Mitsuba sensor dict to add (pictures)
     led_markers_m     radius of extra glowing spheres at the LEDs (pictures) [m]
     ambient           radiance of a ``constant`` environment emitter (pictures)
-    omit              room shapes to leave out (a cut-away view), e.g. ``("wall_xmax",)``
+    omit              room faces to leave out (a cut-away view), e.g. ``("wall_xmax",)``,
+                      with the windows and doors on them
     ================  ==============================================================
 
     Only Lambertian m = 1 patterns are represented exactly by the disc emitters. The meshes go
@@ -271,7 +299,7 @@ def world_scene(scene: Scene, R: np.ndarray, t: np.ndarray, assembly: ReceiverAs
 
     d: dict[str, Any] = {"type": "scene"}
     if scene.room is not None:
-        d.update({k: v for k, v in _room_shapes(scene).items() if k not in omit})
+        d.update({k: v for k, v in _room_shapes(scene).items() if k.split("_surface_")[0] not in omit})
     tmp = Path(tempfile.mkdtemp(prefix="qadasim-world-"))
     M = np.eye(4)
     M[:3, :3] = np.asarray(R, float) * 1e-3 * receiver_scale
