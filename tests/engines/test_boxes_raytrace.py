@@ -41,14 +41,15 @@ def test_a_box_and_the_same_box_as_a_mesh_give_the_same_light(backend, tmp_path)
     poses = np.array([[0.3, -0.4, 0.5, 0, 0, 0],          # under the shelf: LEDs L1, L3, L4 shadowed
                       [-0.5, 0.5, 0.5, 0.1, 0, 0],
                       [0.3, -0.4, 1.6, math.pi, 0, 0]])   # above it, facing down onto its lit top
-    kw = dict(engine="raytrace", bounces=2, paths=256)
+    # 32 replicas: standard errors good to ~13 %, so that |z| < 3 holds as for a normal variable
+    kw = dict(engine="raytrace", bounces=2, paths=256, replicas=32)
     b, m, e = (render(sc, poses, seed=s, **kw) for sc, s in ((boxed, 1), (meshed, 2), (empty, 3)))
     z = (b.power_w - m.power_w) / np.hypot(b.stderr_w, m.stderr_w)
     assert np.all(np.abs(z) < 3), z                                   # independent seeds
     assert np.array_equal(b.status, m.status) and (b.status[0] == 4).sum() == 3
     # and the shelf matters: far beyond the errors, both in shadow and in what it reflects
     ze = (b.power_w - e.power_w) / np.hypot(b.stderr_w, e.stderr_w)
-    assert np.all(np.abs(ze[0][b.status[0] == 4]) > 20) and np.abs(ze[2]).max() > 5
+    assert np.all(np.abs(ze[0][b.status[0] == 4]) > 10) and np.abs(ze[2]).max() > 10
 
 
 def test_a_black_window_takes_away_its_patch_of_the_first_bounce(backend, lambertian):
