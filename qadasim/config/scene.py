@@ -831,6 +831,15 @@ class Scene(Strict):
             for k, led in enumerate(self.leds):
                 if not self.room.contains(led.position, margin=1e-9):
                     raise ValueError(f"leds[{k}].position_m: LED {led.id!r} lies outside the room box")
+            lo, hi = self.room.bounds()
+            for j, f in enumerate(self.room.surfaces):
+                c, half, n = f.rectangle(lo, hi)
+                for led in self.leds:
+                    d = led.position - c        # an LED between the face and the rectangle shines into its back
+                    if np.all((np.abs(d) <= half + 1e-9) | (n != 0)) and d @ n <= 1e-9:
+                        raise ValueError(f"room.surfaces[{j}]: it covers LED {led.id!r} at {list(led.position_m)} m on "
+                                         f"the {f.face}, hiding it ({SURFACE_OFFSET_M * 1e3:g} mm in front of the face); "
+                                         "leave the LED out of the rectangle or put it ≥ 1 mm in front of the face")
         return self
 
     @property

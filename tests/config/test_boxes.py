@@ -85,6 +85,8 @@ def test_furniture_and_windows_inside_the_room_load(tmp_path, capsys, body):
     (_surface("wall_ymin", (2.0, 2.5), (1.0, 1.0)), ["room.surfaces[0].center_m", "z 2 … 3 m"]),
     (_surface("north", (1.0, 1.0), (1.0, 1.0)), ["room.surfaces[0].face", "wall_xmin"]),
     (_surface("floor", (1.0, 1.0), (0.0, 1.0)), ["room.surfaces[0].size_m", "both sides must be > 0"]),
+    # a ceiling tile over a ceiling LED would hide it from the room (measured: no direct light at all)
+    (_surface("ceiling", (2.0, 1.5), (1.0, 1.0)), ["room.surfaces[0]: it covers LED 'L1' at [2.0, 1.5, 2.8] m"]),
 ])
 def test_furniture_outside_the_room_or_through_a_wall_is_one_line(tmp_path, capsys, body, needles):
     code, _, err = _scene_cli(tmp_path, capsys, body)
