@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from ..channel import ChannelResponse, HybridDiagnostics, ProbeUse
-from ..config import QADA, HybridOptions, Photodiode, RaytraceOptions, Scene
+from ..config import QADA, HybridOptions, RaytraceOptions, Scene
 from ..geometry import as_poses
 from ..sensor.photodiode import photodiode_power
 from ..sensor.qada import mirror_symmetric, quadrant_powers
@@ -89,13 +89,20 @@ class HybridEngine(Engine):
         given = {k: v for k, v in response.options.given().items() if k != "probes"}
         return self.with_options(given, progress=False)
 
-    def gain_poses(self, poses: np.ndarray, response: ChannelResponse) -> np.ndarray:
-        """At the response's probe planes (the nearest one): no plane is built for the gain alone."""
+    def gain_poses(self, poses: np.ndarray, response: ChannelResponse, heights: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """At the response's probe planes (the nearest one): no plane is built for the gain alone.
+        With ``heights`` (a study's, whose planes :meth:`prepare` built) and planes found from the
+        poses (no probe file or heights given), at the nearest of those instead: every chunk then
+        renders the gain alike."""
         probes = response.diagnostics.probes if isinstance(response.diagnostics, HybridDiagnostics) else None
         if probes is None or not probes.heights_m:
             return poses
         at = poses.copy()
         hz = np.asarray(probes.heights_m, float)
+        o = response.options
+        if heights is not None and len(heights) and not o.probe_heights_m and not o.probes:
+            hz = np.unique(np.round(np.asarray(heights, float), 6))       # as probe_heights finds them
         at[:, 2] = hz[np.argmin(np.abs(at[:, 2:3] - hz[None]), axis=1)]
         return at
 
@@ -193,8 +200,7 @@ def render_hybrid(scene: Scene, poses, options: HybridOptions | None = None,
         refl_se = np.zeros_like(refl)
     t_refl = time.perf_counter() - t1
     power = direct + refl
-    rcv = scene.receiver
-    resp_a_w = rcv.responsivity_a_per_w if isinstance(rcv, Photodiode) else rcv.diode.responsivity_a_per_w
+    resp_a_w = scene.led_responsivity[:, None]               # (L, 1): each LED's light
     P, L, Q = power.shape
     use = ProbeUse(key=ps.key, degree=ps.degree, replicas=int(ps.coeffs.shape[0]), step_m=o.probe_step_m,
                    heights_m=[float(z) for z in ps.zs], build_time_s=ps.meta.get("time_s"),

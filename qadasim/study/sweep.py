@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 
 from ..config import Scene, load_scene, parse_scene, scene_to_si
 from ..config.args import count
-from ..config.resources import check_memory
+from ..config.resources import check_memory, check_workers
 from ..engines import get_engine, prepare, render
 from ..errors import OptionsError, StudyError
 from ..geometry import POSE_COLUMNS
@@ -36,6 +36,7 @@ from ..estimate.roomaware import room_model
 from ..pipeline import check_signal_work, estimate
 from ..seeds import derive_seed
 from ..signal.chain import REASON_CODE
+from ..signal.gain import beyond_grid
 from ..version import __version__
 from . import store
 from .spec import Study, identity, load_study, what_changed
@@ -89,7 +90,8 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
         res = estimate(scene, truth, algorithm=study.algorithms, inverse=study.inverse, realizations=R, room_model=rm,
                        seed=derive_seed(study.seed, 2, lvl_i), snr_db=snr, noise=study.noise.mode,
                        ratio_rule=study.noise.ratio_rule, pose_ids=pose_ids, response=resp,
-                       led_positions=believed, snr_reference=study.noise.snr_reference)
+                       led_positions=believed, snr_reference=study.noise.snr_reference,
+                       gain_over=allp)     # gain_poses = "call": the whole study's poses, one gain for every chunk
         for alg in study.algorithms:
             e = res[alg]
             m = res.measurement
@@ -239,6 +241,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
     workers = count("workers", workers, 1, 1024)
     if scheduler is not None:
         scheduler = _check_scheduler(scheduler)
+    elif workers > 1:
+        check_workers(workers)             # local processes only: a scheduler brings its own
     if not isinstance(resume, bool):
         raise OptionsError(f"resume: must be True or False, got {resume!r}")
     if not isinstance(out, (str, Path)):
@@ -248,6 +252,8 @@ def run_study(study, out, workers: int = 1, scheduler: str | None = None, resume
         raise StudyError(f"--out {out}: exists and is not a directory")
     # each chunk is one estimate call: its signal-chain bound is checked here, before any chunk runs
     check_signal_work(scene, min(study.chunk_poses, len(study.all_poses())), study.realizations)
+    if scene.signal.gain == "auto" and scene.signal.gain_poses == "call":
+        beyond_grid(scene, study.all_poses())          # the one gain of every chunk stays within its bound
     n_rows = study.n_rows()
     check_memory(ROW_BYTES * n_rows, f"the results table of study {study.name!r} ({n_rows:,} rows)",
                  "lower the realizations, the noise levels, the algorithms or the number of poses")

@@ -7,7 +7,7 @@ import numpy as np
 
 from ...channel import ChannelResponse, RaytraceDiagnostics
 from ...config import QADA, Photodiode, RaytraceOptions, Scene
-from ...errors import OptionsError
+from ...errors import InputError, OptionsError
 from ...seeds import derive_seed
 from ..base import MITSUBA, Engine
 from ..limits import check_raytrace
@@ -32,6 +32,8 @@ class RaytraceEngine(Engine):
         multipath mode or angular table the scene cannot have) against the cost bounds."""
         if not isinstance(scene.receiver, (QADA, Photodiode)):
             raise OptionsError(f"engine 'raytrace': receiver.type {scene.receiver.type!r} is not supported")
+        if len(poses) == 0:      # its launches are sized by the pose count: none would divide by zero
+            raise InputError("poses: none given; the ray tracer renders at least one pose")
         check_raytrace(scene, poses, resolve(scene, len(poses), opts))
 
     def render(self, scene: Scene, poses: np.ndarray, opts: RaytraceOptions, log=None) -> ChannelResponse:
@@ -46,6 +48,12 @@ class RaytraceEngine(Engine):
         mode = {"cache": "radiance cache", "path": "path tracing"}.get(d.multipath_mode, d.multipath_mode)
         if d.bounces == "all":
             tail = "" if d.truncation is None else f"; the rest by {d.truncation.method.split(' (')[0]}"
+            tr = d.truncation
+            if tr is not None and not tr.converged:        # say it where the result is read
+                e = tr.error_fraction
+                e = max(e) if isinstance(e, list) else e
+                tail += (f"; not converged to {tr.tolerance:g}: up to {e:.3g} of the reflected light may be missing"
+                         if e is not None else "; not converged: the missing light is not bounded")
             return (f"engine raytrace: the receiver's geometry, every reflection order ({d.orders_traced} traced "
                     f"by {mode}{tail})")
         return f"engine raytrace: the receiver's geometry, {d.bounces} reflection order(s) ({mode})"
