@@ -25,6 +25,10 @@ HYPOTHESES = [
     ("ideal receiver", {}),
     ("prototype profile", {"profile": "aparicio2021"}),
     ("prototype, DC restoration", {"profile": "aparicio2021", "front_end": {"coupling": "ac"}}),
+    # the prototype taken apart: its DC-coupled rails and converter alone, its part tolerances alone
+    ("prototype's rails and ENOB only", {"front_end": {"rail_v": 1.55, "offset_v": 2e-3}, "converter": {"enob": 10.0}}),
+    ("prototype's tolerances only", {"front_end": {"tia_pole_hz": 1e5},
+                                     "tolerances": {"quadrant_gain": 0.01, "tia_pole": 0.05, "difference_gain": 0.005}}),
     ("prototype, no synchronisation", {"profile": "aparicio2021", "timing": {"offsets": "random"}}),
     ("prototype, 10 % flicker unrejected", {"profile": "aparicio2021", "receiver": {"reject": "none"},
                                             "interference": {"flicker_depth": 0.1, "flicker_hz": 100.0}}),
@@ -36,6 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--realizations", type=int, default=50)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--only", nargs="+", metavar="N", type=int, help="run only these hypotheses (0-based indices)")
     a = ap.parse_args()
     base = load_scene("aparicio2021-experiment-room")
     opts = TwinOptions(reflectances=(), geometry_in_room=False, realizations=a.realizations)
@@ -43,7 +48,9 @@ def main() -> None:
     print("| hypothesis | case | x | y | z | α | β | γ | std x, y, z [cm] |\n|---|---|---|---|---|---|---|---|---|")
     print("| **paper** | Table 2 | " + " | ".join(f"{v:.2f}" for v in PAPER["mean"]) + " | "
           + ", ".join(f"{v:.2f}" for v in PAPER["std"][:3]) + " |")
-    for name, hw in HYPOTHESES:
+    for i, (name, hw) in enumerate(HYPOTHESES):
+        if a.only is not None and i not in a.only:
+            continue
         sc = base.replace("signal.hardware", hw) if hw else base
         t = time.perf_counter()
         res = run_twin(sc, opts)
