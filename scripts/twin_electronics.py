@@ -41,6 +41,8 @@ def main() -> None:
     ap.add_argument("--realizations", type=int, default=50)
     ap.add_argument("--out", default=None)
     ap.add_argument("--only", nargs="+", metavar="N", type=int, help="run only these hypotheses (0-based indices)")
+    ap.add_argument("--units", nargs="+", metavar="U", type=int,
+                    help="run the tolerances-only hypothesis for these receivers of the lot (tolerances.unit)")
     a = ap.parse_args()
     base = load_scene("aparicio2021-experiment-room")
     opts = TwinOptions(reflectances=(), geometry_in_room=False, realizations=a.realizations)
@@ -48,8 +50,12 @@ def main() -> None:
     print("| hypothesis | case | x | y | z | α | β | γ | std x, y, z [cm] |\n|---|---|---|---|---|---|---|---|---|")
     print("| **paper** | Table 2 | " + " | ".join(f"{v:.2f}" for v in PAPER["mean"]) + " | "
           + ", ".join(f"{v:.2f}" for v in PAPER["std"][:3]) + " |")
-    for i, (name, hw) in enumerate(HYPOTHESES):
-        if a.only is not None and i not in a.only:
+    todo = list(enumerate(HYPOTHESES))
+    if a.units:
+        name, hw = next(h for h in HYPOTHESES if h[0] == "prototype's tolerances only")
+        todo = [(i, (f"{name}, unit {u}", hw | {"tolerances": hw["tolerances"] | {"unit": u}})) for i, u in enumerate(a.units)]
+    for i, (name, hw) in todo:
+        if a.only is not None and i not in a.only and not a.units:
             continue
         sc = base.replace("signal.hardware", hw) if hw else base
         t = time.perf_counter()
