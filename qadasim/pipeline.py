@@ -542,6 +542,17 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     sig = np.asarray(sigma, float)
     sig = np.broadcast_to(sig[:, None], (P, R, L, 2)).reshape(P * R, L, 2) if sig.ndim else sig
     poor, poor_why = judge(model, np.where(ok[:, None], est, np.nan), pm, v, sig)
+    # a fit the noise does not explain may sit in a local minimum: the next starts before giving up
+    for rank in (3, 4, 5):
+        again = np.flatnonzero(ok & poor)
+        if not len(again):
+            break
+        e2, c2, r2 = fit(model, pm[again], v[again], starts(model, pm[again], v[again], rank))
+        p2, w2 = judge(model, np.where(c2[:, None], e2, np.nan), pm[again], v[again],
+                       sig[again] if np.ndim(sig) else sig)
+        fixed = c2 & ~p2 & np.all(np.isfinite(e2), axis=1)
+        i = again[fixed]
+        est[i], rms[i], poor[i] = e2[fixed], r2[fixed], False
     reason = np.where(ok & poor, poor_why, reason).astype(object)
     ok &= ~poor
     if reasons_in is not None:  # say why LEDs were missing (clipped, undetected …), not just that too few were left
