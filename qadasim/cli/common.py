@@ -535,5 +535,12 @@ def front_end_text(m) -> str:
     # a gain sized on the grid alone that clips: say what sizes it over the poses rendered
     hint = ('; the gain was sized on the scene\'s [grid]: signal.gain_poses = "call" sizes it over these poses'
             if gc is not None and not gc["beyond_grid"] and a["enabled"] and a["clipped_rate"] > 0 else "")
+    hw = fe.get("hardware")
+    built = ""
+    if hw is not None:            # the receiver as built: say which, and what it lost to its rails
+        rails = f"rails ±{hw['rail_v']:g} V" if hw["rail_v"] is not None else "no rails"
+        built = (f"; receiver as built: profile {hw['profile']}, {hw['coupling'].upper()}-coupled, {rails}, "
+                 f"{hw['acquisition']} acquisition, {100 * fe.get('saturated_rate', 0.0):.1f} % of realizations "
+                 "saturated" + (", flat field applied" if hw["flat_field"] else ""))
     return (f"front end: R_f = {fe['gain_v_per_a']:.4g} V/A ({how}), difference gain {fe['difference_gain']:.3g}; "
-            f"{adc}; noise {noise}{hint}")
+            f"{adc}; noise {noise}{hint}{built}")
