@@ -6,7 +6,7 @@ at larger sample counts), printed with their standard errors.
 Paper scene, random floor poses (yaw uniform, seed 1), IPPE, median 3-D position error ± its
 bootstrap standard error:
 1. arbitrary fractional code phases and ±100 ppm clocks at 30 dB: synchronous, whole-sample
-   receiver, fractional receiver;
+   receiver, fractional receiver, and the paper's plain matched filter;
 2. 10 % flicker at 100 Hz on 1 W/m² ambient (physical noise): none, default (rejecting) band,
    unrejected;
 3. flat field: 1 % quadrant tolerance (unit 3), 20 known poses at 30 dB: matched, mismatched,
@@ -48,6 +48,10 @@ def main() -> None:
     print("   fractional receiver:  ", _med(sc.replace("signal.hardware", {"timing": t, "receiver": {"acquisition":
                                                                                               "fractional"}}),
                                            poses, R, 30.0))
+    plain = sc.replace({"signal.mai_cancellation": False, "signal.ratio_rule": "paper-max"})
+    print("   the paper's plain matched filter (no MAI removal, max rule): synchronous",
+          _med(plain, poses, R, 30.0), "; with the offsets and clocks",
+          _med(plain.replace("signal.hardware", {"timing": t}), poses, R, 30.0))
     amb = sc.replace({"signal.noise.ambient_w_m2": 1.0, "signal.noise.mode": "physical"})
     fl = {"flicker_depth": 0.1, "flicker_hz": 100.0}
     print("2. 10 % flicker at 100 Hz, 1 W/m², physical noise")
