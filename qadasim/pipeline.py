@@ -25,7 +25,7 @@ from .engines import render
 from .engines.analytic import los_geometry
 from .engines.invariant import CHECKS
 from .errors import InputError, OptionsError, ResourceError
-from .estimate.imagepoints import INVERSES, eq3, exact_inverse
+from .estimate.imagepoints import INVERSES, eq3, exact_inverse, image_sigma
 from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
 from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, judge, room_model, starts
@@ -447,14 +447,16 @@ class Estimates(Mapping):
 
 
 def _solve(scene: Scene, truth: np.ndarray, xr: np.ndarray, valid: np.ndarray, algorithm: str,
-           reasons_in: np.ndarray | None = None, led_positions: np.ndarray | None = None, refine: bool = False) -> dict:
+           reasons_in: np.ndarray | None = None, led_positions: np.ndarray | None = None, refine: bool = False,
+           sigma: np.ndarray | None = None) -> dict:
     P, R, L = xr.shape[:3]
     pts = scene.led_positions if led_positions is None else led_positions
     pts = np.broadcast_to(pts, (P, R, L, 3)).reshape(P * R, L, 3)
     lim = pnp_limits(scene, xr)
     lim["max_rms"] = np.asarray(lim["max_rms"]).reshape(P * R)
+    sig = None if sigma is None else np.broadcast_to(sigma, (P, R, L, 2)).reshape(P * R, L, 2)
     res = solve_pnp(pts, xr.reshape(P * R, L, 2), scene.calibration.height, algorithm,
-                    mask=valid.reshape(P * R, L), refine=refine, **lim)
+                    mask=valid.reshape(P * R, L), refine=refine, sigma=sig, **lim)
     est = res.poses.reshape(P, R, 6)
     err = pose_errors(est.reshape(-1, 6), np.repeat(truth, R, axis=0))
     reason = res.reason.reshape(P, R).astype(object)
@@ -591,7 +593,7 @@ def _render_failures(resp: ChannelResponse, reason: np.ndarray) -> tuple[np.ndar
 def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: list[str], inverse: str,
                px: np.ndarray, py: np.ndarray, detected: np.ndarray, why: np.ndarray, noise: str,
                room_model=None, led_positions: np.ndarray | None = None,
-               measurement: Measurement | None = None) -> Estimates:
+               measurement: Measurement | None = None, residual_test: bool = False) -> Estimates:
     """Ratios (P, R, L) → image points → every algorithm's poses (or the one room-aware fit)."""
     xr, valid = image_points(scene, px, py, inverse)
     valid &= detected
@@ -600,20 +602,28 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
     common = dict(truth=truth, detected=detected, led_ids=scene.led_ids, engine=resp.engine, inverse=inverse,
                   noise=noise, nonlinear=None if linear is None else resp.ok & ~linear)
     out: dict[str, Estimate] = {}
+    sigma_p = None                           # the chain's predicted ratio noise (P, L, 2); None noise-free
+    if (measurement is not None and measurement.settings.noise.mode != "none" and resp.n_quadrants == 4
+            and (model is not None or residual_test)):
+        ms = measurement.settings
+        sigma_p = np.stack(predict_ratio_std(resp, scene, ms.noise.snr_db if ms.noise.mode == "snr" else None,
+                                             ms.noise.mode, ms.noise.snr_reference), -1)
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
-        sigma = 0.0                          # noise-free (locate): the judge's numerical floor
-        if measurement is not None and measurement.settings.noise.mode != "none":
-            ms = measurement.settings        # the chain's predicted ratio noise per pose and LED
-            sigma = np.stack(predict_ratio_std(resp, scene, ms.noise.snr_db if ms.noise.mode == "snr" else None,
-                                               ms.noise.mode, ms.noise.snr_reference), -1)
-        sol, info = _solve_room(scene, truth, px, py, detected, model, why, sigma)
+        # noise-free (locate): the judge's numerical floor
+        sol, info = _solve_room(scene, truth, px, py, detected, model, why, 0.0 if sigma_p is None else sigma_p)
         for alg in algs:
             out[alg] = Estimate(image_points=xr, algorithm=alg, room_aware=info, **common,
                                 **dict(sol, errors=dict(sol["errors"])))
     else:
+        # on request (``residual_test``), with noise: a pose whose reprojection residual its image
+        # points' expected noise (and eq. (3)'s own tolerance) does not explain is poor_fit. Not by
+        # default: there the residual is mostly the pinhole model's error (multipath, the plate),
+        # which is what a study measures, and dropping those fits would bias its statistics low
+        sig = None if sigma_p is None or not residual_test else image_sigma(
+            px, py, sigma_p[:, None], scene.receiver, scene.calibration, inverse, xr)
         for alg in algs:
             out[alg] = Estimate(image_points=xr, algorithm=alg, **common,
-                                **_solve(scene, truth, xr, valid, alg, why, led_positions))
+                                **_solve(scene, truth, xr, valid, alg, why, led_positions, sigma=sig))
     return Estimates(estimates=out, truth=truth, response=resp, measurement=measurement)
 
 
@@ -653,7 +663,7 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
              realizations: int = 50, seed: int = 0, snr_db: float | None = None, noise: str | None = None,
              ratio_rule: str | None = None, pose_ids=None, response: ChannelResponse | None = None,
              led_positions: np.ndarray | None = None, snr_reference: str | None = None, room_model=None,
-             on_record=None, gain_over=None, **render_options) -> Estimates:
+             on_record=None, gain_over=None, residual_test: bool = False, **render_options) -> Estimates:
     """Estimate with the CDMA signal chain: ``realizations`` noise draws per pose on one render.
 
     ============== ==================================================================
@@ -676,6 +686,8 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
                    :class:`~qadasim.signal.recording.Recorder`
     gain_over      (N, 6) with ``signal.gain_poses = "call"``: the poses the automatic gain
                    covers besides the grid (default: ``poses``; a study passes all of its own)
+    residual_test  PnP: a pose whose reprojection residual the expected noise does not explain
+                   (χ², false-alarm rate 1e-3) is ``poor_fit`` (the room-aware fit is always judged)
     returns        :class:`Estimates`: one :class:`Estimate` per algorithm, the response and
                    the measurement
     ============== ==================================================================
@@ -709,7 +721,8 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
                 gain_over=gain_over)
     why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))
     return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
-                      room_model=room_model, led_positions=led_positions, measurement=m)
+                      room_model=room_model, led_positions=led_positions, measurement=m,
+                      residual_test=residual_test)
 
 
 def summarize(est: Estimate | Estimates) -> dict[str, Any]:

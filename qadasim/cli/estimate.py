@@ -111,7 +111,7 @@ def cmd_estimate(args):
     res = estimate(sc, poses, engine=engine, algorithm=args.algorithm, inverse=args.inverse,
                    realizations=args.realizations, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise,
                    ratio_rule=args.ratio_rule, snr_reference=args.snr_reference, options=opts,
-                   room_model=args.room_model, on_record=recorder)
+                   room_model=args.room_model, on_record=recorder, residual_test=args.residual_test)
     est, m = res.only(), res.measurement
     summ = summarize(est)
     if args.plot:
@@ -252,6 +252,9 @@ def add_commands(sub) -> None:
                    "qadasim decode reads them)")
     p.add_argument("--record-format", choices=["npz", "h5"], help="acquisition file format of --record "
                    "(default npz)")
+    p.add_argument("--residual-test", action="store_true",
+                   help="PnP: call a pose whose reprojection residual the expected noise does not explain poor_fit "
+                        "(χ², false-alarm rate 1e-3; room-aware fits are always judged)")
     p.add_argument("--json", action="store_true", help="print JSON (keys in README, 'estimate JSON')")
     p.set_defaults(func=cmd_estimate)
 

@@ -89,3 +89,21 @@ def test_pose_outside_the_probed_volume_is_a_poor_fit(backend, tmp_path, monkeyp
     resp = q.render(sc, P, "hybrid", **TINY)
     e = locate(sc, P, response=resp, room_model=m).only()             # before: ok, 0.1 m off
     assert list(e.ok[:, 0]) == [False, True] and e.reason[0, 0].startswith("poor_fit")
+
+
+def test_pipeline_residual_test_is_opt_in_for_pnp(backend, tmp_path, monkeypatch):
+    """PnP in a room without its model: the default keeps every fit (the multipath bias is the
+    finding); ``residual_test=True`` calls the fits the noise does not explain poor_fit; free space
+    at 10 dB flags none of 120 (expected 0.1 at the false-alarm rate 1e-3)."""
+    monkeypatch.setenv("QADASIM_PROBES_DIR", str(tmp_path / "probes"))
+    rng = np.random.default_rng(4)
+    P = np.c_[rng.uniform(-1, 1, (6, 2)), np.zeros(6), np.zeros((6, 2)), rng.uniform(0, 6, 6)]
+    free = q.pipeline.estimate("aparicio2021", P, realizations=20, seed=1, snr_db=10.0, residual_test=True).only()
+    assert free.ok.all()
+    sc = q.load_scene("aparicio2021-room")
+    resp = q.render(sc, P, "hybrid", **TINY)
+    plain = q.pipeline.estimate(sc, P, response=resp, realizations=10, seed=1, snr_db=30.0).only()
+    judged = q.pipeline.estimate(sc, P, response=resp, realizations=10, seed=1, snr_db=30.0,
+                                 residual_test=True).only()
+    assert plain.ok.all() and not judged.ok.all()
+    assert all(r.startswith("poor_fit") for r in judged.reason[~judged.ok])
