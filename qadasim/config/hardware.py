@@ -35,6 +35,9 @@ timing.offset_chips                fixed start offset of each LED [chips] (None:
 timing.clock_ppm                   each LED clock's offset from the receiver's, ± bound, drawn per
                                    realization [ppm]
 timing.jitter_s                    RMS jitter of each LED's start (synchronisation) [s]
+timing.emission                    ``"continuous"`` (periodic codes) or ``"burst"`` (one-shot: each LED
+                                   modulates for one record length from its start, at its mean power
+                                   before and after)
 receiver.acquisition               ``"grid"``: code phase at whole-sample lags and the L×L
                                    decorrelator of the nominal codes (qadasim's receiver so far);
                                    ``"fractional"``: code phase, clock offset and amplitudes fitted
@@ -136,12 +139,13 @@ class Interference(_Strict):
 
 
 class Timing(_Strict):
-    """Emitter timing: start offsets, clock offsets, synchronisation jitter (continuous emission)."""
+    """Emitter timing: start offsets, clock offsets, synchronisation jitter, continuous or burst emission."""
 
     offsets: Literal["synchronous", "random"] = "synchronous"
     offset_chips: tuple[Finite, ...] | None = Field(None, max_length=1024)
     clock_ppm: Finite = Field(0.0, ge=0, le=1e4)
     jitter_s: Finite = Field(0.0, ge=0, le=1e-3)
+    emission: Literal["continuous", "burst"] = "continuous"
 
 
 class Receiver(_Strict):
@@ -237,5 +241,5 @@ class Hardware(_Strict):
                 and t.quadrant_gain == t.tia_pole == t.difference_gain == 0
                 and not any(c.channel_delay_s) and c.enob is None and not self.interference.tones
                 and tm.offsets == "synchronous" and tm.offset_chips is None and tm.clock_ppm == 0
-                and tm.jitter_s == 0 and self.receiver.acquisition == "grid"
+                and tm.jitter_s == 0 and tm.emission == "continuous" and self.receiver.acquisition == "grid"
                 and self.receiver.quadrant_gains is None)

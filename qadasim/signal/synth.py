@@ -15,7 +15,8 @@ state for any ε and τ, not an interpolation: it is evaluated at the sample ins
 transform (an FFT when ε = 0). Interference lines (flicker harmonics, ballasts) are sinusoids of
 the ambient photocurrent with a random phase per realization, through the same chain.
 
-With every effect off this gives the ideal chain's noise-free records (tested to 1e-12).
+With every effect off this gives the ideal chain's noise-free records (tested to 1e-12). Burst
+(one-shot) emission gates each LED's modulation to one record length from its start.
 The quadrant rows (TIA outputs, before the band-pass) serve the saturation check.
 """
 from __future__ import annotations
@@ -86,6 +87,13 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
     spec = wave_spec[:, m]
     out = np.zeros((R, Q + C, n_record))
     n = np.arange(n_record)
+    # burst (one-shot) emission: LED i modulates only from its start τ_i for the record's length (its
+    # own clock), and sits at its mean power before and after; the gate is applied to the band-limited
+    # waveform (the analog filters' transient at the gate's edges is left out)
+    burst = None
+    if s.hardware.timing.emission == "burst":
+        t_led = (n[None, None, :] - draws.tau[:, :, None]) * (1.0 + draws.eps[:, :, None])    # LED time [samples]
+        burst = ((t_led >= 0) & (t_led < n_record)).astype(float)                              # (R, L, N)
     sync = not draws.eps.any()
     if sync:
         f = np.broadcast_to(m * f0, (L, m.size))
@@ -94,9 +102,15 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
         M = n_record // n_period
         ph = np.exp(-2j * np.pi * m[None, None, None, :] * (draws.tau[:, :, None, None] - delay[None, None, :, None])
                     / n_period)                                        # (R, L, Q+C, K')
-        full = np.zeros((R, Q + C, n_record // 2 + 1), complex)
-        full[..., m * M] = (coef[None] * ph).sum(1) * (n_record / 2.0)
-        out += sfft.irfft(full, n=n_record, axis=-1)
+        if burst is None:
+            full = np.zeros((R, Q + C, n_record // 2 + 1), complex)
+            full[..., m * M] = (coef[None] * ph).sum(1) * (n_record / 2.0)
+            out += sfft.irfft(full, n=n_record, axis=-1)
+        else:                      # each LED's part gated by its own burst
+            for i in range(L):
+                full = np.zeros((R, Q + C, n_record // 2 + 1), complex)
+                full[..., m * M] = coef[None, i] * ph[:, i] * (n_record / 2.0)
+                out += sfft.irfft(full, n=n_record, axis=-1) * burst[:, i, None, :]
     else:
         for r in range(R):
             for i in range(L):
@@ -109,7 +123,7 @@ def records(s: SignalSettings, unit: Unit, wave_spec: np.ndarray, cur: np.ndarra
                 z = np.exp(2j * np.pi * f0 * (1.0 + e) / fs)
                 # Σ_m c_m z^{m n} for n = 0 … N−1, m = m_0 … : a chirp z transform, shifted by z^{m_0 n}
                 v = czt(c1, m=n_record, w=z, a=1.0, axis=-1) * z ** (m[0] * n)
-                out[r] += v.real
+                out[r] += v.real if burst is None else v.real * burst[r, i]
     if tones and amb_a > 0:
         ft = np.array([t[0] for t in tones])
         dep = np.array([t[1] for t in tones])

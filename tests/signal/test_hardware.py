@@ -291,3 +291,21 @@ def test_receiver_model_meets_the_synthesised_records(paper):
         w = model.waves(np.array([1]), np.array([tau]), np.array([eps]), False)[0][:, 0]
         a = (np.vdot(w, X) / np.vdot(w, w)).real
         assert np.abs(a * w - X).max() < 1e-10 * np.abs(X).max()
+
+
+def test_burst_emission_gates_each_code(paper):
+    """One-shot emission: a start offset of k whole samples leaves the continuous record shifted by k
+    with its first k samples at the LED's mean (zero modulation), and k = 0 is the continuous record."""
+    sc, resp = paper
+    s, plan, *_ = prepare(resp, sc, None, "none")
+    sb = s.model_copy(update={"hardware": Hardware(timing={"emission": "burst"})})
+    cur = np.zeros_like(resp.current_a[0])
+    cur[2] = resp.current_a[0][2]
+    L = cur.shape[0]
+    k = 37
+    cont = _rec(s, plan, cur, np.zeros(L), np.zeros(L))
+    np.testing.assert_array_equal(_rec(sb, plan, cur, np.zeros(L), np.zeros(L)), cont)
+    b = _rec(sb, plan, cur, np.full(L, float(k)), np.zeros(L))
+    want = np.roll(cont, k, axis=-1)
+    want[:, :k] = 0.0
+    np.testing.assert_allclose(b, want, atol=1e-12 * np.abs(cont).max())
