@@ -25,7 +25,7 @@ from .engines import render
 from .engines.analytic import los_geometry
 from .engines.invariant import CHECKS
 from .errors import InputError, OptionsError, ResourceError
-from .estimate.imagepoints import INVERSES, eq3, exact_inverse, image_sigma
+from .estimate.imagepoints import INVERSES, SATURATION_SIGMAS, eq3, exact_inverse, image_sigma
 from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
 from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, judge, room_model, starts
@@ -33,6 +33,7 @@ from .geometry import POSE_COLUMNS, as_poses, pose_errors
 from .sensor.qada import linear_range
 from .signal import measure, predict_ratio_std
 from .signal.chain import REASON_CODE, REASONS, Measurement
+from .signal.frontend import channel_steps
 from .signal.noise import BLOCK
 
 __all__ = ["image_points", "solve", "locate", "estimate", "Estimate", "Estimates", "RoomAwareFit", "summarize", "pose_json",
@@ -568,6 +569,25 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     return sol, RoomAwareFit(room=model.name, not_converged=int((~conv & ~few).sum()), too_few_leds=int(few.sum()))
 
 
+def _saturated_ratios(scene: Scene, resp: ChannelResponse, m: Measurement) -> np.ndarray:
+    """(P, R, L) ratios within ``SATURATION_SIGMAS`` quantization errors of ±1: the ADC turns a
+    saturated p = 1 (the spot no longer straddles the gap) into 0.99996, which the inverse would
+    take for a straddling spot and PnP for a point (a pose 2.7 m off, reported ok). The error is the
+    quantization of the difference channel correlated over N samples with a reference of mean
+    square ½, σ_q = Δ_lr / √(12 · N/2) / a_sum. Noise beyond it is not counted: at 10 dB it would
+    refuse every LED with |p| > 0.85, and the residual test (``residual_test``) judges those fits."""
+    px, py = np.asarray(m.px, float), np.asarray(m.py, float)
+    s = m.settings
+    if resp.n_quadrants != 4 or not s.adc.enabled:
+        return np.zeros(px.shape, bool)
+    n = s.code.length * s.samples_per_chip * s.periods
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sq = channel_steps(s, 3)[1] / np.sqrt(12 * 0.5 * n) / np.abs(np.asarray(m.amplitude, float))
+    tol = SATURATION_SIGMAS * np.nan_to_num(sq, nan=0.0, posinf=0.0)
+    with np.errstate(invalid="ignore"):
+        return ((np.abs(px) >= 1.0 - tol) | (np.abs(py) >= 1.0 - tol)) & np.isfinite(px) & np.isfinite(py)
+
+
 def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.ndarray:
     """Per (…, L) code array → per-(…) string 'L1 behind, L3 undetected' ('' when all fine)."""
     ids = scene.led_ids
@@ -719,8 +739,13 @@ def estimate(scene, poses, engine: str = "analytic", algorithm: str | list[str] 
     m = measure(resp, scene, realizations=realizations, seed=seed, pose_ids=pose_ids, snr_db=snr_db,
                 noise=noise, ratio_rule=ratio_rule, snr_reference=snr_reference, on_record=on_record,
                 gain_over=gain_over)
-    why = _led_reasons(scene, *_render_failures(resp, np.asarray(m.reason_code)))
-    return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected, why, m.settings.noise.mode,
+    codes, names = _render_failures(resp, np.asarray(m.reason_code))
+    sat = _saturated_ratios(scene, resp, m)
+    if sat.any():               # says why the LED was left out, as the chain's own reasons do
+        off = max(names) + 1
+        codes, names = np.where(sat & (codes == 0), off, codes), {**names, off: "saturated ratio"}
+    why = _led_reasons(scene, codes, names)
+    return _estimates(scene, truth, resp, algs, inverse, m.px, m.py, m.detected & ~sat, why, m.settings.noise.mode,
                       room_model=room_model, led_positions=led_positions, measurement=m,
                       residual_test=residual_test)
 
