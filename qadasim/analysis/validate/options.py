@@ -53,8 +53,8 @@ class ValidateOptions(BaseModel):
     pattern_half_deg: float = Field(30.0, gt=0, lt=90)
     sweep_points: int = Field(1601, ge=11, le=100_001)
     electronics: bool = True
-    electronics_poses: int = Field(24, ge=2, le=10_000)
-    electronics_realizations: int = Field(8, ge=1, le=1000)
+    electronics_poses: int = Field(12, ge=2, le=10_000)
+    electronics_realizations: int = Field(6, ge=1, le=1000)
 
     def raytrace_options(self, **kw) -> RaytraceOptions:
         """The ray tracer's options for one call: the quick preset where unset, then ``kw``."""
