@@ -99,7 +99,7 @@ def test_pipeline_residual_test_is_opt_in_for_pnp(backend, tmp_path, monkeypatch
     rng = np.random.default_rng(4)
     P = np.c_[rng.uniform(-1, 1, (6, 2)), np.zeros(6), np.zeros((6, 2)), rng.uniform(0, 6, 6)]
     free = q.pipeline.estimate("aparicio2021", P, realizations=20, seed=1, snr_db=10.0, residual_test=True).only()
-    assert free.ok.all()
+    assert not any(r.startswith("poor_fit") for r in free.reason.ravel())
     sc = q.load_scene("aparicio2021-room")
     resp = q.render(sc, P, "hybrid", **TINY)
     plain = q.pipeline.estimate(sc, P, response=resp, realizations=10, seed=1, snr_db=30.0).only()

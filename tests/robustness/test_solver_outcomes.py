@@ -131,8 +131,9 @@ def test_locate_and_study_with_saturated_poses(tmp_path):
     ok = np.array(t["ok"]).reshape(2, 4, 2)                   # algorithms × (point, β) × realizations
     assert not ok[:, [0, 2]].any() and ok[:, [1, 3]].all()    # the β = 40° poses fail, the level ones not
     # through the signal chain the automatic gain (set for the level grid) lets the 40° tilt, p = 1 on
-    # every LED, clip the difference channel, or quantizes the collinear points just off their line:
-    # still one failed pose with its reason, never the batch
+    # every LED, clip the difference channel, or quantizes the saturated ratios just inside ±1 (then
+    # refused as saturated): still one failed pose with its reason, never the batch
     reasons = set(np.array(t["reason"])[~np.array(t["ok"])])
     assert all(r in {"collinear image points", "degenerate image points (two coincide)",
-                     "solution puts LEDs behind the receiver"} or "clipped" in r for r in reasons), reasons
+                     "solution puts LEDs behind the receiver"} or "clipped" in r or "saturated ratio" in r
+               for r in reasons), reasons
