@@ -583,12 +583,13 @@ def _render_ratio_stderr(resp: ChannelResponse) -> np.ndarray:
 
 
 def _saturated_ratios(scene: Scene, resp: ChannelResponse, m: Measurement) -> np.ndarray:
-    """(P, R, L) ratios within ``SATURATION_SIGMAS`` quantization errors of ±1: the ADC turns a
+    """(P, R, L) ratios within ``SATURATION_SIGMAS`` quantization errors of ±1 (either side): the ADC turns a
     saturated p = 1 (the spot no longer straddles the gap) into 0.99996, which the inverse would
     take for a straddling spot and PnP for a point (a pose 2.7 m off, reported ok). The error is the
     quantization of the difference channel correlated over N samples with a reference of mean
     square ½, σ_q = Δ_lr / √(12 · N/2) / a_sum. Noise beyond it is not counted: at 10 dB it would
-    refuse every LED with |p| > 0.85, and the residual test (``residual_test``) judges those fits."""
+    refuse every LED with |p| > 0.85, and the residual test (``residual_test``) judges those fits;
+    a noisy saturated ratio is therefore only caught when it lands within σ_q of ±1."""
     px, py = np.asarray(m.px, float), np.asarray(m.py, float)
     s = m.settings
     if resp.n_quadrants != 4 or not s.adc.enabled:
@@ -597,8 +598,11 @@ def _saturated_ratios(scene: Scene, resp: ChannelResponse, m: Measurement) -> np
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = channel_steps(s, 3)[1] / np.sqrt(12 * 0.5 * n) / np.abs(np.asarray(m.amplitude, float))
     tol = SATURATION_SIGMAS * np.nan_to_num(sq, nan=0.0, posinf=0.0)
+    # two-sided: a noisy ratio beyond ±1 is a straddling spot plus noise as often as a saturated one, and
+    # eq. (3) extrapolates it as it always did; only the quantized ±1 itself is told apart
     with np.errstate(invalid="ignore"):
-        return ((np.abs(px) >= 1.0 - tol) | (np.abs(py) >= 1.0 - tol)) & np.isfinite(px) & np.isfinite(py)
+        return (((np.abs(np.abs(px) - 1.0) <= tol) | (np.abs(np.abs(py) - 1.0) <= tol))
+                & np.isfinite(px) & np.isfinite(py))
 
 
 def _led_reasons(scene: Scene, codes: np.ndarray, names: dict[int, str]) -> np.ndarray:
