@@ -41,7 +41,9 @@ def test_call_gain_covers_poses_above_the_grid(scene):
     n = new.measurement
     assert n.gain.beyond_grid == len(poses) and n.gain.pose[2] == 0.75
     assert n.adc_utilisation.max() <= scene.signal.gain_fill + 1e-9         # noise-free records within the fill
-    assert not n.clipped.any() and new.ok.all()
+    assert not n.clipped.any()
+    # what is lost is lost to geometry (a spot beyond the straddling range), not to the ADC
+    assert all("saturated ratio" in r and "clipped" not in r for r in new.reason[~new.ok])
     assert n.gain_v_per_a < m.gain_v_per_a
 
 

@@ -7,6 +7,7 @@ import textwrap
 import time
 
 import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
@@ -126,7 +127,8 @@ def test_kill_and_resume(tmp_path):
     run_study(p, out, resume=True)
     after = {f.name: f.stat().st_mtime_ns for f in chunks.glob("c*.parquet")}
     assert all(after[k] == v for k, v in before.items())   # finished chunks are not redone
-    assert _table(out).equals(_table(ref))                 # nothing lost, nothing duplicated
+    # nothing lost, nothing duplicated (NaN-aware: refused poses have NaN errors, and NaN ≠ NaN in Arrow)
+    pd.testing.assert_frame_equal(_table(out).to_pandas(), _table(ref).to_pandas())
 
 
 @pytest.mark.slow
