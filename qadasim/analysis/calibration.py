@@ -32,7 +32,7 @@ from ..engines import render
 from ..errors import InputError
 from ..estimate.calibrate import CalibrationFit, fit_eq3
 from ..estimate.flatfield import FlatFieldFit, fit_quadrant_gains
-from ..estimate.roomcal import RHO_MAX, RHO_MIN, RoomFit, fit_room, groups_of
+from ..estimate.roomcal import RHO_MAX, RHO_MIN, RoomFit, check_walk, fit_room, groups_of
 from ..geometry import project
 from ..pipeline import estimate
 from ..signal import predict_ratio_std
@@ -211,6 +211,7 @@ def simulate_room_calibration(scene: Scene, n: int, seed: int = 0, snr_db: float
     groups = groups_of(scene, groups)
     n = count("simulate", n, 1, MAX_WALK)
     P = walk(scene, n, seed) if poses is None else np.asarray(poses, float)
+    check_walk(P, len(groups))                         # before the truth is rendered
     truth = tuple(float(getattr(scene.room.materials, g).reflectance) for g in groups)
     start = np.clip(np.asarray(truth) + np.broadcast_to(np.asarray(start_offset, float), (len(groups),)),
                     RHO_MIN, RHO_MAX)

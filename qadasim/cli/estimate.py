@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from ..config.signal import SNR_REFERENCES
+from ..estimate.roomcal import GROUPS
 from ..estimate.imagepoints import INVERSES
 from .common import (PLOT_SUFFIXES, CLIError, add_engine_args, add_front_end_args, add_pose_args, add_subcommand,
-                     check_out_dir, check_out_file, dump, engine_from_args, finite_float, front_end_from_args, front_end_text,
+                     check_out_dir, check_out_file, dump, engine_flags, engine_from_args, finite_float, front_end_from_args, front_end_text,
                      light_line, poses_from_args, progress_default, read_csv, solver_choices, writing)
 
 __all__ = ["add_commands"]
@@ -139,6 +140,81 @@ def cmd_estimate(args):
         print(f"{k:>10} {s['mean']:10.4g} {s['median']:10.4g} {s['std']:10.4g} {s['p90']:10.4g}")
 
 
+def _read_walk(args, sc):
+    """The rows of ``--data``: (poses (N, 6) [m, rad], LED indices (N,), px (N,), py (N,))."""
+    need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
+    rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
+    ids = sc.led_ids
+    for i, r in rows:
+        if r["led"] not in ids:
+            raise CLIError(f"--data {args.data}: line {i}: led {r['led']!r} is not in the scene {ids}")
+        if abs(r["px"]) > 1 or abs(r["py"]) > 1:
+            raise CLIError(f"--data {args.data}: line {i}: px, py must lie in [−1, 1] (quadrant ratios)")
+    rows = [r for _, r in rows]
+    poses = np.array([[r[c] for c in need[:6]] for r in rows])
+    poses[:, 3:] = np.radians(poses[:, 3:])
+    return (poses, np.array([ids.index(r["led"]) for r in rows]), np.array([r["px"] for r in rows]),
+            np.array([r["py"] for r in rows]))
+
+
+#: the hybrid engine's probe options ``calibrate --room`` offers (the rest: their defaults)
+ROOM_FLAGS = ("--probe-step-m", "--degree", "--directions", "--replicas")
+
+
+def _calibrate_room(args, sc):
+    from ..analysis.calibration import MAX_WALK, calibrate_room, simulate_room_calibration
+    from ..config.dump import scene_toml
+    from ..engines import engine_options
+    from ..errors import OptionsError
+
+    if args.flat_field:
+        raise CLIError("--room: fits the room's reflectances; --flat-field the quadrant gains: give one")
+    check_out_file(args.write_scene, "--write-scene", (".toml",))
+    given = {f[2:].replace("-", "_"): getattr(args, f[2:].replace("-", "_")) for f in ROOM_FLAGS}
+    try:
+        opts = engine_options("hybrid", {k: v for k, v in given.items() if v is not None})
+    except OptionsError as e:
+        name, _, rest = str(e).partition(": ")
+        raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None
+    if args.data is not None:
+        if args.start_offset is not None:
+            raise CLIError("--start-offset: only with --simulate (with --data the fit starts from the scene's ρ)")
+        if args.sigma is not None and not args.sigma >= 0:
+            raise CLIError(f"--sigma: must be ≥ 0, got {args.sigma}")
+        poses, led, px, py = _read_walk(args, sc)
+        res = calibrate_room(sc, poses, led, px, py, str(args.data), sigma=args.sigma, groups=args.groups,
+                             options=opts)
+    else:
+        if not 1 <= args.simulate <= MAX_WALK:
+            raise CLIError(f"--simulate: need 1 … {MAX_WALK:,} poses, got {args.simulate}")
+        if args.noise not in (None, "none", "snr"):
+            raise CLIError("--noise: with --room, a simulated walk is noise-free or at --snr-db")
+        if args.sigma is not None:
+            raise CLIError("--sigma: only with --data (a simulated walk's σ is predicted)")
+        snr = args.snr_db if args.snr_db is not None else (sc.signal.noise.snr_db if args.noise == "snr" else None)
+        res = simulate_room_calibration(sc, args.simulate, seed=args.seed or 0, snr_db=snr,
+                                        start_offset=0.1 if args.start_offset is None else args.start_offset,
+                                        groups=args.groups, options=opts)
+    f = res.fit
+    if args.write_scene:
+        text = scene_toml(f.scene, f"{sc.description}\nreflectances of {', '.join(f.groups)} fitted by qadasim "
+                                   f"calibrate --room from {res.data}\n")
+        with writing(args.write_scene, "--write-scene"):
+            Path(args.write_scene).write_text(text)
+    if args.json:
+        dump(res.to_json() | {"written": args.write_scene})
+        return
+    print(f"room reflectances from {res.data}: {f.n_poses} poses, {f.n_rows} rows; {f.iterations} iterations, "
+          f"{f.builds} room models, {f.time_s:.1f} s{'' if f.converged else ' (not converged)'}")
+    for j, g in enumerate(f.groups):
+        truth = "" if res.truth is None else f", truth {res.truth[j]:g}: {(f.rho[j] - res.truth[j]) / f.stderr[j]:+.2f} σ"
+        print(f"  {g:8s} ρ = {f.rho[j]:.5f} ± {f.stderr[j]:.5f}   (start {f.start[j]:g}{truth})")
+    pv = "" if np.isnan(f.p_value) else f", p = {f.p_value:.3g}"
+    print(f"  χ²/dof = {f.chi2:.4g}/{f.dof}{pv} (σ {f.sigma[0]}: {f.sigma[1]:.3g}), residual RMS {f.rms:.3g}")
+    if args.write_scene:
+        print(f"  wrote {args.write_scene}")
+
+
 def cmd_calibrate(args):
     from ..analysis.calibration import MAX_SIMULATE, calibrate_eq3, flat_field, simulate_eq3, simulate_flat_field
     from ..config import QADA, load_scene
@@ -149,26 +225,19 @@ def cmd_calibrate(args):
                        f"not a {sc.receiver.type}")
     if (args.data is None) == (args.simulate is None):
         raise CLIError("give exactly one of --data FILE.csv or --simulate N")
+    if args.seed is not None and args.seed < 0:
+        raise CLIError(f"--seed: must be ≥ 0, got {args.seed}")
+    if args.room:
+        return _calibrate_room(args, sc)
+    for flag in ("write_scene", "start_offset", "sigma", "groups", *(f[2:].replace("-", "_") for f in ROOM_FLAGS)):
+        if getattr(args, flag) is not None:
+            raise CLIError(f"--{flag.replace('_', '-')}: only with --room")
     if args.data is not None:
-        need = ["x", "y", "z", "alpha_deg", "beta_deg", "gamma_deg", "led", "px", "py"]
-        rows = read_csv(args.data, "--data", need, [c for c in need if c != "led"])
-        ids = sc.led_ids
-        for i, r in rows:
-            if r["led"] not in ids:
-                raise CLIError(f"--data {args.data}: line {i}: led {r['led']!r} is not in the scene {ids}")
-            if abs(r["px"]) > 1 or abs(r["py"]) > 1:
-                raise CLIError(f"--data {args.data}: line {i}: px, py must lie in [−1, 1] (quadrant ratios)")
-        rows = [r for _, r in rows]
-        poses = np.array([[r[c] for c in need[:6]] for r in rows])
-        poses[:, 3:] = np.radians(poses[:, 3:])
         fit = flat_field if args.flat_field else calibrate_eq3
-        res = fit(sc, poses, np.array([ids.index(r["led"]) for r in rows]),
-                  np.array([r["px"] for r in rows]), np.array([r["py"] for r in rows]), str(args.data))
+        res = fit(sc, *_read_walk(args, sc), str(args.data))
     else:
         if not 2 <= args.simulate <= MAX_SIMULATE:
             raise CLIError(f"--simulate: need 2 … {MAX_SIMULATE:,} poses, got {args.simulate}")
-        if args.seed is not None and args.seed < 0:
-            raise CLIError(f"--seed: must be ≥ 0, got {args.seed}")
         sim = simulate_flat_field if args.flat_field else simulate_eq3
         res = sim(sc, args.simulate, seed=args.seed or 0, snr_db=args.snr_db, noise=args.noise)
     if args.json:
@@ -256,7 +325,9 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_estimate)
 
     p = add_subcommand(sub, "calibrate", ["qadasim calibrate aparicio2021-experiment --simulate 200 --snr-db 20",
-                                          "qadasim calibrate my_scene.toml --data measured.csv --json"])
+                                          "qadasim calibrate my_scene.toml --data measured.csv --json",
+                                          "qadasim calibrate aparicio2021-room --room --simulate 20 --snr-db 30 "
+                                          "--write-scene fitted.toml"])
     p.add_argument("scene", help="scene TOML or bundled name")
     p.add_argument("--data", metavar="FILE.csv", help="columns x,y,z,alpha_deg,beta_deg,gamma_deg,led,px,py")
     p.add_argument("--simulate", type=int, metavar="N", help="simulate N random known poses of the scene")
@@ -267,5 +338,22 @@ def add_commands(sub) -> None:
     p.add_argument("--flat-field", action="store_true",
                    help="fit the quadrant gains (flat field) instead of eq. (3): the result goes in the scene's "
                         "signal.hardware.receiver.quadrant_gains")
+    p.add_argument("--room", action="store_true",
+                   help="fit the room's reflectances (walls, ceiling, floor) to the walk instead of eq. (3), with the "
+                        "hybrid engine's light probes (qadasim.estimate.roomcal); ratios cancel the LEDs' powers, "
+                        "so those are not fitted")
+    p.add_argument("--groups", nargs="+", choices=GROUPS, help="with --room: the surfaces to fit (default: every "
+                   "surface that is not black)")
+    p.add_argument("--start-offset", type=finite_float, metavar="DRHO",
+                   help="with --room --simulate: start the fit from the scene's reflectances + DRHO (default 0.1)")
+    p.add_argument("--sigma", type=finite_float, help="with --room --data: the ratios' noise σ (default: estimated "
+                   "from the residual, so χ²/dof is 1 by construction)")
+    hybrid = engine_flags(("hybrid",))
+    for flag in ROOM_FLAGS:
+        kw = dict(hybrid[flag])
+        kw["help"] = "with --room: " + kw.get("help", "")
+        p.add_argument(flag, **kw)
+    p.add_argument("--write-scene", metavar="OUT.toml", help="with --room: write the fitted room as a scene file "
+                   "(use it as --room-model of locate/estimate)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_calibrate)
