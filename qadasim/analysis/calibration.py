@@ -201,12 +201,14 @@ def walk(scene: Scene, n: int, seed: int = 0) -> np.ndarray:
 
 
 def simulate_room_calibration(scene: Scene, n: int, seed: int = 0, snr_db: float | None = None,
-                              start_offset=0.1, groups=None, options=None, poses: np.ndarray | None = None
-                              ) -> RoomCalibration:
+                              start_offset=0.1, groups=None, options=None, poses: np.ndarray | None = None,
+                              truth_options=None) -> RoomCalibration:
     """The room's reflectances fitted on a simulated walk of ``n`` poses (:func:`walk`, or ``poses``):
     the truth rendered by the hybrid engine with the scene's room (noise-free, or through the signal
     chain at ``snr_db``, one realization, σ from :func:`qadasim.signal.predict_ratio_std`), the fit
-    started from the scene's ρ + ``start_offset`` (scalar or per group), kept in [RHO_MIN, RHO_MAX]."""
+    started from the scene's ρ + ``start_offset`` (scalar or per group), kept in [RHO_MIN, RHO_MAX].
+    ``truth_options`` (default ``options``) renders the truth with other probes (e.g. another
+    seed), so that the model does not share the truth's Monte Carlo error."""
     _need_qada(scene)
     groups = groups_of(scene, groups)
     n = count("simulate", n, 1, MAX_WALK)
@@ -215,7 +217,7 @@ def simulate_room_calibration(scene: Scene, n: int, seed: int = 0, snr_db: float
     truth = tuple(float(getattr(scene.room.materials, g).reflectance) for g in groups)
     start = np.clip(np.asarray(truth) + np.broadcast_to(np.asarray(start_offset, float), (len(groups),)),
                     RHO_MIN, RHO_MAX)
-    resp = render(scene, P, "hybrid", options=options)
+    resp = render(scene, P, "hybrid", options=options if truth_options is None else truth_options)
     if snr_db is None:
         px, py = resp.ratios()
         sigma, source = 0.0, f"{len(P)} simulated poses, noise-free"

@@ -12,7 +12,8 @@ iteration costs G + 1 builds. The probes are deterministic in their seed (the sa
 at every ρ), so the differences are smooth, not Monte Carlo noise. ρ stays in
 [``RHO_MIN``, ``RHO_MAX``].
 
-Standard errors from the covariance (Jᵀ W J)⁻¹ at the solution, W = 1/σ²; with σ unknown (None)
+Standard errors from the covariance (Jᵀ W J)⁻¹ at the solution, W = 1/σ², σ² the ratios' noise
+plus the model's own error (the spread of its probes' replicas, over √K); with σ unknown (None)
 it is estimated from the residual (σ̂² = Σr²/dof) and χ²/dof is 1 by construction. The goodness
 of fit is χ² with dof = 2·rows − G.
 
@@ -36,7 +37,7 @@ check_walk      one-line errors for a walk that is too short or degenerate
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -193,6 +194,16 @@ class _Walk:
             self._seen[key] = p[self.row, self.led]
         return self._seen[key]
 
+    def spread(self, rho) -> np.ndarray:
+        """The model's own error per row, (n, 2): the spread of the ratios over the probes'
+        replicas, over √K (the error of their mean, which the model uses)."""
+        sc = with_rho(self.scene, self.groups, rho)
+        ps = get_probes(sc, self.opts, log=self.log, poses=self.uniq)
+        K = ps.coeffs.shape[0]
+        reps = [forward(RoomModel(sc, self.opts, replace(ps, coeffs=ps.coeffs[k:k + 1])), self.uniq)
+                for k in range(K)]
+        return np.std(reps, axis=0, ddof=1)[self.row, self.led] / np.sqrt(K)
+
     def jacobian(self, rho, base) -> np.ndarray:
         """∂(px, py)/∂ρ_g per row, (n, 2, G), forward differences (backward at RHO_MAX)."""
         J = np.empty(base.shape + (len(rho),))
@@ -231,14 +242,15 @@ def fisher(scene: Scene, poses: np.ndarray, led: np.ndarray, sigma, options: Hyb
 
 def fit_room(scene: Scene, poses: np.ndarray, led: np.ndarray, px: np.ndarray, py: np.ndarray, sigma=None,
              start=None, groups=None, options: HybridOptions | dict | None = None, iterations: int = ITERATIONS,
-             log: Callable[[str], None] | None = None) -> RoomFit:
+             model_error: bool = True, log: Callable[[str], None] | None = None) -> RoomFit:
     """The reflectances of ``groups`` (default: every non-black group) fitted to a walk.
 
     ``poses`` (n, 6) known [m, rad], ``led`` (n,) the LED index of each row, ``px``, ``py`` (n,) its
     measured ratios, ``sigma`` their noise (scalar, (n,) or (n, 2); None: from the residual);
     ``start`` the reflectances to start from (default the scene's), ``options`` the hybrid
-    engine's (its probes). InputError in one line for a walk that is too short or degenerate, or
-    one that does not constrain every group."""
+    engine's (its probes); ``model_error``: the probes' own Monte Carlo error (their replicas'
+    spread at the start) added to a given ``sigma`` in quadrature. InputError in one line for a
+    walk that is too short or degenerate, or one that does not constrain every group."""
     t0 = time.perf_counter()
     groups = groups_of(scene, groups)
     G = len(groups)
@@ -261,6 +273,8 @@ def fit_room(scene: Scene, poses: np.ndarray, led: np.ndarray, px: np.ndarray, p
     w = _Walk(scene, groups, poses, led, opts, log)
     rho = np.clip(_rho0(scene, groups) if start is None else np.broadcast_to(np.asarray(start, float), (G,)),
                   RHO_MIN, RHO_MAX)
+    if s is not None and model_error:                   # the model is not exact either: its probes' error
+        s = np.sqrt(s ** 2 + w.spread(rho) ** 2)
     rho_start = rho.copy()
     scale = s if s is not None else np.ones_like(y)
 
