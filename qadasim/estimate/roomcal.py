@@ -23,7 +23,16 @@ light probes represent empty diffuse box rooms only.
 
 Identifiability (:func:`fisher`): the Fisher information Jᵀ W J of the ratios w.r.t. ρ at the
 walk's poses; its inverse is the Cramér–Rao bound of the fit's covariance, so a walk can be
-designed before it is walked.
+designed before it is walked. In the paper's room (``aparicio2021-room``, 30 dB, σ(p) ≈ 0.002,
+``scripts/roomcal_measure.py``) the bound of 20 poses spread over the floor grid, tilted ±10°, is
+σ(ρ) = 0.0014 (walls), 0.008 (ceiling), 0.004 (floor), falling as ≈ 1/√N (5 poses: 0.0025, 0.015,
+0.007; 40: 0.0009, 0.005, 0.003). The ceiling is the weakest group: its light reaches an
+upward-facing receiver from nearly the LEDs' directions, so it is told from the walls' (correlation
+≈ −0.9) only by how the mix changes over the room. Hence: ≥ 10 poses (every σ(ρ) < 0.011, well
+inside the ±0.02 the estimator needs), spread over the whole grid, near the walls and corners
+too (20 poses within 0.25 m of the centre: 2.7–8× the bound, correlations ±0.98); tilt the
+receiver (upright: 1.35× worse; ±30°: 1.6× better than ±10°); a second height (half the poses at
+0.75 m) gains 1.5× for walls and ceiling but doubles the probe planes each model builds.
 
 ==============  ==========================================================
 RoomFit         the fit: groups, ρ, standard errors, χ², dof, poses, iterations, time
