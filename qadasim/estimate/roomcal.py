@@ -12,8 +12,8 @@ iteration costs G + 1 builds. The probes are deterministic in their seed (the sa
 at every ρ), so the differences are smooth, not Monte Carlo noise. ρ stays in
 [``RHO_MIN``, ``RHO_MAX``].
 
-Standard errors from the covariance (Jᵀ W J)⁻¹ at the solution, W = 1/σ², σ² the ratios' noise
-plus the model's own error (the spread of its probes' replicas, over √K); with σ unknown (None)
+Standard errors from the covariance (Jᵀ W J)⁻¹ at the solution, W = 1/σ², σ the ratios' noise;
+with σ unknown (None)
 it is estimated from the residual (σ̂² = Σr²/dof) and χ²/dof is 1 by construction. The goodness
 of fit is χ² with dof = 2·rows − G.
 
@@ -251,14 +251,16 @@ def fisher(scene: Scene, poses: np.ndarray, led: np.ndarray, sigma, options: Hyb
 
 def fit_room(scene: Scene, poses: np.ndarray, led: np.ndarray, px: np.ndarray, py: np.ndarray, sigma=None,
              start=None, groups=None, options: HybridOptions | dict | None = None, iterations: int = ITERATIONS,
-             model_error: bool = True, log: Callable[[str], None] | None = None) -> RoomFit:
+             model_error: bool = False, log: Callable[[str], None] | None = None) -> RoomFit:
     """The reflectances of ``groups`` (default: every non-black group) fitted to a walk.
 
     ``poses`` (n, 6) known [m, rad], ``led`` (n,) the LED index of each row, ``px``, ``py`` (n,) its
     measured ratios, ``sigma`` their noise (scalar, (n,) or (n, 2); None: from the residual);
     ``start`` the reflectances to start from (default the scene's), ``options`` the hybrid
-    engine's (its probes); ``model_error``: the probes' own Monte Carlo error (their replicas'
-    spread at the start) added to a given ``sigma`` in quadrature. InputError in one line for a
+    engine's (its probes); ``model_error``: the probes' replica spread at the start added to a
+    given ``sigma`` in quadrature (off by default: measured, it is ≈ 100× below the difference
+    between probes of two seeds, so it weights the rows unevenly without covering the model's
+    error; module docstring). InputError in one line for a
     walk that is too short or degenerate, or one that does not constrain every group."""
     t0 = time.perf_counter()
     groups = groups_of(scene, groups)
