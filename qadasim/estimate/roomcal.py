@@ -17,6 +17,12 @@ with σ unknown (None)
 it is estimated from the residual (σ̂² = Σr²/dof) and χ²/dof is 1 by construction. The goodness
 of fit is χ² with dof = 2·rows − G.
 
+The model's own error is not in σ: the probes' replicas spread ≈ 100× less than probes of two
+seeds differ (medium probes, step 0.25 m, 48 directions, degree 12: 1.3·10⁻³ RMS in the ratios,
+``scripts/roomcal_seed_check.py``), so with a truth from other probes χ² at 30 dB is 227/157
+(p = 2·10⁻⁴) and the ceiling comes out 0.015 (1.8 σ) low: a rejected χ² says the probes are too
+coarse for the walk's noise.
+
 Only ratios enter, and a ratio is of one LED's own light: the LEDs' powers cancel, so they are not
 identifiable from a walk (a fit would need the absolute amplitudes). Furniture is not fitted: the
 light probes represent empty diffuse box rooms only.
