@@ -21,7 +21,8 @@ The model's own error is not in σ: the probes' replicas spread ≈ 100× less t
 seeds differ (medium probes, step 0.25 m, 48 directions, degree 12: 1.3·10⁻³ RMS in the ratios,
 ``scripts/roomcal_seed_check.py``), so with a truth from other probes χ² at 30 dB is 227/157
 (p = 2·10⁻⁴) and the ceiling comes out 0.015 (1.8 σ) low: a rejected χ² says the probes are too
-coarse for the walk's noise.
+coarse for the walk's noise. With the default probes the difference is 6.9·10⁻⁴ RMS (noise-free:
+ρ within 0.0022), and at 30 dB χ² = 164/157 (p = 0.33), every ρ within 1.3 σ.
 
 Only ratios enter, and a ratio is of one LED's own light: the LEDs' powers cancel, so they are not
 identifiable from a walk (a fit would need the absolute amplitudes). Furniture is not fitted: the
