@@ -42,6 +42,7 @@ def test_noise_free_walk_recovers_the_scenes_reflectances(backend, probe_dir):
     assert [getattr(f.scene.room.materials, g).reflectance for g in f.groups] == pytest.approx(f.rho)
 
 
+@pytest.mark.slow
 def test_noisy_walk_is_within_three_stderr_and_its_chi2_fits(backend, probe_dir):
     r = simulate_room_calibration(SC, 12, seed=3, snr_db=30, start_offset=-0.1, options=TINY)
     f = r.fit
@@ -66,6 +67,7 @@ def test_too_few_and_degenerate_walks_are_one_line_errors():
         fit_room(SC, P, np.zeros(3, int), np.zeros(3), np.zeros(3), groups=["windows"])
 
 
+@pytest.mark.slow
 def test_fisher_information_matches_the_fits_stderr(backend, probe_dir):
     # the CRLB at the truth is the noisy fit's covariance (the same walk, σ)
     r = simulate_room_calibration(SC, 12, seed=3, snr_db=30, start_offset=-0.1, options=TINY)
