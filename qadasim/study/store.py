@@ -19,13 +19,14 @@ estimate − truth, NaN where ``ok`` is false):
 ``pose_id, x_true_m, y_true_m, z_true_m, alpha_true_deg, beta_true_deg, gamma_true_deg, snr_db,
 algorithm, realization, x_m, y_m, z_m, alpha_deg, beta_deg, gamma_deg, err_x_m, err_y_m, err_z_m,
 err_alpha_deg, err_beta_deg, err_gamma_deg, err_position_m, err_rotation_deg, ok, reason,
-n_detected, n_nonlinear, n_missed, n_clipped, clipped, gain_v_per_a, difference_gain, adc_utilisation,
-reflected_over_direct``
+n_detected, n_nonlinear, n_missed, n_clipped, n_saturated, clipped, gain_v_per_a, difference_gain,
+adc_utilisation, reflected_over_direct``
 
 Per row, the LEDs: ``n_detected`` detected by the matched filter, ``n_nonlinear`` seen but outside
 the receiver's linear range at the true pose (a saturated quadrant pair or the diode's edge:
 :func:`qadasim.pipeline.linear_leds`; −1: not known, a mesh hole has no outline), ``n_missed`` rendered but not detected, ``n_clipped``
-refused because the ADC clipped their record; ``reflected_over_direct`` the reflected light on the
+refused because the ADC clipped their record, ``n_saturated`` lost to a TIA or stage on its rail
+(``signal.hardware``; 0 on the ideal receiver); ``reflected_over_direct`` the reflected light on the
 receiver over its direct light at the pose (all LEDs seen; 0 with a line-of-sight engine).
 
 ``gain_v_per_a`` and ``difference_gain`` are the front end's gains (chosen from the scene with
@@ -57,10 +58,11 @@ __all__ = ["chunk_path", "write_chunk", "finished_chunks", "table_digest", "Chun
 COLUMNS = ("pose_id x_true_m y_true_m z_true_m alpha_true_deg beta_true_deg gamma_true_deg snr_db algorithm "
            "realization x_m y_m z_m alpha_deg beta_deg gamma_deg err_x_m err_y_m err_z_m err_alpha_deg "
            "err_beta_deg err_gamma_deg err_position_m err_rotation_deg ok reason n_detected n_nonlinear n_missed "
-           "n_clipped clipped reflected_over_direct").split()
-#: the columns a table must have to be read (tables written before n_nonlinear, n_missed and
-#: n_clipped existed still are)
-REQUIRED = tuple(c for c in COLUMNS if c not in ("n_nonlinear", "n_missed", "n_clipped", "reflected_over_direct"))
+           "n_clipped n_saturated clipped reflected_over_direct").split()
+#: the columns a table must have to be read (tables written before n_nonlinear, n_missed,
+#: n_clipped and n_saturated existed still are)
+REQUIRED = tuple(c for c in COLUMNS if c not in ("n_nonlinear", "n_missed", "n_clipped", "n_saturated",
+                                                 "reflected_over_direct"))
 LOCK = ".lock"
 
 

@@ -114,6 +114,7 @@ def chunk_rows(study: Study, scene: Scene, idx: int) -> dict[str, np.ndarray]:
                 "n_nonlinear": (np.full(n, -1) if e.nonlinear is None else rep(e.nonlinear.sum(-1))).astype(np.int8),
                 "n_missed": (m.reason_code == REASON_CODE["undetected"]).sum(-1).ravel().astype(np.int8),
                 "n_clipped": (m.reason_code == REASON_CODE["clipped"]).sum(-1).ravel().astype(np.int8),
+                "n_saturated": (m.reason_code == REASON_CODE["saturated"]).sum(-1).ravel().astype(np.int8),
                 "clipped": np.asarray(m.clipped, bool).reshape(len(truth), R).ravel(),
                 "gain_v_per_a": np.full(n, m.gain_v_per_a),
                 "difference_gain": np.full(n, m.settings.difference_gain),

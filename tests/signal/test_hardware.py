@@ -309,3 +309,24 @@ def test_burst_emission_gates_each_code(paper):
     want = np.roll(cont, k, axis=-1)
     want[:, :k] = 0.0
     np.testing.assert_allclose(b, want, atol=1e-12 * np.abs(cont).max())
+
+
+def test_a_study_counts_saturated_leds(tmp_path):
+    """The study table's n_saturated: the prototype's DC-coupled front end with its dark-sized gain
+    under 10 W/m² loses every LED of every row to its rails; the ideal receiver none."""
+    import pyarrow.parquet as pq
+    from qadasim.config.dump import scene_toml
+    from qadasim.study import run_study
+    sc = load_scene("aparicio2021").replace("signal.hardware", {"profile": "aparicio2021"})
+    g = auto_gain(sc, resolve_settings(sc)).gain_v_per_a
+    bright = sc.replace({"signal.noise.ambient_w_m2": 10.0, "signal.noise.mode": "physical", "signal.gain": "fixed",
+                         "signal.gain_v_per_a": g})
+    (tmp_path / "s.toml").write_text(scene_toml(bright))
+    for name, scene in (("bright", "s.toml"), ("ideal", "aparicio2021")):
+        st = tmp_path / f"{name}.toml"
+        st.write_text(f'name = "{name}"\nscene = "{scene}"\nrealizations = 2\nalgorithms = ["ippe"]\n'
+                      '[poses]\npoints_m = [[0.3, 0.2, 0.0], [-0.4, 0.1, 0.0]]\n[noise]\nmode = "physical"\n')
+        t = pq.read_table(run_study(st, tmp_path / name)).to_pydict()
+        n = np.array(t["n_saturated"])
+        assert (n == (4 if name == "bright" else 0)).all(), (name, n)
+        assert (not any(t["ok"])) if name == "bright" else all(t["ok"])
