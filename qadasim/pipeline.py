@@ -30,7 +30,7 @@ from .estimate.pnp import solve_pnp
 from .estimate.solvers import solver_names
 from .estimate.roomaware import RESIDUAL_LIMIT, RoomModel, fit, judge, room_model, starts
 from .geometry import POSE_COLUMNS, as_poses, pose_errors
-from .sensor.qada import linear_range
+from .sensor.qada import linear_range, ratio_stderr
 from .signal import measure, predict_ratio_std
 from .signal.chain import REASON_CODE, REASONS, Measurement
 from .signal.frontend import channel_steps
@@ -569,19 +569,6 @@ def _solve_room(scene: Scene, truth: np.ndarray, px: np.ndarray, py: np.ndarray,
     return sol, RoomAwareFit(room=model.name, not_converged=int((~conv & ~few).sum()), too_few_leds=int(few.sum()))
 
 
-def _render_ratio_stderr(resp: ChannelResponse) -> np.ndarray:
-    """(P, L, 2) standard errors of a Monte Carlo render's ratios, the quadrants independent:
-    σ²(p) = Σ_j ((h_j − p) / S)² σ_j² (S the LED's total power, h_j ±1 per quadrant)."""
-    w, e = np.asarray(resp.power_w, float), np.asarray(resp.stderr_w, float)
-    S = w.sum(-1, keepdims=True)
-    out = []
-    for h in (np.array([1.0, -1, -1, 1]), np.array([1.0, 1, -1, -1])):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            p = (w * h).sum(-1, keepdims=True) / S
-            out.append(np.sqrt((((h - p) / S) ** 2 * e ** 2).sum(-1)))
-    return np.nan_to_num(np.stack(out, -1), nan=0.0)
-
-
 def _saturated_ratios(scene: Scene, resp: ChannelResponse, m: Measurement) -> np.ndarray:
     """(P, R, L) ratios within ``SATURATION_SIGMAS`` quantization errors of ±1 (either side): the ADC turns a
     saturated p = 1 (the spot no longer straddles the gap) into 0.99996, which the inverse would
@@ -646,7 +633,8 @@ def _estimates(scene: Scene, truth: np.ndarray, resp: ChannelResponse, algs: lis
         sigma_p = np.stack(predict_ratio_std(resp, scene, ms.noise.snr_db if ms.noise.mode == "snr" else None,
                                              ms.noise.mode, ms.noise.snr_reference), -1)
     if sigma_p is None and model is not None and resp.n_quadrants == 4 and np.any(resp.stderr_w > 0):
-        sigma_p = _render_ratio_stderr(resp)     # noise-free: the truth's own Monte Carlo error
+        # noise-free: the truth's own Monte Carlo error (NaN where an LED gives no light: no test)
+        sigma_p = np.nan_to_num(np.stack(ratio_stderr(resp.power_w, resp.stderr_w), -1), nan=0.0)
     if model is not None:      # one fit serves every algorithm name: it needs no PnP solver
         # exact truth (locate on an exact engine): the judge's numerical floor
         sol, info = _solve_room(scene, truth, px, py, detected, model, why, 0.0 if sigma_p is None else sigma_p)

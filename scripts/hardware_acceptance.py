@@ -20,16 +20,15 @@ import numpy as np
 
 from qadasim import pipeline
 from qadasim.analysis.calibration import simulate_flat_field
+from qadasim.analysis.validate.electronics import median_stderr
 from qadasim.config import load_scene
 
 
 def _med(sc, poses, R, snr):
     e = pipeline.estimate(sc, poses, realizations=R, seed=1, snr_db=snr, algorithm="ippe").only()
     err = e.errors["position"].ravel()
-    err = err[np.isfinite(err)]
-    rng = np.random.default_rng(2)
-    se = np.std([np.median(rng.choice(err, err.size)) for _ in range(200)])
-    return f"{100 * np.median(err):.2f} ± {100 * se:.2f} cm (ok {e.ok.mean():.2f})"
+    se = median_stderr(err)
+    return f"{100 * np.nanmedian(err):.2f} ± {100 * se:.2f} cm (ok {e.ok.mean():.2f})"
 
 
 def main() -> None:

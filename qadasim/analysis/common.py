@@ -22,7 +22,7 @@ from ..config import DEG, Calibration, Scene
 from ..config.jsonready import finite, jsonable
 from ..geometry import POSE_COLUMNS, pose_errors
 from ..pipeline import image_points, solve
-from ..sensor.qada import ratios
+from ..sensor.qada import ratio_stderr
 
 __all__ = ["grid_poses", "sweep_poses", "odd_slope_fit", "pose_shift", "pose_stats", "ratio_stderr", "mean_se", "straddles",
            "solve_ratios", "with_calibration", "finite", "jsonable", "json_value", "Record", "Part", "Unavailable",
@@ -91,20 +91,6 @@ def pose_stats(shift: np.ndarray, mask: np.ndarray | None = None) -> PoseStats:
     scale = np.array([1e3] * 3 + [1 / DEG] * 3)
     per = [Spread.of(s[:, i] * scale[i]) for i in range(6)]
     return PoseStats(len(s), int((~ok).sum()), *per, Spread.of(np.linalg.norm(s[:, :3], axis=1) * 1e3))
-
-
-def ratio_stderr(power: np.ndarray, stderr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """σ(p_x), σ(p_y) (P, L) from per-quadrant powers and standard errors (P, L, 4) [W],
-    quadrants taken as independent (module docstring)."""
-    power, stderr = np.asarray(power, float), np.asarray(stderr, float)
-    S = power.sum(-1)
-    px, py = ratios(power)
-    sx = np.array([1, -1, -1, 1.0])
-    sy = np.array([1, 1, -1, -1.0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vx = np.sum(((sx - px[..., None]) / S[..., None]) ** 2 * stderr**2, axis=-1)
-        vy = np.sum(((sy - py[..., None]) / S[..., None]) ** 2 * stderr**2, axis=-1)
-    return np.sqrt(vx), np.sqrt(vy)
 
 
 def mean_se(x: np.ndarray, se: np.ndarray) -> tuple[float, float]:

@@ -36,9 +36,9 @@ import numpy as np
 
 from ..config import QADA
 from ..errors import OptionsError
-from .area import QUADRANTS, clip_halfplane, quadrant_areas_of, rect_disc_area
+from .area import clip_halfplane, quadrant_areas_of, rect_disc_area
 
-__all__ = ["mirror_symmetric", "quadrant_powers", "spot_polygons", "linear_range", "ratios", "ratios_from_direction", "QUADRANT_SIGNS",
+__all__ = ["mirror_symmetric", "quadrant_powers", "spot_polygons", "linear_range", "ratios", "ratio_stderr", "ratios_from_direction", "QUADRANT_SIGNS",
            "window_transmittance", "hole_vertices", "check_analytic"]
 
 #: (sign_x, sign_y) of each quadrant Q1..Q4
@@ -251,6 +251,20 @@ def ratios(power: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         px = np.where(s > 0, (q1 + q4 - q2 - q3) / s, np.nan)
         py = np.where(s > 0, (q1 + q2 - q3 - q4) / s, np.nan)
     return px, py
+
+
+def ratio_stderr(power: np.ndarray, stderr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """σ(p_x), σ(p_y) (P, L) from per-quadrant powers and standard errors (P, L, 4) [W],
+    quadrants taken as independent (σ²(p) = Σ_j ((h_j − p)/S)² σ_j², S the total power)."""
+    power, stderr = np.asarray(power, float), np.asarray(stderr, float)
+    S = power.sum(-1)
+    px, py = ratios(power)
+    sx = np.array([1, -1, -1, 1.0])
+    sy = np.array([1, 1, -1, -1.0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vx = np.sum(((sx - px[..., None]) / S[..., None]) ** 2 * stderr**2, axis=-1)
+        vy = np.sum(((sy - py[..., None]) / S[..., None]) ** 2 * stderr**2, axis=-1)
+    return np.sqrt(vx), np.sqrt(vy)
 
 
 def ratios_from_direction(rcv: QADA, uv: np.ndarray, method: str = "auto") -> np.ndarray:

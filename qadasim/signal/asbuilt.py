@@ -34,6 +34,8 @@ __all__ = ["measure_as_built", "HW_STREAM"]
 
 #: the fourth word of the hardware draws' seed sequence ("HW")
 HW_STREAM = 0x4857
+#: poses whose noise levels are computed together (the ideal chain's chunk)
+_POSE_CHUNK = 16
 
 
 def _draws(s: SignalSettings, rng: np.random.Generator, R: int, L: int, n_tones: int) -> Draws:
@@ -91,11 +93,14 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
     o["snr_db"] = np.full((P, R), np.inf)
     o["signal_power"], o["noise_power"], o["peak"] = np.zeros(P), np.zeros(P), np.zeros((P, C))
     noisy = s.noise.mode != "none"
+    cl = None
     for p in range(P):
-        cl = clean_records(plan_n, response, scene, np.array([p]), mode)
-        o["signal_power"][p], o["noise_power"][p] = cl.signal_power[0], cl.noise_power[0]
-        o["peak"][p] = cl.peak[0]
-        dc_v = tia_dc_v(s, unit, cl.dc_current[0])                    # (Q,)
+        i = p % _POSE_CHUNK
+        if i == 0:             # the noise levels of a chunk of poses at once, as the ideal chain does
+            cl = clean_records(plan_n, response, scene, np.arange(p, min(P, p + _POSE_CHUNK)), mode)
+        o["signal_power"][p], o["noise_power"][p] = cl.signal_power[i], cl.noise_power[i]
+        o["peak"][p] = cl.peak[i]
+        dc_v = tia_dc_v(s, unit, cl.dc_current[i])                    # (Q,)
         for b in range(math.ceil(R / BLOCK)):
             r0, r1 = b * BLOCK, min(R, (b + 1) * BLOCK)
             nr = r1 - r0
@@ -107,7 +112,7 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
             quad, v = rec[:, :Q], rec[:, Q:]
             if noisy:
                 zs = draw_spectrum(rng_for(seed, pose_ids[p], b), (nr, cl.noise_scale.shape[1], hi - lo + 1),
-                                   cl.noise_scale[0]).astype(complex)
+                                   cl.noise_scale[i]).astype(complex)
                 if zs.shape[1] != C:
                     zs = np.einsum("cj,rjk->rck", H, zs)
                 full = np.zeros((nr, C, n // 2 + 1), complex)
@@ -115,7 +120,7 @@ def measure_as_built(plan: Plan, response: ChannelResponse, scene: Scene, mode: 
                 v = v + sfft.irfft(full, n=n, axis=-1)
                 p_n = 2.0 / n ** 2 * (np.abs(zs[:, 0, sb]) ** 2).sum(-1)
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    o["snr_db"][p, r0:r1] = 10 * np.log10(cl.signal_power[0] / p_n)
+                    o["snr_db"][p, r0:r1] = 10 * np.log10(cl.signal_power[i] / p_n)
             if s.adc.enabled and enob is not None and enob < s.adc.bits:
                 extra = np.sqrt((2.0 ** (-2 * enob) - 2.0 ** (-2 * s.adc.bits)) / 12.0) * s.adc.full_scale_v
                 v = v + hw_rng.normal(0.0, 1.0, v.shape) * (extra / gains)[None, :, None]

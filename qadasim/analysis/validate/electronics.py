@@ -18,7 +18,7 @@ from ...config import Scene
 from ...pipeline import estimate
 from ..common import DATA, Part, Record
 
-__all__ = ["BUDGET_ROWS", "ElectronicsRow", "ElectronicsBudget", "electronics_budget"]
+__all__ = ["BUDGET_ROWS", "ElectronicsRow", "ElectronicsBudget", "electronics_budget", "median_stderr"]
 
 _FL = {"flicker_depth": 0.1, "flicker_hz": 100.0}
 _MUX = {"channel_delay_s": (0.0, 1 / 3e5, 2 / 3e5)}
@@ -77,11 +77,14 @@ class ElectronicsBudget(Part):
     poses: np.ndarray = field(metadata=DATA)
 
 
-def _median_se(e: np.ndarray, rng: np.random.Generator) -> float | None:
+def median_stderr(e: np.ndarray, seed: int = 2, resamples: int = 200) -> float | None:
+    """Bootstrap standard error of the median of the finite values of ``e`` (None: fewer than 2)."""
+    e = np.asarray(e, float)
     e = e[np.isfinite(e)]
     if e.size < 2:
         return None
-    return float(np.std([np.median(rng.choice(e, e.size)) for _ in range(200)]))
+    rng = np.random.default_rng(seed)
+    return float(np.std([np.median(rng.choice(e, e.size)) for _ in range(resamples)]))
 
 
 def electronics_budget(scene: Scene, n_poses: int = 24, realizations: int = 8, seed: int = 1,
@@ -105,7 +108,7 @@ def electronics_budget(scene: Scene, n_poses: int = 24, realizations: int = 8, s
         err = e.errors["position"].ravel()
         fin = err[np.isfinite(err)]
         out.append(ElectronicsRow(name, remedy, hw, float(np.median(fin)) if fin.size else None,
-                                  _median_se(err, np.random.default_rng(seed + 1)),
+                                  median_stderr(err, seed + 1),
                                   float(np.percentile(fin, 90)) if fin.size else None, float(e.ok.mean())))
     return ElectronicsBudget("snr" if snr_db is not None else "physical", snr_db, amb, realizations, seed, n,
                              tuple(out), poses)
