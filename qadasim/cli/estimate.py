@@ -176,6 +176,8 @@ def _calibrate_room(args, sc):
     except OptionsError as e:
         name, _, rest = str(e).partition(": ")
         raise CLIError(f"--{name.replace('_', '-')}: {rest}") from None
+    if args.start_offset is not None and not abs(args.start_offset) < 1.0:
+        raise CLIError(f"--start-offset: a reflectance offset lies within ±1, got {args.start_offset:g}")
     if args.data is not None:
         if args.start_offset is not None:
             raise CLIError("--start-offset: only with --simulate (with --data the fit starts from the scene's ρ)")

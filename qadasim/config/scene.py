@@ -875,6 +875,10 @@ class Scene(Strict):
                 c = self.signal.code
                 raise ValueError(f"leds[{k}].code: {led.code} is beyond the code set (signal.code: {c.family} "
                                  f"{c.length} has {size} codes, 0 … {size - 1})")
+        off = self.signal.hardware.timing.offset_chips
+        if off is not None and len(off) != len(self.leds):
+            raise ValueError(f"signal.hardware.timing.offset_chips: {len(off)} offsets for {len(self.leds)} LEDs "
+                             "(one start offset per LED, in the order of [[leds]])")
         key, d = self._diode
         if d.responsivity_curve is None:
             resp = d.responsivity_a_per_w

@@ -192,6 +192,7 @@ def test_profile_values_have_sources():
     ("interference = { flicker_depth = 2.0 }", "flicker_depth"),
     ("converter = { channel_delay_s = [0.0, 1.0, 0.0] }", "channel_delay_s"),
     ("wiring = 1", "wiring"),
+    ("timing = { offset_chips = [0.5] }", "offset_chips"),          # one offset for four LEDs
 ])
 def test_bad_hardware_is_one_line_naming_the_key(table, key, tmp_path, capsys):
     from qadasim.cli import main
@@ -330,3 +331,13 @@ def test_a_study_counts_saturated_leds(tmp_path):
         n = np.array(t["n_saturated"])
         assert (n == (4 if name == "bright" else 0)).all(), (name, n)
         assert (not any(t["ok"])) if name == "bright" else all(t["ok"])
+
+
+def test_room_calibration_start_offset_out_of_range_is_one_line(capsys):
+    from qadasim.cli import main
+    try:
+        code = main(["calibrate", "aparicio2021-room", "--room", "--simulate", "20", "--start-offset", "5"])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--start-offset" in err[0], err
